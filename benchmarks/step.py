@@ -1,0 +1,136 @@
+"""Per-stage time of one step of the impact scene, and particle-steps per second.
+
+    python benchmarks/step.py                      # 1e5 and 1e6 particles, f32, 3 steps each
+    python benchmarks/step.py --n 1000000 --json   # one JSON object per size
+
+Stages follow the paper's categories: grid initialisation (sort + grid), density (with the
+equation of state), tree build, gravity, SPH forces, integration, plus logging (diagnostics,
+reading the arrays back and one recording frame).  Also printed: candidates visited per
+true neighbour in the density and force passes, and gravity interactions per particle.
+Times are wall seconds on this machine; compare ratios measured in one run.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import subprocess
+import sys
+import tempfile
+import time
+from collections import defaultdict
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+import sim  # noqa: E402
+from viewer import Recording  # noqa: E402
+
+CATEGORIES = {  # paper category: simulator stages
+    "grid": ("sort", "grid"),
+    "density": ("density", "eos"),
+    "tree_build": ("tree",),
+    "gravity": ("gravity",),
+    "sph_forces": ("sph_forces", "external"),
+    "integration": ("integration",),
+}
+
+
+def commit() -> str:
+    try:
+        return subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=ROOT, capture_output=True, text=True).stdout.strip() or "unknown"
+    except OSError:
+        return "unknown"
+
+
+def benchmark(n: int, steps: int, precision: str, backend: str, threads: int, overrides: list[str]) -> dict:
+    scene = sim.load_scene(ROOT / "scenes/impact.toml", [
+        f"initial_conditions.particles={n}", f"run.precision={precision}", f"run.backend={backend}", f"run.threads={threads}", *overrides,
+    ])  # fmt: skip
+    started = time.perf_counter()
+    simulation = sim.Simulation(scene)
+    setup = time.perf_counter() - started
+    simulation.step()  # warm-up: kernels compiled, tables sized
+    totals = defaultdict(float)
+    logging_s = 0.0
+    with tempfile.TemporaryDirectory() as tmp, Recording(Path(tmp) / "bench.rrd") as recording:
+        for _ in range(steps):
+            report = simulation.step()
+            for stage, seconds in report.stage_seconds.items():
+                totals[stage] += seconds
+            totals["wall"] += report.wall_s
+            start = time.perf_counter()
+            values = simulation.diagnostics()
+            p = simulation.particles("position", "density")
+            recording.log_particles(simulation.step_count, simulation.time, p["position"], p["density"])
+            recording.log_statistics(simulation.step_count, simulation.time, values)
+            logging_s += time.perf_counter() - start
+        start = time.perf_counter()
+        recording.flush()
+        logging_s += time.perf_counter() - start
+    per_step = {category: sum(totals[s] for s in stages) / steps for category, stages in CATEGORIES.items()}
+    per_step["logging"] = logging_s / steps
+    step_s = totals["wall"] / steps + per_step["logging"]
+    stats = simulation.stage_stats
+    return {
+        "particles": simulation.n,
+        "backend": backend,
+        "precision": precision,
+        "threads": threads or os.cpu_count(),
+        "steps_timed": steps,
+        "setup_s": setup,
+        "stage_s": per_step,
+        "step_s": step_s,
+        "particle_steps_per_s": simulation.n / step_s,
+        "density_candidates_per_neighbour": stats.get("density", {}).get("candidates_per_neighbour"),
+        "force_candidates_per_neighbour": (stats.get("sph_forces", {}).get("candidates_mean", 0.0) / stats["density"]["neighbours_mean"]) if "density" in stats else None,
+        "neighbours_mean": stats.get("density", {}).get("neighbours_mean"),
+        "gravity_interactions_per_particle": stats.get("gravity", {}).get("interactions_mean"),
+        "commit": commit(),
+        "machine": f"{platform.processor() or platform.machine()}, {os.cpu_count()} cores",
+    }
+
+
+def print_table(results: list[dict]) -> None:
+    columns = [*CATEGORIES, "logging"]
+    print(f"{'N':>9} " + " ".join(f"{c:>11}" for c in columns) + f" {'step [s]':>9} {'part-steps/s':>13}")
+    for r in results:
+        print(f"{r['particles']:>9} " + " ".join(f"{r['stage_s'][c]:>11.4f}" for c in columns) + f" {r['step_s']:>9.3f} {r['particle_steps_per_s']:>13.3e}")
+    print()
+    for r in results:
+        print(
+            f"N = {r['particles']}: {r['neighbours_mean']:.1f} neighbours, candidates per neighbour "
+            f"{r['density_candidates_per_neighbour']:.2f} (density), {r['force_candidates_per_neighbour']:.2f} (forces); "
+            f"{r['gravity_interactions_per_particle']:.0f} gravity interactions per particle; setup {r['setup_s']:.1f} s"
+        )
+    r = results[0]
+    print(f"\n{r['backend']} {r['precision']}, {r['threads']} threads, {r['machine']}, commit {r['commit']}")
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--n", type=int, nargs="+", default=[100_000, 1_000_000], help="particle counts")
+    parser.add_argument("--steps", type=int, default=3, help="timed steps per size (after one warm-up step)")
+    parser.add_argument("--precision", default="f32", choices=["f32", "f64"])
+    parser.add_argument("--backend", default="taichi")
+    parser.add_argument("--threads", type=int, default=0, help="0: all cores")
+    parser.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="extra scene overrides")
+    parser.add_argument("--json", action="store_true", help="print one JSON object per size instead of the table")
+    args = parser.parse_args()
+    results = []
+    for n in args.n:
+        result = benchmark(n, args.steps, args.precision, args.backend, args.threads, args.set)
+        results.append(result)
+        if args.json:
+            print(json.dumps(result), flush=True)
+        else:
+            print(f"... N = {n}: {result['step_s']:.3f} s per step", file=sys.stderr, flush=True)
+    if not args.json:
+        print_table(results)
+
+
+if __name__ == "__main__":
+    main()

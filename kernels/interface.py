@@ -1,0 +1,217 @@
+"""The compute-backend interface: what every folder under ``kernels/`` implements.
+
+A backend owns the particle arrays (on its device) and runs the stages of one force
+evaluation on them.  The simulator in ``sim/`` calls the stages in order and never sees
+how a backend stores or computes anything:
+
+    sort()                      Morton keys, stable sort, physical reorder of the arrays
+    build_grid(hydro)           per-cell particle ranges of the neighbour grid
+    density(hydro)              adaptive (or fixed) smoothing length, density, grad-h term,
+                                velocity divergence and curl, neighbour reach
+    [the simulator evaluates the equation of state and writes pressure, sound_speed]
+    sph_forces(hydro)           pressure force, artificial viscosity, du/dt, signal speed
+    build_tree(gravity)         octree nodes and multipole moments (not for direct summation)
+    gravity(gravity)            tree walk (or direct sum): acceleration, potential
+    external(external)          toy-star linear force and velocity damping
+    max_timestep(...)           the global CFL / acceleration-criterion time step
+    kick(dt) / kick_drift(dt)   the two halves of the kick-drift-kick leapfrog
+
+Conventions (the same in every backend, the snapshot and the README):
+
+* Units are the scene's code units; nothing here converts units.
+* ``smoothing_length`` is SWIFT's h: the kernel support radius is H = gamma_K * h, with
+  gamma_K from :mod:`kernels.smoothing_kernels`.  The target is h = eta (m/rho)^(1/3).
+* Arrays are in the backend's current order, which ``sort()`` changes; ``id`` travels with
+  the particles, so callers that need a fixed order sort by it.
+* Every reduction over neighbours is a gather in a fixed order (no float atomics), so the
+  same inputs give the same numbers on every run.
+
+Particle arrays (name: shape, meaning):
+
+    position (n,3), velocity (n,3)        x, v at the last synchronised time
+    velocity_predicted (n,3)              v predicted to the force-evaluation time
+    internal_energy, internal_energy_predicted (n,)   u per unit mass
+    mass, smoothing_length (n,)           m, h
+    id, material_id (n,) int              permanent particle id, material index
+    density, pressure, sound_speed (n,)   rho, P, c (pressure and sound_speed are written
+                                          by the simulator after density())
+    grad_h_term (n,)                      Omega = 1 + h/(3 rho) d rho/dh (1 where h is fixed)
+    velocity_divergence, velocity_curl (n,)   div v and |curl v| (for the Balsara switch)
+    acceleration_hydro, acceleration_gravity, acceleration_external (n,3)
+    internal_energy_rate (n,)             du/dt
+    signal_speed (n,)                     max_j v_sig,ij
+    potential (n,)                        gravitational potential per unit mass
+    neighbour_count (n,) int              neighbours inside the support radius
+"""
+
+from __future__ import annotations
+
+import abc
+from dataclasses import dataclass, field
+
+import numpy as np
+
+VECTOR_ARRAYS = (
+    "position",
+    "velocity",
+    "velocity_predicted",
+    "acceleration_hydro",
+    "acceleration_gravity",
+    "acceleration_external",
+)
+SCALAR_ARRAYS = (
+    "internal_energy",
+    "internal_energy_predicted",
+    "mass",
+    "smoothing_length",
+    "density",
+    "pressure",
+    "sound_speed",
+    "grad_h_term",
+    "velocity_divergence",
+    "velocity_curl",
+    "internal_energy_rate",
+    "signal_speed",
+    "potential",
+)
+INTEGER_ARRAYS = ("id", "material_id", "neighbour_count")
+ALL_ARRAYS = VECTOR_ARRAYS + SCALAR_ARRAYS + INTEGER_ARRAYS
+
+# The arrays that carry state from one step to the next; everything else is recomputed
+# by the force evaluation, so sort() only has to reorder these.
+PERSISTENT_ARRAYS = (
+    "position",
+    "velocity",
+    "velocity_predicted",
+    "internal_energy",
+    "internal_energy_predicted",
+    "mass",
+    "smoothing_length",
+    "id",
+    "material_id",
+)
+
+
+@dataclass(frozen=True)
+class HydroParams:
+    """SPH settings.  Lengths in code units."""
+
+    kernel: str = "wendland_c2"  # wendland_c2 | cubic_spline | gaussian
+    gaussian_cutoff: float = 3.0  # alpha: Gaussian support R = alpha * H_paper
+    eta: float = 1.2348  # target h = eta (m/rho)^(1/3)
+    adaptive: bool = True  # False: h stays as given (seed mode)
+    h_min: float = 0.0
+    h_max: float = float("inf")
+    h_tolerance: float = 1e-4  # relative change of h at which the solve stops
+    h_max_iterations: int = 30
+    viscosity_alpha: float = 1.0
+    viscosity_beta: float = 2.0
+    balsara: bool = True
+    cells_per_support: int = 1  # neighbour-grid cells per support radius (1 or 2)
+
+
+@dataclass(frozen=True)
+class GravityParams:
+    """Self-gravity settings.  softening is the Plummer-equivalent length epsilon; the
+    spline-softened force is Newtonian beyond 2.8 epsilon (GADGET-2 convention)."""
+
+    constant: float = 1.0  # G in code units
+    theta: float = 0.7  # opening angle: a node is used when s/d < theta
+    softening: float = 0.0
+    quadrupole: bool = True
+    leaf_size: int = 16  # nodes with at most this many particles are not split
+    method: str = "tree"  # tree | direct
+
+
+@dataclass(frozen=True)
+class ExternalParams:
+    """Toy-star linear force a = -linear_force * x and damping a = -damping * v."""
+
+    linear_force: float = 0.0  # lambda, 1/time^2
+    damping: float = 0.0  # nu, 1/time
+
+
+@dataclass
+class StageStats:
+    """Counters a stage reports (summed over particles), for logs and benchmarks."""
+
+    values: dict[str, float] = field(default_factory=dict)
+
+    def __getitem__(self, key: str) -> float:
+        return self.values[key]
+
+
+class Backend(abc.ABC):
+    """One compute backend.  Construct it with the particle count and settings, load the
+    arrays with ``set_arrays``, then call the stages.  See the module docstring."""
+
+    name: str = "abstract"
+
+    def __init__(self, n: int, *, precision: str = "f64", device: str = "cpu", threads: int = 0):
+        if n <= 0:
+            raise ValueError(f"particle count must be positive, got {n}")
+        if precision not in ("f32", "f64"):
+            raise ValueError(f"precision must be 'f32' or 'f64', got {precision!r}")
+        self.n = n
+        self.precision = precision
+        self.device = device
+        self.threads = threads
+        self.real = np.float32 if precision == "f32" else np.float64
+
+    # -- particle arrays ---------------------------------------------------------------
+    @abc.abstractmethod
+    def set_arrays(self, **arrays: np.ndarray) -> None:
+        """Copy the given arrays (names from ALL_ARRAYS) into the backend."""
+
+    @abc.abstractmethod
+    def get_arrays(self, *names: str) -> dict[str, np.ndarray]:
+        """Return numpy copies of the named arrays, in the backend's current order."""
+
+    # -- stages ------------------------------------------------------------------------
+    @abc.abstractmethod
+    def sort(self) -> None:
+        """Compute Morton keys over the particles' key box and reorder every persistent
+        array so that particles close in space are close in memory."""
+
+    @abc.abstractmethod
+    def build_grid(self, hydro: HydroParams) -> StageStats:
+        """Cell tables of the neighbour grid for the current order and smoothing lengths."""
+
+    @abc.abstractmethod
+    def density(self, hydro: HydroParams) -> StageStats:
+        """Solve for h (or keep it), compute density, grad-h term, div v, |curl v| and the
+        neighbour reach used by sph_forces.  Uses velocity_predicted."""
+
+    @abc.abstractmethod
+    def sph_forces(self, hydro: HydroParams) -> StageStats:
+        """Pressure force plus Monaghan viscosity with the Balsara switch, du/dt and signal
+        speed.  Needs density(), then pressure and sound_speed set."""
+
+    @abc.abstractmethod
+    def build_tree(self, gravity: GravityParams) -> StageStats:
+        """Octree over the current (sorted) order, with multipole moments."""
+
+    @abc.abstractmethod
+    def gravity(self, gravity: GravityParams) -> StageStats:
+        """Gravitational acceleration and potential (tree walk or direct sum)."""
+
+    @abc.abstractmethod
+    def external(self, external: ExternalParams) -> None:
+        """Acceleration from the linear force and damping (uses velocity_predicted)."""
+
+    @abc.abstractmethod
+    def max_timestep(
+        self, *, cfl: float, acceleration_factor: float, hydro: bool, softening: float, kernel_gamma: float = 1.0
+    ) -> float:
+        """min over particles of 2 cfl H / v_sig (with hydro; H = kernel_gamma h) and
+        acceleration_factor * sqrt(length / |a|), length = h with hydro, else softening."""
+
+    @abc.abstractmethod
+    def kick(self, dt: float, evolve_internal_energy: bool) -> None:
+        """Closing half kick: v += a dt/2, u += du/dt dt/2."""
+
+    @abc.abstractmethod
+    def kick_drift(self, dt: float, evolve_internal_energy: bool, predict_smoothing_length: bool = False) -> None:
+        """Opening half kick, drift x += v dt, and prediction of v and u to the end of the
+        step (the force evaluation uses the predicted values).  With hydro the smoothing
+        length guess is advanced with dh/dt = h div(v)/3."""

@@ -1,0 +1,288 @@
+"""The reference backend: brute-force O(N^2) numpy, for tests and tiny scenes.
+
+It shares no code with the fast backends beyond the kernel constants: every pair is found
+by comparing all distances, the neighbour reach is computed by gathering instead of
+scattering, and gravity is a direct sum.  Use it to check the others (a few thousand
+particles at most: memory grows as chunk x N).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ..interface import (
+    ALL_ARRAYS,
+    INTEGER_ARRAYS,
+    VECTOR_ARRAYS,
+    Backend,
+    ExternalParams,
+    GravityParams,
+    HydroParams,
+    StageStats,
+)
+from ..smoothing_kernels import get_kernel
+
+SOFTENING_SUPPORT = 2.8  # spline support / Plummer-equivalent softening (GADGET-2)
+CHUNK_ELEMENTS = 1_000_000  # pairs held in memory at once
+
+
+class ReferenceBackend(Backend):
+    name = "reference"
+
+    def __init__(self, n: int, *, precision: str = "f64", device: str = "cpu", threads: int = 0):
+        super().__init__(n, precision=precision, device=device, threads=threads)
+        if device != "cpu":
+            raise RuntimeError(f"device {device!r} is not available to the reference backend; available: cpu")
+        self._a: dict[str, np.ndarray] = {}
+        for name in ALL_ARRAYS:
+            if name in VECTOR_ARRAYS:
+                self._a[name] = np.zeros((n, 3), dtype=self.real)
+            else:
+                self._a[name] = np.zeros(n, dtype=np.int32 if name in INTEGER_ARRAYS else self.real)
+        self._reach = np.zeros(n, dtype=self.real)
+
+    def set_arrays(self, **arrays: np.ndarray) -> None:
+        for name, value in arrays.items():
+            if name not in self._a:
+                raise KeyError(f"unknown particle array {name!r}")
+            target = self._a[name]
+            value = np.asarray(value, dtype=target.dtype)
+            if value.shape != target.shape:
+                raise ValueError(f"array {name!r} has shape {value.shape}, expected {target.shape}")
+            target[...] = value
+
+    def get_arrays(self, *names: str) -> dict[str, np.ndarray]:
+        return {name: self._a[name].copy() for name in names}
+
+    def sort(self) -> None:
+        """Brute force needs no order, no grid and no tree."""
+
+    def build_grid(self, hydro: HydroParams) -> StageStats:
+        return StageStats({})
+
+    def build_tree(self, gravity: GravityParams) -> StageStats:
+        return StageStats({})
+
+    def _chunks(self):
+        step = max(1, CHUNK_ELEMENTS // self.n)
+        for start in range(0, self.n, step):
+            yield slice(start, min(start + step, self.n))
+
+    def _separations(self, rows: slice):
+        """dx[i, j] = x_i - x_j and r[i, j] for i in rows, all j."""
+        x = self._a["position"]
+        dx = x[rows, None, :] - x[None, :, :]
+        return dx, np.sqrt(np.einsum("ijk,ijk->ij", dx, dx))
+
+    # -- density -----------------------------------------------------------------------
+    def density(self, hydro: HydroParams) -> StageStats:
+        a = self._a
+        kernel = get_kernel(hydro.kernel, hydro.gaussian_cutoff)
+        gamma = self.real(kernel.gamma)
+        m = a["mass"]
+        iterations = np.zeros(self.n, dtype=np.int64)
+        for rows in self._chunks():
+            _, r = self._separations(rows)
+            h, iters = self._solve_smoothing_length(kernel, hydro, r, m, m[rows], a["smoothing_length"][rows])
+            support = gamma * h
+            q = r / support[:, None]
+            w = kernel.w(q).astype(self.real)
+            q_dw = (q * kernel.dw_dq(q)).astype(self.real)
+            sum_w = (m[None, :] * w).sum(axis=1)
+            sum_q_dw = (m[None, :] * q_dw).sum(axis=1)
+            a["smoothing_length"][rows] = h
+            a["density"][rows] = sum_w / support**3
+            at_bound = ((h >= hydro.h_max) | (h <= hydro.h_min)) & hydro.adaptive
+            omega = np.where(at_bound | (not hydro.adaptive), 1.0, -sum_q_dw / (3.0 * sum_w))
+            a["grad_h_term"][rows] = omega
+            a["neighbour_count"][rows] = (r < support[:, None]).sum(axis=1)
+            iterations[rows] = iters
+        self._velocity_gradients(kernel)
+        return StageStats({"neighbours_mean": float(a["neighbour_count"].mean()), "iterations_mean": float(iterations.mean())})
+
+    def _solve_smoothing_length(self, kernel, hydro: HydroParams, r, m, m_rows, h_guess):
+        """Bracketed Newton iteration on sum_j m_j w(r_ij / H) = (gamma eta)^3 m_i, for all
+        rows at once (the same iteration as the kernels, written with masks)."""
+        real = self.real
+        gamma = real(kernel.gamma)
+        h = np.clip(h_guess.astype(real), hydro.h_min, hydro.h_max).astype(real)
+        iterations = np.ones(len(h), dtype=np.int64)
+        if not hydro.adaptive:
+            return h, iterations
+        target = real((kernel.gamma * hydro.eta) ** 3) * m_rows
+        lo = np.full_like(h, hydro.h_min)
+        hi = np.full_like(h, hydro.h_max)
+        lo_known = np.zeros(len(h), dtype=bool)
+        hi_known = np.zeros(len(h), dtype=bool)
+        active = np.ones(len(h), dtype=bool)
+        last_step = np.full(len(h), np.inf, dtype=real)
+        while True:
+            q = r[active] / (gamma * h[active])[:, None]
+            excess = (m[None, :] * kernel.w(q).astype(real)).sum(axis=1) - target[active]
+            q_dw = (m[None, :] * (q * kernel.dw_dq(q)).astype(real)).sum(axis=1)
+            idx = np.flatnonzero(active)
+            hh = h[idx]
+            stuck = ((excess < 0) & (hh >= hydro.h_max)) | ((excess > 0) & (hh <= hydro.h_min))
+            over = excess > 0
+            hi[idx[over]] = hh[over]
+            hi_known[idx[over]] = True
+            lo[idx[~over]] = hh[~over]
+            lo_known[idx[~over]] = True
+            slope = -q_dw / hh
+            with np.errstate(divide="ignore", invalid="ignore"):
+                newton = np.clip(hh - excess / slope, 0.5 * hh, 2.0 * hh)
+            h_new = np.where(slope > 0, newton, np.where(excess < 0, 2.0 * hh, 0.5 * hh)).astype(real)
+            l, u = lo[idx], hi[idx]
+            bracketed = lo_known[idx] & hi_known[idx]
+            converged = (np.abs(h_new - hh) <= hydro.h_tolerance * hh) | (bracketed & (u - l <= hydro.h_tolerance * hh))
+            exhausted = iterations[idx] >= hydro.h_max_iterations
+            middle = (0.5 * (l + u)).astype(real)
+            above, below = h_new >= u, h_new <= l
+            slow = bracketed & ~above & ~below & (np.abs(h_new - hh) > 0.5 * last_step[idx])
+            h_new = np.where(above, np.where(hi_known[idx], middle, u), np.where(below, np.where(lo_known[idx], middle, l), h_new))
+            h_new = np.where(slow, middle, h_new).astype(real)
+            done = stuck | converged | exhausted
+            moving = idx[~done]
+            last_step[moving] = np.abs(h_new[~done] - hh[~done])
+            h[moving] = h_new[~done]
+            iterations[moving] += 1
+            active[idx[done]] = False
+            if not active.any():
+                return h, iterations
+
+    def _velocity_gradients(self, kernel) -> None:
+        a = self._a
+        gamma = self.real(kernel.gamma)
+        support = gamma * a["smoothing_length"]
+        m, v = a["mass"], a["velocity_predicted"]
+        for rows in self._chunks():
+            dx, r = self._separations(rows)
+            with np.errstate(divide="ignore", invalid="ignore"):
+                q = r / support[rows, None]
+                dw_dr = kernel.dw_dq(q).astype(self.real) / support[rows, None] ** 4
+                grad = np.where((r > 0)[..., None], (dw_dr / r)[..., None] * dx, 0.0)
+            dv = v[rows, None, :] - v[None, :, :]
+            div = -np.einsum("j,ijk,ijk->i", m, dv, grad)
+            curl = np.einsum("j,ijk->ik", m, np.cross(dv, grad))
+            a["velocity_divergence"][rows] = div / a["density"][rows]
+            a["velocity_curl"][rows] = np.linalg.norm(curl, axis=1) / a["density"][rows]
+            # reach_i = max(H_i, H_j over every j whose support holds i): a gather here
+            holds = r < support[None, :]
+            self._reach[rows] = np.maximum(support[rows], np.where(holds, support[None, :], 0.0).max(axis=1))
+
+    # -- forces ------------------------------------------------------------------------
+    def sph_forces(self, hydro: HydroParams) -> StageStats:
+        a = self._a
+        kernel = get_kernel(hydro.kernel, hydro.gaussian_cutoff)
+        gamma = self.real(kernel.gamma)
+        h, rho, m = a["smoothing_length"], a["density"], a["mass"]
+        c, v = a["sound_speed"], a["velocity_predicted"]
+        support = gamma * h
+        coefficient = a["pressure"] / (a["grad_h_term"] * rho * rho)
+        if hydro.balsara:
+            div = np.abs(a["velocity_divergence"])
+            denominator = div + a["velocity_curl"] + 1e-4 * c / h
+            balsara = np.where(denominator > 0, div / np.where(denominator > 0, denominator, 1.0), 0.0)
+        else:
+            balsara = np.ones(self.n, dtype=self.real)
+        for rows in self._chunks():
+            dx, r = self._separations(rows)
+            pair = (r > 0) & ((r < support[rows, None]) | (r < support[None, :]))
+            with np.errstate(divide="ignore", invalid="ignore"):
+                dw_i = kernel.dw_dq(r / support[rows, None]).astype(self.real) / support[rows, None] ** 4
+                dw_j = kernel.dw_dq(r / support[None, :]).astype(self.real) / support[None, :] ** 4
+                unit = np.where(pair[..., None], dx / r[..., None], 0.0)
+            dw_i = np.where(pair, dw_i, 0.0)
+            dw_j = np.where(pair, dw_j, 0.0)
+            w = np.einsum("ijk,ijk->ij", v[rows, None, :] - v[None, :, :], unit)
+            h_ij = 0.5 * (h[rows, None] + h[None, :])
+            mu = np.where(w < 0, h_ij * w * r / (r * r + 0.01 * h_ij * h_ij), 0.0)
+            c_ij = 0.5 * (c[rows, None] + c[None, :])
+            visc = (-hydro.viscosity_alpha * c_ij * mu + hydro.viscosity_beta * mu * mu) / (0.5 * (rho[rows, None] + rho[None, :]))
+            visc *= 0.5 * (balsara[rows, None] + balsara[None, :])
+            mean_dw = 0.5 * (dw_i + dw_j)
+            radial = m[None, :] * (coefficient[rows, None] * dw_i + coefficient[None, :] * dw_j + visc * mean_dw)
+            a["acceleration_hydro"][rows] = -np.einsum("ij,ijk->ik", radial, unit)
+            du = m[None, :] * (coefficient[rows, None] * w * dw_i + 0.5 * visc * w * mean_dw)
+            a["internal_energy_rate"][rows] = du.sum(axis=1)
+            v_sig = np.where(pair, c[rows, None] + c[None, :] - 3.0 * np.minimum(w, 0.0), 0.0)
+            a["signal_speed"][rows] = np.maximum(2.0 * c[rows], v_sig.max(axis=1))
+        return StageStats({})
+
+    # -- gravity -----------------------------------------------------------------------
+    def gravity(self, gravity: GravityParams) -> StageStats:
+        a = self._a
+        m = a["mass"]
+        support = SOFTENING_SUPPORT * gravity.softening
+        for rows in self._chunks():
+            dx, r = self._separations(rows)  # x_i - x_j
+            factor, phi = softened_kernel(r, support)
+            local = np.arange(rows.stop - rows.start)
+            factor[local, rows.start + local] = 0.0  # no self-interaction
+            phi[local, rows.start + local] = 0.0
+            a["acceleration_gravity"][rows] = -gravity.constant * np.einsum("ij,ijk->ik", factor * m[None, :], dx)
+            a["potential"][rows] = gravity.constant * (phi @ m)
+        return StageStats({"interactions_mean": float(self.n - 1)})
+
+    def external(self, external: ExternalParams) -> None:
+        a = self._a
+        a["acceleration_external"][...] = -external.linear_force * a["position"] - external.damping * a["velocity_predicted"]
+
+    def max_timestep(self, *, cfl, acceleration_factor, hydro, softening, kernel_gamma=1.0) -> float:
+        a = self._a
+        acc = np.linalg.norm(a["acceleration_hydro"] + a["acceleration_gravity"] + a["acceleration_external"], axis=1)
+        length = a["smoothing_length"] if hydro else np.full(self.n, softening)
+        candidates = [np.inf]
+        with np.errstate(divide="ignore"):
+            if hydro:
+                fast = a["signal_speed"] > 0
+                candidates.append(np.min(2.0 * cfl * kernel_gamma * length[fast] / a["signal_speed"][fast], initial=np.inf))
+            usable = (acc > 0) & (length > 0)
+            candidates.append(np.min(acceleration_factor * np.sqrt(length[usable] / acc[usable]), initial=np.inf))
+        return float(min(candidates))
+
+    def _total_acceleration(self):
+        a = self._a
+        return a["acceleration_hydro"] + a["acceleration_gravity"] + a["acceleration_external"]
+
+    def kick(self, dt: float, evolve_internal_energy: bool) -> None:
+        a = self._a
+        a["velocity"] += 0.5 * dt * self._total_acceleration()
+        a["velocity_predicted"][...] = a["velocity"]
+        if evolve_internal_energy:
+            a["internal_energy"] += 0.5 * dt * a["internal_energy_rate"]
+            a["internal_energy_predicted"][...] = a["internal_energy"]
+
+    def kick_drift(self, dt: float, evolve_internal_energy: bool, predict_smoothing_length: bool = False) -> None:
+        a = self._a
+        acc = self._total_acceleration()
+        a["velocity"] += 0.5 * dt * acc
+        a["position"] += dt * a["velocity"]
+        a["velocity_predicted"][...] = a["velocity"] + 0.5 * dt * acc
+        if evolve_internal_energy:
+            a["internal_energy"] += 0.5 * dt * a["internal_energy_rate"]
+            a["internal_energy_predicted"][...] = a["internal_energy"] + 0.5 * dt * a["internal_energy_rate"]
+        if predict_smoothing_length:
+            a["smoothing_length"] *= np.exp(a["velocity_divergence"] * dt / 3.0).astype(self.real)
+
+
+def softened_kernel(r: np.ndarray, support: float):
+    """GADGET-2 spline softening: force factor f (acceleration = -G m f dx, dx = x_i - x_j)
+    and potential phi (times G m), Newtonian beyond support; finite at r = 0 when softened,
+    zero there when not."""
+    with np.errstate(divide="ignore", invalid="ignore"):
+        inverse = np.where(r > 0, 1.0 / r, 0.0)
+    factor = inverse**3
+    phi = -inverse
+    if support > 0:
+        near = r < support
+        u = r[near] / support
+        inner = u < 0.5
+        f_in = 10.666666666667 + u * u * (32.0 * u - 38.4)
+        p_in = -2.8 + u * u * (5.333333333333 + u * u * (6.4 * u - 9.6))
+        with np.errstate(divide="ignore", invalid="ignore"):
+            f_out = 21.333333333333 - 48.0 * u + 38.4 * u * u - 10.666666666667 * u**3 - 0.066666666667 / u**3
+            p_out = -3.2 + 0.066666666667 / u + u * u * (10.666666666667 + u * (-16.0 + u * (9.6 - 2.133333333333 * u)))
+        factor[near] = np.where(inner, f_in, f_out) / support**3
+        phi[near] = np.where(inner, p_in, p_out) / support
+    return factor, phi

@@ -1,0 +1,235 @@
+"""The Taichi backend: data-parallel kernels on CPU threads (or CUDA).
+
+Arrays are Taichi ndarrays owned by the backend object; each stage is one module here.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import taichi as ti
+
+from ..interface import (
+    INTEGER_ARRAYS,
+    PERSISTENT_ARRAYS,
+    SCALAR_ARRAYS,
+    VECTOR_ARRAYS,
+    Backend,
+    ExternalParams,
+    GravityParams,
+    HydroParams,
+    StageStats,
+)
+from ..keys import choose_key_box
+from ..smoothing_kernels import get_kernel
+from . import density as density_kernels
+from . import forces as force_kernels
+from . import gravity as gravity_kernels
+from . import integrate, runtime
+from .grid import NeighbourGrid, bounding_box, compute_keys, gather
+from .tree import Octree
+
+
+class TaichiBackend(Backend):
+    name = "taichi"
+
+    def __init__(self, n: int, *, precision: str = "f64", device: str = "cpu", threads: int = 0):
+        super().__init__(n, precision=precision, device=device, threads=threads)
+        self._generation = runtime.init(device, precision, threads)
+        self._ti_real = ti.f32 if precision == "f32" else ti.f64
+        self._arrays = {}
+        for name in VECTOR_ARRAYS:
+            self._arrays[name] = self._new_array(name)
+        for name in SCALAR_ARRAYS + INTEGER_ARRAYS:
+            self._arrays[name] = self._new_array(name)
+        self._scratch = {kind: self._new_array(kind) for kind in ("position", "mass", "id")}
+        real = self._ti_real
+        self._reach = ti.ndarray(real, n)
+        self._balsara = ti.ndarray(real, n)
+        self._candidates = ti.ndarray(ti.i32, n)
+        self._iterations = ti.ndarray(ti.i32, n)
+        self._h_status = ti.ndarray(ti.i32, n)
+        self._interactions = ti.ndarray(ti.i32, n)
+        self._keys = ti.ndarray(ti.u64, n)
+        self._order = ti.ndarray(ti.i32, n)
+        self._bounds = ti.ndarray(ti.f64, 6)
+        self._dt = ti.ndarray(real, 1)
+        self._grid = NeighbourGrid()
+        self._tree: Octree | None = None  # built only when gravity uses it
+        self.key_box = None
+
+    # -- arrays ------------------------------------------------------------------------
+    def _kind(self, name: str) -> str:
+        if name in VECTOR_ARRAYS:
+            return "position"
+        return "id" if name in INTEGER_ARRAYS else "mass"
+
+    def _new_array(self, name: str):
+        kind = self._kind(name)
+        if kind == "position":
+            return ti.Vector.ndarray(3, self._ti_real, self.n)
+        return ti.ndarray(ti.i32 if kind == "id" else self._ti_real, self.n)
+
+    def set_arrays(self, **arrays: np.ndarray) -> None:
+        runtime.check_generation(self._generation)
+        for name, value in arrays.items():
+            if name not in self._arrays:
+                raise KeyError(f"unknown particle array {name!r}")
+            dtype = np.int32 if self._kind(name) == "id" else self.real
+            shape = (self.n, 3) if self._kind(name) == "position" else (self.n,)
+            value = np.ascontiguousarray(value, dtype=dtype)
+            if value.shape != shape:
+                raise ValueError(f"array {name!r} has shape {value.shape}, expected {shape}")
+            self._arrays[name].from_numpy(value)
+
+    def get_arrays(self, *names: str) -> dict[str, np.ndarray]:
+        runtime.check_generation(self._generation)
+        return {name: self._arrays[name].to_numpy() for name in names}
+
+    # -- stages ------------------------------------------------------------------------
+    def sort(self) -> None:
+        runtime.check_generation(self._generation)
+        a = self._arrays
+        bounding_box(a["position"], self._bounds)
+        bounds = self._bounds.to_numpy()
+        self.key_box = choose_key_box(bounds[:3], bounds[3:], self.key_box)
+        self._grid.set_box(self.key_box)
+        compute_keys(a["position"], self._keys, self._grid.grid_meta)
+        keys = self._keys.to_numpy()
+        order = np.argsort(keys, kind="stable")
+        self._keys.from_numpy(keys[order])
+        if np.array_equal(order, np.arange(self.n)):
+            return
+        self._order.from_numpy(order.astype(np.int32))
+        for name in PERSISTENT_ARRAYS:
+            kind = self._kind(name)
+            gather(self._arrays[name], self._scratch[kind], self._order)
+            self._arrays[name], self._scratch[kind] = self._scratch[kind], self._arrays[name]
+
+    def _kernel_constants(self, hydro: HydroParams):
+        kernel = get_kernel(hydro.kernel, hydro.gaussian_cutoff)
+        kind = density_kernels.KERNEL_IDS[hydro.kernel]
+        return kernel, kind, (kernel.gamma, kernel.normalisation, kernel.gaussian_alpha**2)
+
+    def build_grid(self, hydro: HydroParams) -> StageStats:
+        runtime.check_generation(self._generation)
+        gamma = get_kernel(hydro.kernel, hydro.gaussian_cutoff).gamma
+        h = self._arrays["smoothing_length"].to_numpy()
+        h_lo = max(float(h.min()), hydro.h_min)
+        h_hi = min(float(h.max()), hydro.h_max)
+        self._grid.build(self._keys, self.key_box, gamma * h_lo, gamma * h_hi, hydro.cells_per_support)
+        return StageStats({"grid_levels": self._grid.level_range, "cells_per_level": self._grid.cells_per_level})
+
+    def density(self, hydro: HydroParams) -> StageStats:
+        runtime.check_generation(self._generation)
+        if self._grid.table_key is None:
+            raise RuntimeError("build_grid() must run before density()")
+        a = self._arrays
+        _, kind, constants = self._kernel_constants(hydro)
+        grid = self._grid
+        tables = (grid.table_key, grid.table_range, grid.levels, grid.grid_meta)
+        density_kernels.solve_density(
+            kind, hydro.adaptive, a["position"], a["mass"], a["smoothing_length"], a["density"],
+            a["grad_h_term"], self._reach, a["neighbour_count"], self._candidates, self._iterations,
+            self._h_status, *tables, *constants, hydro.eta, hydro.h_min, hydro.h_max,
+            hydro.h_tolerance, hydro.h_max_iterations,
+        )  # fmt: skip
+        density_kernels.velocity_gradients(
+            kind, a["position"], a["velocity_predicted"], a["mass"], a["smoothing_length"], a["density"],
+            a["velocity_divergence"], a["velocity_curl"], self._reach, *tables, *constants,
+        )  # fmt: skip
+        neighbours = a["neighbour_count"].to_numpy()
+        status = self._h_status.to_numpy()
+        iterations = self._iterations.to_numpy()
+        return StageStats({
+            "neighbours_mean": float(neighbours.mean()),
+            "candidates_per_neighbour": float(self._candidates.to_numpy().sum() / max(neighbours.sum(), 1)),
+            "iterations_mean": float(iterations.mean()),
+            "iterations_max": int(iterations.max()),
+            "h_at_min": int(np.count_nonzero(status == density_kernels.AT_H_MIN)),
+            "h_at_max": int(np.count_nonzero(status == density_kernels.AT_H_MAX)),
+            "h_not_converged": int(np.count_nonzero(status == density_kernels.NOT_CONVERGED)),
+        })  # fmt: skip
+
+    def sph_forces(self, hydro: HydroParams) -> StageStats:
+        runtime.check_generation(self._generation)
+        a = self._arrays
+        _, kind, constants = self._kernel_constants(hydro)
+        grid = self._grid
+        force_kernels.balsara_factor(
+            hydro.balsara, a["velocity_divergence"], a["velocity_curl"], a["sound_speed"], a["smoothing_length"], self._balsara
+        )
+        force_kernels.sph_forces(
+            kind, a["position"], a["velocity_predicted"], a["mass"], a["smoothing_length"], a["density"],
+            a["pressure"], a["sound_speed"], a["grad_h_term"], self._balsara, self._reach,
+            a["acceleration_hydro"], a["internal_energy_rate"], a["signal_speed"], self._candidates,
+            grid.table_key, grid.table_range, grid.levels, grid.grid_meta, *constants,
+            hydro.viscosity_alpha, hydro.viscosity_beta,
+        )  # fmt: skip
+        return StageStats({"candidates_mean": float(self._candidates.to_numpy().mean())})
+
+    def build_tree(self, gravity: GravityParams) -> StageStats:
+        runtime.check_generation(self._generation)
+        if gravity.method == "direct":
+            return StageStats({})
+        if self._tree is None:
+            self._tree = Octree(self.n, self._ti_real)
+        a = self._arrays
+        self._tree.build(self._keys, a["position"], a["mass"], gravity.leaf_size, self._grid.grid_meta)
+        return StageStats({"tree_nodes": self._tree.node_count, "tree_levels": len(self._tree.levels)})
+
+    def gravity(self, gravity: GravityParams) -> StageStats:
+        runtime.check_generation(self._generation)
+        a = self._arrays
+        if gravity.method == "direct":
+            gravity_kernels.direct_gravity(
+                a["position"], a["mass"], a["acceleration_gravity"], a["potential"], gravity.constant, gravity.softening
+            )
+            return StageStats({"interactions_mean": float(self.n - 1)})
+        tree = self._tree
+        if tree is None or not tree.levels:
+            raise RuntimeError("build_tree() must run before gravity()")
+        gravity_kernels.tree_gravity(
+            gravity.quadrupole, a["position"], a["mass"], tree.start, tree.count, tree.depth,
+            tree.first_child, tree.next, tree.mass, tree.com, tree.quadrupole, tree.lower, tree.upper, tree.offset,
+            a["acceleration_gravity"], a["potential"], self._interactions, self.key_box.size,
+            gravity.theta, gravity.constant, gravity.softening,
+        )  # fmt: skip
+        return StageStats({"interactions_mean": float(self._interactions.to_numpy().mean())})
+
+    def external(self, external: ExternalParams) -> None:
+        runtime.check_generation(self._generation)
+        a = self._arrays
+        integrate.external_forces(
+            a["position"], a["velocity_predicted"], a["acceleration_external"], external.linear_force, external.damping
+        )
+
+    def max_timestep(self, *, cfl: float, acceleration_factor: float, hydro: bool, softening: float, kernel_gamma: float = 1.0) -> float:
+        runtime.check_generation(self._generation)
+        a = self._arrays
+        integrate.max_timestep(
+            hydro, a["smoothing_length"], a["signal_speed"], a["acceleration_hydro"], a["acceleration_gravity"],
+            a["acceleration_external"], cfl, kernel_gamma, acceleration_factor, softening, self._dt,
+        )  # fmt: skip
+        return float(self._dt.to_numpy()[0])
+
+    def _accelerations(self):
+        a = self._arrays
+        return a["acceleration_hydro"], a["acceleration_gravity"], a["acceleration_external"]
+
+    def kick(self, dt: float, evolve_internal_energy: bool) -> None:
+        runtime.check_generation(self._generation)
+        a = self._arrays
+        integrate.kick(
+            evolve_internal_energy, a["velocity"], a["velocity_predicted"], *self._accelerations(),
+            a["internal_energy"], a["internal_energy_predicted"], a["internal_energy_rate"], dt,
+        )  # fmt: skip
+
+    def kick_drift(self, dt: float, evolve_internal_energy: bool, predict_smoothing_length: bool = False) -> None:
+        runtime.check_generation(self._generation)
+        a = self._arrays
+        integrate.kick_drift(
+            evolve_internal_energy, predict_smoothing_length, a["position"], a["velocity"],
+            a["velocity_predicted"], *self._accelerations(), a["internal_energy"],
+            a["internal_energy_predicted"], a["internal_energy_rate"], a["smoothing_length"],
+            a["velocity_divergence"], dt,
+        )  # fmt: skip

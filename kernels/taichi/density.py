@@ -1,0 +1,226 @@
+"""SPH density and smoothing length (gather; each particle sums its own neighbours).
+
+The smoothing length solves  sum_j m_j w(r_ij / H) = (gamma eta)^3 m_i,  i.e.
+h = eta (m / rho)^(1/3), with H = gamma h.  The left side never decreases with h, so a
+Newton iteration kept inside a bracket (bisection when Newton leaves it) always
+converges; the evaluation at the accepted h gives rho, so no extra pass is needed.
+"""
+
+
+import taichi as ti
+
+from .grid import box_cell_count, cell_particles, search_box
+
+WENDLAND_C2, CUBIC_SPLINE, GAUSSIAN = 0, 1, 2
+KERNEL_IDS = {"wendland_c2": WENDLAND_C2, "cubic_spline": CUBIC_SPLINE, "gaussian": GAUSSIAN}
+
+# smoothing-length solve outcome per particle
+CONVERGED, AT_H_MIN, AT_H_MAX, NOT_CONVERGED = 0, 1, 2, 3
+
+
+@ti.func
+def kernel_w_dw(kind: ti.template(), q, norm, alpha2):
+    """w(q) and dw/dq of the normalised kernel with support 1 (zero for q >= 1)."""
+    w = 0.0
+    dw = 0.0
+    if q < 1.0:
+        if ti.static(kind == WENDLAND_C2):
+            t = 1.0 - q
+            t3 = t * t * t
+            w = norm * t3 * t * (1.0 + 4.0 * q)
+            dw = -20.0 * norm * q * t3
+        elif ti.static(kind == CUBIC_SPLINE):
+            if q < 0.5:
+                w = norm * (1.0 - 6.0 * q * q + 6.0 * q * q * q)
+                dw = norm * (-12.0 * q + 18.0 * q * q)
+            else:
+                t = 1.0 - q
+                w = 2.0 * norm * t * t * t
+                dw = -6.0 * norm * t * t
+        else:
+            w = norm * ti.exp(-alpha2 * q * q)
+            dw = -2.0 * alpha2 * q * w
+    return ti.math.vec2(w, dw)
+
+
+@ti.func
+def density_sums(
+    kind: ti.template(),
+    i,
+    support,
+    position: ti.template(),
+    mass: ti.template(),
+    table_key: ti.template(),
+    table_range: ti.template(),
+    levels: ti.template(),
+    grid_meta: ti.template(),
+    norm,
+    alpha2,
+):
+    """sum m_j w(q), sum m_j q dw/dq, neighbours and candidates of i within support."""
+    x = position[i]
+    sum_w = 0.0
+    sum_q_dw = 0.0
+    neighbours = 0
+    candidates = 0
+    box = search_box(x, support, grid_meta, levels)
+    for c in range(box_cell_count(box)):
+        cell = cell_particles(box, c, table_key, table_range, levels)
+        for j in range(cell[0], cell[1]):
+            dx = x - position[j]
+            r2 = dx.dot(dx)
+            candidates += 1
+            if r2 < support * support:
+                q = ti.sqrt(r2) / support
+                wd = kernel_w_dw(kind, q, norm, alpha2)
+                sum_w += mass[j] * wd[0]
+                sum_q_dw += mass[j] * q * wd[1]
+                neighbours += 1
+    return sum_w, sum_q_dw, neighbours, candidates
+
+
+@ti.kernel
+def solve_density(
+    kind: ti.template(),
+    adaptive: ti.template(),
+    position: ti.types.ndarray(dtype=ti.math.vec3, ndim=1),
+    mass: ti.types.ndarray(ndim=1),
+    smoothing_length: ti.types.ndarray(ndim=1),
+    density: ti.types.ndarray(ndim=1),
+    grad_h_term: ti.types.ndarray(ndim=1),
+    reach: ti.types.ndarray(ndim=1),
+    neighbour_count: ti.types.ndarray(dtype=ti.i32, ndim=1),
+    candidate_count: ti.types.ndarray(dtype=ti.i32, ndim=1),
+    iterations: ti.types.ndarray(dtype=ti.i32, ndim=1),
+    status: ti.types.ndarray(dtype=ti.i32, ndim=1),
+    table_key: ti.types.ndarray(dtype=ti.u64, ndim=1),
+    table_range: ti.types.ndarray(dtype=ti.math.ivec2, ndim=1),
+    levels: ti.types.ndarray(dtype=ti.i32, ndim=1),
+    grid_meta: ti.types.ndarray(dtype=ti.f64, ndim=1),
+    gamma: float,
+    norm: float,
+    alpha2: float,
+    eta: float,
+    h_min: float,
+    h_max: float,
+    tolerance: float,
+    max_iterations: ti.i32,
+):
+    for i in position:
+        target = (gamma * eta) ** 3 * mass[i]
+        h = ti.math.clamp(smoothing_length[i], h_min, h_max)
+        lo = h_min
+        hi = h_max
+        lo_evaluated = False
+        hi_evaluated = False
+        last_step = ti.math.inf
+        outcome = NOT_CONVERGED
+        sum_w, sum_q_dw, neighbours, candidates = density_sums(
+            kind, i, gamma * h, position, mass, table_key, table_range, levels, grid_meta, norm, alpha2
+        )
+        it = 1
+        if ti.static(not adaptive):
+            outcome = CONVERGED
+        else:
+            while outcome == NOT_CONVERGED:
+                excess = sum_w - target  # increases with h
+                if excess < 0.0 and h >= h_max:
+                    outcome = AT_H_MAX
+                elif excess > 0.0 and h <= h_min:
+                    outcome = AT_H_MIN
+                else:
+                    if excess > 0.0:
+                        hi = h
+                        hi_evaluated = True
+                    else:
+                        lo = h
+                        lo_evaluated = True
+                    slope = -sum_q_dw / h  # d(excess)/dh >= 0
+                    h_new = h
+                    if slope > 0.0:
+                        h_new = ti.math.clamp(h - excess / slope, 0.5 * h, 2.0 * h)
+                    else:  # only the particle itself inside the support
+                        h_new = ti.select(excess < 0.0, 2.0 * h, 0.5 * h)
+                    bracketed = lo_evaluated and hi_evaluated
+                    if ti.abs(h_new - h) <= tolerance * h or (bracketed and hi - lo <= tolerance * h):
+                        outcome = CONVERGED
+                    elif it >= max_iterations:
+                        break
+                    else:
+                        # Newton inside the bracket while it converges fast; else bisection
+                        # (needed where the kernel is cut off, as the Gaussian's, and the
+                        # sum jumps).  An unevaluated bound is tried before bisecting to it.
+                        if h_new >= hi:
+                            h_new = ti.select(hi_evaluated, 0.5 * (lo + hi), hi)
+                        elif h_new <= lo:
+                            h_new = ti.select(lo_evaluated, 0.5 * (lo + hi), lo)
+                        elif bracketed and ti.abs(h_new - h) > 0.5 * last_step:
+                            h_new = 0.5 * (lo + hi)
+                        last_step = ti.abs(h_new - h)
+                        h = h_new
+                        sum_w, sum_q_dw, neighbours, candidates = density_sums(
+                            kind, i, gamma * h, position, mass, table_key, table_range, levels, grid_meta, norm, alpha2
+                        )
+                        it += 1
+        support = gamma * h
+        smoothing_length[i] = h
+        density[i] = sum_w / (support * support * support)
+        # Omega = 1 + h/(3 rho) d rho/dh; exactly 1 where h does not follow rho.
+        omega = 1.0
+        if ti.static(adaptive):
+            if outcome == CONVERGED or outcome == NOT_CONVERGED:
+                omega = -sum_q_dw / (3.0 * sum_w)
+        grad_h_term[i] = omega
+        reach[i] = support
+        neighbour_count[i] = neighbours
+        candidate_count[i] = candidates
+        iterations[i] = it
+        status[i] = outcome
+
+
+@ti.kernel
+def velocity_gradients(
+    kind: ti.template(),
+    position: ti.types.ndarray(dtype=ti.math.vec3, ndim=1),
+    velocity: ti.types.ndarray(dtype=ti.math.vec3, ndim=1),
+    mass: ti.types.ndarray(ndim=1),
+    smoothing_length: ti.types.ndarray(ndim=1),
+    density: ti.types.ndarray(ndim=1),
+    divergence: ti.types.ndarray(ndim=1),
+    curl: ti.types.ndarray(ndim=1),
+    reach: ti.types.ndarray(ndim=1),
+    table_key: ti.types.ndarray(dtype=ti.u64, ndim=1),
+    table_range: ti.types.ndarray(dtype=ti.math.ivec2, ndim=1),
+    levels: ti.types.ndarray(dtype=ti.i32, ndim=1),
+    grid_meta: ti.types.ndarray(dtype=ti.f64, ndim=1),
+    gamma: float,
+    norm: float,
+    alpha2: float,
+):
+    """div v and |curl v| with the converged h, and the neighbour reach: every particle j
+    inside the support of i but with i outside its own support must search as far as H_i
+    in sph_forces, so that each pair is seen from both sides (momentum conservation)."""
+    for i in position:
+        x = position[i]
+        v = velocity[i]
+        support = gamma * smoothing_length[i]
+        div = 0.0
+        rot = ti.math.vec3(0.0)
+        box = search_box(x, support, grid_meta, levels)
+        for c in range(box_cell_count(box)):
+            cell = cell_particles(box, c, table_key, table_range, levels)
+            for j in range(cell[0], cell[1]):
+                dx = x - position[j]
+                r2 = dx.dot(dx)
+                if r2 < support * support and r2 > 0.0:
+                    r = ti.sqrt(r2)
+                    dw_dr = kernel_w_dw(kind, r / support, norm, alpha2)[1] / support**4
+                    grad = (dw_dr / r) * dx
+                    dv = v - velocity[j]
+                    div -= mass[j] * dv.dot(grad)
+                    rot += mass[j] * dv.cross(grad)
+                    support_j = gamma * smoothing_length[j]
+                    if r2 >= support_j * support_j:
+                        ti.atomic_max(reach[j], support)
+        divergence[i] = div / density[i]
+        curl[i] = rot.norm() / density[i]

@@ -1,0 +1,242 @@
+"""Grid binning on the Morton curve: keys, sort, reorder, and the multi-level cell tables.
+
+Particles are sorted by their 63-bit Morton key (see :mod:`kernels.keys`).  A grid cell of
+side 2^k lattice units is then one contiguous range of particles, for every k, so one sort
+serves grids of every resolution.  The neighbour search keeps a hash table of occupied
+cells (cell key -> particle range) for a few levels k, and each particle scans the level
+whose cells match its own search radius: a dense core with small h and a thin atmosphere
+with h ten times larger are both searched with about the same candidates per neighbour.
+
+Hash tables are built serially in key order, so their content is deterministic.
+"""
+
+
+import numpy as np
+import taichi as ti
+
+from ..keys import BITS_PER_AXIS, LATTICE_SIZE, KeyBox
+
+EMPTY = 0xFFFFFFFFFFFFFFFF  # never a cell key: keys use 63 bits
+MAX_LEVEL = BITS_PER_AXIS
+HASH_MULTIPLIER = 0x9E3779B97F4A7C15  # 2^64 / golden ratio (Fibonacci hashing)
+
+SearchBox = ti.types.struct(level=ti.i32, lo=ti.math.ivec3, n=ti.math.ivec3)
+
+
+@ti.func
+def spread_bits(v):
+    """Two zero bits between each of the low 21 bits of v."""
+    b = ti.cast(v, ti.u64) & ti.u64(0x1FFFFF)
+    b = (b | (b << ti.u64(32))) & ti.u64(0x1F00000000FFFF)
+    b = (b | (b << ti.u64(16))) & ti.u64(0x1F0000FF0000FF)
+    b = (b | (b << ti.u64(8))) & ti.u64(0x100F00F00F00F00F)
+    b = (b | (b << ti.u64(4))) & ti.u64(0x10C30C30C30C30C3)
+    b = (b | (b << ti.u64(2))) & ti.u64(0x1249249249249249)
+    return b
+
+
+@ti.func
+def compact_bits(b):
+    """Inverse of spread_bits: every third bit of b, packed."""
+    b = b & ti.u64(0x1249249249249249)
+    b = (b ^ (b >> ti.u64(2))) & ti.u64(0x10C30C30C30C30C3)
+    b = (b ^ (b >> ti.u64(4))) & ti.u64(0x100F00F00F00F00F)
+    b = (b ^ (b >> ti.u64(8))) & ti.u64(0x1F0000FF0000FF)
+    b = (b ^ (b >> ti.u64(16))) & ti.u64(0x1F00000000FFFF)
+    b = (b ^ (b >> ti.u64(32))) & ti.u64(0x1FFFFF)
+    return ti.cast(b, ti.i32)
+
+
+@ti.func
+def unmorton(key):
+    """Lattice coordinates of a key."""
+    return ti.math.ivec3(compact_bits(key), compact_bits(key >> ti.u64(1)), compact_bits(key >> ti.u64(2)))
+
+
+@ti.func
+def morton(c):
+    return spread_bits(c.x) | (spread_bits(c.y) << ti.u64(1)) | (spread_bits(c.z) << ti.u64(2))
+
+
+@ti.func
+def lattice(x, grid_meta: ti.template()):
+    """Lattice coordinates of x, clamped into the key box; computed in f64 so that every
+    backend agrees bit for bit (grid_meta = origin x, y, z, scale)."""
+    origin = ti.Vector([grid_meta[0], grid_meta[1], grid_meta[2]], dt=ti.f64)
+    q = ti.floor((ti.cast(x, ti.f64) - origin) * grid_meta[3])
+    q = ti.math.clamp(q, 0.0, ti.f64(LATTICE_SIZE - 1.0))
+    return ti.cast(q, ti.i32)
+
+
+@ti.kernel
+def bounding_box(position: ti.types.ndarray(dtype=ti.math.vec3, ndim=1), out: ti.types.ndarray(dtype=ti.f64, ndim=1)):
+    for i in range(6):
+        out[i] = ti.select(i < 3, ti.math.inf, -ti.math.inf)
+    for i in position:
+        for d in ti.static(range(3)):
+            ti.atomic_min(out[d], ti.cast(position[i][d], ti.f64))
+            ti.atomic_max(out[3 + d], ti.cast(position[i][d], ti.f64))
+
+
+@ti.kernel
+def compute_keys(
+    position: ti.types.ndarray(dtype=ti.math.vec3, ndim=1),
+    keys: ti.types.ndarray(dtype=ti.u64, ndim=1),
+    grid_meta: ti.types.ndarray(dtype=ti.f64, ndim=1),
+):
+    for i in position:
+        keys[i] = morton(lattice(position[i], grid_meta))
+
+
+@ti.kernel
+def gather(src: ti.types.ndarray(), dst: ti.types.ndarray(), order: ti.types.ndarray(dtype=ti.i32, ndim=1)):
+    for i in order:
+        dst[i] = src[order[i]]
+
+
+@ti.kernel
+def count_cells(keys: ti.types.ndarray(dtype=ti.u64, ndim=1), counts: ti.types.ndarray(dtype=ti.i32, ndim=1), level_lo: ti.i32):
+    """counts[l] = number of occupied cells at level level_lo + l (keys sorted)."""
+    for l in counts:
+        counts[l] = 1
+    for i in range(1, keys.shape[0]):
+        for l in range(counts.shape[0]):
+            shift = ti.u64(3 * (level_lo + l))
+            if (keys[i] >> shift) != (keys[i - 1] >> shift):
+                ti.atomic_add(counts[l], 1)
+
+
+@ti.kernel
+def clear_table(table_key: ti.types.ndarray(dtype=ti.u64, ndim=1), size: ti.i32):
+    for s in range(size):
+        table_key[s] = ti.u64(EMPTY)
+
+
+@ti.func
+def hash_slot(cell_key, bits):
+    return ti.cast((cell_key * ti.u64(HASH_MULTIPLIER)) >> ti.u64(64 - bits), ti.i32)
+
+
+@ti.kernel
+def insert_cells(
+    keys: ti.types.ndarray(dtype=ti.u64, ndim=1),
+    table_key: ti.types.ndarray(dtype=ti.u64, ndim=1),
+    table_range: ti.types.ndarray(dtype=ti.math.ivec2, ndim=1),
+    level: ti.i32,
+    offset: ti.i32,
+    bits: ti.i32,
+):
+    """Insert every occupied cell of one level, in key order (serial: deterministic)."""
+    mask = (1 << bits) - 1
+    shift = ti.u64(3 * level)
+    n = keys.shape[0]
+    slot = -1
+    ti.loop_config(serialize=True)
+    for i in range(n):
+        cell_key = keys[i] >> shift
+        if i == 0 or cell_key != (keys[i - 1] >> shift):
+            if slot >= 0:
+                table_range[offset + slot][1] = i
+            slot = hash_slot(cell_key, bits)
+            while table_key[offset + slot] != ti.u64(EMPTY):
+                slot = (slot + 1) & mask
+            table_key[offset + slot] = cell_key
+            table_range[offset + slot] = ti.math.ivec2(i, n)
+
+
+@ti.func
+def search_box(x, radius, grid_meta: ti.template(), levels: ti.template()) -> SearchBox:
+    """The cells of the best built level that cover the cube [x - radius, x + radius].
+
+    levels = [level_lo, level_hi, cells_per_support, offset_0, bits_0, offset_1, ...].
+    The chosen level is the finest whose cell side is at least radius / cells_per_support;
+    the cube is widened by a relative 1e-6 so that a pair accepted by a distance test in
+    working precision is never outside it.
+    """
+    level_lo = levels[0]
+    level_hi = levels[1]
+    target = ti.cast(radius, ti.f64) * grid_meta[3] / ti.cast(levels[2], ti.f64)
+    level = level_lo
+    while level < level_hi and ti.f64(1 << level) < target:
+        level += 1
+    pad = ti.cast(radius, ti.f64) * (1.0 + 1e-6)
+    xd = ti.cast(x, ti.f64)
+    lo = lattice(xd - pad, grid_meta) >> level
+    hi = lattice(xd + pad, grid_meta) >> level
+    return SearchBox(level=level, lo=lo, n=hi - lo + 1)
+
+
+@ti.func
+def box_cell_count(box: ti.template()):
+    return box.n.x * box.n.y * box.n.z
+
+
+@ti.func
+def cell_particles(box: ti.template(), c, table_key: ti.template(), table_range: ti.template(), levels: ti.template()):
+    """Particle index range [start, end) of the c-th cell of a search box."""
+    cell = box.lo + ti.math.ivec3(c % box.n.x, (c // box.n.x) % box.n.y, c // (box.n.x * box.n.y))
+    cell_key = morton(cell)
+    l = box.level - levels[0]
+    offset = levels[3 + 2 * l]
+    bits = levels[4 + 2 * l]
+    mask = (1 << bits) - 1
+    slot = hash_slot(cell_key, bits)
+    found = ti.math.ivec2(0, 0)
+    while table_key[offset + slot] != ti.u64(EMPTY):
+        if table_key[offset + slot] == cell_key:
+            found = table_range[offset + slot]
+            break
+        slot = (slot + 1) & mask
+    return found
+
+
+class NeighbourGrid:
+    """Host-side owner of the cell tables of one backend."""
+
+    def __init__(self):
+        self.table_key = None
+        self.table_range = None
+        self.capacity = 0
+        self.levels = ti.ndarray(ti.i32, 3 + 2 * (MAX_LEVEL + 1))
+        self.grid_meta = ti.ndarray(ti.f64, 4)
+        self.level_range = (0, 0)
+        self.cells_per_level: list[int] = []
+
+    def set_box(self, box: KeyBox) -> None:
+        self.grid_meta.from_numpy(np.array([*box.origin, box.scale], dtype=np.float64))
+
+    def build(self, keys, box: KeyBox, radius_lo: float, radius_hi: float, cells_per_support: int) -> None:
+        """Tables for the levels that searches of radius radius_lo/2 .. 2 radius_hi use."""
+        level_lo = level_for(radius_lo / 2.0, box, cells_per_support)
+        level_hi = max(level_for(radius_hi * 2.0, box, cells_per_support), level_lo)
+        n_levels = level_hi - level_lo + 1
+        counts = ti.ndarray(ti.i32, n_levels)
+        count_cells(keys, counts, level_lo)
+        cells = counts.to_numpy()
+        bits = np.maximum(4, np.ceil(np.log2(2.0 * cells)).astype(np.int64))
+        sizes = 1 << bits
+        offsets = np.concatenate([[0], np.cumsum(sizes)[:-1]])
+        total = int(sizes.sum())
+        if total > self.capacity:
+            self.capacity = int(total * 1.25)
+            self.table_key = ti.ndarray(ti.u64, self.capacity)
+            self.table_range = ti.Vector.ndarray(2, ti.i32, self.capacity)
+        clear_table(self.table_key, total)
+        for l in range(n_levels):
+            insert_cells(keys, self.table_key, self.table_range, level_lo + l, int(offsets[l]), int(bits[l]))
+        meta = np.zeros(3 + 2 * (MAX_LEVEL + 1), dtype=np.int32)
+        meta[:3] = (level_lo, level_hi, cells_per_support)
+        meta[3 : 3 + 2 * n_levels : 2] = offsets
+        meta[4 : 4 + 2 * n_levels : 2] = bits
+        self.levels.from_numpy(meta)
+        self.level_range = (level_lo, level_hi)
+        self.cells_per_level = [int(c) for c in cells]
+
+
+def level_for(radius: float, box: KeyBox, cells_per_support: int) -> int:
+    """Finest level whose cell side (2^k lattice units) is at least radius/cells_per_support."""
+    target = radius * box.scale / cells_per_support
+    level = 0
+    while level < MAX_LEVEL and float(1 << level) < target:
+        level += 1
+    return level

@@ -1,0 +1,99 @@
+"""Kick-drift-kick leapfrog, external forces and the time-step criterion."""
+
+
+import taichi as ti
+
+
+@ti.kernel
+def kick_drift(
+    evolve_u: ti.template(),
+    predict_h: ti.template(),
+    position: ti.types.ndarray(dtype=ti.math.vec3, ndim=1),
+    velocity: ti.types.ndarray(dtype=ti.math.vec3, ndim=1),
+    velocity_predicted: ti.types.ndarray(dtype=ti.math.vec3, ndim=1),
+    acceleration_hydro: ti.types.ndarray(dtype=ti.math.vec3, ndim=1),
+    acceleration_gravity: ti.types.ndarray(dtype=ti.math.vec3, ndim=1),
+    acceleration_external: ti.types.ndarray(dtype=ti.math.vec3, ndim=1),
+    internal_energy: ti.types.ndarray(ndim=1),
+    internal_energy_predicted: ti.types.ndarray(ndim=1),
+    internal_energy_rate: ti.types.ndarray(ndim=1),
+    smoothing_length: ti.types.ndarray(ndim=1),
+    velocity_divergence: ti.types.ndarray(ndim=1),
+    dt: float,
+):
+    """v(t+dt/2) = v + a dt/2, x(t+dt) = x + v(t+dt/2) dt, and the predictions at t+dt
+    (v + a dt, u + du/dt dt) used by the force evaluation."""
+    for i in position:
+        a = acceleration_hydro[i] + acceleration_gravity[i] + acceleration_external[i]
+        v_half = velocity[i] + 0.5 * dt * a
+        velocity[i] = v_half
+        position[i] += dt * v_half
+        velocity_predicted[i] = v_half + 0.5 * dt * a
+        if ti.static(evolve_u):
+            u_half = internal_energy[i] + 0.5 * dt * internal_energy_rate[i]
+            internal_energy[i] = u_half
+            internal_energy_predicted[i] = u_half + 0.5 * dt * internal_energy_rate[i]
+        if ti.static(predict_h):  # h ~ rho^(-1/3): dh/dt = h div(v) / 3; only a first guess
+            smoothing_length[i] *= ti.exp(velocity_divergence[i] * dt / 3.0)
+
+
+@ti.kernel
+def kick(
+    evolve_u: ti.template(),
+    velocity: ti.types.ndarray(dtype=ti.math.vec3, ndim=1),
+    velocity_predicted: ti.types.ndarray(dtype=ti.math.vec3, ndim=1),
+    acceleration_hydro: ti.types.ndarray(dtype=ti.math.vec3, ndim=1),
+    acceleration_gravity: ti.types.ndarray(dtype=ti.math.vec3, ndim=1),
+    acceleration_external: ti.types.ndarray(dtype=ti.math.vec3, ndim=1),
+    internal_energy: ti.types.ndarray(ndim=1),
+    internal_energy_predicted: ti.types.ndarray(ndim=1),
+    internal_energy_rate: ti.types.ndarray(ndim=1),
+    dt: float,
+):
+    for i in velocity:
+        a = acceleration_hydro[i] + acceleration_gravity[i] + acceleration_external[i]
+        velocity[i] += 0.5 * dt * a
+        velocity_predicted[i] = velocity[i]
+        if ti.static(evolve_u):
+            internal_energy[i] += 0.5 * dt * internal_energy_rate[i]
+            internal_energy_predicted[i] = internal_energy[i]
+
+
+@ti.kernel
+def external_forces(
+    position: ti.types.ndarray(dtype=ti.math.vec3, ndim=1),
+    velocity_predicted: ti.types.ndarray(dtype=ti.math.vec3, ndim=1),
+    acceleration: ti.types.ndarray(dtype=ti.math.vec3, ndim=1),
+    linear_force: float,
+    damping: float,
+):
+    for i in position:
+        acceleration[i] = -linear_force * position[i] - damping * velocity_predicted[i]
+
+
+@ti.kernel
+def max_timestep(
+    hydro: ti.template(),
+    smoothing_length: ti.types.ndarray(ndim=1),
+    signal_speed: ti.types.ndarray(ndim=1),
+    acceleration_hydro: ti.types.ndarray(dtype=ti.math.vec3, ndim=1),
+    acceleration_gravity: ti.types.ndarray(dtype=ti.math.vec3, ndim=1),
+    acceleration_external: ti.types.ndarray(dtype=ti.math.vec3, ndim=1),
+    cfl: float,
+    gamma: float,
+    acceleration_factor: float,
+    softening: float,
+    result: ti.types.ndarray(ndim=1),
+):
+    """min over particles of the CFL step 2 cfl H / v_sig and of
+    acceleration_factor sqrt(length / |a|); min is exact, so the result is deterministic."""
+    result[0] = ti.math.inf
+    for i in smoothing_length:
+        a = (acceleration_hydro[i] + acceleration_gravity[i] + acceleration_external[i]).norm()
+        length = softening
+        if ti.static(hydro):
+            length = smoothing_length[i]
+            if signal_speed[i] > 0.0:
+                ti.atomic_min(result[0], 2.0 * cfl * gamma * smoothing_length[i] / signal_speed[i])
+        if a > 0.0 and length > 0.0:
+            ti.atomic_min(result[0], acceleration_factor * ti.sqrt(length / a))

@@ -1,0 +1,63 @@
+"""Taichi runtime setup: one live configuration (device, precision, threads) per process.
+
+Taichi types every float literal in a kernel with ``default_fp``, so the precision is a
+property of the runtime, not of an array: an f64 run must not see its constants rounded to
+f32.  Switching configuration re-initialises Taichi, which invalidates the arrays of every
+backend made before; those backends then refuse to run (see ``check_generation``).
+"""
+
+from __future__ import annotations
+
+import os
+
+import taichi as ti
+
+_config: tuple[str, str, int] | None = None
+_generation = 0
+
+ARCHS = {"cpu": "cpu", "cuda": "cuda"}
+
+
+def available_devices() -> list[str]:
+    devices = ["cpu"]
+    try:
+        if ti.lang.misc.is_arch_supported(ti.cuda):
+            devices.append("cuda")
+    except Exception:  # noqa: BLE001 - probing must never break a CPU run
+        pass
+    return devices
+
+
+def init(device: str, precision: str, threads: int) -> int:
+    """Make Taichi run with this configuration; returns the runtime generation."""
+    global _config, _generation
+    if device not in ARCHS:
+        raise ValueError(f"unknown device {device!r} for the taichi backend; available: {', '.join(ARCHS)}")
+    config = (device, precision, threads)
+    if config == _config:
+        return _generation
+    if device == "cuda" and "cuda" not in available_devices():
+        raise RuntimeError("device 'cuda' is not available to the taichi backend on this machine; available: cpu")
+    if _config is not None:
+        ti.reset()
+    options = dict(
+        arch=getattr(ti, ARCHS[device]),
+        default_fp=ti.f32 if precision == "f32" else ti.f64,
+        default_ip=ti.i32,
+        offline_cache=True,
+        log_level=ti.WARN,
+    )
+    if device == "cpu":
+        options["cpu_max_num_threads"] = threads if threads > 0 else (os.cpu_count() or 1)
+    ti.init(**options)
+    _config = config
+    _generation += 1
+    return _generation
+
+
+def check_generation(generation: int) -> None:
+    if generation != _generation:
+        raise RuntimeError(
+            "this taichi backend's arrays were released when Taichi was re-initialised for "
+            f"another precision or device (now {_config}); create a new simulation"
+        )

@@ -1,0 +1,252 @@
+"""Octree over Morton-sorted particles: build, multipole moments, walk order.
+
+Every node is a contiguous range of the sorted particles that shares the first ``depth``
+octal digits of its keys; its cell has side box_size / 2^depth.  Nodes are built one tree
+level at a time: a node with more than ``leaf_size`` particles is split into the non-empty
+octants of the next digit, after skipping digits that all its particles share (so chains of
+one-child nodes never exist).  The children of a node are stored next to each other, and
+each node stores ``next``, the node to visit after it when it is not opened, so the walk
+needs no stack.  Node numbering is fixed by the keys alone, so every backend builds the
+same tree from the same keys.
+"""
+
+
+import numpy as np
+import taichi as ti
+
+from ..keys import BITS_PER_AXIS
+from .grid import unmorton
+
+@ti.func
+def digit(key, depth):
+    """Octal digit of key at tree depth (0 = top three bits)."""
+    return ti.cast((key >> ti.u64(3 * (BITS_PER_AXIS - 1 - depth))) & ti.u64(7), ti.i32)
+
+
+@ti.func
+def octant_start(keys: ti.template(), start, end, depth, octant):
+    """First index in [start, end) whose digit at depth is >= octant (keys sorted)."""
+    lo = start
+    hi = end
+    while lo < hi:
+        mid = (lo + hi) // 2
+        if digit(keys[mid], depth) < octant:
+            lo = mid + 1
+        else:
+            hi = mid
+    return lo
+
+
+@ti.kernel
+def count_children(
+    keys: ti.types.ndarray(dtype=ti.u64, ndim=1),
+    node_start: ti.types.ndarray(dtype=ti.i32, ndim=1),
+    node_count: ti.types.ndarray(dtype=ti.i32, ndim=1),
+    node_depth: ti.types.ndarray(dtype=ti.i32, ndim=1),
+    node_child_count: ti.types.ndarray(dtype=ti.i32, ndim=1),
+    begin: ti.i32,
+    end: ti.i32,
+    leaf_size: ti.i32,
+):
+    for n in range(begin, end):
+        start = node_start[n]
+        stop = start + node_count[n]
+        children = 0
+        if node_count[n] > leaf_size:
+            depth = node_depth[n]
+            first = keys[start]
+            last = keys[stop - 1]
+            while depth < BITS_PER_AXIS and digit(first, depth) == digit(last, depth):
+                depth += 1
+            node_depth[n] = depth
+            if depth < BITS_PER_AXIS:  # else all particles share one lattice cell: a leaf
+                for octant in range(digit(first, depth), digit(last, depth) + 1):
+                    if octant_start(keys, start, stop, depth, octant) < octant_start(keys, start, stop, depth, octant + 1):
+                        children += 1
+        node_child_count[n] = children
+
+
+@ti.kernel
+def assign_children(
+    node_child_count: ti.types.ndarray(dtype=ti.i32, ndim=1),
+    node_first_child: ti.types.ndarray(dtype=ti.i32, ndim=1),
+    begin: ti.i32,
+    end: ti.i32,
+) -> ti.i32:
+    """Give the children of the level's nodes consecutive indices after the level (serial)."""
+    next_free = end
+    ti.loop_config(serialize=True)
+    for n in range(begin, end):
+        node_first_child[n] = ti.select(node_child_count[n] > 0, next_free, -1)
+        next_free += node_child_count[n]
+    return next_free
+
+
+@ti.kernel
+def make_children(
+    keys: ti.types.ndarray(dtype=ti.u64, ndim=1),
+    node_start: ti.types.ndarray(dtype=ti.i32, ndim=1),
+    node_count: ti.types.ndarray(dtype=ti.i32, ndim=1),
+    node_depth: ti.types.ndarray(dtype=ti.i32, ndim=1),
+    node_child_count: ti.types.ndarray(dtype=ti.i32, ndim=1),
+    node_first_child: ti.types.ndarray(dtype=ti.i32, ndim=1),
+    begin: ti.i32,
+    end: ti.i32,
+):
+    for n in range(begin, end):
+        if node_child_count[n] > 0:
+            start = node_start[n]
+            stop = start + node_count[n]
+            depth = node_depth[n]
+            child = node_first_child[n]
+            for octant in range(digit(keys[start], depth), digit(keys[stop - 1], depth) + 1):
+                lo = octant_start(keys, start, stop, depth, octant)
+                hi = octant_start(keys, start, stop, depth, octant + 1)
+                if lo < hi:
+                    node_start[child] = lo
+                    node_count[child] = hi - lo
+                    node_depth[child] = depth + 1
+                    child += 1
+
+
+@ti.func
+def quadrupole_of_point(m, d):
+    """m (3 d d^T - |d|^2 I): the traceless quadrupole of a point mass at offset d."""
+    return m * (3.0 * d.outer_product(d) - d.dot(d) * ti.math.eye(3))
+
+
+@ti.kernel
+def node_moments(
+    position: ti.types.ndarray(dtype=ti.math.vec3, ndim=1),
+    mass: ti.types.ndarray(ndim=1),
+    node_start: ti.types.ndarray(dtype=ti.i32, ndim=1),
+    node_count: ti.types.ndarray(dtype=ti.i32, ndim=1),
+    node_child_count: ti.types.ndarray(dtype=ti.i32, ndim=1),
+    node_first_child: ti.types.ndarray(dtype=ti.i32, ndim=1),
+    node_mass: ti.types.ndarray(ndim=1),
+    node_com: ti.types.ndarray(dtype=ti.math.vec3, ndim=1),
+    node_quadrupole: ti.types.ndarray(dtype=ti.math.mat3, ndim=1),
+    node_lower: ti.types.ndarray(dtype=ti.math.vec3, ndim=1),
+    node_upper: ti.types.ndarray(dtype=ti.math.vec3, ndim=1),
+    node_offset: ti.types.ndarray(ndim=1),
+    keys: ti.types.ndarray(dtype=ti.u64, ndim=1),
+    node_depth: ti.types.ndarray(dtype=ti.i32, ndim=1),
+    grid_meta: ti.types.ndarray(dtype=ti.f64, ndim=1),
+    begin: ti.i32,
+    end: ti.i32,
+):
+    """Mass, centre of mass, traceless quadrupole about it, particle bounding box and the
+    offset of the centre of mass from the cell's geometric centre, for the nodes of one
+    level (their children are done first)."""
+    for n in range(begin, end):
+        total = 0.0
+        weighted = ti.math.vec3(0.0)
+        quad = ti.math.mat3(0.0)
+        lower = ti.math.vec3(ti.math.inf)
+        upper = ti.math.vec3(-ti.math.inf)
+        if node_child_count[n] == 0:
+            start = node_start[n]
+            stop = start + node_count[n]
+            for j in range(start, stop):
+                total += mass[j]
+                weighted += mass[j] * position[j]
+                lower = ti.min(lower, position[j])
+                upper = ti.max(upper, position[j])
+            com = weighted / total
+            for j in range(start, stop):
+                quad += quadrupole_of_point(mass[j], position[j] - com)
+            node_com[n] = com
+        else:
+            first = node_first_child[n]
+            for c in range(first, first + node_child_count[n]):
+                total += node_mass[c]
+                weighted += node_mass[c] * node_com[c]
+                lower = ti.min(lower, node_lower[c])
+                upper = ti.max(upper, node_upper[c])
+            com = weighted / total
+            for c in range(first, first + node_child_count[n]):
+                quad += node_quadrupole[c] + quadrupole_of_point(node_mass[c], node_com[c] - com)
+            node_com[n] = com
+        node_mass[n] = total
+        node_quadrupole[n] = quad
+        # cell of the node: the first key with its low 3 (21 - depth) bits cleared
+        free_bits = BITS_PER_AXIS - node_depth[n]
+        corner = unmorton((keys[node_start[n]] >> ti.u64(3 * free_bits)) << ti.u64(3 * free_bits))
+        cell_lattice = ti.cast(1 << free_bits, ti.f64)
+        origin = ti.Vector([grid_meta[0], grid_meta[1], grid_meta[2]], dt=ti.f64)
+        centre = origin + (ti.cast(corner, ti.f64) + 0.5 * cell_lattice) / grid_meta[3]
+        node_offset[n] = ti.cast((ti.cast(node_com[n], ti.f64) - centre).norm(), float)
+        node_lower[n] = lower
+        node_upper[n] = upper
+
+
+@ti.kernel
+def link_next(
+    node_child_count: ti.types.ndarray(dtype=ti.i32, ndim=1),
+    node_first_child: ti.types.ndarray(dtype=ti.i32, ndim=1),
+    node_next: ti.types.ndarray(dtype=ti.i32, ndim=1),
+    begin: ti.i32,
+    end: ti.i32,
+):
+    """next of each child: its next sibling, or its parent's next for the last child."""
+    for n in range(begin, end):
+        first = node_first_child[n]
+        count = node_child_count[n]
+        for k in range(count):
+            node_next[first + k] = ti.select(k + 1 < count, first + k + 1, node_next[n])
+
+
+class Octree:
+    """Node arrays of one backend, rebuilt from the sorted keys every step."""
+
+    def __init__(self, n_particles: int, real):
+        capacity = 2 * n_particles + 8  # every internal node has >= 2 children
+        i32 = lambda: ti.ndarray(ti.i32, capacity)  # noqa: E731
+        self.start, self.count, self.depth = i32(), i32(), i32()
+        self.child_count, self.first_child, self.next = i32(), i32(), i32()
+        self.mass = ti.ndarray(real, capacity)
+        self.com = ti.Vector.ndarray(3, real, capacity)
+        self.quadrupole = ti.Matrix.ndarray(3, 3, real, capacity)
+        self.lower = ti.Vector.ndarray(3, real, capacity)
+        self.upper = ti.Vector.ndarray(3, real, capacity)
+        self.offset = ti.ndarray(real, capacity)
+        self.n_particles = n_particles
+        self.levels: list[tuple[int, int]] = []
+
+    @property
+    def node_count(self) -> int:
+        return self.levels[-1][1] if self.levels else 0
+
+    def build(self, keys, position, mass, leaf_size: int, grid_meta) -> None:
+        set_root(self.start, self.count, self.depth, self.next, self.n_particles)
+        self.levels = []
+        begin, end = 0, 1
+        while begin < end:
+            self.levels.append((begin, end))
+            count_children(keys, self.start, self.count, self.depth, self.child_count, begin, end, leaf_size)
+            new_end = assign_children(self.child_count, self.first_child, begin, end)
+            make_children(keys, self.start, self.count, self.depth, self.child_count, self.first_child, begin, end)
+            begin, end = end, new_end
+        for begin, end in reversed(self.levels):
+            node_moments(
+                position, mass, self.start, self.count, self.child_count, self.first_child,
+                self.mass, self.com, self.quadrupole, self.lower, self.upper, self.offset, keys,
+                self.depth, grid_meta, begin, end,
+            )  # fmt: skip
+        for begin, end in self.levels:
+            link_next(self.child_count, self.first_child, self.next, begin, end)
+
+
+@ti.kernel
+def set_root(
+    node_start: ti.types.ndarray(dtype=ti.i32, ndim=1),
+    node_count: ti.types.ndarray(dtype=ti.i32, ndim=1),
+    node_depth: ti.types.ndarray(dtype=ti.i32, ndim=1),
+    node_next: ti.types.ndarray(dtype=ti.i32, ndim=1),
+    n: ti.i32,
+):
+    for _ in range(1):
+        node_start[0] = 0
+        node_count[0] = n
+        node_depth[0] = 0
+        node_next[0] = -1

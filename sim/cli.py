@@ -1,0 +1,110 @@
+"""Command line: ``planetsim run SCENE.toml --out DIR ...`` (also ``python -m sim``).
+
+Exit codes: 0 done, 1 the run failed (non-finite state), 2 bad input (nothing written).
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+from .scene import SceneError, keys_table, load_scene
+from .simulation import Simulation, SimulationError
+
+
+def _parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="planetsim", description="SPH + Barnes-Hut planetary-impact simulator")
+    commands = parser.add_subparsers(dest="command", required=True)
+    run = commands.add_parser("run", help="run a scene and write DIR/recording.rrd, statistics.csv, snapshot_NNNN.hdf5")
+    run.add_argument("scene", help="scene file (TOML)")
+    run.add_argument("--out", required=True, help="output directory")
+    run.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="override a scene key, e.g. hydro.eta=1.3 (repeatable)")
+    end = run.add_mutually_exclusive_group()
+    end.add_argument("--steps", type=int, help="run exactly N steps (0: write the initial state and stop)")
+    end.add_argument("--t-end", type=float, help="run to simulated time T [code time] (default: run.t_end)")
+    run.add_argument("--every", type=int, help="log particles to the recording every K-th step (default: run.record_every)")
+    run.add_argument("--snapshot-every", type=int, help="also write a snapshot every K-th step (default: run.snapshot_every)")
+    run.add_argument("--backend", help="compute backend (same as --set run.backend=...)")
+    run.add_argument("--device", help="cpu or cuda (same as --set run.device=...)")
+    run.add_argument("--serve", nargs="?", const=9876, type=int, metavar="PORT", help="also stream live from a gRPC server on 127.0.0.1:PORT (default 9876)")
+    run.add_argument("--connect", metavar="URL", help="also send the recording to a running viewer at URL")
+    run.add_argument("--no-recording", action="store_true", help="do not write recording.rrd")
+    run.add_argument("--quiet", action="store_true", help="no progress bar or run log")
+    commands.add_parser("keys", help="print the scene keys as a markdown table")
+    return parser
+
+
+def fail(message: str, code: int) -> int:
+    print(f"planetsim: error: {message}", file=sys.stderr)
+    return code
+
+
+def _check_counts(args) -> None:
+    for name in ("steps", "every", "snapshot_every", "serve"):
+        value = getattr(args, name)
+        if value is not None and (value < 0 or (value == 0 and name in ("every", "serve"))):
+            raise SceneError(f"--{name.replace('_', '-')} = {value}: must be {'>= 0' if name in ('steps', 'snapshot_every') else '> 0'}")
+    if args.t_end is not None and not args.t_end > 0:
+        raise SceneError(f"--t-end = {args.t_end}: must be > 0")
+
+
+def run_command(args) -> int:
+    overrides = list(args.set)
+    if args.backend:
+        overrides.append(f"run.backend={args.backend}")
+    if args.device:
+        overrides.append(f"run.device={args.device}")
+    log = (lambda line: None) if args.quiet else (lambda line: print(f"planetsim: {line}", file=sys.stderr))
+    try:
+        _check_counts(args)
+        scene = load_scene(args.scene, overrides)
+        out = Path(args.out)
+        if out.exists() and not out.is_dir():
+            raise SceneError(f"--out {out}: exists and is not a directory")
+        simulation = Simulation(scene, log=log)
+    except SceneError as error:
+        return fail(str(error), 2)
+    except (RuntimeError, ValueError) as error:  # backend or device not available, bad physics
+        return fail(str(error).splitlines()[0], 2)
+
+    # Only from here on is anything written.
+    from viewer import Recording
+
+    from .runner import run
+
+    out.mkdir(parents=True, exist_ok=True)
+    recording = None
+    if not args.no_recording or args.serve or args.connect:
+        units = simulation.units
+        recording = Recording(
+            None if args.no_recording else out / "recording.rrd", serve_port=args.serve, connect_url=args.connect,
+            recording_name=scene.scene.name, time_unit_s=units.time_s,
+            density_label=f"density [{units.mass_kg:.4g} kg / ({units.length_m:.4g} m)^3]",
+        )  # fmt: skip
+        if recording.server_uri:
+            print(f"planetsim: live recording at {recording.server_uri}  (open with: rerun {recording.server_uri})", file=sys.stderr)
+    every = args.every or scene.run.record_every
+    snapshot_every = scene.run.snapshot_every if args.snapshot_every is None else args.snapshot_every
+    try:
+        summary = run(simulation, out, steps=args.steps, t_end=args.t_end, record_every=every,
+                      snapshot_every=snapshot_every, recording=recording, progress=not args.quiet)  # fmt: skip
+    except SimulationError as error:
+        return fail(str(error), 1)
+    finally:
+        if recording is not None:
+            recording.close()
+    log(f"done: {summary.steps} steps to t = {summary.time:.6g} in {summary.wall_s:.1f} s; wrote {out}")
+    return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = _parser().parse_args(argv)
+    if args.command == "keys":
+        print(keys_table())
+        return 0
+    return run_command(args)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

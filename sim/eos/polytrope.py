@@ -1,0 +1,28 @@
+"""Polytrope: P = K rho^(1 + 1/n), c^2 = dP/drho.  Barotropic: u = n K rho^(1/n) follows from
+rho (the adiabatic internal energy), so it is not evolved and artificial viscosity
+removes energy instead of heating."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+
+@dataclass(frozen=True)
+class Polytrope:
+    constant: float  # K
+    index: float  # n
+    evolves_internal_energy = False
+
+    def pressure_sound_speed(self, density: np.ndarray, internal_energy: np.ndarray | None = None):
+        exponent = 1.0 + 1.0 / self.index
+        pressure = self.constant * density**exponent
+        sound_speed = np.sqrt(exponent * pressure / density)
+        return pressure, sound_speed
+
+    def internal_energy(self, density: np.ndarray) -> np.ndarray:
+        return self.index * self.constant * density ** (1.0 / self.index)
+
+    def internal_energy_of(self, density: np.ndarray, pressure: np.ndarray) -> np.ndarray:
+        return self.internal_energy(density)

@@ -1,0 +1,346 @@
+"""Initial conditions built in the code: polytropic planets, the impact set-up, the toy
+star, Plummer spheres, explicit particles, snapshots.
+
+All quantities are in code units; G is passed in.  Particles are returned in id order.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .scene import AUTO, SceneError
+
+
+@dataclass
+class InitialConditions:
+    position: np.ndarray  # (n, 3)
+    velocity: np.ndarray  # (n, 3)
+    mass: np.ndarray
+    internal_energy: np.ndarray
+    smoothing_length: np.ndarray
+    material_id: np.ndarray
+    info: list[str] = field(default_factory=list)  # lines for the run log
+
+    @property
+    def n(self) -> int:
+        return len(self.mass)
+
+
+# -- polytropes ------------------------------------------------------------------------
+@dataclass(frozen=True)
+class LaneEmden:
+    """Solution theta(xi) of the Lane-Emden equation of index n up to its first zero xi_1."""
+
+    index: float
+    xi: np.ndarray
+    theta: np.ndarray
+    dtheta: np.ndarray
+
+    @property
+    def xi1(self) -> float:
+        return float(self.xi[-1])
+
+    @property
+    def omega(self) -> float:
+        """-xi1^2 theta'(xi1): M = 4 pi a^3 rho_c omega."""
+        return float(-self.xi[-1] ** 2 * self.dtheta[-1])
+
+
+def lane_emden(index: float, step: float = 1e-3) -> LaneEmden:
+    """Integrate theta'' = -theta^n - 2 theta'/xi with RK4 from the series at small xi."""
+    xi0 = 1e-6
+    state = np.array([1.0 - xi0**2 / 6.0, -xi0 / 3.0])
+
+    def rhs(xi, s):
+        return np.array([s[1], -max(s[0], 0.0) ** index - 2.0 * s[1] / xi])
+
+    xs, thetas, dthetas = [xi0], [state[0]], [state[1]]
+    xi = xi0
+    while state[0] > 0.0:
+        k1 = rhs(xi, state)
+        k2 = rhs(xi + step / 2, state + step / 2 * k1)
+        k3 = rhs(xi + step / 2, state + step / 2 * k2)
+        k4 = rhs(xi + step, state + step * k3)
+        new = state + step / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+        if new[0] <= 0.0:  # land on the zero by linear interpolation
+            frac = state[0] / (state[0] - new[0])
+            xi += frac * step
+            state = np.array([0.0, state[1] + frac * (new[1] - state[1])])
+        else:
+            xi += step
+            state = new
+        xs.append(xi)
+        thetas.append(state[0])
+        dthetas.append(state[1])
+        if xi > 50.0:
+            raise ValueError(f"Lane-Emden index {index} has no finite radius")
+    return LaneEmden(index, np.array(xs), np.array(thetas), np.array(dthetas))
+
+
+@dataclass(frozen=True)
+class PolytropeProfile:
+    """A self-gravitating polytrope P = K rho^(1+1/n) of given mass and radius."""
+
+    mass: float
+    radius: float
+    index: float
+    gravitational_constant: float
+
+    @property
+    def solution(self) -> LaneEmden:
+        return _lane_emden_cached(self.index)
+
+    @property
+    def central_density(self) -> float:
+        a = self.radius / self.solution.xi1
+        return self.mass / (4.0 * math.pi * a**3 * self.solution.omega)
+
+    @property
+    def polytrope_constant(self) -> float:
+        a = self.radius / self.solution.xi1
+        n = self.index
+        return 4.0 * math.pi * self.gravitational_constant * a * a * self.central_density ** (1.0 - 1.0 / n) / (n + 1.0)
+
+    def density(self, r: np.ndarray) -> np.ndarray:
+        s = self.solution
+        theta = np.interp(np.asarray(r) / self.radius * s.xi1, s.xi, s.theta, right=0.0)
+        return self.central_density * np.maximum(theta, 0.0) ** self.index
+
+    def pressure(self, r: np.ndarray) -> np.ndarray:
+        return self.polytrope_constant * self.density(r) ** (1.0 + 1.0 / self.index)
+
+    def enclosed_mass_fraction(self, r: np.ndarray) -> np.ndarray:
+        s = self.solution
+        fraction = -(s.xi**2) * s.dtheta / s.omega
+        return np.interp(np.asarray(r) / self.radius * s.xi1, s.xi, fraction, right=1.0)
+
+    def radius_of_mass_fraction(self, f: np.ndarray) -> np.ndarray:
+        s = self.solution
+        fraction = -(s.xi**2) * s.dtheta / s.omega
+        return np.interp(f, fraction, s.xi / s.xi1 * self.radius)
+
+
+_LANE_EMDEN: dict[float, LaneEmden] = {}
+
+
+def _lane_emden_cached(index: float) -> LaneEmden:
+    if index not in _LANE_EMDEN:
+        _LANE_EMDEN[index] = lane_emden(index)
+    return _LANE_EMDEN[index]
+
+
+# -- particle placement ----------------------------------------------------------------
+def uniform_ball(n: int, placement: str, rng: np.random.Generator) -> np.ndarray:
+    """n points filling the unit ball uniformly: the n points of a face-centred cubic
+    lattice (randomly rotated) nearest to the centre, or independent random points."""
+    if placement == "random":
+        direction = rng.normal(size=(n, 3))
+        direction /= np.linalg.norm(direction, axis=1)[:, None]
+        return direction * rng.uniform(0.0, 1.0, n)[:, None] ** (1.0 / 3.0)
+    spacing = (4.0 / 3.0 * math.pi / n * 4.0) ** (1.0 / 3.0)  # FCC: 4 points per cube
+    m = int(math.ceil(1.2 / spacing)) + 1
+    grid = np.arange(-m, m + 1) * spacing
+    corner = np.stack(np.meshgrid(grid, grid, grid, indexing="ij"), axis=-1).reshape(-1, 3)
+    basis = np.array([[0, 0, 0], [0.5, 0.5, 0], [0.5, 0, 0.5], [0, 0.5, 0.5]]) * spacing
+    points = (corner[:, None, :] + basis[None, :, :]).reshape(-1, 3)
+    points += rng.uniform(-0.5, 0.5, 3) * spacing  # no lattice point exactly at the centre
+    r = np.linalg.norm(points, axis=1)
+    order = np.argsort(r, kind="stable")[:n]
+    points = points[order] / r[order][-1]  # the outermost point on the unit sphere
+    rotation, _ = np.linalg.qr(rng.normal(size=(3, 3)))
+    return points @ rotation.T
+
+
+def polytrope_body(n: int, profile: PolytropeProfile, eos, eta: float, placement: str, rng: np.random.Generator):
+    """Equal-mass particles of a polytrope: a uniform ball stretched radially so that
+    the enclosed mass follows the profile; u from P(r) and rho(r)."""
+    ball = uniform_ball(n, placement, rng)
+    r_ball = np.linalg.norm(ball, axis=1)
+    fraction = np.minimum(r_ball, 1.0) ** 3
+    r = profile.radius_of_mass_fraction(fraction)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        position = np.where(r_ball[:, None] > 0, ball * (r / r_ball)[:, None], 0.0)
+    mass = np.full(n, profile.mass / n)
+    # evaluate the profile a little inside the surface, where it vanishes
+    r_eval = np.minimum(r, profile.radius * (1.0 - 0.5 / max(n, 1) ** (1.0 / 3.0)))
+    density = profile.density(r_eval)
+    internal_energy = eos.internal_energy_of(density, profile.pressure(r_eval))
+    smoothing_length = eta * (mass / density) ** (1.0 / 3.0)
+    return position, mass, internal_energy, smoothing_length
+
+
+# -- scene initial conditions ------------------------------------------------------------
+def impact_orbit(m_target, r_target, m_impactor, r_impactor, speed, impact_parameter, separation, G):
+    """Relative position and velocity of the impactor, and the time to contact, for a
+    two-body orbit that reaches the contact distance with the given speed (in units of
+    the mutual escape speed) and impact parameter b = sin(angle between r and v)."""
+    total = m_target + m_impactor
+    contact = r_target + r_impactor
+    v_esc = math.sqrt(2.0 * G * total / contact)
+    v_contact = speed * v_esc
+    energy = 0.5 * v_contact**2 - G * total / contact
+    angular_momentum = contact * v_contact * impact_parameter
+    d0 = separation * contact
+
+    def radial_speed(r):
+        return np.sqrt(np.maximum(2.0 * (energy + G * total / r) - (angular_momentum / r) ** 2, 0.0))
+
+    v_r = float(radial_speed(d0))
+    if v_r <= 0.0:
+        raise SceneError(
+            f"initial_conditions.separation = {separation}: the bound orbit does not reach that distance; use a smaller separation or a higher speed"
+        )
+    v_t = angular_momentum / d0
+    radii = np.linspace(contact, d0, 4001)
+    time_to_contact = float(np.trapezoid(1.0 / radial_speed(radii), radii))
+    # impactor on the -x side, moving towards +x, tangential motion along +y
+    return np.array([-d0, 0.0, 0.0]), np.array([v_r, v_t, 0.0]), time_to_contact, v_esc
+
+
+def build(scene, eos, G: float) -> InitialConditions:
+    ic = scene.initial_conditions
+    rng = np.random.default_rng(scene.scene.seed)
+    builder = {
+        "impact": _impact,
+        "polytrope": _polytrope,
+        "toy_star": _toy_star,
+        "plummer": _plummer,
+        "particles": _particles,
+        "snapshot": _snapshot,
+    }[ic.type]
+    return builder(scene, ic, eos, G, rng)
+
+
+def _impact(scene, ic, eos, G, rng) -> InitialConditions:
+    total = ic.target_mass + ic.impactor_mass
+    n_target = int(round(ic.particles * ic.target_mass / total))
+    n_impactor = ic.particles - n_target
+    if n_target < 1 or n_impactor < 1:
+        raise SceneError(f"initial_conditions.particles = {ic.particles}: too few to give both bodies a particle")
+    bodies = []
+    for n, mass, radius in ((n_target, ic.target_mass, ic.target_radius), (n_impactor, ic.impactor_mass, ic.impactor_radius)):
+        profile = PolytropeProfile(mass, radius, ic.polytropic_index, G)
+        bodies.append(polytrope_body(n, profile, eos, scene.hydro.eta, ic.placement, rng))
+    relative_x, relative_v, t_contact, v_esc = impact_orbit(
+        ic.target_mass, ic.target_radius, ic.impactor_mass, ic.impactor_radius, ic.speed, ic.impact_parameter, ic.separation, G
+    )
+    offsets = [(-ic.impactor_mass / total, 0), (ic.target_mass / total, 1)]
+    position, velocity = [], []
+    for (fraction, _), (pos, mass, _, _) in zip(offsets, bodies):
+        position.append(pos + fraction * relative_x)
+        velocity.append(np.tile(fraction * relative_v, (len(mass), 1)))
+    return InitialConditions(
+        position=np.concatenate(position),
+        velocity=np.concatenate(velocity),
+        mass=np.concatenate([b[1] for b in bodies]),
+        internal_energy=np.concatenate([b[2] for b in bodies]),
+        smoothing_length=np.concatenate([b[3] for b in bodies]),
+        material_id=np.concatenate([np.zeros(n_target, np.int32), np.ones(n_impactor, np.int32)]),
+        info=[
+            f"impact: target {n_target} particles (M = {ic.target_mass:g}, R = {ic.target_radius:g}), "
+            f"impactor {n_impactor} (M = {ic.impactor_mass:g}, R = {ic.impactor_radius:g}), polytropes n = {ic.polytropic_index:g}",
+            f"impact: v_esc = {v_esc:.4g} [length/time], speed at contact {ic.speed:g} v_esc, b = {ic.impact_parameter:g}, "
+            f"contact expected at t = {t_contact:.4g} [time]",
+        ],
+    )
+
+
+def _polytrope(scene, ic, eos, G, rng) -> InitialConditions:
+    profile = PolytropeProfile(ic.mass, ic.radius, ic.polytropic_index, G)
+    position, mass, u, h = polytrope_body(ic.particles, profile, eos, scene.hydro.eta, ic.placement, rng)
+    return InitialConditions(
+        position, np.zeros_like(position), mass, u, h, np.zeros(ic.particles, np.int32),
+        info=[f"polytrope: n = {ic.polytropic_index:g}, K = {profile.polytrope_constant:.6g}, rho_c = {profile.central_density:.6g}"],
+    )  # fmt: skip
+
+
+def toy_star_linear_force(mass: float, radius: float, constant: float, index: float) -> float:
+    """lambda of the toy star (Monaghan & Price 2004) in equilibrium with P = K rho^(1+1/n)."""
+    n = index
+    return (
+        2.0 * constant * (1.0 + n) * math.pi ** (-1.5 / n)
+        * (mass * math.gamma(2.5 + n) / (radius**3 * math.gamma(1.0 + n))) ** (1.0 / n) / radius**2
+    )  # fmt: skip
+
+
+def toy_star_density(r: np.ndarray, mass: float, radius: float, constant: float, index: float) -> np.ndarray:
+    """Equilibrium density rho(r) = (lambda (R^2 - r^2) / (2 K (1 + n)))^n of the toy star."""
+    lam = toy_star_linear_force(mass, radius, constant, index)
+    return np.maximum(lam * (radius**2 - np.asarray(r) ** 2) / (2.0 * constant * (1.0 + index)), 0.0) ** index
+
+
+def _toy_star(scene, ic, eos, G, rng) -> InitialConditions:
+    if scene.eos.type != "polytrope":
+        raise SceneError(f"eos.type = {scene.eos.type!r}: the toy star needs eos.type = \"polytrope\"")
+    n = ic.particles
+    position = rng.normal(size=(n, 3)) * ic.initial_radius
+    mass = np.full(n, ic.mass / n)
+    density = ic.mass / (2.0 * math.pi * ic.initial_radius**2) ** 1.5 * np.exp(-0.5 * np.sum(position**2, axis=1) / ic.initial_radius**2)
+    h = scene.hydro.eta * (mass / density) ** (1.0 / 3.0)
+    return InitialConditions(
+        position, np.zeros_like(position), mass, eos.internal_energy(density), h, np.zeros(n, np.int32),
+        info=[f"toy star: lambda = {toy_star_linear_force(ic.mass, ic.radius, scene.eos.polytrope_constant, scene.eos.polytropic_index):.6g} [1/time^2]"],
+    )  # fmt: skip
+
+
+def plummer_positions(n: int, scale_radius: float, cutoff_radius: float, rng: np.random.Generator) -> np.ndarray:
+    """Positions of a Plummer sphere drawn inside cutoff_radius (inverse transform)."""
+    a = scale_radius
+    max_fraction = cutoff_radius**3 / (cutoff_radius**2 + a * a) ** 1.5
+    fraction = rng.uniform(0.0, max_fraction, n)
+    r = a / np.sqrt(fraction ** (-2.0 / 3.0) - 1.0)
+    direction = rng.normal(size=(n, 3))
+    direction /= np.linalg.norm(direction, axis=1)[:, None]
+    return direction * r[:, None]
+
+
+def _plummer(scene, ic, eos, G, rng) -> InitialConditions:
+    n = ic.particles
+    position = plummer_positions(n, ic.scale_radius, ic.cutoff_radius, rng)
+    velocity = np.zeros_like(position)
+    if ic.virial:  # Aarseth, Henon & Wielen (1974): speed fraction q of the escape speed
+        r = np.linalg.norm(position, axis=1)
+        q = np.empty(n)
+        todo = np.arange(n)
+        while len(todo):
+            x = rng.uniform(0.0, 1.0, len(todo))
+            y = rng.uniform(0.0, 0.1, len(todo))
+            ok = y < x * x * (1.0 - x * x) ** 3.5
+            q[todo[ok]] = x[ok]
+            todo = todo[~ok]
+        v_esc = np.sqrt(2.0 * G * ic.mass) * (r * r + ic.scale_radius**2) ** -0.25
+        direction = rng.normal(size=(n, 3))
+        direction /= np.linalg.norm(direction, axis=1)[:, None]
+        velocity = direction * (q * v_esc)[:, None]
+    mass = np.full(n, ic.mass / n)
+    density = 3.0 * ic.mass / (4.0 * math.pi * ic.scale_radius**3) * (1.0 + np.sum(position**2, axis=1) / ic.scale_radius**2) ** -2.5
+    h = scene.hydro.eta * (mass / density) ** (1.0 / 3.0)
+    return InitialConditions(position, velocity, mass, np.zeros(n), h, np.zeros(n, np.int32))
+
+
+def _particles(scene, ic, eos, G, rng) -> InitialConditions:
+    position = np.array(ic.positions, dtype=np.float64)
+    n = len(position)
+    velocity = np.zeros((n, 3)) if ic.velocities == AUTO else np.array(ic.velocities, dtype=np.float64)
+    mass = np.array(ic.masses, dtype=np.float64)
+    u = np.zeros(n) if ic.internal_energies == AUTO else np.array(ic.internal_energies, dtype=np.float64)
+    if ic.smoothing_lengths == AUTO:
+        extent = np.ptp(position, axis=0)
+        volume = np.prod(np.maximum(extent, max(extent.max(), 1e-12) / max(n, 1)))
+        h = np.full(n, scene.hydro.eta * (volume / n) ** (1.0 / 3.0))
+    else:
+        h = np.array(ic.smoothing_lengths, dtype=np.float64)
+    return InitialConditions(position, velocity, mass, u, h, np.zeros(n, np.int32))
+
+
+def _snapshot(scene, ic, eos, G, rng) -> InitialConditions:
+    from .snapshot import read_snapshot
+
+    data = read_snapshot(ic.file)
+    return InitialConditions(
+        data["position"], data["velocity"], data["mass"], data["internal_energy"], data["smoothing_length"],
+        data["material_id"], info=[f"snapshot: {ic.file}, t = {data['time']:g}"],
+    )  # fmt: skip

@@ -1,0 +1,366 @@
+"""Scene files (TOML): the schema, loading, ``--set`` overrides and validation.
+
+The schema below is the single source of truth for every scene key: its type, default,
+unit and limits.  ``python -m sim keys`` prints it as the README's table.  A scene that
+breaks it raises :class:`SceneError` with one line naming the key and the value.
+
+Quantities are in the scene's code units: lengths in [length], masses in [mass], times in
+[time] (see the ``units`` section); [1] marks dimensionless numbers.
+"""
+
+from __future__ import annotations
+
+import difflib
+import math
+import tomllib
+from dataclasses import dataclass
+from pathlib import Path
+from types import SimpleNamespace
+from typing import Any, Callable
+
+from kernels import BACKENDS
+
+REQUIRED = object()
+AUTO = "auto"
+
+
+class SceneError(ValueError):
+    """A scene that cannot be run; the message is one line naming the key and value."""
+
+
+@dataclass(frozen=True)
+class Key:
+    kind: str  # bool | int | float | str | vectors | numbers
+    default: Any
+    help: str
+    check: Callable[[Any], str | None] | None = None
+    choices: tuple[str, ...] = ()
+    auto: bool = False  # accepts the string "auto"
+
+
+def positive(value):
+    return None if value > 0 else "must be > 0"
+
+
+def non_negative(value):
+    return None if value >= 0 else "must be >= 0"
+
+
+def unit_interval_open(value):
+    return None if 0 <= value < 1 else "must be in [0, 1)"
+
+
+def at_least(limit):
+    def check(value):
+        return None if value >= limit else f"must be >= {limit}"
+
+    return check
+
+
+GENERAL = {
+    "scene": {
+        "name": Key("str", "planetsim", "name shown in the recording and the log"),
+        "description": Key("str", "", "free text"),
+        "seed": Key("int", 0, "seed of the random numbers used to build the initial conditions", non_negative),
+    },
+    "units": {
+        "length_m": Key("float", 1.0, "code length unit in metres", positive),
+        "mass_kg": Key("float", 1.0, "code mass unit in kilograms", positive),
+        "time_s": Key("float", AUTO, "code time unit in seconds; auto: the unit that makes G = 1", positive, auto=True),
+    },
+    "run": {
+        "backend": Key("str", "taichi", "compute backend", choices=tuple(BACKENDS)),
+        "device": Key("str", "cpu", "device of the backend", choices=("cpu", "cuda")),
+        "precision": Key("str", "f64", "floating-point precision of the particle arrays", choices=("f32", "f64")),
+        "threads": Key("int", 0, "CPU threads for the kernels; 0: all cores", non_negative),
+        "t_end": Key("float", 1.0, "simulated time at which the run stops [time]", positive),
+        "max_steps": Key("int", 1_000_000, "the run stops after this many steps even before t_end", positive),
+        "record_every": Key("int", 1, "log particles to the recording every K-th step", positive),
+        "snapshot_every": Key("int", 0, "write a snapshot every K-th step; 0: only at the end", non_negative),
+    },
+    "hydro": {
+        "enabled": Key("bool", True, "SPH pressure forces (the neighbour grid is built only when on)"),
+        "kernel": Key("str", "wendland_c2", "smoothing kernel", choices=("wendland_c2", "cubic_spline", "gaussian")),
+        "gaussian_cutoff": Key("float", 3.0, "Gaussian kernel support R = alpha H_paper (seed mode) [1]", positive),
+        "eta": Key("float", 1.2348, "resolution eta: target h = eta (m/rho)^(1/3) (SWIFT convention) [1]", positive),
+        "adaptive": Key("bool", True, "solve h per particle; false: keep h fixed (seed mode)"),
+        "smoothing_length": Key("float", AUTO, "fixed h when adaptive = false; auto: from the initial conditions [length]", positive, auto=True),
+        "h_min": Key("float", 0.0, "lower limit of h [length]", non_negative),
+        "h_max": Key("float", AUTO, "upper limit of h; auto: 10 x the largest initial h [length]", positive, auto=True),
+        "h_tolerance": Key("float", 1e-4, "relative change of h at which the solve stops [1]", positive),
+        "h_max_iterations": Key("int", 30, "Newton/bisection iterations per particle at most", positive),
+        "viscosity_alpha": Key("float", 1.0, "Monaghan artificial viscosity alpha [1]", non_negative),
+        "viscosity_beta": Key("float", 2.0, "Monaghan artificial viscosity beta [1]", non_negative),
+        "balsara": Key("bool", True, "Balsara switch: reduce viscosity in shear flows"),
+        "grid_cells_per_support": Key("int", 1, "neighbour-grid cells per support radius (1 or 2)", choices=(1, 2)),
+    },
+    "eos": {
+        "type": Key("str", "ideal_gas", "equation of state", choices=("ideal_gas", "polytrope")),
+        "gamma": Key("float", 5.0 / 3.0, "ideal gas: adiabatic index, P = (gamma - 1) rho u [1]", lambda v: None if v > 1 else "must be > 1"),
+        "polytrope_constant": Key("float", 1.0, "polytrope: K in P = K rho^(1 + 1/n) [code pressure / density^(1+1/n)]", positive),
+        "polytropic_index": Key("float", 1.0, "polytrope: n in P = K rho^(1 + 1/n) [1]", positive),
+    },
+    "gravity": {
+        "enabled": Key("bool", True, "self-gravity (the octree is built only when on)"),
+        "method": Key("str", "tree", "tree: Barnes-Hut octree; direct: O(N^2) sum", choices=("tree", "direct")),
+        "theta": Key("float", 0.7, "opening angle: a node is used when s/(d - delta) < theta [1]", positive),
+        "quadrupole": Key("bool", True, "add quadrupole moments to the multipole expansion"),
+        "softening": Key("float", AUTO, "Plummer-equivalent softening epsilon (spline, Newtonian beyond 2.8 epsilon); auto: the mean initial h, or 0 without hydro [length]", non_negative, auto=True),
+        "leaf_size": Key("int", 16, "octree nodes with at most this many particles are not split", positive),
+        "constant": Key("float", AUTO, "gravitational constant G in code units; auto: from the units section", positive, auto=True),
+    },
+    "external": {
+        "linear_force": Key("float", 0.0, "toy-star force a = -lambda x; auto: lambda of the toy star's analytic profile [1/time^2]", non_negative, auto=True),
+        "damping": Key("float", 0.0, "velocity damping a = -nu v [1/time]", non_negative),
+    },
+    "timestep": {
+        "cfl": Key("float", 0.1, "CFL factor: dt <= 2 cfl H / v_sig (SWIFT convention) [1]", positive),
+        "acceleration_factor": Key("float", 0.25, "dt <= factor sqrt(h / |a|) (softening without hydro) [1]", positive),
+        "dt_max": Key("float", math.inf, "largest time step [time]", positive),
+    },
+}
+
+INITIAL_CONDITIONS = {
+    "impact": {
+        "particles": Key("int", 30000, "total particle count, split between the bodies by mass", positive),
+        "target_mass": Key("float", 1.0, "target mass [mass]", positive),
+        "target_radius": Key("float", 1.0, "target radius [length]", positive),
+        "impactor_mass": Key("float", 0.5, "impactor mass [mass]", positive),
+        "impactor_radius": Key("float", 0.8, "impactor radius [length]", positive),
+        "polytropic_index": Key("float", 1.0, "both bodies are polytropes of this index n [1]", lambda v: None if 0 <= v < 5 else "must be in [0, 5)"),
+        "speed": Key("float", 1.0, "relative speed at contact, in units of the mutual escape speed [1]", positive),
+        "impact_parameter": Key("float", 0.5, "b = sin(impact angle) at contact [1]", unit_interval_open),
+        "separation": Key("float", 1.5, "initial distance of the centres, in units of R_target + R_impactor [1]", lambda v: None if v > 1 else "must be > 1 (bodies apart)"),
+        "placement": Key("str", "lattice", "particle placement: radially stretched FCC lattice, or random", choices=("lattice", "random")),
+    },
+    "polytrope": {
+        "particles": Key("int", 10000, "particle count", positive),
+        "mass": Key("float", 1.0, "body mass [mass]", positive),
+        "radius": Key("float", 1.0, "body radius [length]", positive),
+        "polytropic_index": Key("float", 1.0, "polytrope index n [1]", lambda v: None if 0 <= v < 5 else "must be in [0, 5)"),
+        "placement": Key("str", "lattice", "particle placement", choices=("lattice", "random")),
+    },
+    "toy_star": {
+        "particles": Key("int", 1000, "particle count", positive),
+        "mass": Key("float", 2.0, "star mass [mass]", positive),
+        "radius": Key("float", 0.75, "radius of the analytic equilibrium [length]", positive),
+        "initial_radius": Key("float", 0.5, "the particles start as a Gaussian blob of this standard deviation [length]", positive),
+    },
+    "plummer": {
+        "particles": Key("int", 10000, "particle count", positive),
+        "mass": Key("float", 1.0, "total mass [mass]", positive),
+        "scale_radius": Key("float", 1.0, "Plummer scale radius a [length]", positive),
+        "cutoff_radius": Key("float", 20.0, "particles are drawn inside this radius [length]", positive),
+        "virial": Key("bool", True, "draw equilibrium velocities (else start at rest)"),
+    },
+    "particles": {
+        "positions": Key("vectors", REQUIRED, "particle positions [[x, y, z], ...] [length]"),
+        "velocities": Key("vectors", AUTO, "velocities; auto: zero [length/time]", auto=True),
+        "masses": Key("numbers", REQUIRED, "particle masses [mass]", lambda v: None if all(m > 0 for m in v) else "must all be > 0"),
+        "internal_energies": Key("numbers", AUTO, "specific internal energies; auto: zero [length^2/time^2]", lambda v: None if all(u >= 0 for u in v) else "must all be >= 0", auto=True),
+        "smoothing_lengths": Key("numbers", AUTO, "initial h; auto: from the mean spacing [length]", lambda v: None if all(h > 0 for h in v) else "must all be > 0", auto=True),
+    },
+    "snapshot": {
+        "file": Key("str", REQUIRED, "HDF5 snapshot to start from (planetsim/SWIFT dataset names)"),
+    },
+}
+IC_TYPE_KEY = Key("str", REQUIRED, "kind of initial conditions", choices=tuple(INITIAL_CONDITIONS))
+
+
+class Scene:
+    """A validated scene: ``scene.hydro.eta`` etc., every key present (defaults filled)."""
+
+    def __init__(self, values: dict[str, dict[str, Any]], source: str):
+        self.values = values
+        self.source = source
+        for section, keys in values.items():
+            setattr(self, section, SimpleNamespace(**keys))
+
+    def to_dict(self) -> dict[str, dict[str, Any]]:
+        return {section: dict(keys) for section, keys in self.values.items()}
+
+
+def _coerce(path: str, key: Key, value: Any) -> Any:
+    """Check the type of one value; returns it converted (ints from integral floats)."""
+    shown = _show(value)
+    if key.auto and value == AUTO:
+        return AUTO
+    if key.kind == "bool":
+        if not isinstance(value, bool):
+            raise SceneError(f"{path} = {shown}: must be true or false")
+        return value
+    if isinstance(value, bool) and key.kind in ("int", "float"):
+        raise SceneError(f"{path} = {shown}: must be a number")
+    if key.kind == "int":
+        if isinstance(value, float) and math.isfinite(value) and value.is_integer():
+            value = int(value)
+        if not isinstance(value, int):
+            raise SceneError(f"{path} = {shown}: must be an integer")
+        return value
+    if key.kind == "float":
+        if not isinstance(value, (int, float)):
+            raise SceneError(f"{path} = {shown}: must be a number" + (" or \"auto\"" if key.auto else ""))
+        value = float(value)
+        if math.isnan(value) or (math.isinf(value) and key.default is not math.inf):
+            raise SceneError(f"{path} = {shown}: must be a finite number")
+        return value
+    if key.kind == "str":
+        if not isinstance(value, str):
+            raise SceneError(f"{path} = {shown}: must be a string")
+        return value
+    if key.kind in ("vectors", "numbers"):
+        return _coerce_array(path, key.kind, value)
+    raise AssertionError(key.kind)
+
+
+def _coerce_array(path: str, kind: str, value: Any) -> list:
+    shown = _show(value)
+    if not isinstance(value, list) or not value:
+        raise SceneError(f"{path} = {shown}: must be a non-empty array")
+    items = value if kind == "numbers" else [c for row in value for c in (row if isinstance(row, list) else [None])]
+    if kind == "vectors" and not all(isinstance(row, list) and len(row) == 3 for row in value):
+        raise SceneError(f"{path} = {shown}: must be an array of [x, y, z] triples")
+    for number in items:
+        if isinstance(number, bool) or not isinstance(number, (int, float)):
+            raise SceneError(f"{path} = {shown}: must contain only numbers")
+        if not math.isfinite(number):
+            raise SceneError(f"{path} = {shown}: contains a non-finite number ({number})")
+    return [list(map(float, row)) for row in value] if kind == "vectors" else [float(v) for v in value]
+
+
+def _show(value: Any) -> str:
+    text = repr(value) if isinstance(value, str) else str(value).replace("True", "true").replace("False", "false")
+    return text if len(text) <= 60 else text[:57] + "..."
+
+
+def _unknown(path: str, name: str, known) -> SceneError:
+    close = difflib.get_close_matches(name, list(known), n=1)
+    hint = f" (did you mean '{close[0]}'?)" if close else f"; known: {', '.join(known)}"
+    return SceneError(f"{path}: unknown key{hint}")
+
+
+def _validate_section(section: str, schema: dict[str, Key], given: dict[str, Any]) -> dict[str, Any]:
+    out = {}
+    for name, value in given.items():
+        if name not in schema:
+            raise _unknown(f"{section}.{name}", name, schema)
+    for name, key in schema.items():
+        path = f"{section}.{name}"
+        if name in given:
+            value = _coerce(path, key, given[name])
+        elif key.default is REQUIRED:
+            raise SceneError(f"{path}: required key is missing")
+        else:
+            value = key.default
+        if key.choices and value not in key.choices:
+            raise SceneError(f"{path} = {_show(value)}: must be one of {', '.join(map(str, key.choices))}")
+        if key.check is not None and value is not REQUIRED and value != AUTO:
+            problem = key.check(value)
+            if problem:
+                raise SceneError(f"{path} = {_show(value)}: {problem}")
+        out[name] = value
+    return out
+
+
+def validate(raw: dict[str, Any], source: str = "<scene>") -> Scene:
+    """Check a scene dictionary against the schema; fill defaults."""
+    values: dict[str, dict[str, Any]] = {}
+    for section, given in raw.items():
+        if section not in GENERAL and section != "initial_conditions":
+            raise _unknown(section, section, [*GENERAL, "initial_conditions"])
+        if not isinstance(given, dict):
+            raise SceneError(f"{section} = {_show(given)}: must be a table ([{section}])")
+    for section, schema in GENERAL.items():
+        values[section] = _validate_section(section, schema, raw.get(section, {}))
+    ic = dict(raw.get("initial_conditions", {}))
+    if "type" not in ic:
+        raise SceneError("initial_conditions.type: required key is missing; one of " + ", ".join(INITIAL_CONDITIONS))
+    ic_type = _coerce("initial_conditions.type", IC_TYPE_KEY, ic.pop("type"))
+    if ic_type not in INITIAL_CONDITIONS:
+        raise SceneError(f"initial_conditions.type = {_show(ic_type)}: must be one of {', '.join(INITIAL_CONDITIONS)}")
+    values["initial_conditions"] = {"type": ic_type, **_validate_section("initial_conditions", INITIAL_CONDITIONS[ic_type], ic)}
+    _check_consistency(values)
+    return Scene(values, source)
+
+
+def _check_consistency(values: dict[str, dict[str, Any]]) -> None:
+    """Rules that involve more than one key."""
+    hydro, gravity, external, ic = values["hydro"], values["gravity"], values["external"], values["initial_conditions"]
+    if hydro["h_max"] != AUTO and hydro["h_max"] <= hydro["h_min"]:
+        raise SceneError(f"hydro.h_max = {hydro['h_max']}: must be > hydro.h_min = {hydro['h_min']}")
+    if external["linear_force"] == AUTO and ic["type"] != "toy_star":
+        raise SceneError('external.linear_force = "auto": only defined for initial_conditions.type = "toy_star"')
+    if not hydro["enabled"] and not gravity["enabled"] and not math.isfinite(values["timestep"]["dt_max"]):
+        raise SceneError("timestep.dt_max = inf: must be finite when both hydro and gravity are off")
+    if ic["type"] == "particles":
+        n = len(ic["positions"])
+        for name in ("velocities", "masses", "internal_energies", "smoothing_lengths"):
+            if ic[name] != AUTO and len(ic[name]) != n:
+                raise SceneError(f"initial_conditions.{name}: has {len(ic[name])} entries, positions has {n}")
+
+
+def parse_override(text: str) -> tuple[str, Any]:
+    """'section.key=value' -> (path, value); the value is read as TOML, else as a string."""
+    if "=" not in text:
+        raise SceneError(f"--set {text!r}: expected section.key=value")
+    path, raw = text.split("=", 1)
+    path = path.strip()
+    if path.count(".") != 1 or not all(path.split(".")):
+        raise SceneError(f"--set {text!r}: the key must be section.key, e.g. hydro.eta")
+    try:
+        value = tomllib.loads(f"v = {raw}")["v"]
+    except tomllib.TOMLDecodeError:
+        value = raw.strip()
+    return path, value
+
+
+def apply_overrides(raw: dict[str, Any], overrides: dict[str, Any] | list[str]) -> dict[str, Any]:
+    """A copy of raw with overrides ({'hydro.eta': 1.3} or ['hydro.eta=1.3']) applied."""
+    items = [parse_override(o) for o in overrides] if isinstance(overrides, list) else list(overrides.items())
+    merged = {section: dict(keys) if isinstance(keys, dict) else keys for section, keys in raw.items()}
+    for path, value in items:
+        section, key = path.split(".", 1)
+        target = merged.setdefault(section, {})
+        if not isinstance(target, dict):
+            raise SceneError(f"--set {path}: {section} is not a table")
+        target[key] = value
+    return merged
+
+
+def read_toml(path: str | Path) -> dict[str, Any]:
+    path = Path(path)
+    try:
+        text = path.read_text()
+    except OSError as error:
+        raise SceneError(f"cannot read scene file '{path}': {error.strerror or error}") from None
+    try:
+        return tomllib.loads(text)
+    except tomllib.TOMLDecodeError as error:
+        raise SceneError(f"{path}: invalid TOML: {error}") from None
+
+
+def load_scene(path: str | Path, overrides: dict[str, Any] | list[str] | None = None) -> Scene:
+    """Read, override and validate a scene file."""
+    raw = read_toml(path)
+    if overrides:
+        raw = apply_overrides(raw, overrides)
+    return validate(raw, source=str(path))
+
+
+def keys_table() -> str:
+    """The scene keys as a markdown table (the README's reference)."""
+    lines = ["| key | default | meaning |", "|---|---|---|"]
+
+    def row(path: str, key: Key):
+        default = "required" if key.default is REQUIRED else _show(key.default)
+        choices = f" (one of: {', '.join(map(str, key.choices))})" if key.choices else ""
+        lines.append(f"| `{path}` | `{default}` | {key.help}{choices} |")
+
+    for section, schema in GENERAL.items():
+        for name, key in schema.items():
+            row(f"{section}.{name}", key)
+    row("initial_conditions.type", IC_TYPE_KEY)
+    for ic_type, schema in INITIAL_CONDITIONS.items():
+        for name, key in schema.items():
+            row(f"initial_conditions.{name} ({ic_type})", key)
+    return "\n".join(lines)

@@ -1,0 +1,33 @@
+"""Shared test set-up.  Every backend-agnostic test takes the ``backend`` fixture, so a new
+backend in kernels.BACKENDS gets the whole suite by being importable."""
+
+from __future__ import annotations
+
+import os
+
+import numpy as np
+import pytest
+
+from kernels import available_backends
+
+FAST_BACKENDS = [name for name in available_backends() if name != "reference"]
+
+
+@pytest.fixture(params=FAST_BACKENDS)
+def backend(request) -> str:
+    return request.param
+
+
+def relative_difference(a: np.ndarray, b: np.ndarray) -> float:
+    """max |a - b| / max |b| (row norms for vectors): differences at rounding level are
+    ~1e-15 in f64, ~1e-7 in f32."""
+    a = np.asarray(a, dtype=np.float64)
+    b = np.asarray(b, dtype=np.float64)
+    if b.ndim == 2:
+        return float(np.max(np.linalg.norm(a - b, axis=1)) / np.max(np.linalg.norm(b, axis=1)))
+    return float(np.max(np.abs(a - b)) / np.max(np.abs(b)))
+
+
+@pytest.fixture(scope="session", autouse=True)
+def quiet_taichi():
+    os.environ.setdefault("TI_LOG_LEVEL", "warn")

@@ -1,0 +1,7 @@
+"""Visualisation of planetsim runs with Rerun: write/stream recordings and read them back."""
+
+from viewer.colormap import density_colors
+from viewer.inspect import RecordingSummary, read_recording
+from viewer.recording import Recording
+
+__all__ = ["Recording", "RecordingSummary", "density_colors", "read_recording"]

@@ -1,0 +1,72 @@
+"""Density -> colour mapping for particle points.
+
+Rerun's Points3D has no scalar colour map, so colours are computed here. Each point gets one
+packed 0xRRGGBBAA uint32 (Rerun's native ``Color`` layout) looked up in a 256-entry table:
+that costs a few ms per 1e6 points, whereas passing (N, 3) uint8 arrays is ~20x slower.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+# Degree-6 polynomial fit of matplotlib's viridis (Matt Zucker, shadertoy.com/view/WlfXRN):
+# rgb(t) = sum_k C[k] * t**k for t in [0, 1]. Within 5/255 per channel of the reference
+# table at the entries checked (0, 64, 128, 191, 255); viridis is perceptually uniform and
+# readable by colour-blind viewers. Generating it avoids a matplotlib dependency.
+_VIRIDIS_POLY = np.array(
+    [
+        [0.2777273272234177, 0.005407344544966578, 0.3340998053353061],
+        [0.1050930431085774, 1.404613529898575, 1.384590162594685],
+        [-0.3308618287255563, 0.214847559468213, 0.09509516302823659],
+        [-4.634230498983486, -5.799100973351585, -19.33244095627987],
+        [6.228269936347081, 14.17993336680509, 56.69055260068105],
+        [4.776384997670288, -13.74514537774601, -65.35303263337234],
+        [-5.435455855934631, 4.645852612178535, 26.3124352495832],
+    ]
+)
+
+N_COLORS = 256
+"""Number of colour bins spanning the log10 density range."""
+
+INVALID_RGB = (128, 128, 128)
+"""Grey used for density that has no logarithm (NaN or negative): viridis has no greys."""
+
+
+def viridis_rgb(n: int = N_COLORS) -> np.ndarray:
+    """The viridis table sampled at ``n`` evenly spaced points, as (n, 3) uint8 sRGB."""
+    t = np.linspace(0.0, 1.0, n)[:, None]
+    rgb = np.zeros((n, 3))
+    for coeff in _VIRIDIS_POLY[::-1]:  # Horner's scheme
+        rgb = rgb * t + coeff
+    return np.clip(np.rint(rgb * 255.0), 0, 255).astype(np.uint8)
+
+
+def _pack_rgba(rgb: np.ndarray) -> np.ndarray:
+    """(n, 3) uint8 -> (n,) uint32 0xRRGGBBAA with opaque alpha."""
+    r, g, b = (rgb[:, i].astype(np.uint32) for i in range(3))
+    return (r << 24) | (g << 16) | (b << 8) | np.uint32(0xFF)
+
+
+# Entries 0..255 are viridis, entry 256 is the colour for invalid density.
+_LUT = _pack_rgba(np.vstack([viridis_rgb(), np.array([INVALID_RGB], dtype=np.uint8)]))
+
+
+def density_colors(density: np.ndarray, log10_range: tuple[float, float]) -> np.ndarray:
+    """Map density to packed RGBA colours (uint32 0xRRGGBBAA, one per point).
+
+    ``log10_range = (lo, hi)`` are log10 of the densities at the two ends of the scale, in
+    the same units as ``density``. The range is split into 256 equal bins in log10: log10(d) = lo
+    maps to the first viridis colour (dark purple), hi to the last (yellow). Values outside
+    the range are clipped to the ends, so zero density (log10 = -inf) gets the low colour and
+    +inf the high one. NaN and negative density get grey ``INVALID_RGB``.
+    """
+    lo, hi = float(log10_range[0]), float(log10_range[1])
+    if not hi > lo:
+        raise ValueError(f"log10_range must have hi > lo, got {log10_range}")
+    with np.errstate(divide="ignore", invalid="ignore"):
+        x = np.log10(np.asarray(density, dtype=np.float32))
+    x -= np.float32(lo)
+    x *= np.float32(N_COLORS / (hi - lo))
+    np.clip(x, 0, N_COLORS - 1, out=x)  # keeps NaN
+    x[np.isnan(x)] = N_COLORS  # the invalid-colour entry
+    return _LUT[x.astype(np.intp)]

@@ -1,0 +1,76 @@
+"""Read back a planetsim ``.rrd`` recording, for tests and quick checks without a viewer."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import pyarrow.compute as pc
+from rerun.chunk import RrdReader
+
+from viewer.recording import COLORBAR, PARTICLES, SCALE_TEXT
+
+_POSITIONS = "Points3D:positions"
+_SCALARS = "Scalars:scalars"
+
+
+@dataclass
+class RecordingSummary:
+    """What a recording holds, keyed by entity path without the leading "/" (e.g. "particles").
+
+    steps:         entity -> sorted ``step`` values of its temporal rows (one per logged row, so
+                   a step logged twice appears twice). Static data is not counted here.
+    point_counts:  step -> number of points in the ``particles`` frame logged at that step.
+    series:        scalar entity (e.g. "stats/energy/total") -> {step: value}.
+    static_entities: entities with static data, e.g. the legend and the series names.
+    """
+
+    steps: dict[str, list[int]] = field(default_factory=dict)
+    point_counts: dict[int, int] = field(default_factory=dict)
+    series: dict[str, dict[int, float]] = field(default_factory=dict)
+    static_entities: set[str] = field(default_factory=set)
+
+    @property
+    def has_legend(self) -> bool:
+        """True if both the density colour bar and its text description were logged."""
+        return {COLORBAR, SCALE_TEXT} <= self.static_entities
+
+
+def read_recording(path: str | Path) -> RecordingSummary:
+    """Summarise the first recording store of an ``.rrd`` file (the blueprint is skipped).
+
+    Rows without a ``step`` time and Rerun's internal entities ("__properties", ...) are ignored.
+    A series may be split over any number of chunks; they are merged here.
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"no recording at {path}")
+    summary = RecordingSummary()
+    for chunk in RrdReader(path).stream():
+        entity = chunk.entity_path.lstrip("/")
+        if entity.startswith("__") or chunk.is_empty:
+            continue
+        if chunk.is_static:
+            summary.static_entities.add(entity)
+            continue
+        batch = chunk.to_record_batch()
+        if "step" not in batch.schema.names:
+            continue
+        steps = batch.column("step").to_pylist()
+        summary.steps.setdefault(entity, []).extend(s for s in steps if s is not None)
+        if entity == PARTICLES and _POSITIONS in batch.schema.names:
+            counts = pc.list_value_length(batch.column(_POSITIONS)).to_pylist()
+            _collect(summary.point_counts, steps, counts)
+        if _SCALARS in batch.schema.names:
+            values = [v[0] if v else None for v in batch.column(_SCALARS).to_pylist()]
+            _collect(summary.series.setdefault(entity, {}), steps, values)
+    for steps in summary.steps.values():
+        steps.sort()
+    return summary
+
+
+def _collect(into: dict, steps: list, values: list) -> None:
+    """Add step -> value pairs, skipping rows where either is missing (null)."""
+    for step, value in zip(steps, values):
+        if step is not None and value is not None:
+            into[step] = value
