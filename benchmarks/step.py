@@ -41,7 +41,12 @@ CATEGORIES = {  # paper category: simulator stages
 
 def commit() -> str:
     try:
-        return subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=ROOT, capture_output=True, text=True).stdout.strip() or "unknown"
+        return (
+            subprocess.run(
+                ["git", "rev-parse", "--short", "HEAD"], cwd=ROOT, capture_output=True, text=True
+            ).stdout.strip()
+            or "unknown"
+        )
     except OSError:
         return "unknown"
 
@@ -86,7 +91,11 @@ def benchmark(n: int, steps: int, precision: str, backend: str, threads: int, ov
         "step_s": step_s,
         "particle_steps_per_s": simulation.n / step_s,
         "density_candidates_per_neighbour": stats.get("density", {}).get("candidates_per_neighbour"),
-        "force_candidates_per_neighbour": (stats.get("sph_forces", {}).get("candidates_mean", 0.0) / stats["density"]["neighbours_mean"]) if "density" in stats else None,
+        "force_candidates_per_neighbour": (
+            stats.get("sph_forces", {}).get("candidates_mean", 0.0) / stats["density"]["neighbours_mean"]
+        )
+        if "density" in stats
+        else None,
         "neighbours_mean": stats.get("density", {}).get("neighbours_mean"),
         "gravity_interactions_per_particle": stats.get("gravity", {}).get("interactions_mean"),
         "commit": commit(),
@@ -98,7 +107,11 @@ def print_table(results: list[dict]) -> None:
     columns = [*CATEGORIES, "logging"]
     print(f"{'N':>9} " + " ".join(f"{c:>11}" for c in columns) + f" {'step [s]':>9} {'part-steps/s':>13}")
     for r in results:
-        print(f"{r['particles']:>9} " + " ".join(f"{r['stage_s'][c]:>11.4f}" for c in columns) + f" {r['step_s']:>9.3f} {r['particle_steps_per_s']:>13.3e}")
+        print(
+            f"{r['particles']:>9} "
+            + " ".join(f"{r['stage_s'][c]:>11.4f}" for c in columns)
+            + f" {r['step_s']:>9.3f} {r['particle_steps_per_s']:>13.3e}"
+        )
     print()
     for r in results:
         print(

@@ -49,7 +49,7 @@ class SmoothingKernel:
             t = np.where(inside, 1.0 - q, 0.0)
             inner = 1.0 - 6.0 * q * q + 6.0 * q**3
             return self.normalisation * np.where(q < 0.5, inner, 2.0 * t**3)
-        return np.where(inside, self.normalisation * np.exp(-self.gaussian_alpha**2 * q * q), 0.0)
+        return np.where(inside, self.normalisation * np.exp(-(self.gaussian_alpha**2) * q * q), 0.0)
 
     def dw_dq(self, q: np.ndarray) -> np.ndarray:
         q = np.asarray(q)

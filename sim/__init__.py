@@ -1,11 +1,11 @@
 """planetsim: SPH and Barnes-Hut gravity for planetary impacts.
 
-    import sim
-    scene = sim.load_scene("scenes/impact.toml", {"initial_conditions.particles": 5000})
-    simulation = sim.Simulation(scene)
-    simulation.step()
-    simulation.particles("position", "density")   # numpy arrays in id order
-    simulation.diagnostics()                      # energies, momentum, angular momentum
+import sim
+scene = sim.load_scene("scenes/impact.toml", {"initial_conditions.particles": 5000})
+simulation = sim.Simulation(scene)
+simulation.step()
+simulation.particles("position", "density")   # numpy arrays in id order
+simulation.diagnostics()                      # energies, momentum, angular momentum
 """
 
 from .runner import run

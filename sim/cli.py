@@ -19,15 +19,32 @@ def _parser() -> argparse.ArgumentParser:
     run = commands.add_parser("run", help="run a scene and write DIR/recording.rrd, statistics.csv, snapshot_NNNN.hdf5")
     run.add_argument("scene", help="scene file (TOML)")
     run.add_argument("--out", required=True, help="output directory")
-    run.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="override a scene key, e.g. hydro.eta=1.3 (repeatable)")
+    run.add_argument(
+        "--set",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="override a scene key, e.g. hydro.eta=1.3 (repeatable)",
+    )
     end = run.add_mutually_exclusive_group()
     end.add_argument("--steps", type=int, help="run exactly N steps (0: write the initial state and stop)")
     end.add_argument("--t-end", type=float, help="run to simulated time T [code time] (default: run.t_end)")
-    run.add_argument("--every", type=int, help="log particles to the recording every K-th step (default: run.record_every)")
-    run.add_argument("--snapshot-every", type=int, help="also write a snapshot every K-th step (default: run.snapshot_every)")
+    run.add_argument(
+        "--every", type=int, help="log particles to the recording every K-th step (default: run.record_every)"
+    )
+    run.add_argument(
+        "--snapshot-every", type=int, help="also write a snapshot every K-th step (default: run.snapshot_every)"
+    )
     run.add_argument("--backend", help="compute backend (same as --set run.backend=...)")
     run.add_argument("--device", help="cpu or cuda (same as --set run.device=...)")
-    run.add_argument("--serve", nargs="?", const=9876, type=int, metavar="PORT", help="also stream live from a gRPC server on 127.0.0.1:PORT (default 9876)")
+    run.add_argument(
+        "--serve",
+        nargs="?",
+        const=9876,
+        type=int,
+        metavar="PORT",
+        help="also stream live from a gRPC server on 127.0.0.1:PORT (default 9876)",
+    )
     run.add_argument("--connect", metavar="URL", help="also send the recording to a running viewer at URL")
     run.add_argument("--no-recording", action="store_true", help="do not write recording.rrd")
     run.add_argument("--quiet", action="store_true", help="no progress bar or run log")
@@ -44,7 +61,9 @@ def _check_counts(args) -> None:
     for name in ("steps", "every", "snapshot_every", "serve"):
         value = getattr(args, name)
         if value is not None and (value < 0 or (value == 0 and name in ("every", "serve"))):
-            raise SceneError(f"--{name.replace('_', '-')} = {value}: must be {'>= 0' if name in ('steps', 'snapshot_every') else '> 0'}")
+            raise SceneError(
+                f"--{name.replace('_', '-')} = {value}: must be {'>= 0' if name in ('steps', 'snapshot_every') else '> 0'}"
+            )
     if args.t_end is not None and not args.t_end > 0:
         raise SceneError(f"--t-end = {args.t_end}: must be > 0")
 
@@ -83,7 +102,10 @@ def run_command(args) -> int:
             density_label=f"density [{units.mass_kg:.4g} kg / ({units.length_m:.4g} m)^3]",
         )  # fmt: skip
         if recording.server_uri:
-            print(f"planetsim: live recording at {recording.server_uri}  (open with: rerun {recording.server_uri})", file=sys.stderr)
+            print(
+                f"planetsim: live recording at {recording.server_uri}  (open with: rerun {recording.server_uri})",
+                file=sys.stderr,
+            )
     every = args.every or scene.run.record_every
     snapshot_every = scene.run.snapshot_every if args.snapshot_every is None else args.snapshot_every
     try:

@@ -4,7 +4,22 @@ from __future__ import annotations
 
 import numpy as np
 
-STATISTICS_COLUMNS = ("step", "time", "dt", "E_kin", "E_int", "E_pot", "E_tot", "p_x", "p_y", "p_z", "L_x", "L_y", "L_z", "wall_s")
+STATISTICS_COLUMNS = (
+    "step",
+    "time",
+    "dt",
+    "E_kin",
+    "E_int",
+    "E_pot",
+    "E_tot",
+    "p_x",
+    "p_y",
+    "p_z",
+    "L_x",
+    "L_y",
+    "L_z",
+    "wall_s",
+)
 DIAGNOSTIC_ARRAYS = ("position", "velocity", "mass", "internal_energy", "potential")
 
 
@@ -30,4 +45,6 @@ def conserved_quantities(arrays: dict[str, np.ndarray], *, gravity: bool, linear
 
 def momentum_scale(arrays: dict[str, np.ndarray]) -> float:
     """sum m |v|: the scale against which momentum errors are judged."""
-    return float(np.sum(arrays["mass"].astype(np.float64) * np.linalg.norm(arrays["velocity"].astype(np.float64), axis=1)))
+    return float(
+        np.sum(arrays["mass"].astype(np.float64) * np.linalg.norm(arrays["velocity"].astype(np.float64), axis=1))
+    )

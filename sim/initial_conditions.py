@@ -46,7 +46,7 @@ class LaneEmden:
     @property
     def omega(self) -> float:
         """-xi1^2 theta'(xi1): M = 4 pi a^3 rho_c omega."""
-        return float(-self.xi[-1] ** 2 * self.dtheta[-1])
+        return float(-(self.xi[-1] ** 2) * self.dtheta[-1])
 
 
 def lane_emden(index: float, step: float = 1e-3) -> LaneEmden:
@@ -55,7 +55,7 @@ def lane_emden(index: float, step: float = 1e-3) -> LaneEmden:
     state = np.array([1.0 - xi0**2 / 6.0, -xi0 / 3.0])
 
     def rhs(xi, s):
-        return np.array([s[1], -max(s[0], 0.0) ** index - 2.0 * s[1] / xi])
+        return np.array([s[1], -(max(s[0], 0.0) ** index) - 2.0 * s[1] / xi])
 
     xs, thetas, dthetas = [xi0], [state[0]], [state[1]]
     xi = xi0
@@ -221,11 +221,21 @@ def _impact(scene, ic, eos, G, rng) -> InitialConditions:
     if n_target < 1 or n_impactor < 1:
         raise SceneError(f"initial_conditions.particles = {ic.particles}: too few to give both bodies a particle")
     bodies = []
-    for n, mass, radius in ((n_target, ic.target_mass, ic.target_radius), (n_impactor, ic.impactor_mass, ic.impactor_radius)):
+    for n, mass, radius in (
+        (n_target, ic.target_mass, ic.target_radius),
+        (n_impactor, ic.impactor_mass, ic.impactor_radius),
+    ):
         profile = PolytropeProfile(mass, radius, ic.polytropic_index, G)
         bodies.append(polytrope_body(n, profile, eos, scene.hydro.eta, ic.placement, rng))
     relative_x, relative_v, t_contact, v_esc = impact_orbit(
-        ic.target_mass, ic.target_radius, ic.impactor_mass, ic.impactor_radius, ic.speed, ic.impact_parameter, ic.separation, G
+        ic.target_mass,
+        ic.target_radius,
+        ic.impactor_mass,
+        ic.impactor_radius,
+        ic.speed,
+        ic.impact_parameter,
+        ic.separation,
+        G,
     )
     offsets = [(-ic.impactor_mass / total, 0), (ic.target_mass / total, 1)]
     position, velocity = [], []
@@ -274,11 +284,15 @@ def toy_star_density(r: np.ndarray, mass: float, radius: float, constant: float,
 
 def _toy_star(scene, ic, eos, G, rng) -> InitialConditions:
     if scene.eos.type != "polytrope":
-        raise SceneError(f"eos.type = {scene.eos.type!r}: the toy star needs eos.type = \"polytrope\"")
+        raise SceneError(f'eos.type = {scene.eos.type!r}: the toy star needs eos.type = "polytrope"')
     n = ic.particles
     position = rng.normal(size=(n, 3)) * ic.initial_radius
     mass = np.full(n, ic.mass / n)
-    density = ic.mass / (2.0 * math.pi * ic.initial_radius**2) ** 1.5 * np.exp(-0.5 * np.sum(position**2, axis=1) / ic.initial_radius**2)
+    density = (
+        ic.mass
+        / (2.0 * math.pi * ic.initial_radius**2) ** 1.5
+        * np.exp(-0.5 * np.sum(position**2, axis=1) / ic.initial_radius**2)
+    )
     h = scene.hydro.eta * (mass / density) ** (1.0 / 3.0)
     return InitialConditions(
         position, np.zeros_like(position), mass, eos.internal_energy(density), h, np.zeros(n, np.int32),
@@ -316,7 +330,12 @@ def _plummer(scene, ic, eos, G, rng) -> InitialConditions:
         direction /= np.linalg.norm(direction, axis=1)[:, None]
         velocity = direction * (q * v_esc)[:, None]
     mass = np.full(n, ic.mass / n)
-    density = 3.0 * ic.mass / (4.0 * math.pi * ic.scale_radius**3) * (1.0 + np.sum(position**2, axis=1) / ic.scale_radius**2) ** -2.5
+    density = (
+        3.0
+        * ic.mass
+        / (4.0 * math.pi * ic.scale_radius**3)
+        * (1.0 + np.sum(position**2, axis=1) / ic.scale_radius**2) ** -2.5
+    )
     h = scene.hydro.eta * (mass / density) ** (1.0 / 3.0)
     return InitialConditions(position, velocity, mass, np.zeros(n), h, np.zeros(n, np.int32))
 

@@ -1,8 +1,8 @@
 """Running a simulation to its end while writing the outputs of a run directory:
 
-    recording.rrd         Rerun recording: particles every K-th step, conservation series
-    statistics.csv        one row per step (the initial state is step 0)
-    snapshot_NNNN.hdf5    at the end, and every snapshot_every steps
+recording.rrd         Rerun recording: particles every K-th step, conservation series
+statistics.csv        one row per step (the initial state is step 0)
+snapshot_NNNN.hdf5    at the end, and every snapshot_every steps
 """
 
 from __future__ import annotations
@@ -69,7 +69,15 @@ def run(
 
         def record(dt: float, wall: float) -> None:
             values = simulation.diagnostics()
-            writer.writerow([simulation.step_count, repr(simulation.time), repr(dt), *(repr(values[c]) for c in STATISTICS_COLUMNS[3:-1]), repr(wall)])
+            writer.writerow(
+                [
+                    simulation.step_count,
+                    repr(simulation.time),
+                    repr(dt),
+                    *(repr(values[c]) for c in STATISTICS_COLUMNS[3:-1]),
+                    repr(wall),
+                ]
+            )
             stats_file.flush()
             if recording is not None:
                 step = simulation.step_count
@@ -96,11 +104,23 @@ def run(
                 if snapshot_every and simulation.step_count % snapshot_every == 0 and not done():
                     snapshots.append(write_state_snapshot(simulation, out_dir))
                 elapsed = time.perf_counter() - started
-                bar.set_postfix_str(f"step {simulation.step_count}, t = {simulation.time:.4g}, dt = {dt:.3g}, {simulation.step_count / elapsed:.3g} steps/s")
+                bar.set_postfix_str(
+                    f"step {simulation.step_count}, t = {simulation.time:.4g}, dt = {dt:.3g}, {simulation.step_count / elapsed:.3g} steps/s"
+                )
                 bar.update(1 if steps is not None else dt)
     snapshots.append(write_state_snapshot(simulation, out_dir))
     if recording is not None:
         recording.flush()
     if steps is None and simulation.time < t_end * (1.0 - 1e-12):
-        print(f"planetsim: stopped at run.max_steps = {max_steps} before t_end = {t_end:g} (t = {simulation.time:.6g})", file=sys.stderr)
-    return RunSummary(simulation.step_count, simulation.time, time.perf_counter() - started, snapshots, getattr(recording, "path", None), statistics_path)
+        print(
+            f"planetsim: stopped at run.max_steps = {max_steps} before t_end = {t_end:g} (t = {simulation.time:.6g})",
+            file=sys.stderr,
+        )
+    return RunSummary(
+        simulation.step_count,
+        simulation.time,
+        time.perf_counter() - started,
+        snapshots,
+        getattr(recording, "path", None),
+        statistics_path,
+    )

@@ -12,11 +12,13 @@ from __future__ import annotations
 
 import difflib
 import math
-import tomllib
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from types import SimpleNamespace
-from typing import Any, Callable
+from typing import Any
+
+import tomllib
 
 from kernels import BACKENDS
 
@@ -84,7 +86,13 @@ GENERAL = {
         "gaussian_cutoff": Key("float", 3.0, "Gaussian kernel support R = alpha H_paper (seed mode) [1]", positive),
         "eta": Key("float", 1.2348, "resolution eta: target h = eta (m/rho)^(1/3) (SWIFT convention) [1]", positive),
         "adaptive": Key("bool", True, "solve h per particle; false: keep h fixed (seed mode)"),
-        "smoothing_length": Key("float", AUTO, "fixed h when adaptive = false; auto: from the initial conditions [length]", positive, auto=True),
+        "smoothing_length": Key(
+            "float",
+            AUTO,
+            "fixed h when adaptive = false; auto: from the initial conditions [length]",
+            positive,
+            auto=True,
+        ),
         "h_min": Key("float", 0.0, "lower limit of h [length]", non_negative),
         "h_max": Key("float", AUTO, "upper limit of h; auto: 10 x the largest initial h [length]", positive, auto=True),
         "h_tolerance": Key("float", 1e-4, "relative change of h at which the solve stops [1]", positive),
@@ -96,8 +104,15 @@ GENERAL = {
     },
     "eos": {
         "type": Key("str", "ideal_gas", "equation of state", choices=("ideal_gas", "polytrope")),
-        "gamma": Key("float", 5.0 / 3.0, "ideal gas: adiabatic index, P = (gamma - 1) rho u [1]", lambda v: None if v > 1 else "must be > 1"),
-        "polytrope_constant": Key("float", 1.0, "polytrope: K in P = K rho^(1 + 1/n) [code pressure / density^(1+1/n)]", positive),
+        "gamma": Key(
+            "float",
+            5.0 / 3.0,
+            "ideal gas: adiabatic index, P = (gamma - 1) rho u [1]",
+            lambda v: None if v > 1 else "must be > 1",
+        ),
+        "polytrope_constant": Key(
+            "float", 1.0, "polytrope: K in P = K rho^(1 + 1/n) [code pressure / density^(1+1/n)]", positive
+        ),
         "polytropic_index": Key("float", 1.0, "polytrope: n in P = K rho^(1 + 1/n) [1]", positive),
     },
     "gravity": {
@@ -105,12 +120,26 @@ GENERAL = {
         "method": Key("str", "tree", "tree: Barnes-Hut octree; direct: O(N^2) sum", choices=("tree", "direct")),
         "theta": Key("float", 0.7, "opening angle: a node is used when s/(d - delta) < theta [1]", positive),
         "quadrupole": Key("bool", True, "add quadrupole moments to the multipole expansion"),
-        "softening": Key("float", AUTO, "Plummer-equivalent softening epsilon (spline, Newtonian beyond 2.8 epsilon); auto: the mean initial h, or 0 without hydro [length]", non_negative, auto=True),
+        "softening": Key(
+            "float",
+            AUTO,
+            "Plummer-equivalent softening epsilon (spline, Newtonian beyond 2.8 epsilon); auto: the mean initial h, or 0 without hydro [length]",
+            non_negative,
+            auto=True,
+        ),
         "leaf_size": Key("int", 16, "octree nodes with at most this many particles are not split", positive),
-        "constant": Key("float", AUTO, "gravitational constant G in code units; auto: from the units section", positive, auto=True),
+        "constant": Key(
+            "float", AUTO, "gravitational constant G in code units; auto: from the units section", positive, auto=True
+        ),
     },
     "external": {
-        "linear_force": Key("float", 0.0, "toy-star force a = -lambda x; auto: lambda of the toy star's analytic profile [1/time^2]", non_negative, auto=True),
+        "linear_force": Key(
+            "float",
+            0.0,
+            "toy-star force a = -lambda x; auto: lambda of the toy star's analytic profile [1/time^2]",
+            non_negative,
+            auto=True,
+        ),
         "damping": Key("float", 0.0, "velocity damping a = -nu v [1/time]", non_negative),
     },
     "timestep": {
@@ -127,24 +156,43 @@ INITIAL_CONDITIONS = {
         "target_radius": Key("float", 1.0, "target radius [length]", positive),
         "impactor_mass": Key("float", 0.5, "impactor mass [mass]", positive),
         "impactor_radius": Key("float", 0.8, "impactor radius [length]", positive),
-        "polytropic_index": Key("float", 1.0, "both bodies are polytropes of this index n [1]", lambda v: None if 0 <= v < 5 else "must be in [0, 5)"),
+        "polytropic_index": Key(
+            "float",
+            1.0,
+            "both bodies are polytropes of this index n [1]",
+            lambda v: None if 0 <= v < 5 else "must be in [0, 5)",
+        ),
         "speed": Key("float", 1.0, "relative speed at contact, in units of the mutual escape speed [1]", positive),
         "impact_parameter": Key("float", 0.5, "b = sin(impact angle) at contact [1]", unit_interval_open),
-        "separation": Key("float", 1.5, "initial distance of the centres, in units of R_target + R_impactor [1]", lambda v: None if v > 1 else "must be > 1 (bodies apart)"),
-        "placement": Key("str", "lattice", "particle placement: radially stretched FCC lattice, or random", choices=("lattice", "random")),
+        "separation": Key(
+            "float",
+            1.5,
+            "initial distance of the centres, in units of R_target + R_impactor [1]",
+            lambda v: None if v > 1 else "must be > 1 (bodies apart)",
+        ),
+        "placement": Key(
+            "str",
+            "lattice",
+            "particle placement: radially stretched FCC lattice, or random",
+            choices=("lattice", "random"),
+        ),
     },
     "polytrope": {
         "particles": Key("int", 10000, "particle count", positive),
         "mass": Key("float", 1.0, "body mass [mass]", positive),
         "radius": Key("float", 1.0, "body radius [length]", positive),
-        "polytropic_index": Key("float", 1.0, "polytrope index n [1]", lambda v: None if 0 <= v < 5 else "must be in [0, 5)"),
+        "polytropic_index": Key(
+            "float", 1.0, "polytrope index n [1]", lambda v: None if 0 <= v < 5 else "must be in [0, 5)"
+        ),
         "placement": Key("str", "lattice", "particle placement", choices=("lattice", "random")),
     },
     "toy_star": {
         "particles": Key("int", 1000, "particle count", positive),
         "mass": Key("float", 2.0, "star mass [mass]", positive),
         "radius": Key("float", 0.75, "radius of the analytic equilibrium [length]", positive),
-        "initial_radius": Key("float", 0.5, "the particles start as a Gaussian blob of this standard deviation [length]", positive),
+        "initial_radius": Key(
+            "float", 0.5, "the particles start as a Gaussian blob of this standard deviation [length]", positive
+        ),
     },
     "plummer": {
         "particles": Key("int", 10000, "particle count", positive),
@@ -156,9 +204,26 @@ INITIAL_CONDITIONS = {
     "particles": {
         "positions": Key("vectors", REQUIRED, "particle positions [[x, y, z], ...] [length]"),
         "velocities": Key("vectors", AUTO, "velocities; auto: zero [length/time]", auto=True),
-        "masses": Key("numbers", REQUIRED, "particle masses [mass]", lambda v: None if all(m > 0 for m in v) else "must all be > 0"),
-        "internal_energies": Key("numbers", AUTO, "specific internal energies; auto: zero [length^2/time^2]", lambda v: None if all(u >= 0 for u in v) else "must all be >= 0", auto=True),
-        "smoothing_lengths": Key("numbers", AUTO, "initial h; auto: from the mean spacing [length]", lambda v: None if all(h > 0 for h in v) else "must all be > 0", auto=True),
+        "masses": Key(
+            "numbers",
+            REQUIRED,
+            "particle masses [mass]",
+            lambda v: None if all(m > 0 for m in v) else "must all be > 0",
+        ),
+        "internal_energies": Key(
+            "numbers",
+            AUTO,
+            "specific internal energies; auto: zero [length^2/time^2]",
+            lambda v: None if all(u >= 0 for u in v) else "must all be >= 0",
+            auto=True,
+        ),
+        "smoothing_lengths": Key(
+            "numbers",
+            AUTO,
+            "initial h; auto: from the mean spacing [length]",
+            lambda v: None if all(h > 0 for h in v) else "must all be > 0",
+            auto=True,
+        ),
     },
     "snapshot": {
         "file": Key("str", REQUIRED, "HDF5 snapshot to start from (planetsim/SWIFT dataset names)"),
@@ -199,7 +264,7 @@ def _coerce(path: str, key: Key, value: Any) -> Any:
         return value
     if key.kind == "float":
         if not isinstance(value, (int, float)):
-            raise SceneError(f"{path} = {shown}: must be a number" + (" or \"auto\"" if key.auto else ""))
+            raise SceneError(f"{path} = {shown}: must be a number" + (' or "auto"' if key.auto else ""))
         value = float(value)
         if math.isnan(value) or (math.isinf(value) and key.default is not math.inf):
             raise SceneError(f"{path} = {shown}: must be a finite number")
@@ -278,7 +343,10 @@ def validate(raw: dict[str, Any], source: str = "<scene>") -> Scene:
     ic_type = _coerce("initial_conditions.type", IC_TYPE_KEY, ic.pop("type"))
     if ic_type not in INITIAL_CONDITIONS:
         raise SceneError(f"initial_conditions.type = {_show(ic_type)}: must be one of {', '.join(INITIAL_CONDITIONS)}")
-    values["initial_conditions"] = {"type": ic_type, **_validate_section("initial_conditions", INITIAL_CONDITIONS[ic_type], ic)}
+    values["initial_conditions"] = {
+        "type": ic_type,
+        **_validate_section("initial_conditions", INITIAL_CONDITIONS[ic_type], ic),
+    }
     _check_consistency(values)
     return Scene(values, source)
 

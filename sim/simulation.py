@@ -60,7 +60,9 @@ class Simulation:
         self.external = self._external_params()
         self.kernel_gamma = get_kernel(self.hydro.kernel, self.hydro.gaussian_cutoff).gamma if self.hydro else 1.0
         run = scene.run
-        self.backend = create_backend(run.backend, self.n, precision=run.precision, device=run.device, threads=run.threads)
+        self.backend = create_backend(
+            run.backend, self.n, precision=run.precision, device=run.device, threads=run.threads
+        )
         h = ic.smoothing_length
         if self.hydro and not self.hydro.adaptive and scene.hydro.smoothing_length != AUTO:
             h = np.full(self.n, scene.hydro.smoothing_length)
@@ -94,14 +96,23 @@ class Simulation:
         softening = s.softening
         if softening == AUTO:
             softening = float(np.mean(ic.smoothing_length)) if self.scene.hydro.enabled else 0.0
-        return GravityParams(constant=G, theta=s.theta, softening=softening, quadrupole=s.quadrupole, leaf_size=s.leaf_size, method=s.method)
+        return GravityParams(
+            constant=G,
+            theta=s.theta,
+            softening=softening,
+            quadrupole=s.quadrupole,
+            leaf_size=s.leaf_size,
+            method=s.method,
+        )
 
     def _external_params(self) -> ExternalParams | None:
         s = self.scene.external
         linear = s.linear_force
         if linear == AUTO:
             ic, e = self.scene.initial_conditions, self.scene.eos
-            linear = initial_conditions.toy_star_linear_force(ic.mass, ic.radius, e.polytrope_constant, e.polytropic_index)
+            linear = initial_conditions.toy_star_linear_force(
+                ic.mass, ic.radius, e.polytrope_constant, e.polytropic_index
+            )
         if linear == 0.0 and s.damping == 0.0:
             return None
         return ExternalParams(linear_force=linear, damping=s.damping)
@@ -134,11 +145,19 @@ class Simulation:
             )
         if self.gravity:
             g = self.gravity
-            method = f"tree (theta = {g.theta:g}, {'quadrupole' if g.quadrupole else 'monopole'}, leaf size {g.leaf_size})" if g.method == "tree" else "direct sum"
+            method = (
+                f"tree (theta = {g.theta:g}, {'quadrupole' if g.quadrupole else 'monopole'}, leaf size {g.leaf_size})"
+                if g.method == "tree"
+                else "direct sum"
+            )
             lines.append(f"gravity: {method}, G = {g.constant:.6g}, softening = {g.softening:.4g}")
         if self.external:
-            lines.append(f"external: linear force lambda = {self.external.linear_force:.6g}, damping nu = {self.external.damping:g}")
-        lines.append(f"units: length {self.units.length_m:g} m, mass {self.units.mass_kg:g} kg, time {self.units.time_s:.6g} s")
+            lines.append(
+                f"external: linear force lambda = {self.external.linear_force:.6g}, damping nu = {self.external.damping:g}"
+            )
+        lines.append(
+            f"units: length {self.units.length_m:g} m, mass {self.units.mass_kg:g} kg, time {self.units.time_s:.6g} s"
+        )
         return lines
 
     # -- the step ----------------------------------------------------------------------
@@ -175,7 +194,9 @@ class Simulation:
         else:
             u = self.eos.internal_energy(rho)
             pressure, sound_speed = self.eos.pressure_sound_speed(rho)
-            self.backend.set_arrays(pressure=pressure, sound_speed=sound_speed, internal_energy=u, internal_energy_predicted=u)
+            self.backend.set_arrays(
+                pressure=pressure, sound_speed=sound_speed, internal_energy=u, internal_energy_predicted=u
+            )
 
     def _next_timestep(self) -> float:
         ts = self.scene.timestep

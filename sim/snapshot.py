@@ -36,7 +36,9 @@ def snapshot_path(directory: Path, step: int) -> Path:
     return Path(directory) / f"snapshot_{step:04d}.hdf5"
 
 
-def write_snapshot(path: Path, arrays: dict[str, np.ndarray], *, time: float, units_cgs: dict[str, float], scene_text: str = "") -> Path:
+def write_snapshot(
+    path: Path, arrays: dict[str, np.ndarray], *, time: float, units_cgs: dict[str, float], scene_text: str = ""
+) -> Path:
     """Write one snapshot (arrays in id order, names as in kernels.interface)."""
     path = Path(path)
     temporary = path.with_name(f".{path.name}.partial")

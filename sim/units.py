@@ -16,7 +16,7 @@ class Units:
     time_s: float
 
     @classmethod
-    def from_scene(cls, units) -> "Units":
+    def from_scene(cls, units) -> Units:
         time_s = units.time_s
         if time_s == "auto":
             time_s = math.sqrt(units.length_m**3 / (G_SI * units.mass_kg))

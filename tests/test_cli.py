@@ -45,7 +45,12 @@ def test_recording_has_expected_frames(impact_run):
     assert summary.series["stats/energy/total"][6] == pytest.approx(rows[6]["E_tot"], rel=1e-12)
     rerun = Path(sys.executable).parent / "rerun"
     if rerun.exists():
-        assert subprocess.run([str(rerun), "rrd", "verify", str(impact_run / "recording.rrd")], capture_output=True).returncode == 0
+        assert (
+            subprocess.run(
+                [str(rerun), "rrd", "verify", str(impact_run / "recording.rrd")], capture_output=True
+            ).returncode
+            == 0
+        )
 
 
 def test_snapshot_reads_back(impact_run):
@@ -56,7 +61,17 @@ def test_snapshot_reads_back(impact_run):
         assert f["Header"].attrs["NumPart_Total"][0] == 400
         assert f["Units"].attrs["Unit length in cgs (U_L)"] == pytest.approx(6.371e8)
         p = f["PartType0"]
-        for name in ("Coordinates", "Velocities", "Masses", "Densities", "InternalEnergies", "SmoothingLengths", "Pressures", "ParticleIDs", "MaterialIDs"):
+        for name in (
+            "Coordinates",
+            "Velocities",
+            "Masses",
+            "Densities",
+            "InternalEnergies",
+            "SmoothingLengths",
+            "Pressures",
+            "ParticleIDs",
+            "MaterialIDs",
+        ):
             assert name in p, name
         assert p["Coordinates"].shape == (400, 3)
         assert np.array_equal(p["ParticleIDs"][()], np.arange(400))
@@ -137,11 +152,17 @@ def test_unreadable_scene(tmp_path, capsys, text, detail):
 def test_python_dash_m_entry_point(tmp_path):
     """The module entry point, as a newcomer runs it (a separate process)."""
     out = tmp_path / "m"
-    bad = subprocess.run([sys.executable, "-m", "sim", "run", IMPACT, "--out", str(out), "--set", "gravity.theta=-1"], capture_output=True, text=True)
+    bad = subprocess.run(
+        [sys.executable, "-m", "sim", "run", IMPACT, "--out", str(out), "--set", "gravity.theta=-1"],
+        capture_output=True,
+        text=True,
+    )
     assert bad.returncode == 2 and bad.stderr.strip().count("\n") == 0 and not out.exists()
     scene = tmp_path / "two.toml"
-    scene.write_text(PARTICLES_SCENE.format(x="1.0") + "[run]\nbackend = \"reference\"\nt_end = 0.5\n")
-    good = subprocess.run([sys.executable, "-m", "sim", "run", str(scene), "--out", str(out), "--quiet"], capture_output=True, text=True)
+    scene.write_text(PARTICLES_SCENE.format(x="1.0") + '[run]\nbackend = "reference"\nt_end = 0.5\n')
+    good = subprocess.run(
+        [sys.executable, "-m", "sim", "run", str(scene), "--out", str(out), "--quiet"], capture_output=True, text=True
+    )
     assert good.returncode == 0, good.stderr
     assert (out / "recording.rrd").exists() and list(out.glob("snapshot_*.hdf5"))
     shutil.rmtree(out)

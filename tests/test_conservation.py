@@ -3,7 +3,7 @@ steps, through contact and the merger).
 
 Bounds from the issue: |dE| / |E| <= 1e-3 and |dp| <= 1e-4 sum m|v|.  With direct-sum
 gravity every force is pairwise antisymmetric, so momentum holds to rounding (measured
-1.4e-7) and energy to the integrator's error (measured 4.8e-4).  Tree gravity is not
+7.4e-8) and energy to the integrator's error (measured 4.8e-4).  Tree gravity is not
 antisymmetric: it conserves momentum only to its force error, measured 2.8e-4 at
 theta = 0.7, asserted <= 1e-3; energy measured 5.6e-4."""
 

@@ -10,7 +10,9 @@ import sim
 
 
 def run(backend: str, threads: int, steps: int = 15) -> dict[str, np.ndarray]:
-    scene = sim.load_scene("scenes/impact.toml", {"initial_conditions.particles": 2000, "run.backend": backend, "run.threads": threads})
+    scene = sim.load_scene(
+        "scenes/impact.toml", {"initial_conditions.particles": 2000, "run.backend": backend, "run.threads": threads}
+    )
     simulation = sim.Simulation(scene)
     for _ in range(steps):
         simulation.step()

@@ -44,7 +44,9 @@ def tree_errors(backend_name, plummer, thetas, quadrupole, precision="f64"):
         got = b.get_arrays("id", "acceleration_gravity")
         acc = np.empty_like(got["acceleration_gravity"])
         acc[got["id"]] = got["acceleration_gravity"]
-        err = np.linalg.norm(acc - exact["acceleration_gravity"], axis=1) / np.linalg.norm(exact["acceleration_gravity"], axis=1)
+        err = np.linalg.norm(acc - exact["acceleration_gravity"], axis=1) / np.linalg.norm(
+            exact["acceleration_gravity"], axis=1
+        )
         out[theta] = (float(np.sqrt(np.mean(err**2))), interactions)
     return out
 

@@ -7,7 +7,14 @@ import math
 import numpy as np
 import pytest
 
-from sim.initial_conditions import PolytropeProfile, impact_orbit, lane_emden, toy_star_density, toy_star_linear_force, uniform_ball
+from sim.initial_conditions import (
+    PolytropeProfile,
+    impact_orbit,
+    lane_emden,
+    toy_star_density,
+    toy_star_linear_force,
+    uniform_ball,
+)
 
 
 def test_lane_emden_n1_is_sin_xi_over_xi():

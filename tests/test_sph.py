@@ -28,7 +28,7 @@ def star_and_halo(n: int, seed: int):
     rng = np.random.default_rng(seed)
     n_halo = n // 5
     profile = PolytropeProfile(1.0, 1.0, 1.0, 1.0)
-    body, mass, _, h = polytrope_body(n - n_halo, profile, IdealGas(2.0), 1.2, "lattice", rng)
+    body, mass, _, _ = polytrope_body(n - n_halo, profile, IdealGas(2.0), 1.2, "lattice", rng)
     halo = rng.normal(size=(n_halo, 3)) * 1.5
     position = np.concatenate([body, halo])
     mass = np.concatenate([mass, np.full(n_halo, mass[0] * 0.5)])
@@ -47,7 +47,9 @@ def evaluate(backend_name, precision, hydro, state):
     b.build_grid(hydro)
     stats = b.density(hydro)
     arrays = b.get_arrays("density", "internal_energy_predicted")
-    pressure, sound_speed = IdealGas(5.0 / 3.0).pressure_sound_speed(arrays["density"], arrays["internal_energy_predicted"])
+    pressure, sound_speed = IdealGas(5.0 / 3.0).pressure_sound_speed(
+        arrays["density"], arrays["internal_energy_predicted"]
+    )
     b.set_arrays(pressure=pressure, sound_speed=sound_speed)
     b.sph_forces(hydro)
     out = b.get_arrays("id", "mass", "velocity_predicted", *COMPARED)
@@ -64,7 +66,9 @@ def state():
 @pytest.mark.parametrize("kernel", ["wendland_c2", "cubic_spline", "gaussian"])
 def test_grid_sph_matches_brute_force(backend, kernel, precision, state):
     # the truncated Gaussian jumps at its cutoff, so a root there is reached by bisection
-    hydro = HydroParams(kernel=kernel, h_tolerance=1e-12 if precision == "f64" else 1e-5, h_max=5.0, h_max_iterations=80)
+    hydro = HydroParams(
+        kernel=kernel, h_tolerance=1e-12 if precision == "f64" else 1e-5, h_max=5.0, h_max_iterations=80
+    )
     fast, stats = evaluate(backend, precision, hydro, state)
     exact, _ = evaluate("reference", precision, hydro, state)
     h = exact["smoothing_length"]

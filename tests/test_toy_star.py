@@ -20,7 +20,9 @@ def test_toy_star_relaxes_to_analytic_profile(backend):
         simulation.step(min(simulation.dt, scene.run.t_end - simulation.time))
     p = simulation.particles("position", "density", "velocity")
     ic, eos = scene.initial_conditions, scene.eos
-    exact = toy_star_density(np.linalg.norm(p["position"], axis=1), ic.mass, ic.radius, eos.polytrope_constant, eos.polytropic_index)
+    exact = toy_star_density(
+        np.linalg.norm(p["position"], axis=1), ic.mass, ic.radius, eos.polytrope_constant, eos.polytropic_index
+    )
     l1 = np.sum(np.abs(p["density"] - exact)) / np.sum(exact)
     assert l1 < 0.02, f"L1 density error {l1:.4f}"
     assert np.sqrt(np.mean(np.sum(p["velocity"] ** 2, axis=1))) < 1e-2, "the damped star should be at rest"

@@ -178,9 +178,7 @@ class Recording:
             sinks.append(rr.FileSink(path))
         self.server_uri: str | None = None
         if serve_port is not None:
-            server = rr.GrpcServerSink(
-                bind_ip="127.0.0.1", port=_check_port(serve_port), server_memory_limit="1GiB"
-            )
+            server = rr.GrpcServerSink(bind_ip="127.0.0.1", port=_check_port(serve_port), server_memory_limit="1GiB")
             self.server_uri = server.uri
             sinks.append(server)
         if connect_url is not None:

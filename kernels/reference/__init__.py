@@ -98,7 +98,9 @@ class ReferenceBackend(Backend):
             a["neighbour_count"][rows] = (r < support[:, None]).sum(axis=1)
             iterations[rows] = iters
         self._velocity_gradients(kernel)
-        return StageStats({"neighbours_mean": float(a["neighbour_count"].mean()), "iterations_mean": float(iterations.mean())})
+        return StageStats(
+            {"neighbours_mean": float(a["neighbour_count"].mean()), "iterations_mean": float(iterations.mean())}
+        )
 
     def _solve_smoothing_length(self, kernel, hydro: HydroParams, r, m, m_rows, h_guess):
         """Bracketed Newton iteration on sum_j m_j w(r_ij / H) = (gamma eta)^3 m_i, for all
@@ -139,7 +141,9 @@ class ReferenceBackend(Backend):
             middle = (0.5 * (l + u)).astype(real)
             above, below = h_new >= u, h_new <= l
             slow = bracketed & ~above & ~below & (np.abs(h_new - hh) > 0.5 * last_step[idx])
-            h_new = np.where(above, np.where(hi_known[idx], middle, u), np.where(below, np.where(lo_known[idx], middle, l), h_new))
+            h_new = np.where(
+                above, np.where(hi_known[idx], middle, u), np.where(below, np.where(lo_known[idx], middle, l), h_new)
+            )
             h_new = np.where(slow, middle, h_new).astype(real)
             done = stuck | converged | exhausted
             moving = idx[~done]
@@ -198,7 +202,9 @@ class ReferenceBackend(Backend):
             h_ij = 0.5 * (h[rows, None] + h[None, :])
             mu = np.where(w < 0, h_ij * w * r / (r * r + 0.01 * h_ij * h_ij), 0.0)
             c_ij = 0.5 * (c[rows, None] + c[None, :])
-            visc = (-hydro.viscosity_alpha * c_ij * mu + hydro.viscosity_beta * mu * mu) / (0.5 * (rho[rows, None] + rho[None, :]))
+            visc = (-hydro.viscosity_alpha * c_ij * mu + hydro.viscosity_beta * mu * mu) / (
+                0.5 * (rho[rows, None] + rho[None, :])
+            )
             visc *= 0.5 * (balsara[rows, None] + balsara[None, :])
             mean_dw = 0.5 * (dw_i + dw_j)
             radial = m[None, :] * (coefficient[rows, None] * dw_i + coefficient[None, :] * dw_j + visc * mean_dw)
@@ -226,7 +232,9 @@ class ReferenceBackend(Backend):
 
     def external(self, external: ExternalParams) -> None:
         a = self._a
-        a["acceleration_external"][...] = -external.linear_force * a["position"] - external.damping * a["velocity_predicted"]
+        a["acceleration_external"][...] = (
+            -external.linear_force * a["position"] - external.damping * a["velocity_predicted"]
+        )
 
     def max_timestep(self, *, cfl, acceleration_factor, hydro, softening, kernel_gamma=1.0) -> float:
         a = self._a
@@ -236,7 +244,9 @@ class ReferenceBackend(Backend):
         with np.errstate(divide="ignore"):
             if hydro:
                 fast = a["signal_speed"] > 0
-                candidates.append(np.min(2.0 * cfl * kernel_gamma * length[fast] / a["signal_speed"][fast], initial=np.inf))
+                candidates.append(
+                    np.min(2.0 * cfl * kernel_gamma * length[fast] / a["signal_speed"][fast], initial=np.inf)
+                )
             usable = (acc > 0) & (length > 0)
             candidates.append(np.min(acceleration_factor * np.sqrt(length[usable] / acc[usable]), initial=np.inf))
         return float(min(candidates))

@@ -43,7 +43,10 @@ class TaichiBackend(Backend):
             self._arrays[name] = self._new_array(name)
         self._scratch = {kind: self._new_array(kind) for kind in ("position", "mass", "id")}
         real = self._ti_real
-        self._reach = ti.ndarray(real, n)
+        self._incoming_count = ti.ndarray(ti.i32, n)  # partners whose support holds a particle
+        self._incoming_offset = ti.ndarray(ti.i32, n)
+        self._incoming_fill = ti.ndarray(ti.i32, n)
+        self._incoming = ti.ndarray(ti.i32, 1)
         self._balsara = ti.ndarray(real, n)
         self._candidates = ti.ndarray(ti.i32, n)
         self._iterations = ti.ndarray(ti.i32, n)
@@ -129,13 +132,14 @@ class TaichiBackend(Backend):
         tables = (grid.table_key, grid.table_range, grid.levels, grid.grid_meta)
         density_kernels.solve_density(
             kind, hydro.adaptive, a["position"], a["mass"], a["smoothing_length"], a["density"],
-            a["grad_h_term"], self._reach, a["neighbour_count"], self._candidates, self._iterations,
+            a["grad_h_term"], a["neighbour_count"], self._candidates, self._iterations,
             self._h_status, *tables, *constants, hydro.eta, hydro.h_min, hydro.h_max,
             hydro.h_tolerance, hydro.h_max_iterations,
         )  # fmt: skip
+        self._incoming_count.fill(0)
         density_kernels.velocity_gradients(
             kind, a["position"], a["velocity_predicted"], a["mass"], a["smoothing_length"], a["density"],
-            a["velocity_divergence"], a["velocity_curl"], self._reach, *tables, *constants,
+            a["velocity_divergence"], a["velocity_curl"], self._incoming_count, *tables, *constants,
         )  # fmt: skip
         neighbours = a["neighbour_count"].to_numpy()
         status = self._h_status.to_numpy()
@@ -156,16 +160,32 @@ class TaichiBackend(Backend):
         _, kind, constants = self._kernel_constants(hydro)
         grid = self._grid
         force_kernels.balsara_factor(
-            hydro.balsara, a["velocity_divergence"], a["velocity_curl"], a["sound_speed"], a["smoothing_length"], self._balsara
+            hydro.balsara,
+            a["velocity_divergence"],
+            a["velocity_curl"],
+            a["sound_speed"],
+            a["smoothing_length"],
+            self._balsara,
         )
+        tables = (grid.table_key, grid.table_range, grid.levels, grid.grid_meta)
+        total = force_kernels.exclusive_scan(self._incoming_count, self._incoming_offset)
+        if total > self._incoming.shape[0]:
+            self._incoming = ti.ndarray(ti.i32, int(total * 1.25) + 1)
+        self._incoming_fill.fill(0)
+        force_kernels.collect_incoming(
+            a["position"], a["smoothing_length"], self._incoming_offset, self._incoming_fill, self._incoming,
+            *tables, constants[0],
+        )  # fmt: skip
         force_kernels.sph_forces(
             kind, a["position"], a["velocity_predicted"], a["mass"], a["smoothing_length"], a["density"],
-            a["pressure"], a["sound_speed"], a["grad_h_term"], self._balsara, self._reach,
-            a["acceleration_hydro"], a["internal_energy_rate"], a["signal_speed"], self._candidates,
-            grid.table_key, grid.table_range, grid.levels, grid.grid_meta, *constants,
-            hydro.viscosity_alpha, hydro.viscosity_beta,
+            a["pressure"], a["sound_speed"], a["grad_h_term"], self._balsara, self._incoming_offset,
+            self._incoming_fill, self._incoming, a["acceleration_hydro"], a["internal_energy_rate"],
+            a["signal_speed"], self._candidates, *tables, *constants, hydro.viscosity_alpha, hydro.viscosity_beta,
         )  # fmt: skip
-        return StageStats({"candidates_mean": float(self._candidates.to_numpy().mean())})
+        return StageStats({
+            "candidates_mean": float(self._candidates.to_numpy().mean()),
+            "listed_partners_mean": total / self.n,
+        })  # fmt: skip
 
     def build_tree(self, gravity: GravityParams) -> StageStats:
         runtime.check_generation(self._generation)
@@ -203,7 +223,9 @@ class TaichiBackend(Backend):
             a["position"], a["velocity_predicted"], a["acceleration_external"], external.linear_force, external.damping
         )
 
-    def max_timestep(self, *, cfl: float, acceleration_factor: float, hydro: bool, softening: float, kernel_gamma: float = 1.0) -> float:
+    def max_timestep(
+        self, *, cfl: float, acceleration_factor: float, hydro: bool, softening: float, kernel_gamma: float = 1.0
+    ) -> float:
         runtime.check_generation(self._generation)
         a = self._arrays
         integrate.max_timestep(

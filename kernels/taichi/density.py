@@ -6,10 +6,10 @@ Newton iteration kept inside a bracket (bisection when Newton leaves it) always
 converges; the evaluation at the accepted h gives rho, so no extra pass is needed.
 """
 
-
 import taichi as ti
 
 from .grid import box_cell_count, cell_particles, search_box
+from .types import Doubles, Ints, Keys, Ranges, Reals, Vectors
 
 WENDLAND_C2, CUBIC_SPLINE, GAUSSIAN = 0, 1, 2
 KERNEL_IDS = {"wendland_c2": WENDLAND_C2, "cubic_spline": CUBIC_SPLINE, "gaussian": GAUSSIAN}
@@ -83,20 +83,19 @@ def density_sums(
 def solve_density(
     kind: ti.template(),
     adaptive: ti.template(),
-    position: ti.types.ndarray(dtype=ti.math.vec3, ndim=1),
-    mass: ti.types.ndarray(ndim=1),
-    smoothing_length: ti.types.ndarray(ndim=1),
-    density: ti.types.ndarray(ndim=1),
-    grad_h_term: ti.types.ndarray(ndim=1),
-    reach: ti.types.ndarray(ndim=1),
-    neighbour_count: ti.types.ndarray(dtype=ti.i32, ndim=1),
-    candidate_count: ti.types.ndarray(dtype=ti.i32, ndim=1),
-    iterations: ti.types.ndarray(dtype=ti.i32, ndim=1),
-    status: ti.types.ndarray(dtype=ti.i32, ndim=1),
-    table_key: ti.types.ndarray(dtype=ti.u64, ndim=1),
-    table_range: ti.types.ndarray(dtype=ti.math.ivec2, ndim=1),
-    levels: ti.types.ndarray(dtype=ti.i32, ndim=1),
-    grid_meta: ti.types.ndarray(dtype=ti.f64, ndim=1),
+    position: Vectors,
+    mass: Reals,
+    smoothing_length: Reals,
+    density: Reals,
+    grad_h_term: Reals,
+    neighbour_count: Ints,
+    candidate_count: Ints,
+    iterations: Ints,
+    status: Ints,
+    table_key: Keys,
+    table_range: Ranges,
+    levels: Ints,
+    grid_meta: Doubles,
     gamma: float,
     norm: float,
     alpha2: float,
@@ -171,7 +170,6 @@ def solve_density(
             if outcome == CONVERGED or outcome == NOT_CONVERGED:
                 omega = -sum_q_dw / (3.0 * sum_w)
         grad_h_term[i] = omega
-        reach[i] = support
         neighbour_count[i] = neighbours
         candidate_count[i] = candidates
         iterations[i] = it
@@ -181,25 +179,26 @@ def solve_density(
 @ti.kernel
 def velocity_gradients(
     kind: ti.template(),
-    position: ti.types.ndarray(dtype=ti.math.vec3, ndim=1),
-    velocity: ti.types.ndarray(dtype=ti.math.vec3, ndim=1),
-    mass: ti.types.ndarray(ndim=1),
-    smoothing_length: ti.types.ndarray(ndim=1),
-    density: ti.types.ndarray(ndim=1),
-    divergence: ti.types.ndarray(ndim=1),
-    curl: ti.types.ndarray(ndim=1),
-    reach: ti.types.ndarray(ndim=1),
-    table_key: ti.types.ndarray(dtype=ti.u64, ndim=1),
-    table_range: ti.types.ndarray(dtype=ti.math.ivec2, ndim=1),
-    levels: ti.types.ndarray(dtype=ti.i32, ndim=1),
-    grid_meta: ti.types.ndarray(dtype=ti.f64, ndim=1),
+    position: Vectors,
+    velocity: Vectors,
+    mass: Reals,
+    smoothing_length: Reals,
+    density: Reals,
+    divergence: Reals,
+    curl: Reals,
+    incoming_count: Ints,
+    table_key: Keys,
+    table_range: Ranges,
+    levels: Ints,
+    grid_meta: Doubles,
     gamma: float,
     norm: float,
     alpha2: float,
 ):
-    """div v and |curl v| with the converged h, and the neighbour reach: every particle j
-    inside the support of i but with i outside its own support must search as far as H_i
-    in sph_forces, so that each pair is seen from both sides (momentum conservation)."""
+    """div v and |curl v| with the converged h; and, for every particle j, how many
+    particles i hold j inside their support while j does not hold i (r_ij >= H_j): j's own
+    search in sph_forces misses these partners, so they are listed for it (incoming_count
+    must be zero on entry)."""
     for i in position:
         x = position[i]
         v = velocity[i]
@@ -221,6 +220,6 @@ def velocity_gradients(
                     rot += mass[j] * dv.cross(grad)
                     support_j = gamma * smoothing_length[j]
                     if r2 >= support_j * support_j:
-                        ti.atomic_max(reach[j], support)
+                        ti.atomic_add(incoming_count[j], 1)
         divergence[i] = div / density[i]
         curl[i] = rot.norm() / density[i]

@@ -12,21 +12,21 @@ continuous equations.  Pi_ij = (-alpha c_ij mu_ij + beta mu_ij^2) / rho_ij for a
 pairs, times the mean Balsara factor (Balsara 1995), which switches viscosity off in shear.
 """
 
-
 import taichi as ti
 
 from .density import kernel_w_dw
 from .grid import box_cell_count, cell_particles, search_box
+from .types import Doubles, Ints, Keys, Ranges, Reals, Vectors
 
 
 @ti.kernel
 def balsara_factor(
     enabled: ti.template(),
-    divergence: ti.types.ndarray(ndim=1),
-    curl: ti.types.ndarray(ndim=1),
-    sound_speed: ti.types.ndarray(ndim=1),
-    smoothing_length: ti.types.ndarray(ndim=1),
-    factor: ti.types.ndarray(ndim=1),
+    divergence: Reals,
+    curl: Reals,
+    sound_speed: Reals,
+    smoothing_length: Reals,
+    factor: Reals,
 ):
     for i in factor:
         if ti.static(enabled):
@@ -38,76 +38,171 @@ def balsara_factor(
 
 
 @ti.kernel
+def exclusive_scan(counts: Ints, offsets: Ints) -> ti.i32:
+    """offsets[i] = counts[0] + ... + counts[i-1]; returns the total (serial)."""
+    total = 0
+    ti.loop_config(serialize=True)
+    for i in range(counts.shape[0]):
+        offsets[i] = total
+        total += counts[i]
+    return total
+
+
+@ti.kernel
+def collect_incoming(
+    position: Vectors,
+    smoothing_length: Reals,
+    incoming_offset: Ints,
+    incoming_fill: Ints,
+    incoming: Ints,
+    table_key: Keys,
+    table_range: Ranges,
+    levels: Ints,
+    grid_meta: Doubles,
+    gamma: float,
+):
+    """List, for every particle j, the particles i with r_ij < H_i but r_ij >= H_j (the pairs
+    counted by velocity_gradients), then sort each list so the sums run in a fixed order."""
+    for i in position:
+        x = position[i]
+        support = gamma * smoothing_length[i]
+        box = search_box(x, support, grid_meta, levels)
+        for c in range(box_cell_count(box)):
+            cell = cell_particles(box, c, table_key, table_range, levels)
+            for j in range(cell[0], cell[1]):
+                dx = x - position[j]
+                r2 = dx.dot(dx)
+                support_j = gamma * smoothing_length[j]
+                if r2 < support * support and r2 > 0.0 and r2 >= support_j * support_j:
+                    slot = ti.atomic_add(incoming_fill[j], 1)
+                    incoming[incoming_offset[j] + slot] = i
+    for j in position:  # insertion sort of j's short list
+        start = incoming_offset[j]
+        for a in range(start + 1, start + incoming_fill[j]):
+            value = incoming[a]
+            b = a - 1
+            while b >= start and incoming[b] > value:
+                incoming[b + 1] = incoming[b]
+                b -= 1
+            incoming[b + 1] = value
+
+
+@ti.func
+def pair_terms(
+    kind: ti.template(),
+    i,
+    j,
+    support_i,
+    position: ti.template(),
+    velocity: ti.template(),
+    mass: ti.template(),
+    smoothing_length: ti.template(),
+    density: ti.template(),
+    pressure: ti.template(),
+    sound_speed: ti.template(),
+    grad_h_term: ti.template(),
+    balsara: ti.template(),
+    gamma,
+    norm,
+    alpha2,
+    viscosity_alpha,
+    viscosity_beta,
+):
+    """Acceleration, du/dt and signal speed that j contributes to i (see the module
+    docstring); each kernel gradient is zero outside its own support."""
+    dx = position[i] - position[j]
+    r2 = dx.dot(dx)
+    r = ti.sqrt(r2)
+    h_i = smoothing_length[i]
+    h_j = smoothing_length[j]
+    support_j = gamma * h_j
+    dw_i = kernel_w_dw(kind, r / support_i, norm, alpha2)[1] / support_i**4
+    dw_j = kernel_w_dw(kind, r / support_j, norm, alpha2)[1] / support_j**4
+    unit = dx / r
+    rho_i = density[i]
+    rho_j = density[j]
+    a_i = pressure[i] / (grad_h_term[i] * rho_i * rho_i)
+    a_j = pressure[j] / (grad_h_term[j] * rho_j * rho_j)
+    w = (velocity[i] - velocity[j]).dot(unit)  # < 0 when approaching
+    m_j = mass[j]
+    c_i = sound_speed[i]
+    c_j = sound_speed[j]
+    acc = -m_j * (a_i * dw_i + a_j * dw_j) * unit
+    du = m_j * a_i * w * dw_i
+    if w < 0.0:
+        h_ij = 0.5 * (h_i + h_j)
+        mu = h_ij * w * r / (r2 + 0.01 * h_ij * h_ij)
+        visc = (-viscosity_alpha * 0.5 * (c_i + c_j) * mu + viscosity_beta * mu * mu) / (0.5 * (rho_i + rho_j))
+        visc *= 0.5 * (balsara[i] + balsara[j])
+        mean_dw = 0.5 * (dw_i + dw_j)
+        acc -= m_j * visc * mean_dw * unit
+        du += 0.5 * m_j * visc * w * mean_dw
+    return acc, du, c_i + c_j - 3.0 * ti.min(w, 0.0)
+
+
+@ti.kernel
 def sph_forces(
     kind: ti.template(),
-    position: ti.types.ndarray(dtype=ti.math.vec3, ndim=1),
-    velocity: ti.types.ndarray(dtype=ti.math.vec3, ndim=1),
-    mass: ti.types.ndarray(ndim=1),
-    smoothing_length: ti.types.ndarray(ndim=1),
-    density: ti.types.ndarray(ndim=1),
-    pressure: ti.types.ndarray(ndim=1),
-    sound_speed: ti.types.ndarray(ndim=1),
-    grad_h_term: ti.types.ndarray(ndim=1),
-    balsara: ti.types.ndarray(ndim=1),
-    reach: ti.types.ndarray(ndim=1),
-    acceleration: ti.types.ndarray(dtype=ti.math.vec3, ndim=1),
-    internal_energy_rate: ti.types.ndarray(ndim=1),
-    signal_speed: ti.types.ndarray(ndim=1),
-    candidate_count: ti.types.ndarray(dtype=ti.i32, ndim=1),
-    table_key: ti.types.ndarray(dtype=ti.u64, ndim=1),
-    table_range: ti.types.ndarray(dtype=ti.math.ivec2, ndim=1),
-    levels: ti.types.ndarray(dtype=ti.i32, ndim=1),
-    grid_meta: ti.types.ndarray(dtype=ti.f64, ndim=1),
+    position: Vectors,
+    velocity: Vectors,
+    mass: Reals,
+    smoothing_length: Reals,
+    density: Reals,
+    pressure: Reals,
+    sound_speed: Reals,
+    grad_h_term: Reals,
+    balsara: Reals,
+    incoming_offset: Ints,
+    incoming_fill: Ints,
+    incoming: Ints,
+    acceleration: Vectors,
+    internal_energy_rate: Reals,
+    signal_speed: Reals,
+    candidate_count: Ints,
+    table_key: Keys,
+    table_range: Ranges,
+    levels: Ints,
+    grid_meta: Doubles,
     gamma: float,
     norm: float,
     alpha2: float,
     viscosity_alpha: float,
     viscosity_beta: float,
 ):
+    """Every pair with r < max(H_i, H_j): the neighbours inside i's own support, found in
+    the grid, then the listed partners whose larger support holds i."""
     for i in position:
         x = position[i]
-        v = velocity[i]
-        h_i = smoothing_length[i]
-        support_i = gamma * h_i
-        rho_i = density[i]
-        c_i = sound_speed[i]
-        a_i = pressure[i] / (grad_h_term[i] * rho_i * rho_i)
-        radius = reach[i]
+        support_i = gamma * smoothing_length[i]
         acc = ti.math.vec3(0.0)
         du = 0.0
-        v_sig = 2.0 * c_i
+        v_sig = 2.0 * sound_speed[i]
         candidates = 0
-        box = search_box(x, radius, grid_meta, levels)
+        box = search_box(x, support_i, grid_meta, levels)
         for c in range(box_cell_count(box)):
             cell = cell_particles(box, c, table_key, table_range, levels)
             for j in range(cell[0], cell[1]):
                 dx = x - position[j]
                 r2 = dx.dot(dx)
                 candidates += 1
-                h_j = smoothing_length[j]
-                support_j = gamma * h_j
-                if j != i and r2 > 0.0 and (r2 < support_i * support_i or r2 < support_j * support_j):
-                    r = ti.sqrt(r2)
-                    dw_i = kernel_w_dw(kind, r / support_i, norm, alpha2)[1] / support_i**4
-                    dw_j = kernel_w_dw(kind, r / support_j, norm, alpha2)[1] / support_j**4
-                    unit = dx / r
-                    rho_j = density[j]
-                    a_j = pressure[j] / (grad_h_term[j] * rho_j * rho_j)
-                    w = (v - velocity[j]).dot(unit)  # < 0 when approaching
-                    m_j = mass[j]
-                    acc -= m_j * (a_i * dw_i + a_j * dw_j) * unit
-                    du += m_j * a_i * w * dw_i
-                    c_j = sound_speed[j]
-                    if w < 0.0:
-                        h_ij = 0.5 * (h_i + h_j)
-                        mu = h_ij * w * r / (r2 + 0.01 * h_ij * h_ij)
-                        visc = (-viscosity_alpha * 0.5 * (c_i + c_j) * mu + viscosity_beta * mu * mu) / (0.5 * (rho_i + rho_j))
-                        visc *= 0.5 * (balsara[i] + balsara[j])
-                        mean_dw = 0.5 * (dw_i + dw_j)
-                        acc -= m_j * visc * mean_dw * unit
-                        du += 0.5 * m_j * visc * w * mean_dw
-                    v_sig = ti.max(v_sig, c_i + c_j - 3.0 * ti.min(w, 0.0))
+                if r2 < support_i * support_i and r2 > 0.0:
+                    a, d, s = pair_terms(
+                        kind, i, j, support_i, position, velocity, mass, smoothing_length, density, pressure,
+                        sound_speed, grad_h_term, balsara, gamma, norm, alpha2, viscosity_alpha, viscosity_beta,
+                    )  # fmt: skip
+                    acc += a
+                    du += d
+                    v_sig = ti.max(v_sig, s)
+        start = incoming_offset[i]
+        for k in range(start, start + incoming_fill[i]):
+            a, d, s = pair_terms(
+                kind, i, incoming[k], support_i, position, velocity, mass, smoothing_length, density, pressure,
+                sound_speed, grad_h_term, balsara, gamma, norm, alpha2, viscosity_alpha, viscosity_beta,
+            )  # fmt: skip
+            acc += a
+            du += d
+            v_sig = ti.max(v_sig, s)
         acceleration[i] = acc
         internal_energy_rate[i] = du
         signal_speed[i] = v_sig
-        candidate_count[i] = candidates
+        candidate_count[i] = candidates + incoming_fill[i]

@@ -9,8 +9,9 @@ the multipole formulas are exact Newtonian.  Otherwise the node is opened; leave
 opened are summed particle by particle with the spline-softened force of GADGET-2.
 """
 
-
 import taichi as ti
+
+from .types import Ints, Matrices, Reals, Vectors
 
 SOFTENING_SUPPORT = 2.8  # spline support / Plummer-equivalent softening
 
@@ -30,8 +31,22 @@ def softened_pair(d, r2, m, softening_support):
             factor = m * h_inv**3 * (10.666666666667 + u * u * (32.0 * u - 38.4))
             phi = m * h_inv * (-2.8 + u * u * (5.333333333333 + u * u * (6.4 * u - 9.6)))
         else:
-            factor = m * h_inv**3 * (21.333333333333 - 48.0 * u + 38.4 * u * u - 10.666666666667 * u * u * u - 0.066666666667 / (u * u * u))
-            phi = m * h_inv * (-3.2 + 0.066666666667 / u + u * u * (10.666666666667 + u * (-16.0 + u * (9.6 - 2.133333333333 * u))))
+            factor = (
+                m
+                * h_inv**3
+                * (
+                    21.333333333333
+                    - 48.0 * u
+                    + 38.4 * u * u
+                    - 10.666666666667 * u * u * u
+                    - 0.066666666667 / (u * u * u)
+                )
+            )
+            phi = (
+                m
+                * h_inv
+                * (-3.2 + 0.066666666667 / u + u * u * (10.666666666667 + u * (-16.0 + u * (9.6 - 2.133333333333 * u))))
+            )
     elif r2 > 0.0:
         factor = m / (r2 * r)
         phi = -m / r
@@ -41,22 +56,22 @@ def softened_pair(d, r2, m, softening_support):
 @ti.kernel
 def tree_gravity(
     use_quadrupole: ti.template(),
-    position: ti.types.ndarray(dtype=ti.math.vec3, ndim=1),
-    mass: ti.types.ndarray(ndim=1),
-    node_start: ti.types.ndarray(dtype=ti.i32, ndim=1),
-    node_count: ti.types.ndarray(dtype=ti.i32, ndim=1),
-    node_depth: ti.types.ndarray(dtype=ti.i32, ndim=1),
-    node_first_child: ti.types.ndarray(dtype=ti.i32, ndim=1),
-    node_next: ti.types.ndarray(dtype=ti.i32, ndim=1),
-    node_mass: ti.types.ndarray(ndim=1),
-    node_com: ti.types.ndarray(dtype=ti.math.vec3, ndim=1),
-    node_quadrupole: ti.types.ndarray(dtype=ti.math.mat3, ndim=1),
-    node_lower: ti.types.ndarray(dtype=ti.math.vec3, ndim=1),
-    node_upper: ti.types.ndarray(dtype=ti.math.vec3, ndim=1),
-    node_offset: ti.types.ndarray(ndim=1),
-    acceleration: ti.types.ndarray(dtype=ti.math.vec3, ndim=1),
-    potential: ti.types.ndarray(ndim=1),
-    interactions: ti.types.ndarray(dtype=ti.i32, ndim=1),
+    position: Vectors,
+    mass: Reals,
+    node_start: Ints,
+    node_count: Ints,
+    node_depth: Ints,
+    node_first_child: Ints,
+    node_next: Ints,
+    node_mass: Reals,
+    node_com: Vectors,
+    node_quadrupole: Matrices,
+    node_lower: Vectors,
+    node_upper: Vectors,
+    node_offset: Reals,
+    acceleration: Vectors,
+    potential: Reals,
+    interactions: Ints,
     box_size: float,
     theta: float,
     constant: float,
@@ -106,10 +121,10 @@ def tree_gravity(
 
 @ti.kernel
 def direct_gravity(
-    position: ti.types.ndarray(dtype=ti.math.vec3, ndim=1),
-    mass: ti.types.ndarray(ndim=1),
-    acceleration: ti.types.ndarray(dtype=ti.math.vec3, ndim=1),
-    potential: ti.types.ndarray(ndim=1),
+    position: Vectors,
+    mass: Reals,
+    acceleration: Vectors,
+    potential: Reals,
     constant: float,
     softening: float,
 ):

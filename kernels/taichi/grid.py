@@ -10,11 +10,11 @@ with h ten times larger are both searched with about the same candidates per nei
 Hash tables are built serially in key order, so their content is deterministic.
 """
 
-
 import numpy as np
 import taichi as ti
 
 from ..keys import BITS_PER_AXIS, LATTICE_SIZE, KeyBox
+from .types import Doubles, Ints, Keys, Ranges, Vectors
 
 EMPTY = 0xFFFFFFFFFFFFFFFF  # never a cell key: keys use 63 bits
 MAX_LEVEL = BITS_PER_AXIS
@@ -69,7 +69,7 @@ def lattice(x, grid_meta: ti.template()):
 
 
 @ti.kernel
-def bounding_box(position: ti.types.ndarray(dtype=ti.math.vec3, ndim=1), out: ti.types.ndarray(dtype=ti.f64, ndim=1)):
+def bounding_box(position: Vectors, out: Doubles):
     for i in range(6):
         out[i] = ti.select(i < 3, ti.math.inf, -ti.math.inf)
     for i in position:
@@ -80,22 +80,22 @@ def bounding_box(position: ti.types.ndarray(dtype=ti.math.vec3, ndim=1), out: ti
 
 @ti.kernel
 def compute_keys(
-    position: ti.types.ndarray(dtype=ti.math.vec3, ndim=1),
-    keys: ti.types.ndarray(dtype=ti.u64, ndim=1),
-    grid_meta: ti.types.ndarray(dtype=ti.f64, ndim=1),
+    position: Vectors,
+    keys: Keys,
+    grid_meta: Doubles,
 ):
     for i in position:
         keys[i] = morton(lattice(position[i], grid_meta))
 
 
 @ti.kernel
-def gather(src: ti.types.ndarray(), dst: ti.types.ndarray(), order: ti.types.ndarray(dtype=ti.i32, ndim=1)):
+def gather(src: ti.types.ndarray(), dst: ti.types.ndarray(), order: Ints):
     for i in order:
         dst[i] = src[order[i]]
 
 
 @ti.kernel
-def count_cells(keys: ti.types.ndarray(dtype=ti.u64, ndim=1), counts: ti.types.ndarray(dtype=ti.i32, ndim=1), level_lo: ti.i32):
+def count_cells(keys: Keys, counts: Ints, level_lo: ti.i32):
     """counts[l] = number of occupied cells at level level_lo + l (keys sorted)."""
     for l in counts:
         counts[l] = 1
@@ -107,7 +107,7 @@ def count_cells(keys: ti.types.ndarray(dtype=ti.u64, ndim=1), counts: ti.types.n
 
 
 @ti.kernel
-def clear_table(table_key: ti.types.ndarray(dtype=ti.u64, ndim=1), size: ti.i32):
+def clear_table(table_key: Keys, size: ti.i32):
     for s in range(size):
         table_key[s] = ti.u64(EMPTY)
 
@@ -119,9 +119,9 @@ def hash_slot(cell_key, bits):
 
 @ti.kernel
 def insert_cells(
-    keys: ti.types.ndarray(dtype=ti.u64, ndim=1),
-    table_key: ti.types.ndarray(dtype=ti.u64, ndim=1),
-    table_range: ti.types.ndarray(dtype=ti.math.ivec2, ndim=1),
+    keys: Keys,
+    table_key: Keys,
+    table_range: Ranges,
     level: ti.i32,
     offset: ti.i32,
     bits: ti.i32,

@@ -1,24 +1,25 @@
 """Kick-drift-kick leapfrog, external forces and the time-step criterion."""
 
-
 import taichi as ti
+
+from .types import Reals, Vectors
 
 
 @ti.kernel
 def kick_drift(
     evolve_u: ti.template(),
     predict_h: ti.template(),
-    position: ti.types.ndarray(dtype=ti.math.vec3, ndim=1),
-    velocity: ti.types.ndarray(dtype=ti.math.vec3, ndim=1),
-    velocity_predicted: ti.types.ndarray(dtype=ti.math.vec3, ndim=1),
-    acceleration_hydro: ti.types.ndarray(dtype=ti.math.vec3, ndim=1),
-    acceleration_gravity: ti.types.ndarray(dtype=ti.math.vec3, ndim=1),
-    acceleration_external: ti.types.ndarray(dtype=ti.math.vec3, ndim=1),
-    internal_energy: ti.types.ndarray(ndim=1),
-    internal_energy_predicted: ti.types.ndarray(ndim=1),
-    internal_energy_rate: ti.types.ndarray(ndim=1),
-    smoothing_length: ti.types.ndarray(ndim=1),
-    velocity_divergence: ti.types.ndarray(ndim=1),
+    position: Vectors,
+    velocity: Vectors,
+    velocity_predicted: Vectors,
+    acceleration_hydro: Vectors,
+    acceleration_gravity: Vectors,
+    acceleration_external: Vectors,
+    internal_energy: Reals,
+    internal_energy_predicted: Reals,
+    internal_energy_rate: Reals,
+    smoothing_length: Reals,
+    velocity_divergence: Reals,
     dt: float,
 ):
     """v(t+dt/2) = v + a dt/2, x(t+dt) = x + v(t+dt/2) dt, and the predictions at t+dt
@@ -40,14 +41,14 @@ def kick_drift(
 @ti.kernel
 def kick(
     evolve_u: ti.template(),
-    velocity: ti.types.ndarray(dtype=ti.math.vec3, ndim=1),
-    velocity_predicted: ti.types.ndarray(dtype=ti.math.vec3, ndim=1),
-    acceleration_hydro: ti.types.ndarray(dtype=ti.math.vec3, ndim=1),
-    acceleration_gravity: ti.types.ndarray(dtype=ti.math.vec3, ndim=1),
-    acceleration_external: ti.types.ndarray(dtype=ti.math.vec3, ndim=1),
-    internal_energy: ti.types.ndarray(ndim=1),
-    internal_energy_predicted: ti.types.ndarray(ndim=1),
-    internal_energy_rate: ti.types.ndarray(ndim=1),
+    velocity: Vectors,
+    velocity_predicted: Vectors,
+    acceleration_hydro: Vectors,
+    acceleration_gravity: Vectors,
+    acceleration_external: Vectors,
+    internal_energy: Reals,
+    internal_energy_predicted: Reals,
+    internal_energy_rate: Reals,
     dt: float,
 ):
     for i in velocity:
@@ -61,9 +62,9 @@ def kick(
 
 @ti.kernel
 def external_forces(
-    position: ti.types.ndarray(dtype=ti.math.vec3, ndim=1),
-    velocity_predicted: ti.types.ndarray(dtype=ti.math.vec3, ndim=1),
-    acceleration: ti.types.ndarray(dtype=ti.math.vec3, ndim=1),
+    position: Vectors,
+    velocity_predicted: Vectors,
+    acceleration: Vectors,
     linear_force: float,
     damping: float,
 ):
@@ -74,16 +75,16 @@ def external_forces(
 @ti.kernel
 def max_timestep(
     hydro: ti.template(),
-    smoothing_length: ti.types.ndarray(ndim=1),
-    signal_speed: ti.types.ndarray(ndim=1),
-    acceleration_hydro: ti.types.ndarray(dtype=ti.math.vec3, ndim=1),
-    acceleration_gravity: ti.types.ndarray(dtype=ti.math.vec3, ndim=1),
-    acceleration_external: ti.types.ndarray(dtype=ti.math.vec3, ndim=1),
+    smoothing_length: Reals,
+    signal_speed: Reals,
+    acceleration_hydro: Vectors,
+    acceleration_gravity: Vectors,
+    acceleration_external: Vectors,
     cfl: float,
     gamma: float,
     acceleration_factor: float,
     softening: float,
-    result: ti.types.ndarray(ndim=1),
+    result: Reals,
 ):
     """min over particles of the CFL step 2 cfl H / v_sig and of
     acceleration_factor sqrt(length / |a|); min is exact, so the result is deterministic."""

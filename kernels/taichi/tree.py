@@ -10,12 +10,12 @@ needs no stack.  Node numbering is fixed by the keys alone, so every backend bui
 same tree from the same keys.
 """
 
-
-import numpy as np
 import taichi as ti
 
 from ..keys import BITS_PER_AXIS
 from .grid import unmorton
+from .types import Doubles, Ints, Keys, Matrices, Reals, Vectors
+
 
 @ti.func
 def digit(key, depth):
@@ -39,11 +39,11 @@ def octant_start(keys: ti.template(), start, end, depth, octant):
 
 @ti.kernel
 def count_children(
-    keys: ti.types.ndarray(dtype=ti.u64, ndim=1),
-    node_start: ti.types.ndarray(dtype=ti.i32, ndim=1),
-    node_count: ti.types.ndarray(dtype=ti.i32, ndim=1),
-    node_depth: ti.types.ndarray(dtype=ti.i32, ndim=1),
-    node_child_count: ti.types.ndarray(dtype=ti.i32, ndim=1),
+    keys: Keys,
+    node_start: Ints,
+    node_count: Ints,
+    node_depth: Ints,
+    node_child_count: Ints,
     begin: ti.i32,
     end: ti.i32,
     leaf_size: ti.i32,
@@ -61,15 +61,17 @@ def count_children(
             node_depth[n] = depth
             if depth < BITS_PER_AXIS:  # else all particles share one lattice cell: a leaf
                 for octant in range(digit(first, depth), digit(last, depth) + 1):
-                    if octant_start(keys, start, stop, depth, octant) < octant_start(keys, start, stop, depth, octant + 1):
+                    if octant_start(keys, start, stop, depth, octant) < octant_start(
+                        keys, start, stop, depth, octant + 1
+                    ):
                         children += 1
         node_child_count[n] = children
 
 
 @ti.kernel
 def assign_children(
-    node_child_count: ti.types.ndarray(dtype=ti.i32, ndim=1),
-    node_first_child: ti.types.ndarray(dtype=ti.i32, ndim=1),
+    node_child_count: Ints,
+    node_first_child: Ints,
     begin: ti.i32,
     end: ti.i32,
 ) -> ti.i32:
@@ -84,12 +86,12 @@ def assign_children(
 
 @ti.kernel
 def make_children(
-    keys: ti.types.ndarray(dtype=ti.u64, ndim=1),
-    node_start: ti.types.ndarray(dtype=ti.i32, ndim=1),
-    node_count: ti.types.ndarray(dtype=ti.i32, ndim=1),
-    node_depth: ti.types.ndarray(dtype=ti.i32, ndim=1),
-    node_child_count: ti.types.ndarray(dtype=ti.i32, ndim=1),
-    node_first_child: ti.types.ndarray(dtype=ti.i32, ndim=1),
+    keys: Keys,
+    node_start: Ints,
+    node_count: Ints,
+    node_depth: Ints,
+    node_child_count: Ints,
+    node_first_child: Ints,
     begin: ti.i32,
     end: ti.i32,
 ):
@@ -117,21 +119,21 @@ def quadrupole_of_point(m, d):
 
 @ti.kernel
 def node_moments(
-    position: ti.types.ndarray(dtype=ti.math.vec3, ndim=1),
-    mass: ti.types.ndarray(ndim=1),
-    node_start: ti.types.ndarray(dtype=ti.i32, ndim=1),
-    node_count: ti.types.ndarray(dtype=ti.i32, ndim=1),
-    node_child_count: ti.types.ndarray(dtype=ti.i32, ndim=1),
-    node_first_child: ti.types.ndarray(dtype=ti.i32, ndim=1),
-    node_mass: ti.types.ndarray(ndim=1),
-    node_com: ti.types.ndarray(dtype=ti.math.vec3, ndim=1),
-    node_quadrupole: ti.types.ndarray(dtype=ti.math.mat3, ndim=1),
-    node_lower: ti.types.ndarray(dtype=ti.math.vec3, ndim=1),
-    node_upper: ti.types.ndarray(dtype=ti.math.vec3, ndim=1),
-    node_offset: ti.types.ndarray(ndim=1),
-    keys: ti.types.ndarray(dtype=ti.u64, ndim=1),
-    node_depth: ti.types.ndarray(dtype=ti.i32, ndim=1),
-    grid_meta: ti.types.ndarray(dtype=ti.f64, ndim=1),
+    position: Vectors,
+    mass: Reals,
+    node_start: Ints,
+    node_count: Ints,
+    node_child_count: Ints,
+    node_first_child: Ints,
+    node_mass: Reals,
+    node_com: Vectors,
+    node_quadrupole: Matrices,
+    node_lower: Vectors,
+    node_upper: Vectors,
+    node_offset: Reals,
+    keys: Keys,
+    node_depth: Ints,
+    grid_meta: Doubles,
     begin: ti.i32,
     end: ti.i32,
 ):
@@ -182,9 +184,9 @@ def node_moments(
 
 @ti.kernel
 def link_next(
-    node_child_count: ti.types.ndarray(dtype=ti.i32, ndim=1),
-    node_first_child: ti.types.ndarray(dtype=ti.i32, ndim=1),
-    node_next: ti.types.ndarray(dtype=ti.i32, ndim=1),
+    node_child_count: Ints,
+    node_first_child: Ints,
+    node_next: Ints,
     begin: ti.i32,
     end: ti.i32,
 ):
@@ -239,10 +241,10 @@ class Octree:
 
 @ti.kernel
 def set_root(
-    node_start: ti.types.ndarray(dtype=ti.i32, ndim=1),
-    node_count: ti.types.ndarray(dtype=ti.i32, ndim=1),
-    node_depth: ti.types.ndarray(dtype=ti.i32, ndim=1),
-    node_next: ti.types.ndarray(dtype=ti.i32, ndim=1),
+    node_start: Ints,
+    node_count: Ints,
+    node_depth: Ints,
+    node_next: Ints,
     n: ti.i32,
 ):
     for _ in range(1):
