@@ -47,6 +47,7 @@ class TaichiBackend(Backend):
         self._incoming_offset = ti.ndarray(ti.i32, n)
         self._incoming_fill = ti.ndarray(ti.i32, n)
         self._incoming = ti.ndarray(ti.i32, 1)
+        self._incoming_total = ti.ndarray(ti.i32, 1)
         self._balsara = ti.ndarray(real, n)
         self._candidates = ti.ndarray(ti.i32, n)
         self._iterations = ti.ndarray(ti.i32, n)
@@ -168,7 +169,8 @@ class TaichiBackend(Backend):
             self._balsara,
         )
         tables = (grid.table_key, grid.table_range, grid.levels, grid.grid_meta)
-        total = force_kernels.exclusive_scan(self._incoming_count, self._incoming_offset)
+        force_kernels.exclusive_scan(self._incoming_count, self._incoming_offset, self._incoming_total)
+        total = int(self._incoming_total.to_numpy()[0])
         if total > self._incoming.shape[0]:
             self._incoming = ti.ndarray(ti.i32, int(total * 1.25) + 1)
         self._incoming_fill.fill(0)

@@ -38,14 +38,14 @@ def balsara_factor(
 
 
 @ti.kernel
-def exclusive_scan(counts: Ints, offsets: Ints) -> ti.i32:
-    """offsets[i] = counts[0] + ... + counts[i-1]; returns the total (serial)."""
-    total = 0
+def exclusive_scan(counts: Ints, offsets: Ints, total: Ints):
+    """offsets[i] = counts[0] + ... + counts[i-1] and total[0] = the sum (serial)."""
+    running = 0
     ti.loop_config(serialize=True)
     for i in range(counts.shape[0]):
-        offsets[i] = total
-        total += counts[i]
-    return total
+        offsets[i] = running
+        running += counts[i]
+    total[0] = running
 
 
 @ti.kernel

@@ -74,14 +74,16 @@ def assign_children(
     node_first_child: Ints,
     begin: ti.i32,
     end: ti.i32,
-) -> ti.i32:
-    """Give the children of the level's nodes consecutive indices after the level (serial)."""
-    next_free = end
+    next_free: Ints,
+):
+    """Give the children of the level's nodes consecutive indices after the level (serial);
+    next_free[0] = the first index after them."""
+    free = end
     ti.loop_config(serialize=True)
     for n in range(begin, end):
-        node_first_child[n] = ti.select(node_child_count[n] > 0, next_free, -1)
-        next_free += node_child_count[n]
-    return next_free
+        node_first_child[n] = ti.select(node_child_count[n] > 0, free, -1)
+        free += node_child_count[n]
+    next_free[0] = free
 
 
 @ti.kernel
@@ -213,6 +215,7 @@ class Octree:
         self.upper = ti.Vector.ndarray(3, real, capacity)
         self.offset = ti.ndarray(real, capacity)
         self.n_particles = n_particles
+        self._next_free = ti.ndarray(ti.i32, 1)
         self.levels: list[tuple[int, int]] = []
 
     @property
@@ -226,7 +229,8 @@ class Octree:
         while begin < end:
             self.levels.append((begin, end))
             count_children(keys, self.start, self.count, self.depth, self.child_count, begin, end, leaf_size)
-            new_end = assign_children(self.child_count, self.first_child, begin, end)
+            assign_children(self.child_count, self.first_child, begin, end, self._next_free)
+            new_end = int(self._next_free.to_numpy()[0])
             make_children(keys, self.start, self.count, self.depth, self.child_count, self.first_child, begin, end)
             begin, end = end, new_end
         for begin, end in reversed(self.levels):
