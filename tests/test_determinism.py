@@ -5,8 +5,10 @@ integer counts)."""
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
 import sim
+from kernels import available_backends, create_backend
 
 
 def run(backend: str, threads: int, steps: int = 15) -> dict[str, np.ndarray]:
@@ -26,3 +28,12 @@ def test_bitwise_reproducible_across_runs_and_threads(backend):
     for name in first:
         assert np.array_equal(first[name], again[name]), name
         assert np.array_equal(first[name], one_thread[name]), name
+
+
+@pytest.mark.skipif("taichi" not in available_backends(), reason="Taichi not installed")
+def test_backend_from_before_a_reinitialisation_refuses_to_run():
+    """Switching precision re-initialises Taichi; older backends release their arrays."""
+    old = create_backend("taichi", 10, precision="f64")
+    create_backend("taichi", 10, precision="f32")
+    with pytest.raises(RuntimeError, match="re-initialised"):
+        old.get_arrays("position")

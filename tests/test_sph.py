@@ -62,8 +62,8 @@ def state():
     return star_and_halo(2000, seed=5)
 
 
-@pytest.mark.parametrize("precision", ["f64", "f32"])
 @pytest.mark.parametrize("kernel", ["wendland_c2", "cubic_spline", "gaussian"])
+@pytest.mark.parametrize("precision", ["f64", "f32"])  # outermost: one Taichi re-initialisation
 def test_grid_sph_matches_brute_force(backend, kernel, precision, state):
     # the truncated Gaussian jumps at its cutoff, so a root there is reached by bisection
     hydro = HydroParams(

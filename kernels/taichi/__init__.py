@@ -48,6 +48,7 @@ class TaichiBackend(Backend):
         self._incoming_fill = ti.ndarray(ti.i32, n)
         self._incoming = ti.ndarray(ti.i32, 1)
         self._incoming_total = ti.ndarray(ti.i32, 1)
+        self._dropped = ti.ndarray(ti.i32, 1)
         self._balsara = ti.ndarray(real, n)
         self._candidates = ti.ndarray(ti.i32, n)
         self._iterations = ti.ndarray(ti.i32, n)
@@ -60,6 +61,13 @@ class TaichiBackend(Backend):
         self._grid = NeighbourGrid()
         self._tree: Octree | None = None  # built only when gravity uses it
         self.key_box = None
+        runtime.register(self)
+
+    def release(self) -> None:
+        """Drop every Taichi array (called before Taichi is re-initialised)."""
+        for name in list(vars(self)):
+            if name not in ("n", "precision", "device", "threads", "real", "_generation", "key_box"):
+                delattr(self, name)
 
     # -- arrays ------------------------------------------------------------------------
     def _kind(self, name: str) -> str:
@@ -174,8 +182,10 @@ class TaichiBackend(Backend):
         if total > self._incoming.shape[0]:
             self._incoming = ti.ndarray(ti.i32, int(total * 1.25) + 1)
         self._incoming_fill.fill(0)
+        self._dropped.fill(0)
         force_kernels.collect_incoming(
-            a["position"], a["smoothing_length"], self._incoming_offset, self._incoming_fill, self._incoming,
+            a["position"], a["smoothing_length"], self._incoming_count, self._incoming_offset, self._incoming_fill,
+            self._incoming, self._dropped,
             *tables, constants[0],
         )  # fmt: skip
         force_kernels.sph_forces(
@@ -187,6 +197,7 @@ class TaichiBackend(Backend):
         return StageStats({
             "candidates_mean": float(self._candidates.to_numpy().mean()),
             "listed_partners_mean": total / self.n,
+            "boundary_pairs_dropped": int(self._dropped.to_numpy()[0]),
         })  # fmt: skip
 
     def build_tree(self, gravity: GravityParams) -> StageStats:

@@ -52,9 +52,11 @@ def exclusive_scan(counts: Ints, offsets: Ints, total: Ints):
 def collect_incoming(
     position: Vectors,
     smoothing_length: Reals,
+    incoming_count: Ints,
     incoming_offset: Ints,
     incoming_fill: Ints,
     incoming: Ints,
+    dropped: Ints,
     table_key: Keys,
     table_range: Ranges,
     levels: Ints,
@@ -62,7 +64,14 @@ def collect_incoming(
     gamma: float,
 ):
     """List, for every particle j, the particles i with r_ij < H_i but r_ij >= H_j (the pairs
-    counted by velocity_gradients), then sort each list so the sums run in a fixed order."""
+    counted by velocity_gradients), then sort each list so the sums run in a fixed order.
+
+    The two kernels test the same inequalities, but the compiler may contract r^2 into
+    fused multiply-adds differently in each, so a pair exactly on a support boundary can be
+    classified differently: a list never takes more entries than were counted for it.  Such
+    a pair sits where the kernel gradient vanishes (Wendland, cubic spline), so nothing is
+    lost; with the truncated Gaussian it costs at most that one pair term.  dropped[0]
+    counts such pairs (a run where it is non-zero is not bit-reproducible)."""
     for i in position:
         x = position[i]
         support = gamma * smoothing_length[i]
@@ -75,8 +84,12 @@ def collect_incoming(
                 support_j = gamma * smoothing_length[j]
                 if r2 < support * support and r2 > 0.0 and r2 >= support_j * support_j:
                     slot = ti.atomic_add(incoming_fill[j], 1)
-                    incoming[incoming_offset[j] + slot] = i
+                    if slot < incoming_count[j]:
+                        incoming[incoming_offset[j] + slot] = i
     for j in position:  # insertion sort of j's short list
+        if incoming_fill[j] > incoming_count[j]:
+            ti.atomic_add(dropped[0], incoming_fill[j] - incoming_count[j])
+            incoming_fill[j] = incoming_count[j]
         start = incoming_offset[j]
         for a in range(start + 1, start + incoming_fill[j]):
             value = incoming[a]

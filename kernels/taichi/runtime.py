@@ -2,18 +2,29 @@
 
 Taichi types every float literal in a kernel with ``default_fp``, so the precision is a
 property of the runtime, not of an array: an f64 run must not see its constants rounded to
-f32.  Switching configuration re-initialises Taichi, which invalidates the arrays of every
-backend made before; those backends then refuse to run (see ``check_generation``).
+f32.  Switching configuration re-initialises Taichi.  Before that, every backend made so
+far releases its arrays (Taichi frees an ndarray through whichever program is current when
+the Python object dies, so one outliving a reset would be freed through the wrong one);
+those backends then refuse to run (see ``check_generation``).
 """
 
 from __future__ import annotations
 
+import gc
 import os
+import weakref
 
 import taichi as ti
 
 _config: tuple[str, str, int] | None = None
 _generation = 0
+_owners: "weakref.WeakSet" = weakref.WeakSet()  # objects with a release() method
+
+
+def register(owner) -> None:
+    """Have ``owner.release()`` called before the next re-initialisation."""
+    _owners.add(owner)
+
 
 ARCHS = {"cpu": "cpu", "cuda": "cuda"}
 
@@ -39,6 +50,10 @@ def init(device: str, precision: str, threads: int) -> int:
     if device == "cuda" and "cuda" not in available_devices():
         raise RuntimeError("device 'cuda' is not available to the taichi backend on this machine; available: cpu")
     if _config is not None:
+        for owner in list(_owners):
+            owner.release()
+        _owners.clear()
+        gc.collect()  # arrays held in reference cycles die now, under the old program
         ti.reset()
     options = dict(
         arch=getattr(ti, ARCHS[device]),
