@@ -10,6 +10,7 @@ from .interface import Backend
 # name -> "module:class"; imported on first use (Taichi and Warp are slow to import)
 BACKENDS = {
     "taichi": "kernels.taichi:TaichiBackend",
+    "warp": "kernels.warp:WarpBackend",
     "reference": "kernels.reference:ReferenceBackend",
 }
 

@@ -48,6 +48,27 @@ def _parser() -> argparse.ArgumentParser:
     run.add_argument("--connect", metavar="URL", help="also send the recording to a running viewer at URL")
     run.add_argument("--no-recording", action="store_true", help="do not write recording.rrd")
     run.add_argument("--quiet", action="store_true", help="no progress bar or run log")
+    check = commands.add_parser("crosscheck", help="run a scene on two backends from the same state and compare them")
+    check.add_argument("scene", help="scene file (TOML)")
+    check.add_argument(
+        "--backends",
+        default="taichi,warp",
+        help="comma-separated backends; the first is the reference (default taichi,warp)",
+    )
+    check.add_argument("--steps", type=int, default=5, help="steps to take before comparing positions (default 5)")
+    check.add_argument(
+        "--set", action="append", default=[], metavar="KEY=VALUE", help="override a scene key (repeatable)"
+    )
+    check.add_argument(
+        "--tolerance",
+        type=float,
+        help="largest allowed max relative difference at t = 0 (default 1e-10 in f64, 1e-4 in f32)",
+    )
+    check.add_argument(
+        "--step-tolerance",
+        type=float,
+        help="the same for positions and velocities after the steps (default: 100 x --tolerance)",
+    )
     commands.add_parser("keys", help="print the scene keys as a markdown table")
     return parser
 
@@ -120,11 +141,42 @@ def run_command(args) -> int:
     return 0
 
 
+def crosscheck_command(args) -> int:
+    from .crosscheck import TOLERANCE, crosscheck, format_table
+
+    backends = [b.strip() for b in args.backends.split(",") if b.strip()]
+    try:
+        if len(backends) < 2:
+            raise SceneError(f"--backends {args.backends}: name at least two backends")
+        if args.steps < 0:
+            raise SceneError(f"--steps = {args.steps}: must be >= 0")
+        scene = load_scene(args.scene, args.set)
+        initial, final = crosscheck(scene, backends, args.steps)
+    except SceneError as error:
+        return fail(str(error), 2)
+    except (RuntimeError, ValueError) as error:
+        return fail(str(error).splitlines()[0], 2)
+    tolerance = args.tolerance if args.tolerance is not None else TOLERANCE[scene.run.precision]
+    step_tolerance = args.step_tolerance if args.step_tolerance is not None else 100.0 * tolerance
+    print(
+        f"{scene.source}: {', '.join(backends)}, {scene.run.precision}; differences per particle relative to the RMS of the quantity"
+    )
+    print(format_table(initial + final, backends[0]))
+    worst = max((d.max_relative for d in initial), default=0.0)
+    worst_steps = max((d.max_relative for d in final), default=0.0)
+    ok = worst <= tolerance and worst_steps <= step_tolerance
+    print(f"{'agree' if ok else 'DISAGREE'}: worst {worst:.2e} at t = 0 (tolerance {tolerance:.0e}), "
+          f"{worst_steps:.2e} after {args.steps} steps (tolerance {step_tolerance:.0e})")  # fmt: skip
+    return 0 if ok else 1
+
+
 def main(argv: list[str] | None = None) -> int:
     args = _parser().parse_args(argv)
     if args.command == "keys":
         print(keys_table())
         return 0
+    if args.command == "crosscheck":
+        return crosscheck_command(args)
     return run_command(args)
 
 

@@ -5,8 +5,12 @@ Arrays are Taichi ndarrays owned by the backend object; each stage is one module
 
 from __future__ import annotations
 
-import numpy as np
-import taichi as ti
+import os
+
+os.environ.setdefault("ENABLE_TAICHI_HEADER_PRINT", "0")  # the run log names the backend
+
+import numpy as np  # noqa: E402
+import taichi as ti  # noqa: E402
 
 from ..interface import (
     INTEGER_ARRAYS,

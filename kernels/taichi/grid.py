@@ -13,11 +13,11 @@ Hash tables are built serially in key order, so their content is deterministic.
 import numpy as np
 import taichi as ti
 
-from ..keys import BITS_PER_AXIS, LATTICE_SIZE, KeyBox
+from ..keys import LATTICE_SIZE, KeyBox
+from ..layout import LEVELS_METADATA_SIZE, grid_levels, table_layout
 from .types import Doubles, Ints, Keys, Ranges, Vectors
 
 EMPTY = 0xFFFFFFFFFFFFFFFF  # never a cell key: keys use 63 bits
-MAX_LEVEL = BITS_PER_AXIS
 HASH_MULTIPLIER = 0x9E3779B97F4A7C15  # 2^64 / golden ratio (Fibonacci hashing)
 
 SearchBox = ti.types.struct(level=ti.i32, lo=ti.math.ivec3, n=ti.math.ivec3)
@@ -197,7 +197,7 @@ class NeighbourGrid:
         self.table_key = None
         self.table_range = None
         self.capacity = 0
-        self.levels = ti.ndarray(ti.i32, 3 + 2 * (MAX_LEVEL + 1))
+        self.levels = ti.ndarray(ti.i32, LEVELS_METADATA_SIZE)
         self.grid_meta = ti.ndarray(ti.f64, 4)
         self.level_range = (0, 0)
         self.cells_per_level: list[int] = []
@@ -205,38 +205,19 @@ class NeighbourGrid:
     def set_box(self, box: KeyBox) -> None:
         self.grid_meta.from_numpy(np.array([*box.origin, box.scale], dtype=np.float64))
 
-    def build(self, keys, box: KeyBox, radius_lo: float, radius_hi: float, cells_per_support: int) -> None:
-        """Tables for the levels that searches of radius radius_lo/2 .. 2 radius_hi use."""
-        level_lo = level_for(radius_lo / 2.0, box, cells_per_support)
-        level_hi = max(level_for(radius_hi * 2.0, box, cells_per_support), level_lo)
-        n_levels = level_hi - level_lo + 1
-        counts = ti.ndarray(ti.i32, n_levels)
+    def build(self, keys, box: KeyBox, support_lo: float, support_hi: float, cells_per_support: int) -> None:
+        level_lo, level_hi = grid_levels(box, support_lo, support_hi, cells_per_support)
+        counts = ti.ndarray(ti.i32, level_hi - level_lo + 1)
         count_cells(keys, counts, level_lo)
         cells = counts.to_numpy()
-        bits = np.maximum(4, np.ceil(np.log2(2.0 * cells)).astype(np.int64))
-        sizes = 1 << bits
-        offsets = np.concatenate([[0], np.cumsum(sizes)[:-1]])
-        total = int(sizes.sum())
+        bits, offsets, total, meta = table_layout(cells, level_lo, level_hi, cells_per_support)
         if total > self.capacity:
             self.capacity = int(total * 1.25)
             self.table_key = ti.ndarray(ti.u64, self.capacity)
             self.table_range = ti.Vector.ndarray(2, ti.i32, self.capacity)
         clear_table(self.table_key, total)
-        for l in range(n_levels):
+        for l in range(len(cells)):
             insert_cells(keys, self.table_key, self.table_range, level_lo + l, int(offsets[l]), int(bits[l]))
-        meta = np.zeros(3 + 2 * (MAX_LEVEL + 1), dtype=np.int32)
-        meta[:3] = (level_lo, level_hi, cells_per_support)
-        meta[3 : 3 + 2 * n_levels : 2] = offsets
-        meta[4 : 4 + 2 * n_levels : 2] = bits
         self.levels.from_numpy(meta)
         self.level_range = (level_lo, level_hi)
         self.cells_per_level = [int(c) for c in cells]
-
-
-def level_for(radius: float, box: KeyBox, cells_per_support: int) -> int:
-    """Finest level whose cell side (2^k lattice units) is at least radius/cells_per_support."""
-    target = radius * box.scale / cells_per_support
-    level = 0
-    while level < MAX_LEVEL and float(1 << level) < target:
-        level += 1
-    return level

@@ -31,11 +31,14 @@ ARCHS = {"cpu": "cpu", "cuda": "cuda"}
 
 def available_devices() -> list[str]:
     devices = ["cpu"]
+    ti.set_logging_level(ti.ERROR)  # the probe warns when libcuda is missing
     try:
         if ti.lang.misc.is_arch_supported(ti.cuda):
             devices.append("cuda")
     except Exception:  # noqa: BLE001 - probing must never break a CPU run
         pass
+    finally:
+        ti.set_logging_level(ti.WARN)
     return devices
 
 

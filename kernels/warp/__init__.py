@@ -1,0 +1,370 @@
+"""The Warp backend: the same stages as the Taichi backend, written independently in NVIDIA
+Warp, to cross-check it (on CPU Warp runs kernels on one thread) and as a CUDA path.
+
+It builds the same key box, Morton order, grid tables and octree as the Taichi backend
+from the same positions, so the two agree to rounding, gravity included.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import warp as wp
+
+from ..interface import (
+    ALL_ARRAYS,
+    INTEGER_ARRAYS,
+    PERSISTENT_ARRAYS,
+    VECTOR_ARRAYS,
+    Backend,
+    ExternalParams,
+    GravityParams,
+    HydroParams,
+    StageStats,
+)
+from ..keys import choose_key_box
+from ..layout import LEVELS_METADATA_SIZE, grid_levels, table_layout
+from ..smoothing_kernels import get_kernel
+from . import density as density_kernels
+from . import forces as force_kernels
+from . import gravity as gravity_kernels
+from . import grid, integrate
+from . import tree as tree_kernels
+
+wp.config.log_level = wp.LOG_WARNING  # no line per module load
+wp.config.enable_backward = False  # no adjoint kernels: half the compile time
+wp.init()
+
+
+def available_devices() -> list[str]:
+    return ["cpu"] + (["cuda"] if wp.get_cuda_device_count() > 0 else [])
+
+
+class WarpBackend(Backend):
+    name = "warp"
+
+    def __init__(self, n: int, *, precision: str = "f64", device: str = "cpu", threads: int = 0):
+        super().__init__(n, precision=precision, device=device, threads=threads)
+        if device not in available_devices():
+            raise RuntimeError(
+                f"device {device!r} is not available to the warp backend here; available: {', '.join(available_devices())}"
+            )
+        self._device = "cuda:0" if device == "cuda" else "cpu"
+        self._wp_real = wp.float32 if precision == "f32" else wp.float64
+        self._vec = wp.types.vector(3, self._wp_real)
+        self._arrays = {name: self._zeros(self._kind(name)) for name in ALL_ARRAYS}
+        self._scratch = {kind: self._zeros(kind) for kind in ("vector", "real", "int")}
+        self._candidates, self._iterations, self._h_status, self._interactions = (self._zeros("int") for _ in range(4))
+        self._balsara = self._zeros("real")
+        self._incoming_count, self._incoming_offset, self._incoming_fill = (self._zeros("int") for _ in range(3))
+        self._incoming = wp.zeros(1, dtype=int, device=self._device)
+        self._small = {name: wp.zeros(1, dtype=int, device=self._device) for name in ("total", "dropped", "next_free")}
+        self._keys = wp.zeros(2 * n, dtype=wp.uint64, device=self._device)  # radix sort needs 2n
+        self._order = wp.zeros(2 * n, dtype=int, device=self._device)
+        self._table_key = None
+        self._table_range = None
+        self._levels = wp.zeros(LEVELS_METADATA_SIZE, dtype=int, device=self._device)
+        self._nodes = None  # octree arrays, allocated when gravity uses the tree
+        self._tree_levels: list[tuple[int, int]] = []
+        self.key_box = None
+
+    # -- arrays ------------------------------------------------------------------------
+    def _kind(self, name: str) -> str:
+        if name in VECTOR_ARRAYS:
+            return "vector"
+        return "int" if name in INTEGER_ARRAYS else "real"
+
+    def _zeros(self, kind: str, size: int | None = None):
+        dtype = {"vector": self._vec, "real": self._wp_real, "int": int}[kind]
+        return wp.zeros(self.n if size is None else size, dtype=dtype, device=self._device)
+
+    def set_arrays(self, **arrays: np.ndarray) -> None:
+        for name, value in arrays.items():
+            if name not in self._arrays:
+                raise KeyError(f"unknown particle array {name!r}")
+            kind = self._kind(name)
+            dtype = np.int32 if kind == "int" else self.real
+            shape = (self.n, 3) if kind == "vector" else (self.n,)
+            value = np.ascontiguousarray(value, dtype=dtype)
+            if value.shape != shape:
+                raise ValueError(f"array {name!r} has shape {value.shape}, expected {shape}")
+            wp.copy(self._arrays[name], wp.array(value, dtype=self._arrays[name].dtype, device=self._device))
+
+    def get_arrays(self, *names: str) -> dict[str, np.ndarray]:
+        return {name: self._arrays[name].numpy().copy() for name in names}
+
+    def _launch(self, kernel, dim: int, *inputs) -> None:
+        if dim > 0:
+            wp.launch(kernel, dim=dim, inputs=list(inputs), device=self._device)
+
+    # -- stages ------------------------------------------------------------------------
+    def sort(self) -> None:
+        a = self._arrays
+        bounding_box, compute_keys = grid.kernels(self._wp_real)
+        bounds = wp.array(np.array([np.inf] * 3 + [-np.inf] * 3), dtype=wp.float64, device=self._device)
+        self._launch(bounding_box, self.n, a["position"], bounds)
+        b = bounds.numpy()
+        self.key_box = choose_key_box(b[:3], b[3:], self.key_box)
+        self._origin = wp.vec3d(*self.key_box.origin)
+        self._scale = wp.float64(self.key_box.scale)
+        self._launch(compute_keys, self.n, a["position"], self._keys, self._origin, self._scale)
+        wp.copy(self._order, wp.array(np.arange(self.n, dtype=np.int32), dtype=int, device=self._device))
+        wp.utils.radix_sort_pairs(self._keys, self._order, self.n)  # stable, as numpy's argsort
+        for name in PERSISTENT_ARRAYS:
+            kind = self._kind(name)
+            self._launch(
+                grid.gather_kernel(self._arrays[name].dtype),
+                self.n,
+                self._arrays[name],
+                self._scratch[kind],
+                self._order,
+            )
+            self._arrays[name], self._scratch[kind] = self._scratch[kind], self._arrays[name]
+
+    def _constants(self, hydro: HydroParams):
+        kernel = get_kernel(hydro.kernel, hydro.gaussian_cutoff)
+        real = self._wp_real
+        return (
+            kernel,
+            density_kernels.KERNEL_IDS[hydro.kernel],
+            (real(kernel.gamma), real(kernel.normalisation), real(kernel.gaussian_alpha**2)),
+        )
+
+    def _tables(self):
+        return self._table_key, self._table_range, self._levels, self._origin, self._scale
+
+    def build_grid(self, hydro: HydroParams) -> StageStats:
+        gamma = get_kernel(hydro.kernel, hydro.gaussian_cutoff).gamma
+        h = self._arrays["smoothing_length"].numpy()
+        support_lo = gamma * max(float(h.min()), hydro.h_min)
+        support_hi = gamma * min(float(h.max()), hydro.h_max)
+        level_lo, level_hi = grid_levels(self.key_box, support_lo, support_hi, hydro.cells_per_support)
+        counts = wp.array(np.ones(level_hi - level_lo + 1, dtype=np.int32), dtype=int, device=self._device)
+        keys = self._keys[: self.n]
+        self._launch(grid.count_cells, self.n - 1, keys, counts, level_lo)
+        cells = counts.numpy()
+        bits, offsets, total, meta = table_layout(cells, level_lo, level_hi, hydro.cells_per_support)
+        if self._table_key is None or total > self._table_key.shape[0]:
+            self._table_key = wp.zeros(int(total * 1.25), dtype=wp.uint64, device=self._device)
+            self._table_range = wp.zeros(int(total * 1.25), dtype=wp.vec2i, device=self._device)
+        self._launch(grid.clear_table, total, self._table_key)
+        for l in range(len(cells)):
+            self._launch(
+                grid.insert_cells,
+                1,
+                keys,
+                self._table_key,
+                self._table_range,
+                level_lo + l,
+                int(offsets[l]),
+                int(bits[l]),
+            )
+        wp.copy(self._levels, wp.array(meta, dtype=int, device=self._device))
+        return StageStats({"grid_levels": (level_lo, level_hi), "cells_per_level": [int(c) for c in cells]})
+
+    def density(self, hydro: HydroParams) -> StageStats:
+        if self._table_key is None:
+            raise RuntimeError("build_grid() must run before density()")
+        a = self._arrays
+        _, kind, (gamma, norm, alpha2) = self._constants(hydro)
+        real = self._wp_real
+        solve, gradients = density_kernels.kernels(real, kind, hydro.adaptive)
+        self._launch(
+            solve, self.n, a["position"], a["mass"], a["smoothing_length"], a["density"], a["grad_h_term"],
+            a["neighbour_count"], self._candidates, self._iterations, self._h_status, *self._tables(), gamma, norm,
+            alpha2, real(hydro.eta), real(hydro.h_min), real(hydro.h_max), real(hydro.h_tolerance), hydro.h_max_iterations,
+        )  # fmt: skip
+        self._incoming_count.zero_()
+        self._launch(
+            gradients, self.n, a["position"], a["velocity_predicted"], a["mass"], a["smoothing_length"], a["density"],
+            a["velocity_divergence"], a["velocity_curl"], self._incoming_count, *self._tables(), gamma, norm, alpha2,
+        )  # fmt: skip
+        neighbours = a["neighbour_count"].numpy()
+        status = self._h_status.numpy()
+        iterations = self._iterations.numpy()
+        return StageStats({
+            "neighbours_mean": float(neighbours.mean()),
+            "candidates_per_neighbour": float(self._candidates.numpy().sum() / max(neighbours.sum(), 1)),
+            "iterations_mean": float(iterations.mean()),
+            "iterations_max": int(iterations.max()),
+            "h_at_min": int(np.count_nonzero(status == density_kernels.AT_H_MIN)),
+            "h_at_max": int(np.count_nonzero(status == density_kernels.AT_H_MAX)),
+            "h_not_converged": int(np.count_nonzero(status == density_kernels.NOT_CONVERGED)),
+        })  # fmt: skip
+
+    def sph_forces(self, hydro: HydroParams) -> StageStats:
+        a = self._arrays
+        _, kind, (gamma, norm, alpha2) = self._constants(hydro)
+        real = self._wp_real
+        balsara, collect, forces = force_kernels.kernels(real, kind, hydro.balsara)
+        self._launch(
+            balsara,
+            self.n,
+            a["velocity_divergence"],
+            a["velocity_curl"],
+            a["sound_speed"],
+            a["smoothing_length"],
+            self._balsara,
+        )
+        self._launch(force_kernels.exclusive_scan, 1, self._incoming_count, self._incoming_offset, self._small["total"])
+        total = int(self._small["total"].numpy()[0])
+        if total > self._incoming.shape[0]:
+            self._incoming = wp.zeros(int(total * 1.25) + 1, dtype=int, device=self._device)
+        self._incoming_fill.zero_()
+        self._small["dropped"].zero_()
+        self._launch(
+            collect, self.n, a["position"], a["smoothing_length"], self._incoming_count, self._incoming_offset,
+            self._incoming_fill, self._incoming, *self._tables(), gamma,
+        )  # fmt: skip
+        self._launch(
+            force_kernels.sort_partner_lists, self.n, self._incoming_count, self._incoming_offset, self._incoming_fill,
+            self._incoming, self._small["dropped"],
+        )  # fmt: skip
+        self._launch(
+            forces, self.n, a["position"], a["velocity_predicted"], a["mass"], a["smoothing_length"], a["density"],
+            a["pressure"], a["sound_speed"], a["grad_h_term"], self._balsara, self._incoming_offset, self._incoming_fill,
+            self._incoming, a["acceleration_hydro"], a["internal_energy_rate"], a["signal_speed"], self._candidates,
+            *self._tables(), gamma, norm, alpha2, real(hydro.viscosity_alpha), real(hydro.viscosity_beta),
+        )  # fmt: skip
+        return StageStats({
+            "candidates_mean": float(self._candidates.numpy().mean()),
+            "listed_partners_mean": total / self.n,
+            "boundary_pairs_dropped": int(self._small["dropped"].numpy()[0]),
+        })  # fmt: skip
+
+    def build_tree(self, gravity: GravityParams) -> StageStats:
+        if gravity.method == "direct":
+            return StageStats({})
+        if self._nodes is None:
+            capacity = 2 * self.n + 8  # every internal node has >= 2 children
+            mat = wp.types.matrix((3, 3), self._wp_real)
+            self._nodes = {
+                name: wp.zeros(capacity, dtype=int, device=self._device)
+                for name in ("start", "count", "depth", "child_count", "first_child", "next")
+            }
+            self._nodes.update(
+                {name: wp.zeros(capacity, dtype=self._wp_real, device=self._device) for name in ("mass", "offset")}
+            )
+            self._nodes.update(
+                {name: wp.zeros(capacity, dtype=self._vec, device=self._device) for name in ("com", "lower", "upper")}
+            )
+            self._nodes["quadrupole"] = wp.zeros(capacity, dtype=mat, device=self._device)
+        t = self._nodes
+        keys = self._keys[: self.n]
+        self._launch(tree_kernels.set_root, 1, t["start"], t["count"], t["depth"], t["next"], self.n)
+        self._tree_levels = []
+        begin, end = 0, 1
+        while begin < end:
+            self._tree_levels.append((begin, end))
+            self._launch(
+                tree_kernels.count_children,
+                end - begin,
+                keys,
+                t["start"],
+                t["count"],
+                t["depth"],
+                t["child_count"],
+                begin,
+                gravity.leaf_size,
+            )
+            self._launch(
+                tree_kernels.assign_children,
+                1,
+                t["child_count"],
+                t["first_child"],
+                begin,
+                end,
+                self._small["next_free"],
+            )
+            self._launch(
+                tree_kernels.make_children,
+                end - begin,
+                keys,
+                t["start"],
+                t["count"],
+                t["depth"],
+                t["child_count"],
+                t["first_child"],
+                begin,
+            )
+            begin, end = end, int(self._small["next_free"].numpy()[0])
+        moments = tree_kernels.moment_kernel(self._wp_real)
+        a = self._arrays
+        for begin, end in reversed(self._tree_levels):
+            self._launch(
+                moments, end - begin, a["position"], a["mass"], t["start"], t["count"], t["child_count"], t["first_child"],
+                t["mass"], t["com"], t["quadrupole"], t["lower"], t["upper"], t["offset"], keys, t["depth"], self._origin,
+                self._scale, begin,
+            )  # fmt: skip
+        for begin, end in self._tree_levels:
+            self._launch(tree_kernels.link_next, end - begin, t["child_count"], t["first_child"], t["next"], begin)
+        return StageStats({"tree_nodes": self._tree_levels[-1][1], "tree_levels": len(self._tree_levels)})
+
+    def gravity(self, gravity: GravityParams) -> StageStats:
+        a = self._arrays
+        real = self._wp_real
+        tree_walk, direct = gravity_kernels.kernels(real, gravity.quadrupole)
+        if gravity.method == "direct":
+            self._launch(
+                direct,
+                self.n,
+                a["position"],
+                a["mass"],
+                a["acceleration_gravity"],
+                a["potential"],
+                real(gravity.constant),
+                real(gravity.softening),
+            )
+            return StageStats({"interactions_mean": float(self.n - 1)})
+        if not self._tree_levels:
+            raise RuntimeError("build_tree() must run before gravity()")
+        t = self._nodes
+        self._launch(
+            tree_walk, self.n, a["position"], a["mass"], t["start"], t["count"], t["depth"], t["first_child"], t["next"],
+            t["mass"], t["com"], t["quadrupole"], t["lower"], t["upper"], t["offset"], a["acceleration_gravity"],
+            a["potential"], self._interactions, real(self.key_box.size), real(gravity.theta), real(gravity.constant),
+            real(gravity.softening),
+        )  # fmt: skip
+        return StageStats({"interactions_mean": float(self._interactions.numpy().mean())})
+
+    def external(self, external: ExternalParams) -> None:
+        a = self._arrays
+        real = self._wp_real
+        kernel = integrate.external_kernel(real)
+        self._launch(
+            kernel,
+            self.n,
+            a["position"],
+            a["velocity_predicted"],
+            a["acceleration_external"],
+            real(external.linear_force),
+            real(external.damping),
+        )
+
+    def max_timestep(self, *, cfl, acceleration_factor, hydro, softening, kernel_gamma=1.0) -> float:
+        a = self._arrays
+        real = self._wp_real
+        kernel = integrate.timestep_kernel(real, hydro)
+        result = wp.array(np.array([np.inf], dtype=self.real), dtype=real, device=self._device)
+        self._launch(
+            kernel, self.n, a["smoothing_length"], a["signal_speed"], a["acceleration_hydro"], a["acceleration_gravity"],
+            a["acceleration_external"], real(cfl), real(kernel_gamma), real(acceleration_factor), real(softening), result,
+        )  # fmt: skip
+        return float(result.numpy()[0])
+
+    def kick(self, dt: float, evolve_internal_energy: bool) -> None:
+        a = self._arrays
+        kernel = integrate.kick_kernel(self._wp_real, evolve_internal_energy)
+        self._launch(
+            kernel, self.n, a["velocity"], a["velocity_predicted"], a["acceleration_hydro"], a["acceleration_gravity"],
+            a["acceleration_external"], a["internal_energy"], a["internal_energy_predicted"], a["internal_energy_rate"],
+            self._wp_real(dt),
+        )  # fmt: skip
+
+    def kick_drift(self, dt: float, evolve_internal_energy: bool, predict_smoothing_length: bool = False) -> None:
+        a = self._arrays
+        kernel = integrate.kick_drift_kernel(self._wp_real, evolve_internal_energy, predict_smoothing_length)
+        self._launch(
+            kernel, self.n, a["position"], a["velocity"], a["velocity_predicted"], a["acceleration_hydro"],
+            a["acceleration_gravity"], a["acceleration_external"], a["internal_energy"], a["internal_energy_predicted"],
+            a["internal_energy_rate"], a["smoothing_length"], a["velocity_divergence"], self._wp_real(dt),
+        )  # fmt: skip

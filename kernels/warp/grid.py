@@ -1,0 +1,192 @@
+"""Grid binning on the Morton curve, in Warp: the same keys, sort order, cell tables and
+search boxes as kernels/taichi/grid.py (see there for the design)."""
+
+import functools
+
+import warp as wp
+
+from ..keys import BITS_PER_AXIS, LATTICE_SIZE
+
+EMPTY = wp.constant(wp.uint64(0xFFFFFFFFFFFFFFFF))
+HASH_MULTIPLIER = wp.constant(wp.uint64(0x9E3779B97F4A7C15))
+LATTICE_MAX = wp.constant(wp.float64(LATTICE_SIZE - 1))
+MAX_LEVEL = BITS_PER_AXIS
+
+
+@wp.struct
+class SearchBox:
+    level: int
+    lo: wp.vec3i
+    n: wp.vec3i
+
+
+@wp.func
+def spread_bits(v: int) -> wp.uint64:
+    b = wp.uint64(v) & wp.uint64(0x1FFFFF)
+    b = (b | (b << wp.uint64(32))) & wp.uint64(0x1F00000000FFFF)
+    b = (b | (b << wp.uint64(16))) & wp.uint64(0x1F0000FF0000FF)
+    b = (b | (b << wp.uint64(8))) & wp.uint64(0x100F00F00F00F00F)
+    b = (b | (b << wp.uint64(4))) & wp.uint64(0x10C30C30C30C30C3)
+    b = (b | (b << wp.uint64(2))) & wp.uint64(0x1249249249249249)
+    return b
+
+
+@wp.func
+def compact_bits(key: wp.uint64) -> int:
+    b = key & wp.uint64(0x1249249249249249)
+    b = (b ^ (b >> wp.uint64(2))) & wp.uint64(0x10C30C30C30C30C3)
+    b = (b ^ (b >> wp.uint64(4))) & wp.uint64(0x100F00F00F00F00F)
+    b = (b ^ (b >> wp.uint64(8))) & wp.uint64(0x1F0000FF0000FF)
+    b = (b ^ (b >> wp.uint64(16))) & wp.uint64(0x1F00000000FFFF)
+    b = (b ^ (b >> wp.uint64(32))) & wp.uint64(0x1FFFFF)
+    return int(b)
+
+
+@wp.func
+def morton(c: wp.vec3i) -> wp.uint64:
+    return spread_bits(c[0]) | (spread_bits(c[1]) << wp.uint64(1)) | (spread_bits(c[2]) << wp.uint64(2))
+
+
+@wp.func
+def unmorton(key: wp.uint64) -> wp.vec3i:
+    return wp.vec3i(compact_bits(key), compact_bits(key >> wp.uint64(1)), compact_bits(key >> wp.uint64(2)))
+
+
+@wp.func
+def lattice(x: wp.vec3d, origin: wp.vec3d, scale: wp.float64) -> wp.vec3i:
+    """Lattice coordinates of x, clamped into the key box (float64, as every backend)."""
+    q = (x - origin) * scale
+    c = wp.vec3i(0)
+    for d in range(3):
+        c[d] = int(wp.clamp(wp.floor(q[d]), wp.float64(0.0), LATTICE_MAX))
+    return c
+
+
+@wp.func
+def hash_slot(cell_key: wp.uint64, bits: int) -> int:
+    return int((cell_key * HASH_MULTIPLIER) >> wp.uint64(64 - bits))
+
+
+@wp.func
+def search_box(
+    x: wp.vec3d, radius: wp.float64, origin: wp.vec3d, scale: wp.float64, levels: wp.array(dtype=int)
+) -> SearchBox:
+    """Cells of the best built level covering [x - radius, x + radius] (as in Taichi)."""
+    level = levels[0]
+    target = radius * scale / wp.float64(levels[2])
+    while level < levels[1] and wp.float64(1 << level) < target:
+        level += 1
+    pad = radius * wp.float64(1.000001)
+    lo = lattice(x - wp.vec3d(pad, pad, pad), origin, scale)
+    hi = lattice(x + wp.vec3d(pad, pad, pad), origin, scale)
+    box = SearchBox()
+    box.level = level
+    box.lo = wp.vec3i(lo[0] >> level, lo[1] >> level, lo[2] >> level)
+    box.n = wp.vec3i(
+        (hi[0] >> level) - box.lo[0] + 1, (hi[1] >> level) - box.lo[1] + 1, (hi[2] >> level) - box.lo[2] + 1
+    )
+    return box
+
+
+@wp.func
+def box_cell_count(box: SearchBox) -> int:
+    return box.n[0] * box.n[1] * box.n[2]
+
+
+@wp.func
+def cell_particles(
+    box: SearchBox,
+    c: int,
+    table_key: wp.array(dtype=wp.uint64),
+    table_range: wp.array(dtype=wp.vec2i),
+    levels: wp.array(dtype=int),
+) -> wp.vec2i:
+    """Particle index range [start, end) of the c-th cell of a search box."""
+    nx = box.n[0]
+    ny = box.n[1]
+    cell = wp.vec3i(box.lo[0] + c % nx, box.lo[1] + (c // nx) % ny, box.lo[2] + c // (nx * ny))
+    cell_key = morton(cell)
+    l = box.level - levels[0]
+    offset = levels[3 + 2 * l]
+    bits = levels[4 + 2 * l]
+    mask = (1 << bits) - 1
+    slot = hash_slot(cell_key, bits)
+    found = wp.vec2i(0, 0)
+    while table_key[offset + slot] != EMPTY:
+        if table_key[offset + slot] == cell_key:
+            found = table_range[offset + slot]
+            break
+        slot = (slot + 1) & mask
+    return found
+
+
+@wp.kernel
+def count_cells(keys: wp.array(dtype=wp.uint64), counts: wp.array(dtype=int), level_lo: int):
+    i = wp.tid() + 1
+    for l in range(counts.shape[0]):
+        shift = wp.uint64(3 * (level_lo + l))
+        if (keys[i] >> shift) != (keys[i - 1] >> shift):
+            wp.atomic_add(counts, l, 1)
+
+
+@wp.kernel
+def clear_table(table_key: wp.array(dtype=wp.uint64)):
+    table_key[wp.tid()] = EMPTY
+
+
+@wp.kernel
+def insert_cells(
+    keys: wp.array(dtype=wp.uint64), table_key: wp.array(dtype=wp.uint64), table_range: wp.array(dtype=wp.vec2i),
+    level: int, offset: int, bits: int,
+):  # fmt: skip
+    """Insert every occupied cell of one level, in key order (one thread: deterministic)."""
+    mask = (1 << bits) - 1
+    shift = wp.uint64(3 * level)
+    n = keys.shape[0]
+    slot = int(-1)
+    for i in range(n):
+        cell_key = keys[i] >> shift
+        new_cell = i == 0
+        if i > 0:
+            new_cell = cell_key != (keys[i - 1] >> shift)
+        if new_cell:
+            if slot >= 0:
+                table_range[offset + slot] = wp.vec2i(table_range[offset + slot][0], i)
+            slot = hash_slot(cell_key, bits)
+            while table_key[offset + slot] != EMPTY:
+                slot = (slot + 1) & mask
+            table_key[offset + slot] = cell_key
+            table_range[offset + slot] = wp.vec2i(i, n)
+
+
+@functools.cache
+def kernels(real):
+    """The kernels that read particle positions, for one precision."""
+    vec = wp.types.vector(3, real)
+
+    @wp.kernel(module="unique")
+    def bounding_box(position: wp.array(dtype=vec), out: wp.array(dtype=wp.float64)):
+        i = wp.tid()
+        for d in range(3):
+            wp.atomic_min(out, d, wp.float64(position[i][d]))
+            wp.atomic_max(out, 3 + d, wp.float64(position[i][d]))
+
+    @wp.kernel(module="unique")
+    def compute_keys(
+        position: wp.array(dtype=vec), keys: wp.array(dtype=wp.uint64), origin: wp.vec3d, scale: wp.float64
+    ):
+        i = wp.tid()
+        x = position[i]
+        keys[i] = morton(lattice(wp.vec3d(wp.float64(x[0]), wp.float64(x[1]), wp.float64(x[2])), origin, scale))
+
+    return bounding_box, compute_keys
+
+
+@functools.cache
+def gather_kernel(dtype):
+    @wp.kernel(module="unique")
+    def gather(src: wp.array(dtype=dtype), dst: wp.array(dtype=dtype), order: wp.array(dtype=int)):
+        i = wp.tid()
+        dst[i] = src[order[i]]
+
+    return gather
