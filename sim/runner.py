@@ -8,6 +8,7 @@ snapshot_NNNN.hdf5    at the end, and every snapshot_every steps
 from __future__ import annotations
 
 import csv
+import json
 import sys
 import time
 from dataclasses import dataclass
@@ -38,7 +39,7 @@ def write_state_snapshot(simulation: Simulation, directory: Path) -> Path:
     arrays["id"] = np.arange(simulation.n)
     return write_snapshot(
         snapshot_path(directory, simulation.step_count), arrays, time=simulation.time,
-        units_cgs=simulation.units.cgs(), scene_text=repr(simulation.scene.to_dict()),
+        units_cgs=simulation.units.cgs(), scene_text=json.dumps(simulation.scene.to_dict()),
     )  # fmt: skip
 
 

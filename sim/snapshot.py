@@ -1,7 +1,8 @@
 """HDF5 snapshots with SWIFT/WoMa dataset names, written atomically (temporary file, then
 rename), so a crash never leaves a half-written snapshot.
 
-Layout: ``Header`` (Time, NumPart_Total, NumPart_ThisFile, BoxSize, Dimension, Code),
+Layout: ``Header`` (Time, NumPart_Total, NumPart_ThisFile, BoxSize, Dimension, Code, and
+Scene: the validated scene as JSON),
 ``Units`` (SWIFT's cgs attributes) and ``PartType0`` with Coordinates, Velocities, Masses,
 Densities, InternalEnergies, SmoothingLengths (SWIFT's h: support = gamma_K h), Pressures,
 Potentials, ParticleIDs and MaterialIDs (the body a particle started in), in id order.
