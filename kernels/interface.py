@@ -131,6 +131,10 @@ class ExternalParams:
     damping: float = 0.0  # nu, 1/time
 
 
+# Outcome of the smoothing-length solve, per particle (every backend uses these codes).
+CONVERGED, AT_H_MIN, AT_H_MAX, NOT_CONVERGED = 0, 1, 2, 3
+
+
 @dataclass
 class StageStats:
     """Counters a stage reports (summed over particles), for logs and benchmarks."""
@@ -139,6 +143,21 @@ class StageStats:
 
     def __getitem__(self, key: str) -> float:
         return self.values[key]
+
+
+def density_stats(
+    neighbours: np.ndarray, candidates: np.ndarray, iterations: np.ndarray, status: np.ndarray
+) -> StageStats:
+    """The counters density() reports, from its per-particle arrays."""
+    return StageStats({
+        "neighbours_mean": float(neighbours.mean()),
+        "candidates_per_neighbour": float(candidates.sum() / max(neighbours.sum(), 1)),
+        "iterations_mean": float(iterations.mean()),
+        "iterations_max": int(iterations.max()),
+        "h_at_min": int(np.count_nonzero(status == AT_H_MIN)),
+        "h_at_max": int(np.count_nonzero(status == AT_H_MAX)),
+        "h_not_converged": int(np.count_nonzero(status == NOT_CONVERGED)),
+    })  # fmt: skip
 
 
 class Backend(abc.ABC):

@@ -22,6 +22,7 @@ from ..interface import (
     GravityParams,
     HydroParams,
     StageStats,
+    density_stats,
 )
 from ..keys import choose_key_box
 from ..smoothing_kernels import get_kernel
@@ -154,18 +155,12 @@ class TaichiBackend(Backend):
             kind, a["position"], a["velocity_predicted"], a["mass"], a["smoothing_length"], a["density"],
             a["velocity_divergence"], a["velocity_curl"], self._incoming_count, *tables, *constants,
         )  # fmt: skip
-        neighbours = a["neighbour_count"].to_numpy()
-        status = self._h_status.to_numpy()
-        iterations = self._iterations.to_numpy()
-        return StageStats({
-            "neighbours_mean": float(neighbours.mean()),
-            "candidates_per_neighbour": float(self._candidates.to_numpy().sum() / max(neighbours.sum(), 1)),
-            "iterations_mean": float(iterations.mean()),
-            "iterations_max": int(iterations.max()),
-            "h_at_min": int(np.count_nonzero(status == density_kernels.AT_H_MIN)),
-            "h_at_max": int(np.count_nonzero(status == density_kernels.AT_H_MAX)),
-            "h_not_converged": int(np.count_nonzero(status == density_kernels.NOT_CONVERGED)),
-        })  # fmt: skip
+        return density_stats(
+            a["neighbour_count"].to_numpy(),
+            self._candidates.to_numpy(),
+            self._iterations.to_numpy(),
+            self._h_status.to_numpy(),
+        )
 
     def sph_forces(self, hydro: HydroParams) -> StageStats:
         runtime.check_generation(self._generation)

@@ -8,14 +8,12 @@ converges; the evaluation at the accepted h gives rho, so no extra pass is neede
 
 import taichi as ti
 
+from ..interface import AT_H_MAX, AT_H_MIN, CONVERGED, NOT_CONVERGED
 from .grid import box_cell_count, cell_particles, search_box
 from .types import Doubles, Ints, Keys, Ranges, Reals, Vectors
 
 WENDLAND_C2, CUBIC_SPLINE, GAUSSIAN = 0, 1, 2
 KERNEL_IDS = {"wendland_c2": WENDLAND_C2, "cubic_spline": CUBIC_SPLINE, "gaussian": GAUSSIAN}
-
-# smoothing-length solve outcome per particle
-CONVERGED, AT_H_MIN, AT_H_MAX, NOT_CONVERGED = 0, 1, 2, 3
 
 
 @ti.func

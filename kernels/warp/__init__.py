@@ -20,6 +20,7 @@ from ..interface import (
     GravityParams,
     HydroParams,
     StageStats,
+    density_stats,
 )
 from ..keys import choose_key_box
 from ..layout import LEVELS_METADATA_SIZE, grid_levels, table_layout
@@ -178,18 +179,9 @@ class WarpBackend(Backend):
             gradients, self.n, a["position"], a["velocity_predicted"], a["mass"], a["smoothing_length"], a["density"],
             a["velocity_divergence"], a["velocity_curl"], self._incoming_count, *self._tables(), gamma, norm, alpha2,
         )  # fmt: skip
-        neighbours = a["neighbour_count"].numpy()
-        status = self._h_status.numpy()
-        iterations = self._iterations.numpy()
-        return StageStats({
-            "neighbours_mean": float(neighbours.mean()),
-            "candidates_per_neighbour": float(self._candidates.numpy().sum() / max(neighbours.sum(), 1)),
-            "iterations_mean": float(iterations.mean()),
-            "iterations_max": int(iterations.max()),
-            "h_at_min": int(np.count_nonzero(status == density_kernels.AT_H_MIN)),
-            "h_at_max": int(np.count_nonzero(status == density_kernels.AT_H_MAX)),
-            "h_not_converged": int(np.count_nonzero(status == density_kernels.NOT_CONVERGED)),
-        })  # fmt: skip
+        return density_stats(
+            a["neighbour_count"].numpy(), self._candidates.numpy(), self._iterations.numpy(), self._h_status.numpy()
+        )
 
     def sph_forces(self, hydro: HydroParams) -> StageStats:
         a = self._arrays
