@@ -38,6 +38,8 @@ def available_backends() -> list[str]:
     return names
 
 
-def create_backend(name: str, n: int, *, precision: str = "f64", device: str = "cpu", threads: int = 0) -> Backend:
+def create_backend(
+    name: str, n: int, *, precision: str = "f64", device: str = "cpu", threads: int = 0, periodic_box=None
+) -> Backend:
     """A new backend for n particles; raises ValueError/RuntimeError naming what is available."""
-    return backend_class(name)(n, precision=precision, device=device, threads=threads)
+    return backend_class(name)(n, precision=precision, device=device, threads=threads, periodic_box=periodic_box)

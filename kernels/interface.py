@@ -166,7 +166,11 @@ class Backend(abc.ABC):
 
     name: str = "abstract"
 
-    def __init__(self, n: int, *, precision: str = "f64", device: str = "cpu", threads: int = 0):
+    def __init__(self, n: int, *, precision: str = "f64", device: str = "cpu", threads: int = 0, periodic_box=None):
+        """periodic_box: side of the box [0, L) along each axis that is periodic, 0 along open
+        ones (None: all open).  Positions on periodic axes stay inside [0, L); every pair
+        separation is that of the nearest image, which is unique while supports stay below
+        L/2."""
         if n <= 0:
             raise ValueError(f"particle count must be positive, got {n}")
         if precision not in ("f32", "f64"):
@@ -176,6 +180,20 @@ class Backend(abc.ABC):
         self.device = device
         self.threads = threads
         self.real = np.float32 if precision == "f32" else np.float64
+        self.periodic_box = np.zeros(3) if periodic_box is None else np.asarray(periodic_box, dtype=np.float64)
+
+    @property
+    def periodic(self) -> bool:
+        return bool(np.any(self.periodic_box > 0))
+
+    def check_support(self, support_max: float) -> None:
+        """Raise if a support radius is too large for the periodic box."""
+        sides = self.periodic_box[self.periodic_box > 0]
+        if sides.size and support_max >= sides.min() / 2:
+            raise RuntimeError(
+                f"support radius {support_max:.4g} reaches half of the periodic box ({sides.min():.4g}); "
+                "use more particles or a smaller hydro.h_max"
+            )
 
     # -- particle arrays ---------------------------------------------------------------
     @abc.abstractmethod

@@ -59,6 +59,15 @@ def choose_key_box(lo: np.ndarray, hi: np.ndarray, previous: KeyBox | None = Non
         size *= 2.0
 
 
+def periodic_key_box(lo: np.ndarray, hi: np.ndarray, periodic_box: np.ndarray, previous: KeyBox | None) -> KeyBox:
+    """The key box for particles in [lo, hi]; along periodic axes it covers the whole box
+    [0, L), so it never changes."""
+    periodic = periodic_box > 0
+    lo = np.where(periodic, np.minimum(lo, 0.0), lo)
+    hi = np.where(periodic, np.maximum(hi, periodic_box), hi)
+    return choose_key_box(lo, hi, previous)
+
+
 def lattice_coordinates(positions: np.ndarray, box: KeyBox) -> np.ndarray:
     """Integer lattice coordinates (n, 3), clamped into the key box."""
     q = np.floor((np.asarray(positions, dtype=np.float64) - np.asarray(box.origin)) * box.scale)

@@ -29,8 +29,8 @@ CHUNK_ELEMENTS = 1_000_000  # pairs held in memory at once
 class ReferenceBackend(Backend):
     name = "reference"
 
-    def __init__(self, n: int, *, precision: str = "f64", device: str = "cpu", threads: int = 0):
-        super().__init__(n, precision=precision, device=device, threads=threads)
+    def __init__(self, n: int, *, precision: str = "f64", device: str = "cpu", threads: int = 0, periodic_box=None):
+        super().__init__(n, precision=precision, device=device, threads=threads, periodic_box=periodic_box)
         if device != "cpu":
             raise RuntimeError(f"device {device!r} is not available to the reference backend; available: cpu")
         self._a: dict[str, np.ndarray] = {}
@@ -69,9 +69,12 @@ class ReferenceBackend(Backend):
             yield slice(start, min(start + step, self.n))
 
     def _separations(self, rows: slice):
-        """dx[i, j] = x_i - x_j and r[i, j] for i in rows, all j."""
+        """dx[i, j] = x_i - x_j (nearest image) and r[i, j] for i in rows, all j."""
         x = self._a["position"]
         dx = x[rows, None, :] - x[None, :, :]
+        for d in np.flatnonzero(self.periodic_box > 0):
+            side = self.real(self.periodic_box[d])
+            dx[..., d] -= side * np.round(dx[..., d] / side)
         return dx, np.sqrt(np.einsum("ijk,ijk->ij", dx, dx))
 
     # -- density -----------------------------------------------------------------------
@@ -97,6 +100,7 @@ class ReferenceBackend(Backend):
             a["grad_h_term"][rows] = omega
             a["neighbour_count"][rows] = (r < support[:, None]).sum(axis=1)
             iterations[rows] = iters
+        self.check_support(kernel.gamma * float(a["smoothing_length"].max()))
         self._velocity_gradients(kernel)
         return StageStats(
             {"neighbours_mean": float(a["neighbour_count"].mean()), "iterations_mean": float(iterations.mean())}
@@ -268,6 +272,9 @@ class ReferenceBackend(Backend):
         acc = self._total_acceleration()
         a["velocity"] += 0.5 * dt * acc
         a["position"] += dt * a["velocity"]
+        for d in np.flatnonzero(self.periodic_box > 0):
+            side = self.real(self.periodic_box[d])
+            a["position"][:, d] -= side * np.floor(a["position"][:, d] / side)
         a["velocity_predicted"][...] = a["velocity"] + 0.5 * dt * acc
         if evolve_internal_energy:
             a["internal_energy"] += 0.5 * dt * a["internal_energy_rate"]

@@ -24,7 +24,7 @@ from ..interface import (
     StageStats,
     density_stats,
 )
-from ..keys import choose_key_box
+from ..keys import periodic_key_box
 from ..smoothing_kernels import get_kernel
 from . import density as density_kernels
 from . import forces as force_kernels
@@ -37,8 +37,8 @@ from .tree import Octree
 class TaichiBackend(Backend):
     name = "taichi"
 
-    def __init__(self, n: int, *, precision: str = "f64", device: str = "cpu", threads: int = 0):
-        super().__init__(n, precision=precision, device=device, threads=threads)
+    def __init__(self, n: int, *, precision: str = "f64", device: str = "cpu", threads: int = 0, periodic_box=None):
+        super().__init__(n, precision=precision, device=device, threads=threads, periodic_box=periodic_box)
         self._generation = runtime.init(device, precision, threads)
         self._ti_real = ti.f32 if precision == "f32" else ti.f64
         self._arrays = {}
@@ -66,12 +66,13 @@ class TaichiBackend(Backend):
         self._grid = NeighbourGrid()
         self._tree: Octree | None = None  # built only when gravity uses it
         self.key_box = None
+        self._periodic_box = ti.math.vec3(*self.periodic_box)
         runtime.register(self)
 
     def release(self) -> None:
         """Drop every Taichi array (called before Taichi is re-initialised)."""
         for name in list(vars(self)):
-            if name not in ("n", "precision", "device", "threads", "real", "_generation", "key_box"):
+            if name not in ("n", "precision", "device", "threads", "real", "_generation", "key_box", "periodic_box"):
                 delattr(self, name)
 
     # -- arrays ------------------------------------------------------------------------
@@ -108,7 +109,7 @@ class TaichiBackend(Backend):
         a = self._arrays
         bounding_box(a["position"], self._bounds)
         bounds = self._bounds.to_numpy()
-        self.key_box = choose_key_box(bounds[:3], bounds[3:], self.key_box)
+        self.key_box = periodic_key_box(bounds[:3], bounds[3:], self.periodic_box, self.key_box)
         self._grid.set_box(self.key_box)
         compute_keys(a["position"], self._keys, self._grid.grid_meta)
         keys = self._keys.to_numpy()
@@ -133,6 +134,7 @@ class TaichiBackend(Backend):
         h = self._arrays["smoothing_length"].to_numpy()
         h_lo = max(float(h.min()), hydro.h_min)
         h_hi = min(float(h.max()), hydro.h_max)
+        self.check_support(gamma * h_hi)
         self._grid.build(self._keys, self.key_box, gamma * h_lo, gamma * h_hi, hydro.cells_per_support)
         return StageStats({"grid_levels": self._grid.level_range, "cells_per_level": self._grid.cells_per_level})
 
@@ -143,7 +145,7 @@ class TaichiBackend(Backend):
         a = self._arrays
         _, kind, constants = self._kernel_constants(hydro)
         grid = self._grid
-        tables = (grid.table_key, grid.table_range, grid.levels, grid.grid_meta)
+        tables = (grid.table_key, grid.table_range, grid.levels, grid.grid_meta, self._periodic_box)
         density_kernels.solve_density(
             kind, hydro.adaptive, a["position"], a["mass"], a["smoothing_length"], a["density"],
             a["grad_h_term"], a["neighbour_count"], self._candidates, self._iterations,
@@ -155,6 +157,8 @@ class TaichiBackend(Backend):
             kind, a["position"], a["velocity_predicted"], a["mass"], a["smoothing_length"], a["density"],
             a["velocity_divergence"], a["velocity_curl"], self._incoming_count, *tables, *constants,
         )  # fmt: skip
+        if self.periodic:
+            self.check_support(constants[0] * float(a["smoothing_length"].to_numpy().max()))
         return density_stats(
             a["neighbour_count"].to_numpy(),
             self._candidates.to_numpy(),
@@ -175,7 +179,7 @@ class TaichiBackend(Backend):
             a["smoothing_length"],
             self._balsara,
         )
-        tables = (grid.table_key, grid.table_range, grid.levels, grid.grid_meta)
+        tables = (grid.table_key, grid.table_range, grid.levels, grid.grid_meta, self._periodic_box)
         force_kernels.exclusive_scan(self._incoming_count, self._incoming_offset, self._incoming_total)
         total = int(self._incoming_total.to_numpy()[0])
         if total > self._incoming.shape[0]:
@@ -265,5 +269,5 @@ class TaichiBackend(Backend):
             evolve_internal_energy, predict_smoothing_length, a["position"], a["velocity"],
             a["velocity_predicted"], *self._accelerations(), a["internal_energy"],
             a["internal_energy_predicted"], a["internal_energy_rate"], a["smoothing_length"],
-            a["velocity_divergence"], dt,
+            a["velocity_divergence"], self._periodic_box, dt,
         )  # fmt: skip

@@ -9,7 +9,7 @@ converges; the evaluation at the accepted h gives rho, so no extra pass is neede
 import taichi as ti
 
 from ..interface import AT_H_MAX, AT_H_MIN, CONVERGED, NOT_CONVERGED
-from .grid import box_cell_count, cell_particles, search_box
+from .grid import box_cell_count, cell_particles, image_count, image_offsets, image_shift, search_box
 from .types import Doubles, Ints, Keys, Ranges, Reals, Vectors
 
 WENDLAND_C2, CUBIC_SPLINE, GAUSSIAN = 0, 1, 2
@@ -52,6 +52,7 @@ def density_sums(
     table_range: ti.template(),
     levels: ti.template(),
     grid_meta: ti.template(),
+    periodic_box,
     norm,
     alpha2,
 ):
@@ -61,19 +62,24 @@ def density_sums(
     sum_q_dw = 0.0
     neighbours = 0
     candidates = 0
-    box = search_box(x, support, grid_meta, levels)
-    for c in range(box_cell_count(box)):
-        cell = cell_particles(box, c, table_key, table_range, levels)
-        for j in range(cell[0], cell[1]):
-            dx = x - position[j]
-            r2 = dx.dot(dx)
-            candidates += 1
-            if r2 < support * support:
-                q = ti.sqrt(r2) / support
-                wd = kernel_w_dw(kind, q, norm, alpha2)
-                sum_w += mass[j] * wd[0]
-                sum_q_dw += mass[j] * q * wd[1]
-                neighbours += 1
+    offsets = image_offsets(x, support, periodic_box)
+    for image in range(image_count(periodic_box)):
+        shift, valid = image_shift(image, offsets)
+        if valid:
+            x_image = x + shift
+            box = search_box(x_image, support, grid_meta, levels)
+            for c in range(box_cell_count(box)):
+                cell = cell_particles(box, c, table_key, table_range, levels)
+                for j in range(cell[0], cell[1]):
+                    dx = x_image - position[j]
+                    r2 = dx.dot(dx)
+                    candidates += 1
+                    if r2 < support * support:
+                        q = ti.sqrt(r2) / support
+                        wd = kernel_w_dw(kind, q, norm, alpha2)
+                        sum_w += mass[j] * wd[0]
+                        sum_q_dw += mass[j] * q * wd[1]
+                        neighbours += 1
     return sum_w, sum_q_dw, neighbours, candidates
 
 
@@ -94,6 +100,7 @@ def solve_density(
     table_range: Ranges,
     levels: Ints,
     grid_meta: Doubles,
+    periodic_box: ti.math.vec3,
     gamma: float,
     norm: float,
     alpha2: float,
@@ -113,7 +120,7 @@ def solve_density(
         last_step = ti.math.inf
         outcome = NOT_CONVERGED
         sum_w, sum_q_dw, neighbours, candidates = density_sums(
-            kind, i, gamma * h, position, mass, table_key, table_range, levels, grid_meta, norm, alpha2
+            kind, i, gamma * h, position, mass, table_key, table_range, levels, grid_meta, periodic_box, norm, alpha2
         )
         it = 1
         if ti.static(not adaptive):
@@ -156,7 +163,18 @@ def solve_density(
                         last_step = ti.abs(h_new - h)
                         h = h_new
                         sum_w, sum_q_dw, neighbours, candidates = density_sums(
-                            kind, i, gamma * h, position, mass, table_key, table_range, levels, grid_meta, norm, alpha2
+                            kind,
+                            i,
+                            gamma * h,
+                            position,
+                            mass,
+                            table_key,
+                            table_range,
+                            levels,
+                            grid_meta,
+                            periodic_box,
+                            norm,
+                            alpha2,
                         )
                         it += 1
         support = gamma * h
@@ -189,6 +207,7 @@ def velocity_gradients(
     table_range: Ranges,
     levels: Ints,
     grid_meta: Doubles,
+    periodic_box: ti.math.vec3,
     gamma: float,
     norm: float,
     alpha2: float,
@@ -203,21 +222,26 @@ def velocity_gradients(
         support = gamma * smoothing_length[i]
         div = 0.0
         rot = ti.math.vec3(0.0)
-        box = search_box(x, support, grid_meta, levels)
-        for c in range(box_cell_count(box)):
-            cell = cell_particles(box, c, table_key, table_range, levels)
-            for j in range(cell[0], cell[1]):
-                dx = x - position[j]
-                r2 = dx.dot(dx)
-                if r2 < support * support and r2 > 0.0:
-                    r = ti.sqrt(r2)
-                    dw_dr = kernel_w_dw(kind, r / support, norm, alpha2)[1] / support**4
-                    grad = (dw_dr / r) * dx
-                    dv = v - velocity[j]
-                    div -= mass[j] * dv.dot(grad)
-                    rot += mass[j] * dv.cross(grad)
-                    support_j = gamma * smoothing_length[j]
-                    if r2 >= support_j * support_j:
-                        ti.atomic_add(incoming_count[j], 1)
+        offsets = image_offsets(x, support, periodic_box)
+        for image in range(image_count(periodic_box)):
+            shift, valid = image_shift(image, offsets)
+            if valid:
+                x_image = x + shift
+                box = search_box(x_image, support, grid_meta, levels)
+                for c in range(box_cell_count(box)):
+                    cell = cell_particles(box, c, table_key, table_range, levels)
+                    for j in range(cell[0], cell[1]):
+                        dx = x_image - position[j]
+                        r2 = dx.dot(dx)
+                        if r2 < support * support and r2 > 0.0:
+                            r = ti.sqrt(r2)
+                            dw_dr = kernel_w_dw(kind, r / support, norm, alpha2)[1] / support**4
+                            grad = (dw_dr / r) * dx
+                            dv = v - velocity[j]
+                            div -= mass[j] * dv.dot(grad)
+                            rot += mass[j] * dv.cross(grad)
+                            support_j = gamma * smoothing_length[j]
+                            if r2 >= support_j * support_j:
+                                ti.atomic_add(incoming_count[j], 1)
         divergence[i] = div / density[i]
         curl[i] = rot.norm() / density[i]

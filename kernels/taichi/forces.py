@@ -15,7 +15,7 @@ pairs, times the mean Balsara factor (Balsara 1995), which switches viscosity of
 import taichi as ti
 
 from .density import kernel_w_dw
-from .grid import box_cell_count, cell_particles, search_box
+from .grid import box_cell_count, cell_particles, image_count, image_offsets, image_shift, minimum_image, search_box
 from .types import Doubles, Ints, Keys, Ranges, Reals, Vectors
 
 
@@ -61,6 +61,7 @@ def collect_incoming(
     table_range: Ranges,
     levels: Ints,
     grid_meta: Doubles,
+    periodic_box: ti.math.vec3,
     gamma: float,
 ):
     """List, for every particle j, the particles i with r_ij < H_i but r_ij >= H_j (the pairs
@@ -75,17 +76,22 @@ def collect_incoming(
     for i in position:
         x = position[i]
         support = gamma * smoothing_length[i]
-        box = search_box(x, support, grid_meta, levels)
-        for c in range(box_cell_count(box)):
-            cell = cell_particles(box, c, table_key, table_range, levels)
-            for j in range(cell[0], cell[1]):
-                dx = x - position[j]
-                r2 = dx.dot(dx)
-                support_j = gamma * smoothing_length[j]
-                if r2 < support * support and r2 > 0.0 and r2 >= support_j * support_j:
-                    slot = ti.atomic_add(incoming_fill[j], 1)
-                    if slot < incoming_count[j]:
-                        incoming[incoming_offset[j] + slot] = i
+        offsets = image_offsets(x, support, periodic_box)
+        for image in range(image_count(periodic_box)):
+            shift, valid = image_shift(image, offsets)
+            if valid:
+                x_image = x + shift
+                box = search_box(x_image, support, grid_meta, levels)
+                for c in range(box_cell_count(box)):
+                    cell = cell_particles(box, c, table_key, table_range, levels)
+                    for j in range(cell[0], cell[1]):
+                        dx = x_image - position[j]
+                        r2 = dx.dot(dx)
+                        support_j = gamma * smoothing_length[j]
+                        if r2 < support * support and r2 > 0.0 and r2 >= support_j * support_j:
+                            slot = ti.atomic_add(incoming_fill[j], 1)
+                            if slot < incoming_count[j]:
+                                incoming[incoming_offset[j] + slot] = i
     for j in position:  # insertion sort of j's short list
         if incoming_fill[j] > incoming_count[j]:
             ti.atomic_add(dropped[0], incoming_fill[j] - incoming_count[j])
@@ -105,6 +111,7 @@ def pair_terms(
     kind: ti.template(),
     i,
     j,
+    dx,
     support_i,
     position: ti.template(),
     velocity: ti.template(),
@@ -121,9 +128,8 @@ def pair_terms(
     viscosity_alpha,
     viscosity_beta,
 ):
-    """Acceleration, du/dt and signal speed that j contributes to i (see the module
-    docstring); each kernel gradient is zero outside its own support."""
-    dx = position[i] - position[j]
+    """Acceleration, du/dt and signal speed that j, at separation dx = x_i - x_j (of the
+    nearest image), contributes to i; each kernel gradient is zero outside its own support."""
     r2 = dx.dot(dx)
     r = ti.sqrt(r2)
     h_i = smoothing_length[i]
@@ -176,6 +182,7 @@ def sph_forces(
     table_range: Ranges,
     levels: Ints,
     grid_meta: Doubles,
+    periodic_box: ti.math.vec3,
     gamma: float,
     norm: float,
     alpha2: float,
@@ -191,25 +198,31 @@ def sph_forces(
         du = 0.0
         v_sig = 2.0 * sound_speed[i]
         candidates = 0
-        box = search_box(x, support_i, grid_meta, levels)
-        for c in range(box_cell_count(box)):
-            cell = cell_particles(box, c, table_key, table_range, levels)
-            for j in range(cell[0], cell[1]):
-                dx = x - position[j]
-                r2 = dx.dot(dx)
-                candidates += 1
-                if r2 < support_i * support_i and r2 > 0.0:
-                    a, d, s = pair_terms(
-                        kind, i, j, support_i, position, velocity, mass, smoothing_length, density, pressure,
-                        sound_speed, grad_h_term, balsara, gamma, norm, alpha2, viscosity_alpha, viscosity_beta,
-                    )  # fmt: skip
-                    acc += a
-                    du += d
-                    v_sig = ti.max(v_sig, s)
+        offsets = image_offsets(x, support_i, periodic_box)
+        for image in range(image_count(periodic_box)):
+            shift, valid = image_shift(image, offsets)
+            if valid:
+                x_image = x + shift
+                box = search_box(x_image, support_i, grid_meta, levels)
+                for c in range(box_cell_count(box)):
+                    cell = cell_particles(box, c, table_key, table_range, levels)
+                    for j in range(cell[0], cell[1]):
+                        dx = x_image - position[j]
+                        r2 = dx.dot(dx)
+                        candidates += 1
+                        if r2 < support_i * support_i and r2 > 0.0:
+                            a, d, s = pair_terms(
+                                kind, i, j, dx, support_i, position, velocity, mass, smoothing_length, density, pressure,
+                                sound_speed, grad_h_term, balsara, gamma, norm, alpha2, viscosity_alpha, viscosity_beta,
+                            )  # fmt: skip
+                            acc += a
+                            du += d
+                            v_sig = ti.max(v_sig, s)
         start = incoming_offset[i]
         for k in range(start, start + incoming_fill[i]):
+            partner = incoming[k]
             a, d, s = pair_terms(
-                kind, i, incoming[k], support_i, position, velocity, mass, smoothing_length, density, pressure,
+                kind, i, partner, minimum_image(x - position[partner], periodic_box), support_i, position, velocity, mass, smoothing_length, density, pressure,
                 sound_speed, grad_h_term, balsara, gamma, norm, alpha2, viscosity_alpha, viscosity_beta,
             )  # fmt: skip
             acc += a

@@ -167,6 +167,47 @@ def search_box(x, radius, grid_meta: ti.template(), levels: ti.template()) -> Se
 
 
 @ti.func
+def image_offsets(x, radius, periodic_box):
+    """Per axis, the shift (+L or -L) that brings the far side of a periodic box within
+    radius of x, or 0; periodic_box holds the side L of each periodic axis, 0 if open."""
+    offsets = ti.math.vec3(0.0)
+    for d in ti.static(range(3)):
+        if periodic_box[d] > 0.0:
+            if x[d] - radius < 0.0:
+                offsets[d] = periodic_box[d]
+            elif x[d] + radius >= periodic_box[d]:
+                offsets[d] = -periodic_box[d]
+    return offsets
+
+
+@ti.func
+def image_count(periodic_box):
+    """Images to search: the particle itself, and with periodic axes up to 7 more."""
+    return ti.select(periodic_box[0] > 0.0 or periodic_box[1] > 0.0 or periodic_box[2] > 0.0, 8, 1)
+
+
+@ti.func
+def image_shift(image, offsets):
+    """Shift of the image-th image (bit d of image takes the axis-d offset) and whether that
+    image exists (a selected offset must be non-zero)."""
+    shift = ti.math.vec3(0.0)
+    valid = True
+    for d in ti.static(range(3)):
+        if (image >> d) & 1:
+            shift[d] = offsets[d]
+            valid = valid and offsets[d] != 0.0
+    return shift, valid
+
+
+@ti.func
+def minimum_image(dx, periodic_box):
+    for d in ti.static(range(3)):
+        if periodic_box[d] > 0.0:
+            dx[d] -= periodic_box[d] * ti.round(dx[d] / periodic_box[d])
+    return dx
+
+
+@ti.func
 def box_cell_count(box: ti.template()):
     return box.n.x * box.n.y * box.n.z
 

@@ -20,15 +20,20 @@ def kick_drift(
     internal_energy_rate: Reals,
     smoothing_length: Reals,
     velocity_divergence: Reals,
+    periodic_box: ti.math.vec3,
     dt: float,
 ):
-    """v(t+dt/2) = v + a dt/2, x(t+dt) = x + v(t+dt/2) dt, and the predictions at t+dt
-    (v + a dt, u + du/dt dt) used by the force evaluation."""
+    """v(t+dt/2) = v + a dt/2, x(t+dt) = x + v(t+dt/2) dt (wrapped into a periodic box),
+    and the predictions at t+dt (v + a dt, u + du/dt dt) used by the force evaluation."""
     for i in position:
         a = acceleration_hydro[i] + acceleration_gravity[i] + acceleration_external[i]
         v_half = velocity[i] + 0.5 * dt * a
         velocity[i] = v_half
-        position[i] += dt * v_half
+        x = position[i] + dt * v_half
+        for d in ti.static(range(3)):
+            if periodic_box[d] > 0.0:
+                x[d] -= periodic_box[d] * ti.floor(x[d] / periodic_box[d])
+        position[i] = x
         velocity_predicted[i] = v_half + 0.5 * dt * a
         if ti.static(evolve_u):
             u_half = internal_energy[i] + 0.5 * dt * internal_energy_rate[i]

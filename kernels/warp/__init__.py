@@ -22,7 +22,7 @@ from ..interface import (
     StageStats,
     density_stats,
 )
-from ..keys import choose_key_box
+from ..keys import periodic_key_box
 from ..layout import LEVELS_METADATA_SIZE, grid_levels, table_layout
 from ..smoothing_kernels import get_kernel
 from . import density as density_kernels
@@ -43,8 +43,8 @@ def available_devices() -> list[str]:
 class WarpBackend(Backend):
     name = "warp"
 
-    def __init__(self, n: int, *, precision: str = "f64", device: str = "cpu", threads: int = 0):
-        super().__init__(n, precision=precision, device=device, threads=threads)
+    def __init__(self, n: int, *, precision: str = "f64", device: str = "cpu", threads: int = 0, periodic_box=None):
+        super().__init__(n, precision=precision, device=device, threads=threads, periodic_box=periodic_box)
         if device not in available_devices():
             raise RuntimeError(
                 f"device {device!r} is not available to the warp backend here; available: {', '.join(available_devices())}"
@@ -67,6 +67,7 @@ class WarpBackend(Backend):
         self._nodes = None  # octree arrays, allocated when gravity uses the tree
         self._tree_levels: list[tuple[int, int]] = []
         self.key_box = None
+        self._periodic_box = self._vec(*self.periodic_box)
 
     # -- arrays ------------------------------------------------------------------------
     def _kind(self, name: str) -> str:
@@ -104,7 +105,7 @@ class WarpBackend(Backend):
         bounds = wp.array(np.array([np.inf] * 3 + [-np.inf] * 3), dtype=wp.float64, device=self._device)
         self._launch(bounding_box, self.n, a["position"], bounds)
         b = bounds.numpy()
-        self.key_box = choose_key_box(b[:3], b[3:], self.key_box)
+        self.key_box = periodic_key_box(b[:3], b[3:], self.periodic_box, self.key_box)
         self._origin = wp.vec3d(*self.key_box.origin)
         self._scale = wp.float64(self.key_box.scale)
         self._launch(compute_keys, self.n, a["position"], self._keys, self._origin, self._scale)
@@ -131,13 +132,14 @@ class WarpBackend(Backend):
         )
 
     def _tables(self):
-        return self._table_key, self._table_range, self._levels, self._origin, self._scale
+        return self._table_key, self._table_range, self._levels, self._origin, self._scale, self._periodic_box
 
     def build_grid(self, hydro: HydroParams) -> StageStats:
         gamma = get_kernel(hydro.kernel, hydro.gaussian_cutoff).gamma
         h = self._arrays["smoothing_length"].numpy()
         support_lo = gamma * max(float(h.min()), hydro.h_min)
         support_hi = gamma * min(float(h.max()), hydro.h_max)
+        self.check_support(support_hi)
         level_lo, level_hi = grid_levels(self.key_box, support_lo, support_hi, hydro.cells_per_support)
         counts = wp.array(np.ones(level_hi - level_lo + 1, dtype=np.int32), dtype=int, device=self._device)
         keys = self._keys[: self.n]
@@ -179,6 +181,8 @@ class WarpBackend(Backend):
             gradients, self.n, a["position"], a["velocity_predicted"], a["mass"], a["smoothing_length"], a["density"],
             a["velocity_divergence"], a["velocity_curl"], self._incoming_count, *self._tables(), gamma, norm, alpha2,
         )  # fmt: skip
+        if self.periodic:
+            self.check_support(float(gamma) * float(a["smoothing_length"].numpy().max()))
         return density_stats(
             a["neighbour_count"].numpy(), self._candidates.numpy(), self._iterations.numpy(), self._h_status.numpy()
         )
@@ -358,5 +362,5 @@ class WarpBackend(Backend):
         self._launch(
             kernel, self.n, a["position"], a["velocity"], a["velocity_predicted"], a["acceleration_hydro"],
             a["acceleration_gravity"], a["acceleration_external"], a["internal_energy"], a["internal_energy_predicted"],
-            a["internal_energy_rate"], a["smoothing_length"], a["velocity_divergence"], self._wp_real(dt),
+            a["internal_energy_rate"], a["smoothing_length"], a["velocity_divergence"], self._periodic_box, self._wp_real(dt),
         )  # fmt: skip

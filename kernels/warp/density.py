@@ -6,7 +6,7 @@ import functools
 import warp as wp
 
 from ..interface import AT_H_MAX, AT_H_MIN, CONVERGED, NOT_CONVERGED
-from .grid import box_cell_count, cell_particles, search_box
+from .grid import box_cell_count, cell_particles, periodic_functions, search_box
 
 WENDLAND_C2, CUBIC_SPLINE, GAUSSIAN = 0, 1, 2
 KERNEL_IDS = {"wendland_c2": WENDLAND_C2, "cubic_spline": CUBIC_SPLINE, "gaussian": GAUSSIAN}
@@ -57,31 +57,37 @@ def kernels(real, kind: int, adaptive: bool):
     vec = wp.types.vector(3, real)
     w_dw = smoothing_kernel(real, kind)
     as_f64 = to_f64(real)
+    image_offsets, image_count, image_shift, _ = periodic_functions(real)
 
     @wp.func
     def density_sums(
         i: int, support: real, position: wp.array(dtype=vec), mass: wp.array(dtype=real),
         table_key: wp.array(dtype=wp.uint64), table_range: wp.array(dtype=wp.vec2i), levels: wp.array(dtype=int),
-        origin: wp.vec3d, scale: wp.float64, norm: real, alpha2: real,
+        origin: wp.vec3d, scale: wp.float64, periodic_box: vec, norm: real, alpha2: real,
     ):  # fmt: skip
         x = position[i]
         sum_w = real(0.0)
         sum_q_dw = real(0.0)
         neighbours = int(0)
         candidates = int(0)
-        box = search_box(as_f64(x), wp.float64(support), origin, scale, levels)
-        for c in range(box_cell_count(box)):
-            cell = cell_particles(box, c, table_key, table_range, levels)
-            for j in range(cell[0], cell[1]):
-                dx = x - position[j]
-                r2 = wp.dot(dx, dx)
-                candidates += 1
-                if r2 < support * support:
-                    q = wp.sqrt(r2) / support
-                    w, dw = w_dw(q, norm, alpha2)
-                    sum_w += mass[j] * w
-                    sum_q_dw += mass[j] * q * dw
-                    neighbours += 1
+        offsets = image_offsets(x, support, periodic_box)
+        for image in range(image_count(periodic_box)):
+            shift, valid = image_shift(image, offsets)
+            if valid:
+                x_image = x + shift
+                box = search_box(as_f64(x_image), wp.float64(support), origin, scale, levels)
+                for c in range(box_cell_count(box)):
+                    cell = cell_particles(box, c, table_key, table_range, levels)
+                    for j in range(cell[0], cell[1]):
+                        dx = x_image - position[j]
+                        r2 = wp.dot(dx, dx)
+                        candidates += 1
+                        if r2 < support * support:
+                            q = wp.sqrt(r2) / support
+                            w, dw = w_dw(q, norm, alpha2)
+                            sum_w += mass[j] * w
+                            sum_q_dw += mass[j] * q * dw
+                            neighbours += 1
         return sum_w, sum_q_dw, neighbours, candidates
 
     @wp.kernel(module="unique")
@@ -90,7 +96,7 @@ def kernels(real, kind: int, adaptive: bool):
         density: wp.array(dtype=real), grad_h_term: wp.array(dtype=real), neighbour_count: wp.array(dtype=int),
         candidate_count: wp.array(dtype=int), iterations: wp.array(dtype=int), status: wp.array(dtype=int),
         table_key: wp.array(dtype=wp.uint64), table_range: wp.array(dtype=wp.vec2i), levels: wp.array(dtype=int),
-        origin: wp.vec3d, scale: wp.float64, gamma: real, norm: real, alpha2: real, eta: real, h_min: real,
+        origin: wp.vec3d, scale: wp.float64, periodic_box: vec, gamma: real, norm: real, alpha2: real, eta: real, h_min: real,
         h_max: real, tolerance: real, max_iterations: int,
     ):  # fmt: skip
         i = wp.tid()
@@ -103,7 +109,7 @@ def kernels(real, kind: int, adaptive: bool):
         last_step = real(wp.inf)
         outcome = int(NOT_CONVERGED)
         sum_w, sum_q_dw, neighbours, candidates = density_sums(
-            i, gamma * h, position, mass, table_key, table_range, levels, origin, scale, norm, alpha2
+            i, gamma * h, position, mass, table_key, table_range, levels, origin, scale, periodic_box, norm, alpha2
         )
         it = int(1)
         if wp.static(not adaptive):
@@ -142,7 +148,18 @@ def kernels(real, kind: int, adaptive: bool):
                     last_step = wp.abs(h_new - h)
                     h = h_new
                     sum_w, sum_q_dw, neighbours, candidates = density_sums(
-                        i, gamma * h, position, mass, table_key, table_range, levels, origin, scale, norm, alpha2
+                        i,
+                        gamma * h,
+                        position,
+                        mass,
+                        table_key,
+                        table_range,
+                        levels,
+                        origin,
+                        scale,
+                        periodic_box,
+                        norm,
+                        alpha2,
                     )
                     it += 1
         support = gamma * h
@@ -164,7 +181,7 @@ def kernels(real, kind: int, adaptive: bool):
         smoothing_length: wp.array(dtype=real), density: wp.array(dtype=real), divergence: wp.array(dtype=real),
         curl: wp.array(dtype=real), incoming_count: wp.array(dtype=int), table_key: wp.array(dtype=wp.uint64),
         table_range: wp.array(dtype=wp.vec2i), levels: wp.array(dtype=int), origin: wp.vec3d, scale: wp.float64,
-        gamma: real, norm: real, alpha2: real,
+        periodic_box: vec, gamma: real, norm: real, alpha2: real,
     ):  # fmt: skip
         i = wp.tid()
         x = position[i]
@@ -172,22 +189,27 @@ def kernels(real, kind: int, adaptive: bool):
         support = gamma * smoothing_length[i]
         div = real(0.0)
         rot = vec(real(0.0))
-        box = search_box(as_f64(x), wp.float64(support), origin, scale, levels)
-        for c in range(box_cell_count(box)):
-            cell = cell_particles(box, c, table_key, table_range, levels)
-            for j in range(cell[0], cell[1]):
-                dx = x - position[j]
-                r2 = wp.dot(dx, dx)
-                if r2 < support * support and r2 > real(0.0):
-                    r = wp.sqrt(r2)
-                    w, dw = w_dw(r / support, norm, alpha2)
-                    grad = (dw / (support * support * support * support) / r) * dx
-                    dv = v - velocity[j]
-                    div -= mass[j] * wp.dot(dv, grad)
-                    rot += mass[j] * wp.cross(dv, grad)
-                    support_j = gamma * smoothing_length[j]
-                    if r2 >= support_j * support_j:
-                        wp.atomic_add(incoming_count, j, 1)
+        offsets = image_offsets(x, support, periodic_box)
+        for image in range(image_count(periodic_box)):
+            shift, valid = image_shift(image, offsets)
+            if valid:
+                x_image = x + shift
+                box = search_box(as_f64(x_image), wp.float64(support), origin, scale, levels)
+                for c in range(box_cell_count(box)):
+                    cell = cell_particles(box, c, table_key, table_range, levels)
+                    for j in range(cell[0], cell[1]):
+                        dx = x_image - position[j]
+                        r2 = wp.dot(dx, dx)
+                        if r2 < support * support and r2 > real(0.0):
+                            r = wp.sqrt(r2)
+                            w, dw = w_dw(r / support, norm, alpha2)
+                            grad = (dw / (support * support * support * support) / r) * dx
+                            dv = v - velocity[j]
+                            div -= mass[j] * wp.dot(dv, grad)
+                            rot += mass[j] * wp.cross(dv, grad)
+                            support_j = gamma * smoothing_length[j]
+                            if r2 >= support_j * support_j:
+                                wp.atomic_add(incoming_count, j, 1)
         divergence[i] = div / density[i]
         curl[i] = wp.length(rot) / density[i]
 

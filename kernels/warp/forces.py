@@ -6,7 +6,7 @@ import functools
 import warp as wp
 
 from .density import smoothing_kernel, to_f64
-from .grid import box_cell_count, cell_particles, search_box
+from .grid import box_cell_count, cell_particles, periodic_functions, search_box
 
 
 @wp.kernel
@@ -42,6 +42,7 @@ def kernels(real, kind: int, balsara_on: bool):
     vec = wp.types.vector(3, real)
     w_dw = smoothing_kernel(real, kind)
     as_f64 = to_f64(real)
+    image_offsets, image_count, image_shift, minimum_image = periodic_functions(real)
 
     @wp.kernel(module="unique")
     def balsara_factor(
@@ -61,31 +62,35 @@ def kernels(real, kind: int, balsara_on: bool):
         position: wp.array(dtype=vec), smoothing_length: wp.array(dtype=real), incoming_count: wp.array(dtype=int),
         incoming_offset: wp.array(dtype=int), incoming_fill: wp.array(dtype=int), incoming: wp.array(dtype=int),
         table_key: wp.array(dtype=wp.uint64), table_range: wp.array(dtype=wp.vec2i), levels: wp.array(dtype=int),
-        origin: wp.vec3d, scale: wp.float64, gamma: real,
+        origin: wp.vec3d, scale: wp.float64, periodic_box: vec, gamma: real,
     ):  # fmt: skip
         i = wp.tid()
         x = position[i]
         support = gamma * smoothing_length[i]
-        box = search_box(as_f64(x), wp.float64(support), origin, scale, levels)
-        for c in range(box_cell_count(box)):
-            cell = cell_particles(box, c, table_key, table_range, levels)
-            for j in range(cell[0], cell[1]):
-                dx = x - position[j]
-                r2 = wp.dot(dx, dx)
-                support_j = gamma * smoothing_length[j]
-                if r2 < support * support and r2 > real(0.0) and r2 >= support_j * support_j:
-                    slot = wp.atomic_add(incoming_fill, j, 1)
-                    if slot < incoming_count[j]:
-                        incoming[incoming_offset[j] + slot] = i
+        offsets = image_offsets(x, support, periodic_box)
+        for image in range(image_count(periodic_box)):
+            shift, valid = image_shift(image, offsets)
+            if valid:
+                x_image = x + shift
+                box = search_box(as_f64(x_image), wp.float64(support), origin, scale, levels)
+                for c in range(box_cell_count(box)):
+                    cell = cell_particles(box, c, table_key, table_range, levels)
+                    for j in range(cell[0], cell[1]):
+                        dx = x_image - position[j]
+                        r2 = wp.dot(dx, dx)
+                        support_j = gamma * smoothing_length[j]
+                        if r2 < support * support and r2 > real(0.0) and r2 >= support_j * support_j:
+                            slot = wp.atomic_add(incoming_fill, j, 1)
+                            if slot < incoming_count[j]:
+                                incoming[incoming_offset[j] + slot] = i
 
     @wp.func
     def pair_terms(
-        i: int, j: int, support_i: real, position: wp.array(dtype=vec), velocity: wp.array(dtype=vec),
+        i: int, j: int, dx: vec, support_i: real, position: wp.array(dtype=vec), velocity: wp.array(dtype=vec),
         mass: wp.array(dtype=real), smoothing_length: wp.array(dtype=real), density: wp.array(dtype=real),
         pressure: wp.array(dtype=real), sound_speed: wp.array(dtype=real), grad_h_term: wp.array(dtype=real),
         balsara: wp.array(dtype=real), gamma: real, norm: real, alpha2: real, viscosity_alpha: real, viscosity_beta: real,
     ):  # fmt: skip
-        dx = position[i] - position[j]
         r2 = wp.dot(dx, dx)
         r = wp.sqrt(r2)
         h_i = smoothing_length[i]
@@ -126,8 +131,8 @@ def kernels(real, kind: int, balsara_on: bool):
         incoming_offset: wp.array(dtype=int), incoming_fill: wp.array(dtype=int), incoming: wp.array(dtype=int),
         acceleration: wp.array(dtype=vec), internal_energy_rate: wp.array(dtype=real), signal_speed: wp.array(dtype=real),
         candidate_count: wp.array(dtype=int), table_key: wp.array(dtype=wp.uint64), table_range: wp.array(dtype=wp.vec2i),
-        levels: wp.array(dtype=int), origin: wp.vec3d, scale: wp.float64, gamma: real, norm: real, alpha2: real,
-        viscosity_alpha: real, viscosity_beta: real,
+        levels: wp.array(dtype=int), origin: wp.vec3d, scale: wp.float64, periodic_box: vec, gamma: real, norm: real,
+        alpha2: real, viscosity_alpha: real, viscosity_beta: real,
     ):  # fmt: skip
         i = wp.tid()
         x = position[i]
@@ -136,25 +141,31 @@ def kernels(real, kind: int, balsara_on: bool):
         du = real(0.0)
         v_sig = real(2.0) * sound_speed[i]
         candidates = int(0)
-        box = search_box(as_f64(x), wp.float64(support_i), origin, scale, levels)
-        for c in range(box_cell_count(box)):
-            cell = cell_particles(box, c, table_key, table_range, levels)
-            for j in range(cell[0], cell[1]):
-                dx = x - position[j]
-                r2 = wp.dot(dx, dx)
-                candidates += 1
-                if r2 < support_i * support_i and r2 > real(0.0):
-                    a, d, s = pair_terms(
-                        i, j, support_i, position, velocity, mass, smoothing_length, density, pressure, sound_speed,
-                        grad_h_term, balsara, gamma, norm, alpha2, viscosity_alpha, viscosity_beta,
-                    )  # fmt: skip
-                    acc += a
-                    du += d
-                    v_sig = wp.max(v_sig, s)
+        offsets = image_offsets(x, support_i, periodic_box)
+        for image in range(image_count(periodic_box)):
+            shift, valid = image_shift(image, offsets)
+            if valid:
+                x_image = x + shift
+                box = search_box(as_f64(x_image), wp.float64(support_i), origin, scale, levels)
+                for c in range(box_cell_count(box)):
+                    cell = cell_particles(box, c, table_key, table_range, levels)
+                    for j in range(cell[0], cell[1]):
+                        dx = x_image - position[j]
+                        r2 = wp.dot(dx, dx)
+                        candidates += 1
+                        if r2 < support_i * support_i and r2 > real(0.0):
+                            a, d, s = pair_terms(
+                                i, j, dx, support_i, position, velocity, mass, smoothing_length, density, pressure, sound_speed,
+                                grad_h_term, balsara, gamma, norm, alpha2, viscosity_alpha, viscosity_beta,
+                            )  # fmt: skip
+                            acc += a
+                            du += d
+                            v_sig = wp.max(v_sig, s)
         start = incoming_offset[i]
         for k in range(start, start + incoming_fill[i]):
+            partner = incoming[k]
             a, d, s = pair_terms(
-                i, incoming[k], support_i, position, velocity, mass, smoothing_length, density, pressure, sound_speed,
+                i, partner, minimum_image(x - position[partner], periodic_box), support_i, position, velocity, mass, smoothing_length, density, pressure, sound_speed,
                 grad_h_term, balsara, gamma, norm, alpha2, viscosity_alpha, viscosity_beta,
             )  # fmt: skip
             acc += a

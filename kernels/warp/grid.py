@@ -183,6 +183,50 @@ def kernels(real):
 
 
 @functools.cache
+def periodic_functions(real):
+    """Image search and nearest-image separation for one precision (as in Taichi)."""
+    vec = wp.types.vector(3, real)
+
+    @wp.func
+    def image_offsets(x: vec, radius: real, periodic_box: vec) -> vec:
+        offsets = vec(real(0.0))
+        for d in range(3):
+            if periodic_box[d] > real(0.0):
+                if x[d] - radius < real(0.0):
+                    offsets[d] = periodic_box[d]
+                elif x[d] + radius >= periodic_box[d]:
+                    offsets[d] = -periodic_box[d]
+        return offsets
+
+    @wp.func
+    def image_count(periodic_box: vec) -> int:
+        count = int(1)
+        if periodic_box[0] > real(0.0) or periodic_box[1] > real(0.0) or periodic_box[2] > real(0.0):
+            count = 8
+        return count
+
+    @wp.func
+    def image_shift(image: int, offsets: vec):
+        shift = vec(real(0.0))
+        valid = bool(True)
+        for d in range(3):
+            if (image >> d) & 1 == 1:
+                shift[d] = offsets[d]
+                valid = valid and offsets[d] != real(0.0)
+        return shift, valid
+
+    @wp.func
+    def minimum_image(dx: vec, periodic_box: vec) -> vec:
+        out = dx
+        for d in range(3):
+            if periodic_box[d] > real(0.0):
+                out[d] = dx[d] - periodic_box[d] * wp.round(dx[d] / periodic_box[d])
+        return out
+
+    return image_offsets, image_count, image_shift, minimum_image
+
+
+@functools.cache
 def gather_kernel(dtype):
     @wp.kernel(module="unique")
     def gather(src: wp.array(dtype=dtype), dst: wp.array(dtype=dtype), order: wp.array(dtype=int)):

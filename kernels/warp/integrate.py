@@ -15,13 +15,17 @@ def kick_drift_kernel(real, evolve_u: bool, predict_h: bool):
         acceleration_hydro: wp.array(dtype=vec), acceleration_gravity: wp.array(dtype=vec),
         acceleration_external: wp.array(dtype=vec), internal_energy: wp.array(dtype=real),
         internal_energy_predicted: wp.array(dtype=real), internal_energy_rate: wp.array(dtype=real),
-        smoothing_length: wp.array(dtype=real), velocity_divergence: wp.array(dtype=real), dt: real,
+        smoothing_length: wp.array(dtype=real), velocity_divergence: wp.array(dtype=real), periodic_box: vec, dt: real,
     ):  # fmt: skip
         i = wp.tid()
         a = acceleration_hydro[i] + acceleration_gravity[i] + acceleration_external[i]
         v_half = velocity[i] + real(0.5) * dt * a
         velocity[i] = v_half
-        position[i] = position[i] + dt * v_half
+        x = position[i] + dt * v_half
+        for d in range(3):
+            if periodic_box[d] > real(0.0):
+                x[d] = x[d] - periodic_box[d] * wp.floor(x[d] / periodic_box[d])
+        position[i] = x
         velocity_predicted[i] = v_half + real(0.5) * dt * a
         if wp.static(evolve_u):
             u_half = internal_energy[i] + real(0.5) * dt * internal_energy_rate[i]
