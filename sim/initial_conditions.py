@@ -23,6 +23,7 @@ class InitialConditions:
     smoothing_length: np.ndarray
     material_id: np.ndarray
     info: list[str] = field(default_factory=list)  # lines for the run log
+    periodic_box: tuple[float, float, float] | None = None  # box [0, L) of periodic problems
 
     @property
     def n(self) -> int:
@@ -208,6 +209,10 @@ def build(scene, eos, G: float) -> InitialConditions:
         "polytrope": _polytrope,
         "toy_star": _toy_star,
         "plummer": _plummer,
+        "shock_tube": _shock_tube,
+        "sedov": _sedov,
+        "noh": _noh,
+        "evrard": _evrard,
         "particles": _particles,
         "snapshot": _snapshot,
     }[ic.type]
@@ -338,6 +343,116 @@ def _plummer(scene, ic, eos, G, rng) -> InitialConditions:
     )
     h = scene.hydro.eta * (mass / density) ** (1.0 / 3.0)
     return InitialConditions(position, velocity, mass, np.zeros(n), h, np.zeros(n, np.int32))
+
+
+def cubic_lattice(lower, upper, spacing: float) -> np.ndarray:
+    """Points at the centres of the cubic cells of side spacing filling [lower, upper)."""
+    axes = [np.arange(lo + 0.5 * spacing, hi, spacing) for lo, hi in zip(lower, upper)]
+    return np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 3)
+
+
+def _whole_cells(name: str, length: float, spacing: float) -> None:
+    cells = length / spacing
+    if abs(cells - round(cells)) > 1e-6 * cells:
+        raise SceneError(
+            f"initial_conditions.{name} = {length:g}: must hold a whole number of lattice spacings ({spacing:g})"
+        )
+
+
+def _gas(position, mass, density, pressure, velocity, eos, eta, periodic_box, info):
+    """Equal-mass-per-particle gas with the given density and pressure per particle."""
+    n = len(mass)
+    return InitialConditions(
+        position, velocity, mass, eos.internal_energy_of(density, pressure), eta * (mass / density) ** (1.0 / 3.0),
+        np.zeros(n, np.int32), info=info, periodic_box=periodic_box,
+    )  # fmt: skip
+
+
+def _shock_tube(scene, ic, eos, G, rng) -> InitialConditions:
+    """Two lattices in a periodic box: left state for x < half_length, right state after it;
+    the interfaces are at x = half_length and at x = 0 (= 2 half_length)."""
+    spacing_right = ic.spacing * (ic.left_density / ic.right_density) ** (1.0 / 3.0)
+    for name, length in (("half_length", ic.half_length), ("width", ic.width)):
+        _whole_cells(name, length, ic.spacing)
+        _whole_cells(name, length, spacing_right)
+    left = cubic_lattice((0, 0, 0), (ic.half_length, ic.width, ic.width), ic.spacing)
+    right = cubic_lattice((ic.half_length, 0, 0), (2 * ic.half_length, ic.width, ic.width), spacing_right)
+    # A perfect cubic lattice moves in rigid layers and aliases the kernel sum where it is
+    # stretched along x (the rarefaction's plateau came out 30% too dense); a jittered
+    # lattice lets particles rearrange.
+    left = left + rng.uniform(-ic.jitter, ic.jitter, left.shape) * ic.spacing
+    right = right + rng.uniform(-ic.jitter, ic.jitter, right.shape) * spacing_right
+    position = np.concatenate([left, right])
+    is_left = np.arange(len(position)) < len(left)
+    mass = np.full(len(position), ic.left_density * ic.spacing**3)
+    density = np.where(is_left, ic.left_density, ic.right_density)
+    pressure = np.where(is_left, ic.left_pressure, ic.right_pressure)
+    velocity = np.zeros_like(position)
+    velocity[:, 0] = np.where(is_left, ic.left_velocity, ic.right_velocity)
+    box = (2.0 * ic.half_length, ic.width, ic.width)
+    position = np.mod(position, box)
+    info = [f"shock tube: {len(left)} + {len(right)} particles, periodic box {box[0]:g} x {box[1]:g} x {box[2]:g}"]
+    return _gas(position, mass, density, pressure, velocity, eos, scene.hydro.eta, box, info)
+
+
+def _sedov(scene, ic, eos, G, rng) -> InitialConditions:
+    spacing = ic.box_size / ic.resolution
+    position = cubic_lattice((0, 0, 0), (ic.box_size,) * 3, spacing)
+    n = len(position)
+    mass = np.full(n, ic.density * spacing**3)
+    radius = 1.5 * spacing if ic.injection_radius == AUTO else ic.injection_radius
+    hot = np.linalg.norm(position - 0.5 * ic.box_size, axis=1) < radius
+    if not hot.any():
+        raise SceneError(f"initial_conditions.injection_radius = {radius:g}: holds no particle; make it larger")
+    u = np.full(n, ic.background_internal_energy)
+    u[hot] += ic.energy / mass[hot].sum()
+    h = np.full(n, scene.hydro.eta * spacing)
+    info = [f"sedov: {n} particles, blast energy {ic.energy:g} in {int(hot.sum())} particles"]
+    return InitialConditions(
+        position, np.zeros_like(position), mass, u, h, np.zeros(n, np.int32), info, (ic.box_size,) * 3
+    )
+
+
+def _noh(scene, ic, eos, G, rng) -> InitialConditions:
+    position = cubic_lattice((-ic.radius,) * 3, (ic.radius,) * 3, ic.spacing)
+    r = np.linalg.norm(position, axis=1)
+    position, r = position[r < ic.radius], r[r < ic.radius]
+    n = len(position)
+    mass = np.full(n, ic.density * ic.spacing**3)
+    velocity = -ic.speed * position / np.maximum(r, 1e-300)[:, None]
+    u = np.full(n, ic.internal_energy)
+    h = np.full(n, scene.hydro.eta * ic.spacing)
+    return InitialConditions(
+        position,
+        velocity,
+        mass,
+        u,
+        h,
+        np.zeros(n, np.int32),
+        [f"noh: {n} particles in a sphere of radius {ic.radius:g}"],
+    )
+
+
+def _evrard(scene, ic, eos, G, rng) -> InitialConditions:
+    """Evrard (1988) collapse: rho = M / (2 pi R^2 r), u = 0.05 G M / R, at rest."""
+    ball = uniform_ball(ic.particles, "lattice", rng)
+    r_ball = np.linalg.norm(ball, axis=1)
+    r = ic.radius * r_ball**1.5  # enclosed mass ~ r^2 -> r = R f^(1/2), f = r_ball^3
+    with np.errstate(invalid="ignore", divide="ignore"):
+        position = np.where(r_ball[:, None] > 0, ball * (r / r_ball)[:, None], 0.0)
+    mass = np.full(ic.particles, ic.mass / ic.particles)
+    u0 = 0.05 * G * ic.mass / ic.radius if ic.internal_energy == AUTO else ic.internal_energy
+    density = ic.mass / (2.0 * math.pi * ic.radius**2 * np.maximum(r, 1e-3 * ic.radius))
+    h = scene.hydro.eta * (mass / density) ** (1.0 / 3.0)
+    return InitialConditions(
+        position,
+        np.zeros_like(position),
+        mass,
+        np.full(ic.particles, u0),
+        h,
+        np.zeros(ic.particles, np.int32),
+        [f"evrard: u = {u0:g}"],
+    )
 
 
 def _particles(scene, ic, eos, G, rng) -> InitialConditions:

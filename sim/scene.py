@@ -201,6 +201,60 @@ INITIAL_CONDITIONS = {
         "cutoff_radius": Key("float", 20.0, "particles are drawn inside this radius [length]", positive),
         "virial": Key("bool", True, "draw equilibrium velocities (else start at rest)"),
     },
+    "shock_tube": {
+        "left_density": Key("float", 1.0, "density for 0 <= x < half_length [mass/length^3]", positive),
+        "left_pressure": Key("float", 1.0, "pressure on the left [mass/(length time^2)]", positive),
+        "left_velocity": Key("float", 0.0, "x velocity on the left [length/time]"),
+        "right_density": Key("float", 0.125, "density for half_length <= x < 2 half_length [mass/length^3]", positive),
+        "right_pressure": Key("float", 0.1, "pressure on the right [mass/(length time^2)]", positive),
+        "right_velocity": Key("float", 0.0, "x velocity on the right [length/time]"),
+        "half_length": Key(
+            "float", 1.0, "x extent of each state; the periodic box is 2 half_length x width x width [length]", positive
+        ),
+        "width": Key("float", 0.3, "y and z sides of the periodic box [length]", positive),
+        "spacing": Key(
+            "float",
+            0.025,
+            "lattice spacing on the left; the right's is (rho_left/rho_right)^(1/3) times it [length]",
+            positive,
+        ),
+        "jitter": Key(
+            "float",
+            0.3,
+            "random displacement of each lattice point, up to this fraction of the spacing per axis [1]",
+            lambda v: None if 0 <= v < 0.5 else "must be in [0, 0.5)",
+        ),
+    },
+    "sedov": {
+        "box_size": Key("float", 1.0, "side of the periodic cube [length]", positive),
+        "resolution": Key("int", 32, "lattice particles per side", positive),
+        "density": Key("float", 1.0, "background density [mass/length^3]", positive),
+        "energy": Key(
+            "float",
+            1.0,
+            "blast energy, given to the particles within injection_radius of the centre [mass length^2/time^2]",
+            positive,
+        ),
+        "background_internal_energy": Key(
+            "float", 1e-6, "specific internal energy of the background [length^2/time^2]", positive
+        ),
+        "injection_radius": Key("float", AUTO, "auto: 1.5 lattice spacings [length]", positive, auto=True),
+    },
+    "noh": {
+        "radius": Key("float", 1.0, "radius of the gas sphere (open boundary) [length]", positive),
+        "spacing": Key("float", 0.05, "lattice spacing [length]", positive),
+        "density": Key("float", 1.0, "initial density [mass/length^3]", positive),
+        "speed": Key("float", 1.0, "inflow speed towards the centre [length/time]", positive),
+        "internal_energy": Key("float", 1e-6, "specific internal energy of the cold gas [length^2/time^2]", positive),
+    },
+    "evrard": {
+        "particles": Key("int", 10000, "particle count", positive),
+        "mass": Key("float", 1.0, "total mass [mass]", positive),
+        "radius": Key("float", 1.0, "radius; rho = M / (2 pi R^2 r) inside it [length]", positive),
+        "internal_energy": Key(
+            "float", AUTO, "specific internal energy; auto: 0.05 G M / R [length^2/time^2]", positive, auto=True
+        ),
+    },
     "particles": {
         "positions": Key("vectors", REQUIRED, "particle positions [[x, y, z], ...] [length]"),
         "velocities": Key("vectors", AUTO, "velocities; auto: zero [length/time]", auto=True),
@@ -360,6 +414,10 @@ def _check_consistency(values: dict[str, dict[str, Any]]) -> None:
         raise SceneError('external.linear_force = "auto": only defined for initial_conditions.type = "toy_star"')
     if not hydro["enabled"] and not gravity["enabled"] and not math.isfinite(values["timestep"]["dt_max"]):
         raise SceneError("timestep.dt_max = inf: must be finite when both hydro and gravity are off")
+    if ic["type"] in ("shock_tube", "sedov") and gravity["enabled"]:
+        raise SceneError(
+            f"gravity.enabled = true: the {ic['type']} problem is in a periodic box, where gravity is not supported; set it to false"
+        )
     if ic["type"] == "particles":
         n = len(ic["positions"])
         for name in ("velocities", "masses", "internal_energies", "smoothing_lengths"):

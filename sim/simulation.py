@@ -60,8 +60,14 @@ class Simulation:
         self.external = self._external_params()
         self.kernel_gamma = get_kernel(self.hydro.kernel, self.hydro.gaussian_cutoff).gamma if self.hydro else 1.0
         run = scene.run
+        self.periodic_box = ic.periodic_box
         self.backend = create_backend(
-            run.backend, self.n, precision=run.precision, device=run.device, threads=run.threads
+            run.backend,
+            self.n,
+            precision=run.precision,
+            device=run.device,
+            threads=run.threads,
+            periodic_box=ic.periodic_box,
         )
         h = ic.smoothing_length
         if self.hydro and not self.hydro.adaptive and scene.hydro.smoothing_length != AUTO:

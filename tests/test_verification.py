@@ -1,0 +1,143 @@
+"""Small, fast versions of the verification problems (scenes/verify/), each against its
+analytic or exact answer.  Every bound is the figure measured with the Taichi backend at
+this size, widened by the stated margin; the full-size runs belong to the report."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+import sim
+from sim.analytic import noh_density, riemann_solution, sedov_radius
+from sim.initial_conditions import PolytropeProfile
+
+
+def run(scene_file: str, backend: str, overrides: dict):
+    scene = sim.load_scene(scene_file, {"run.backend": backend, **overrides})
+    simulation = sim.Simulation(scene)
+    start = simulation.diagnostics()
+    worst = 0.0
+    while simulation.time < scene.run.t_end * (1 - 1e-12):
+        simulation.step(min(simulation.dt, scene.run.t_end - simulation.time))
+        now = simulation.diagnostics()
+        worst = max(worst, abs(now["E_tot"] - start["E_tot"]) / abs(start["E_tot"]))
+    return simulation, start, simulation.diagnostics(), worst
+
+
+def sod_l1(backend, spacing, width):
+    simulation, *_ = run(
+        "scenes/verify/sod.toml", backend, {"initial_conditions.spacing": spacing, "initial_conditions.width": width}
+    )
+    p = simulation.particles("position", "density")
+    x = p["position"][:, 0]
+    sel = (x > 0.5) & (x < 1.5)  # around the interface at x = 1, clear of the one at x = 0 = 2
+    exact, _, _ = riemann_solution(x[sel], simulation.time, 1.0, (1.0, 0.0, 1.0), (0.125, 0.0, 0.1), 1.4)
+    return float(np.mean(np.abs(p["density"][sel] - exact)))
+
+
+def test_sod_shock_tube_converges_to_the_exact_riemann_solution(backend):
+    """L1 density error in 0.5 < x < 1.5 at t = 0.2: measured 0.0261 (spacing 0.025) and
+    0.0169 (spacing 0.0125); asserted <= 0.03 and falling with resolution."""
+    coarse = sod_l1(backend, 0.025, 0.3)
+    fine = sod_l1(backend, 0.0125, 0.15)
+    assert coarse <= 0.03
+    assert fine < 0.8 * coarse
+
+
+def test_sedov_blast_radius(backend):
+    """Peak of the radial density profile at t = 0.05, 8000 particles: measured 0.33 against
+    r_s = 0.347 (5% inside, the shock is two smoothing lengths wide); asserted within 10%.
+    Energy: measured |dE/E| 1.2e-3, asserted 5e-3."""
+    simulation, _, _, energy = run("scenes/verify/sedov.toml", backend, {"initial_conditions.resolution": 20})
+    p = simulation.particles("position", "density")
+    r = np.linalg.norm(p["position"] - 0.5, axis=1)
+    edges = np.linspace(0.0, 0.5, 26)
+    which = np.digitize(r, edges)
+    profile = np.array([p["density"][which == k].mean() if np.any(which == k) else 0.0 for k in range(1, 26)])
+    peak = 0.5 * (edges[1:] + edges[:-1])[np.argmax(profile)]
+    assert abs(peak / sedov_radius(1.0, 1.0, simulation.time, 5.0 / 3.0) - 1.0) < 0.10
+    assert energy < 5e-3
+
+
+def test_noh_implosion(backend):
+    """17 000 particles at t = 0.4: mean density 19.6 in the shocked shell 0.1 < r < 0.15
+    against 64, falling to 8.7 at the centre (wall heating).  At this resolution SPH
+    compresses the gas three times too little, so the shock runs ahead (0.2 against
+    0.133).  Asserted: 15 < shell < 64, centre below the shell, the infall ahead of the
+    shock (0.3 < r < 0.5) within 10% of rho0 (1 + t/r)^2, |dE/E| < 1e-3 (measured 6e-5)."""
+    simulation, _, _, energy = run(
+        "scenes/verify/noh.toml", backend, {"initial_conditions.spacing": 0.0625, "run.t_end": 0.4}
+    )
+    p = simulation.particles("position", "density")
+    r = np.linalg.norm(p["position"], axis=1)
+    shell = p["density"][(r > 0.1) & (r < 0.15)].mean()
+    centre = p["density"][r < 0.05].mean()
+    infall = (r > 0.3) & (r < 0.5)  # ahead of the shock and inside the sphere's edge (0.6)
+    ratio = np.mean(p["density"][infall] / noh_density(r[infall], simulation.time, 5.0 / 3.0))
+    assert 15.0 < shell < 64.0
+    assert centre < shell
+    assert ratio == pytest.approx(1.0, abs=0.1)
+    assert energy < 1e-3
+
+
+def test_evrard_collapse_conserves_energy(backend):
+    """2000 particles through the collapse and bounce to t = 1.5: |dE/E| measured 2e-4
+    (5000 particles to t = 2: 1.1e-4); asserted 5e-3."""
+    simulation, start, end, energy = run(
+        "scenes/verify/evrard.toml", backend, {"initial_conditions.particles": 2000, "run.t_end": 1.5}
+    )
+    assert end["E_int"] > 2.0 * start["E_int"], "the collapse must have heated the gas"
+    assert energy < 5e-3
+
+
+def test_polytrope_holds_hydrostatic_equilibrium(backend):
+    """n = 1 polytrope, 2000 particles, t = 3 (three sound-crossing times): L1 density error
+    inside 0.8 R measured 0.07 and r.m.s. speed 0.03 c_centre; asserted 0.1 and 0.06."""
+    simulation, *_ = run(
+        "scenes/verify/polytrope.toml", backend, {"initial_conditions.particles": 2000, "run.t_end": 3.0}
+    )
+    p = simulation.particles("position", "density", "velocity")
+    r = np.linalg.norm(p["position"] - p["position"].mean(axis=0), axis=1)
+    exact = PolytropeProfile(1.0, 1.0, 1.0, 1.0).density(r)
+    inner = r < 0.8
+    l1 = np.sum(np.abs(p["density"] - exact)[inner]) / np.sum(exact[inner])
+    assert l1 < 0.1
+    assert np.sqrt(np.mean(np.sum(p["velocity"] ** 2, axis=1))) < 0.06
+
+
+def test_plummer_sphere_stays_virialised(backend):
+    """2000 particles, gravity only, to t = 3: virial ratio 2 E_kin/|E_pot| stays within 0.05
+    of its start (measured 0.994 -> 0.989 at 5000 particles, t = 5), |dE/E| < 1e-3."""
+    simulation, start, end, energy = run(
+        "scenes/verify/plummer.toml", backend, {"initial_conditions.particles": 2000, "run.t_end": 3.0}
+    )
+    assert "grid" not in simulation.stages and "tree" in simulation.stages
+    ratio = [2.0 * d["E_kin"] / abs(d["E_pot"]) for d in (start, end)]
+    assert abs(ratio[1] - ratio[0]) < 0.05 and abs(ratio[0] - 1.0) < 0.05
+    assert energy < 1e-3
+
+
+def test_kepler_orbit_drift_per_orbit(backend):
+    """Two bodies, e = 0.5, 628 steps per orbit (dt_max = 0.01), four orbits.  Leapfrog keeps
+    a shadow energy: the error oscillates within an orbit (measured at most 2.7e-4, at
+    pericentre) but its orbit average drifts by 1e-11 per orbit.  Asserted: 5e-4, 1e-9
+    per orbit, and angular momentum to rounding (1e-12; measured 4e-15)."""
+    period = 2.0 * math.pi / math.sqrt(1.001)  # a = 1, G (M + m) = 1.001
+    scene = sim.load_scene("scenes/verify/kepler.toml", {"run.backend": backend})
+    simulation = sim.Simulation(scene)
+    start = simulation.diagnostics()
+    energy, time, spin = [], [], []
+    while simulation.time < 4 * period:
+        simulation.step()
+        d = simulation.diagnostics()
+        energy.append(d["E_tot"])
+        time.append(simulation.time)
+        spin.append(d["L_z"])
+    energy, time = np.array(energy), np.array(time)
+    averages = [energy[(time >= k * period) & (time < (k + 1) * period)].mean() for k in range(4)]
+    scale = abs(start["E_tot"])
+    assert np.max(np.abs(energy - start["E_tot"])) / scale < 5e-4
+    assert abs(averages[-1] - averages[0]) / scale / 3 < 1e-9
+    assert abs(spin[-1] - start["L_z"]) < 1e-12 * abs(start["L_z"])
