@@ -70,6 +70,9 @@ def _parser() -> argparse.ArgumentParser:
         help="the same for positions and velocities after the steps (default: 100 x --tolerance)",
     )
     commands.add_parser("keys", help="print the scene keys as a markdown table")
+    commands.add_parser(
+        "report", help="error against run time for every accuracy knob (see planetsim report --help)", add_help=False
+    )
     return parser
 
 
@@ -171,6 +174,11 @@ def crosscheck_command(args) -> int:
 
 
 def main(argv: list[str] | None = None) -> int:
+    argv = sys.argv[1:] if argv is None else argv
+    if argv[:1] == ["report"]:
+        from .report import main as report_main
+
+        return report_main(argv[1:])
     args = _parser().parse_args(argv)
     if args.command == "keys":
         print(keys_table())

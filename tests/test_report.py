@@ -1,0 +1,23 @@
+"""The report's bookkeeping (the report itself is a benchmark: `planetsim report`)."""
+
+from sim.report import Row, pareto, table
+
+
+def test_pareto_front_keeps_only_undominated_settings():
+    rows = [
+        Row("g", name, error, seconds, {})
+        for name, error, seconds in [
+            ("a", 1e-2, 1.0),
+            ("b", 1e-3, 2.0),
+            ("c", 2e-3, 3.0),
+            ("d", 1e-4, 4.0),
+            ("e", 1e-2, 0.5),
+        ]
+    ]
+    assert [r.setting for r in pareto(rows)] == ["b", "d", "e"]
+
+
+def test_table_marks_the_front():
+    rows = [Row("g", "fast", 1e-2, 0.1, {"n": 3}), Row("g", "slow and worse", 2e-2, 0.2, {"n": 4})]
+    text = table(rows, "error", [("n", "n")])
+    assert "| fast * | 1.000e-02 | 0.100 | 3 |" in text and "| slow and worse | 2.000e-02 |" in text
