@@ -11,6 +11,12 @@ its origin a multiple of side/8, so (x - origin) * 2^21 / side is computed exact
 float64 and every backend gets bit-identical keys from the same positions.  The box is
 kept from step to step while the particles stay inside and still fill at least 1/8 of it,
 so the sort order, and the tree, change only where particles move.
+
+Escaping matter must not coarsen the lattice of the bound bodies: when the particles span
+more than OUTLIER_FACTOR times the extent of the bulk (the 0.1..99.9 percentiles of a
+sample of positions), the box covers the bulk only, and the few particles outside it are
+clamped onto its faces (their keys are approximate, which costs the search and the tree a
+little work for them, never correctness).
 """
 
 from __future__ import annotations
@@ -39,12 +45,33 @@ class KeyBox:
         return bool(np.all(lo >= o) and np.all(hi < o + self.size))
 
 
-def choose_key_box(lo: np.ndarray, hi: np.ndarray, previous: KeyBox | None = None) -> KeyBox:
-    """The key box for particles with bounding box [lo, hi]; keeps ``previous`` if it fits."""
+OUTLIER_FACTOR = 16.0
+SAMPLE_SIZE = 4096
+
+
+def bulk_bounds(sample: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The 0.1 .. 99.9 percentile box of a sample of positions."""
+    return np.percentile(sample, 0.1, axis=0), np.percentile(sample, 99.9, axis=0)
+
+
+def needs_sample(lo: np.ndarray, hi: np.ndarray, previous: KeyBox | None) -> bool:
+    """Whether choose_key_box needs a position sample: only when the particles do not fit
+    the previous box as they are."""
+    return previous is None or not (previous.contains(lo, hi) and float(np.max(hi - lo)) * 8.0 >= previous.size)
+
+
+def choose_key_box(lo: np.ndarray, hi: np.ndarray, previous: KeyBox | None = None, sample: np.ndarray | None = None) -> KeyBox:
+    """The key box for particles with bounding box [lo, hi]; keeps ``previous`` if it fits.
+    With ``sample`` (positions of a fixed subset), far outliers are left outside the box."""
     lo = np.asarray(lo, dtype=np.float64)
     hi = np.asarray(hi, dtype=np.float64)
     if not (np.all(np.isfinite(lo)) and np.all(np.isfinite(hi))):
         raise ValueError(f"non-finite particle positions (bounding box {lo} .. {hi})")
+    if sample is not None and len(sample) > 0:
+        bulk_lo, bulk_hi = bulk_bounds(np.asarray(sample, dtype=np.float64))
+        bulk = float(np.max(bulk_hi - bulk_lo))
+        if bulk > 0 and float(np.max(hi - lo)) > OUTLIER_FACTOR * bulk:
+            lo, hi = bulk_lo - 0.5 * bulk, bulk_hi + 0.5 * bulk
     extent = float(np.max(hi - lo))
     if previous is not None and previous.contains(lo, hi) and extent * 8.0 >= previous.size:
         return previous
@@ -59,13 +86,15 @@ def choose_key_box(lo: np.ndarray, hi: np.ndarray, previous: KeyBox | None = Non
         size *= 2.0
 
 
-def periodic_key_box(lo: np.ndarray, hi: np.ndarray, periodic_box: np.ndarray, previous: KeyBox | None) -> KeyBox:
+def periodic_key_box(lo, hi, periodic_box: np.ndarray, previous: KeyBox | None, sample=None) -> KeyBox:
     """The key box for particles in [lo, hi]; along periodic axes it covers the whole box
     [0, L), so it never changes."""
     periodic = periodic_box > 0
-    lo = np.where(periodic, np.minimum(lo, 0.0), lo)
-    hi = np.where(periodic, np.maximum(hi, periodic_box), hi)
-    return choose_key_box(lo, hi, previous)
+    if periodic.any():
+        lo = np.where(periodic, np.minimum(lo, 0.0), lo)
+        hi = np.where(periodic, np.maximum(hi, periodic_box), hi)
+        sample = None  # a periodic box has no escapers
+    return choose_key_box(lo, hi, previous, sample)
 
 
 def lattice_coordinates(positions: np.ndarray, box: KeyBox) -> np.ndarray:

@@ -24,7 +24,7 @@ from ..interface import (
     StageStats,
     density_stats,
 )
-from ..keys import periodic_key_box
+from ..keys import SAMPLE_SIZE, needs_sample, periodic_key_box
 from ..smoothing_kernels import get_kernel
 from . import density as density_kernels
 from . import forces as force_kernels
@@ -66,6 +66,7 @@ class TaichiBackend(Backend):
         self._grid = NeighbourGrid()
         self._tree: Octree | None = None  # built only when gravity uses it
         self.key_box = None
+        self._sample_order = None
         self._periodic_box = ti.math.vec3(*self.periodic_box)
         runtime.register(self)
 
@@ -109,7 +110,8 @@ class TaichiBackend(Backend):
         a = self._arrays
         bounding_box(a["position"], self._bounds)
         bounds = self._bounds.to_numpy()
-        self.key_box = periodic_key_box(bounds[:3], bounds[3:], self.periodic_box, self.key_box)
+        sample = self._position_sample() if needs_sample(bounds[:3], bounds[3:], self.key_box) else None
+        self.key_box = periodic_key_box(bounds[:3], bounds[3:], self.periodic_box, self.key_box, sample)
         self._grid.set_box(self.key_box)
         compute_keys(a["position"], self._keys, self._grid.grid_meta)
         keys = self._keys.to_numpy()
@@ -122,6 +124,17 @@ class TaichiBackend(Backend):
             kind = self._kind(name)
             gather(self._arrays[name], self._scratch[kind], self._order)
             self._arrays[name], self._scratch[kind] = self._scratch[kind], self._arrays[name]
+
+    def _position_sample(self) -> np.ndarray:
+        """Positions of every (n / SAMPLE_SIZE)-th particle, for the key box."""
+        if self._sample_order is None:
+            stride = max(1, self.n // SAMPLE_SIZE)
+            indices = np.arange(0, self.n, stride, dtype=np.int32)
+            self._sample_order = ti.ndarray(ti.i32, len(indices))
+            self._sample_order.from_numpy(indices)
+            self._sample = ti.Vector.ndarray(3, self._ti_real, len(indices))
+        gather(self._arrays["position"], self._sample, self._sample_order)
+        return self._sample.to_numpy()
 
     def _kernel_constants(self, hydro: HydroParams):
         kernel = get_kernel(hydro.kernel, hydro.gaussian_cutoff)

@@ -22,7 +22,7 @@ from ..interface import (
     StageStats,
     density_stats,
 )
-from ..keys import periodic_key_box
+from ..keys import SAMPLE_SIZE, needs_sample, periodic_key_box
 from ..layout import LEVELS_METADATA_SIZE, grid_levels, table_layout
 from ..smoothing_kernels import get_kernel
 from . import density as density_kernels
@@ -105,7 +105,11 @@ class WarpBackend(Backend):
         bounds = wp.array(np.array([np.inf] * 3 + [-np.inf] * 3), dtype=wp.float64, device=self._device)
         self._launch(bounding_box, self.n, a["position"], bounds)
         b = bounds.numpy()
-        self.key_box = periodic_key_box(b[:3], b[3:], self.periodic_box, self.key_box)
+        sample = None
+        if needs_sample(b[:3], b[3:], self.key_box):
+            stride = max(1, self.n // SAMPLE_SIZE)
+            sample = a["position"].numpy()[::stride].copy()
+        self.key_box = periodic_key_box(b[:3], b[3:], self.periodic_box, self.key_box, sample)
         self._origin = wp.vec3d(*self.key_box.origin)
         self._scale = wp.float64(self.key_box.scale)
         self._launch(compute_keys, self.n, a["position"], self._keys, self._origin, self._scale)
