@@ -204,6 +204,15 @@ class Backend(abc.ABC):
     def get_arrays(self, *names: str) -> dict[str, np.ndarray]:
         """Return numpy copies of the named arrays, in the backend's current order."""
 
+    def save_state(self):
+        """Everything a step changes, to be given back to restore_state (a step that fails
+        its checks is rolled back).  Backends may keep it on their device."""
+        return {"arrays": self.get_arrays(*ALL_ARRAYS), "key_box": getattr(self, "key_box", None)}
+
+    def restore_state(self, saved) -> None:
+        self.set_arrays(**saved["arrays"])
+        self.key_box = saved["key_box"]
+
     # -- stages ------------------------------------------------------------------------
     @abc.abstractmethod
     def sort(self) -> None:

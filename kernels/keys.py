@@ -60,7 +60,9 @@ def needs_sample(lo: np.ndarray, hi: np.ndarray, previous: KeyBox | None) -> boo
     return previous is None or not (previous.contains(lo, hi) and float(np.max(hi - lo)) * 8.0 >= previous.size)
 
 
-def choose_key_box(lo: np.ndarray, hi: np.ndarray, previous: KeyBox | None = None, sample: np.ndarray | None = None) -> KeyBox:
+def choose_key_box(
+    lo: np.ndarray, hi: np.ndarray, previous: KeyBox | None = None, sample: np.ndarray | None = None
+) -> KeyBox:
     """The key box for particles with bounding box [lo, hi]; keeps ``previous`` if it fits.
     With ``sample`` (positions of a fixed subset), far outliers are left outside the box."""
     lo = np.asarray(lo, dtype=np.float64)

@@ -1,6 +1,7 @@
 """Command line: ``planetsim run SCENE.toml --out DIR ...`` (also ``python -m sim``).
 
-Exit codes: 0 done, 1 the run failed (non-finite state), 2 bad input (nothing written).
+Exit codes: 0 done, 1 the run failed (a step failed its checks, the watchdog stopped it),
+2 bad input (nothing written).
 """
 
 from __future__ import annotations
@@ -9,6 +10,7 @@ import argparse
 import sys
 from pathlib import Path
 
+from .runner import Checkpointing
 from .scene import SceneError, keys_table, load_scene
 from .simulation import Simulation, SimulationError
 
@@ -47,7 +49,20 @@ def _parser() -> argparse.ArgumentParser:
     )
     run.add_argument("--connect", metavar="URL", help="also send the recording to a running viewer at URL")
     run.add_argument("--no-recording", action="store_true", help="do not write recording.rrd")
+    run.add_argument(
+        "--checkpoint-every",
+        metavar="N|Nm",
+        help="write DIR/checkpoint.hdf5 every N steps, or every N wall minutes (Nm)",
+    )
     run.add_argument("--quiet", action="store_true", help="no progress bar or run log")
+    resume = commands.add_parser("resume", help="continue a run from DIR/checkpoint.hdf5, bit for bit")
+    resume.add_argument("out", metavar="DIR", help="the run directory")
+    end = resume.add_mutually_exclusive_group()
+    end.add_argument("--steps", type=int, help="run until step N (default: the run's own end)")
+    end.add_argument("--t-end", type=float, help="run until simulated time T (default: the run's own end)")
+    resume.add_argument("--serve", nargs="?", const=9876, type=int, metavar="PORT")
+    resume.add_argument("--connect", metavar="URL")
+    resume.add_argument("--quiet", action="store_true")
     check = commands.add_parser("crosscheck", help="run a scene on two backends from the same state and compare them")
     check.add_argument("scene", help="scene file (TOML)")
     check.add_argument(
@@ -81,14 +96,14 @@ def fail(message: str, code: int) -> int:
     return code
 
 
-def _check_counts(args) -> None:
-    for name in ("steps", "every", "snapshot_every", "serve"):
+def _check_counts(args, names=("steps", "every", "snapshot_every", "serve")) -> None:
+    for name in names:
         value = getattr(args, name)
         if value is not None and (value < 0 or (value == 0 and name in ("every", "serve"))):
             raise SceneError(
                 f"--{name.replace('_', '-')} = {value}: must be {'>= 0' if name in ('steps', 'snapshot_every') else '> 0'}"
             )
-    if args.t_end is not None and not args.t_end > 0:
+    if getattr(args, "t_end", None) is not None and not args.t_end > 0:
         raise SceneError(f"--t-end = {args.t_end}: must be > 0")
 
 
@@ -101,6 +116,7 @@ def run_command(args) -> int:
     log = (lambda line: None) if args.quiet else (lambda line: print(f"planetsim: {line}", file=sys.stderr))
     try:
         _check_counts(args)
+        checkpointing = Checkpointing.parse(args.checkpoint_every)
         scene = load_scene(args.scene, overrides)
         out = Path(args.out)
         if out.exists() and not out.is_dir():
@@ -112,65 +128,72 @@ def run_command(args) -> int:
         return fail(str(error).splitlines()[0], 2)
 
     # Only from here on is anything written.
+    out.mkdir(parents=True, exist_ok=True)
+    every = args.every or scene.run.record_every
+    snapshot_every = scene.run.snapshot_every if args.snapshot_every is None else args.snapshot_every
+    path = None if args.no_recording else out / "recording.rrd"
+    return _execute(simulation, out, args, path, dict(steps=args.steps, t_end=args.t_end, record_every=every,
+                                                      snapshot_every=snapshot_every, checkpointing=checkpointing))  # fmt: skip
+
+
+def _execute(simulation, out: Path, args, recording_path, run_options: dict, resumed: bool = False) -> int:
+    """Run with a recording, turning a failed run into one line and exit code 1."""
     from viewer import Recording
 
     from .runner import run
 
-    out.mkdir(parents=True, exist_ok=True)
     recording = None
-    if not args.no_recording or args.serve or args.connect:
+    if recording_path is not None or args.serve or args.connect:
         units = simulation.units
         recording = Recording(
-            None if args.no_recording else out / "recording.rrd", serve_port=args.serve, connect_url=args.connect,
-            recording_name=scene.scene.name, time_unit_s=units.time_s,
-            density_label=f"density [{units.mass_kg:.4g} kg / ({units.length_m:.4g} m)^3]",
+            recording_path, serve_port=args.serve, connect_url=args.connect, recording_name=simulation.scene.scene.name,
+            time_unit_s=units.time_s, density_label=f"density [{units.mass_kg:.4g} kg / ({units.length_m:.4g} m)^3]",
         )  # fmt: skip
         if recording.server_uri:
             print(
                 f"planetsim: live recording at {recording.server_uri}  (open with: rerun {recording.server_uri})",
                 file=sys.stderr,
             )
-    every = args.every or scene.run.record_every
-    snapshot_every = scene.run.snapshot_every if args.snapshot_every is None else args.snapshot_every
     try:
-        summary = run(simulation, out, steps=args.steps, t_end=args.t_end, record_every=every,
-                      snapshot_every=snapshot_every, recording=recording, progress=not args.quiet)  # fmt: skip
-    except SimulationError as error:
-        return fail(str(error), 1)
+        summary = run(simulation, out, recording=recording, progress=not args.quiet, resumed=resumed, **run_options)
+    except (SimulationError, RuntimeError, FloatingPointError) as error:
+        return fail(str(error).splitlines()[0], 1)
     finally:
         if recording is not None:
             recording.close()
-    log(f"done: {summary.steps} steps to t = {summary.time:.6g} in {summary.wall_s:.1f} s; wrote {out}")
+    if not args.quiet:
+        print(
+            f"planetsim: done: {summary.steps} steps to t = {summary.time:.6g} in {summary.wall_s:.1f} s; wrote {out}",
+            file=sys.stderr,
+        )
     return 0
 
 
-def crosscheck_command(args) -> int:
-    from .crosscheck import TOLERANCE, crosscheck, format_table
+def resume_command(args) -> int:
+    from .checkpoint import CHECKPOINT, read_checkpoint
+    from .runner import Checkpointing, next_recording_path, truncate_statistics
+    from .scene import validate
 
-    backends = [b.strip() for b in args.backends.split(",") if b.strip()]
+    out = Path(args.out)
+    log = (lambda line: None) if args.quiet else (lambda line: print(f"planetsim: {line}", file=sys.stderr))
     try:
-        if len(backends) < 2:
-            raise SceneError(f"--backends {args.backends}: name at least two backends")
-        if args.steps < 0:
-            raise SceneError(f"--steps = {args.steps}: must be >= 0")
-        scene = load_scene(args.scene, args.set)
-        initial, final = crosscheck(scene, backends, args.steps)
+        _check_counts(args, ("steps",))
+        state = read_checkpoint(out / CHECKPOINT)
+        scene = validate(state["scene"], str(out / CHECKPOINT))
+        simulation = Simulation(scene, log=log, checkpoint=state)
     except SceneError as error:
         return fail(str(error), 2)
     except (RuntimeError, ValueError) as error:
         return fail(str(error).splitlines()[0], 2)
-    tolerance = args.tolerance if args.tolerance is not None else TOLERANCE[scene.run.precision]
-    step_tolerance = args.step_tolerance if args.step_tolerance is not None else 100.0 * tolerance
-    print(
-        f"{scene.source}: {', '.join(backends)}, {scene.run.precision}; differences per particle relative to the RMS of the quantity"
-    )
-    print(format_table(initial + final, backends[0]))
-    worst = max((d.max_relative for d in initial), default=0.0)
-    worst_steps = max((d.max_relative for d in final), default=0.0)
-    ok = worst <= tolerance and worst_steps <= step_tolerance
-    print(f"{'agree' if ok else 'DISAGREE'}: worst {worst:.2e} at t = 0 (tolerance {tolerance:.0e}), "
-          f"{worst_steps:.2e} after {args.steps} steps (tolerance {step_tolerance:.0e})")  # fmt: skip
-    return 0 if ok else 1
+    info = state["run"]
+    if (out / "statistics.csv").exists():
+        truncate_statistics(out / "statistics.csv", simulation.step_count)
+    steps = args.steps if args.steps is not None else (info["steps"] if args.t_end is None else None)
+    options = dict(
+        steps=steps, t_end=args.t_end if args.t_end is not None else info["t_end"], record_every=info["record_every"],
+        snapshot_every=info["snapshot_every"], checkpointing=Checkpointing(info["checkpoint_steps"], info["checkpoint_minutes"]),
+    )  # fmt: skip
+    return _execute(simulation, out, args, next_recording_path(out), options, resumed=True)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -185,6 +208,8 @@ def main(argv: list[str] | None = None) -> int:
         return 0
     if args.command == "crosscheck":
         return crosscheck_command(args)
+    if args.command == "resume":
+        return resume_command(args)
     return run_command(args)
 
 

@@ -17,8 +17,9 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
+from .checkpoint import CHECKPOINT, write_checkpoint
 from .diagnostics import STATISTICS_COLUMNS
-from .simulation import Simulation
+from .simulation import Simulation, StepFailed
 from .snapshot import DATASETS, snapshot_path, write_snapshot
 
 SNAPSHOT_ARRAYS = tuple(array for array, _ in DATASETS.values() if array != "id")
@@ -43,6 +44,32 @@ def write_state_snapshot(simulation: Simulation, directory: Path) -> Path:
     )  # fmt: skip
 
 
+@dataclass(frozen=True)
+class Checkpointing:
+    """When to write a checkpoint: every ``steps`` steps and/or every ``minutes`` of wall time."""
+
+    steps: int = 0
+    minutes: float = 0.0
+
+    @classmethod
+    def parse(cls, text: str | None) -> "Checkpointing":
+        """'N' (steps) or 'Nm' (wall minutes)."""
+        if not text:
+            return cls()
+        try:
+            if text.endswith("m"):
+                minutes = float(text[:-1])
+                if minutes > 0:
+                    return cls(minutes=minutes)
+            elif int(text) > 0:
+                return cls(steps=int(text))
+        except ValueError:
+            pass
+        from .scene import SceneError
+
+        raise SceneError(f"--checkpoint-every = {text}: must be a positive step count N or wall minutes Nm")
+
+
 def run(
     simulation: Simulation,
     out_dir: Path,
@@ -53,10 +80,12 @@ def run(
     snapshot_every: int = 0,
     recording=None,
     progress: bool = True,
+    checkpointing: Checkpointing = Checkpointing(),
+    resumed: bool = False,
 ) -> RunSummary:
-    """Step until ``steps`` steps are done, or else until ``t_end`` (the last step is
+    """Step until step ``steps`` is reached, or else until ``t_end`` (the last step is
     shortened to land on it), writing the run directory.  ``recording`` is a
-    viewer.Recording (or None for no recording)."""
+    viewer.Recording (or None).  A resumed run appends to statistics.csv."""
     out_dir = Path(out_dir)
     scene_run = simulation.scene.run
     t_end = scene_run.t_end if t_end is None else t_end
@@ -64,9 +93,22 @@ def run(
     snapshots: list[Path] = []
     statistics_path = out_dir / "statistics.csv"
     started = time.perf_counter()
-    with open(statistics_path, "w", newline="") as stats_file:
+    run_info = {"steps": steps, "t_end": t_end, "record_every": record_every, "snapshot_every": snapshot_every,
+                "checkpoint_steps": checkpointing.steps, "checkpoint_minutes": checkpointing.minutes}  # fmt: skip
+    last_checkpoint = time.perf_counter()
+
+    def checkpoint() -> None:
+        nonlocal last_checkpoint
+        stats_file.flush()
+        if recording is not None:
+            recording.flush()  # a killed run keeps every step logged so far
+        write_checkpoint(out_dir / CHECKPOINT, simulation.checkpoint_state(), run_info)
+        last_checkpoint = time.perf_counter()
+
+    with open(statistics_path, "a" if resumed else "w", newline="") as stats_file:
         writer = csv.writer(stats_file)
-        writer.writerow(STATISTICS_COLUMNS)
+        if not resumed:
+            writer.writerow(STATISTICS_COLUMNS)
 
         def record(dt: float, wall: float) -> None:
             values = simulation.diagnostics()
@@ -83,7 +125,7 @@ def run(
             if recording is not None:
                 step = simulation.step_count
                 recording.log_statistics(step, simulation.time, {**values, "dt": dt})
-                if step % record_every == 0 or done():
+                if step % record_every == 0 or done() or (resumed and step == first_step):
                     p = simulation.particles("position", "density")
                     recording.log_particles(step, simulation.time, p["position"], p["density"])
 
@@ -92,21 +134,39 @@ def run(
                 return simulation.step_count >= steps
             return simulation.time >= t_end * (1.0 - 1e-12) or simulation.step_count >= max_steps
 
-        record(0.0, 0.0)
+        first_step = simulation.step_count
+        if resumed:
+            if recording is not None:  # the first frame of the new recording: where it resumed
+                p = simulation.particles("position", "density")
+                recording.log_particles(first_step, simulation.time, p["position"], p["density"])
+        else:
+            record(0.0, 0.0)
+        total = steps if steps is not None else t_end
         bar = tqdm(
-            total=steps if steps is not None else t_end, disable=not progress, file=sys.stderr, unit="step" if steps is not None else "t",
-            bar_format="{l_bar}{bar}| {n:.4g}/{total:.4g} [{elapsed}<{remaining}{postfix}]", mininterval=0.5,
+            total=total, initial=simulation.step_count if steps is not None else simulation.time, disable=not progress,
+            file=sys.stderr, unit="step" if steps is not None else "t", mininterval=0.5,
+            bar_format="{l_bar}{bar}| {n:.4g}/{total:.4g} [{elapsed}<{remaining}{postfix}]",
         )  # fmt: skip
         with bar:
             while not done():
                 dt = simulation.dt if steps is not None else min(simulation.dt, t_end - simulation.time)
-                report = simulation.step(dt)
+                try:
+                    report = simulation.step(dt)
+                except StepFailed as error:
+                    checkpoint()  # of the state before the failed step
+                    raise StepFailed(
+                        f"{error}; checkpoint of step {simulation.step_count} written to {out_dir / CHECKPOINT}"
+                    ) from None
                 record(dt, report.wall_s)
                 if snapshot_every and simulation.step_count % snapshot_every == 0 and not done():
                     snapshots.append(write_state_snapshot(simulation, out_dir))
+                if (checkpointing.steps and simulation.step_count % checkpointing.steps == 0) or (
+                    checkpointing.minutes and time.perf_counter() - last_checkpoint >= 60.0 * checkpointing.minutes
+                ):
+                    checkpoint()
                 elapsed = time.perf_counter() - started
                 bar.set_postfix_str(
-                    f"step {simulation.step_count}, t = {simulation.time:.4g}, dt = {dt:.3g}, {simulation.step_count / elapsed:.3g} steps/s"
+                    f"step {simulation.step_count}, t = {simulation.time:.4g}, dt = {dt:.3g}, {(simulation.step_count - first_step) / elapsed:.3g} steps/s"
                 )
                 bar.update(1 if steps is not None else dt)
     snapshots.append(write_state_snapshot(simulation, out_dir))
@@ -117,6 +177,8 @@ def run(
             f"planetsim: stopped at run.max_steps = {max_steps} before t_end = {t_end:g} (t = {simulation.time:.6g})",
             file=sys.stderr,
         )
+    for name, count in simulation.floor_counts.items():
+        print(f"planetsim: the {name.replace('_', ' ')} floor acted {count} times (particles x steps)", file=sys.stderr)
     return RunSummary(
         simulation.step_count,
         simulation.time,
@@ -125,3 +187,21 @@ def run(
         getattr(recording, "path", None),
         statistics_path,
     )
+
+
+def truncate_statistics(path: Path, last_step: int) -> None:
+    """Drop the rows after last_step (written by a run that was killed after its checkpoint)."""
+    with open(path, newline="") as f:
+        rows = list(csv.reader(f))
+    kept = [rows[0]] + [row for row in rows[1:] if row and int(row[0]) <= last_step]
+    temporary = path.with_name(f".{path.name}.partial")
+    with open(temporary, "w", newline="") as f:
+        csv.writer(f).writerows(kept)
+    temporary.replace(path)
+
+
+def next_recording_path(out_dir: Path) -> Path:
+    k = 1
+    while (out_dir / f"recording_{k}.rrd").exists():
+        k += 1
+    return out_dir / f"recording_{k}.rrd"

@@ -101,6 +101,18 @@ GENERAL = {
         "viscosity_beta": Key("float", 2.0, "Monaghan artificial viscosity beta [1]", non_negative),
         "balsara": Key("bool", True, "Balsara switch: reduce viscosity in shear flows"),
         "grid_cells_per_support": Key("int", 1, "neighbour-grid cells per support radius (1 or 2)", choices=(1, 2)),
+        "internal_energy_floor": Key(
+            "float",
+            0.0,
+            "raise u to at least this after every step; 0: off (counted and logged when it acts) [length^2/time^2]",
+            non_negative,
+        ),
+        "density_floor": Key(
+            "float",
+            0.0,
+            "evaluate the pressure at no lower density; 0: off (counted and logged when it acts) [mass/length^3]",
+            non_negative,
+        ),
     },
     "eos": {
         "type": Key("str", "ideal_gas", "equation of state", choices=("ideal_gas", "polytrope")),
@@ -146,6 +158,19 @@ GENERAL = {
         "cfl": Key("float", 0.1, "CFL factor: dt <= 2 cfl H / v_sig (SWIFT convention) [1]", positive),
         "acceleration_factor": Key("float", 0.25, "dt <= factor sqrt(h / |a|) (softening without hydro) [1]", positive),
         "dt_max": Key("float", math.inf, "largest time step [time]", positive),
+        "dt_min": Key("float", 0.0, "stop when the time step falls below this [time]", non_negative),
+    },
+    "guards": {
+        "retries": Key(
+            "int",
+            3,
+            "a step that fails its checks (non-finite or non-physical state) is retried with dt/4 this many times",
+            non_negative,
+        ),
+        "energy_tolerance": Key(
+            "float", math.inf, "relative total-energy error at which the watchdog acts; inf: off [1]", positive
+        ),
+        "on_energy_error": Key("str", "stop", "what the watchdog does", choices=("stop", "warn")),
     },
 }
 

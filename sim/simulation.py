@@ -20,18 +20,23 @@ from dataclasses import dataclass
 import numpy as np
 
 from kernels import create_backend
-from kernels.interface import ExternalParams, GravityParams, HydroParams
+from kernels.interface import ALL_ARRAYS, ExternalParams, GravityParams, HydroParams
 from kernels.smoothing_kernels import get_kernel
 
 from . import eos as eos_module
 from . import initial_conditions
 from .diagnostics import DIAGNOSTIC_ARRAYS, conserved_quantities
+from .guards import GUARDED_ARRAYS, Failure, check_state
 from .scene import AUTO, Scene, SceneError
 from .units import Units
 
 
 class SimulationError(RuntimeError):
     """A run that cannot go on (non-finite state, collapsed time step)."""
+
+
+class StepFailed(SimulationError):
+    """A step failed its checks on every retry; the state was rolled back to before it."""
 
 
 @dataclass(frozen=True)
@@ -46,29 +51,32 @@ class StepReport:
 class Simulation:
     """A scene made runnable: initial conditions on a backend, forces evaluated at t = 0."""
 
-    def __init__(self, scene: Scene, log=None):
+    def __init__(self, scene: Scene, log=None, *, checkpoint: dict | None = None):
+        """Build the initial conditions and evaluate the forces at t = 0; or, given a
+        checkpoint (sim.checkpoint.read_checkpoint), continue exactly where it stopped."""
         self.scene = scene
         self.log = log or (lambda line: None)
         self.units = Units.from_scene(scene.units)
-        G = self.units.gravitational_constant if scene.gravity.constant == AUTO else scene.gravity.constant
         self.eos = eos_module.create(scene.eos)
+        self.stage_seconds: dict[str, float] = defaultdict(float)
+        self.stage_stats: dict[str, dict] = {}
+        self.floor_counts: dict[str, int] = defaultdict(int)  # particles raised to a floor, summed over steps
+        self._cached = None  # (step, diagnostics)
+        self._energy_warned = False
+        if checkpoint is None:
+            self._start(scene)
+        else:
+            self._continue(checkpoint)
+
+    def _start(self, scene: Scene) -> None:
+        G = self.units.gravitational_constant if scene.gravity.constant == AUTO else scene.gravity.constant
         ic = initial_conditions.build(scene, self.eos, G)
         _check_initial_state(ic)
         self.n = ic.n
         self.hydro = self._hydro_params(ic) if scene.hydro.enabled else None
         self.gravity = self._gravity_params(ic, G) if scene.gravity.enabled else None
         self.external = self._external_params()
-        self.kernel_gamma = get_kernel(self.hydro.kernel, self.hydro.gaussian_cutoff).gamma if self.hydro else 1.0
-        run = scene.run
-        self.periodic_box = ic.periodic_box
-        self.backend = create_backend(
-            run.backend,
-            self.n,
-            precision=run.precision,
-            device=run.device,
-            threads=run.threads,
-            periodic_box=ic.periodic_box,
-        )
+        self._make_backend(ic.periodic_box)
         h = ic.smoothing_length
         if self.hydro and not self.hydro.adaptive and scene.hydro.smoothing_length != AUTO:
             h = np.full(self.n, scene.hydro.smoothing_length)
@@ -79,17 +87,75 @@ class Simulation:
         )  # fmt: skip
         self.time = 0.0
         self.step_count = 0
-        self.stage_seconds: dict[str, float] = defaultdict(float)
-        self.stage_stats: dict[str, dict] = {}
         for line in ic.info + self.describe():
             self.log(line)
         self._evaluate_forces()
+        failure = self._check(0)
+        if failure is not None:
+            raise SceneError("initial state: " + failure.message(0))
+        self.initial_energy = self.diagnostics()["E_tot"]
         self.dt = self._next_timestep()
+
+    def _continue(self, checkpoint: dict) -> None:
+        """The state, parameters and clock of a checkpoint, in the backend's order, so the
+        run goes on bit for bit as if it had never stopped."""
+        params = checkpoint["params"]
+        self.n = checkpoint["n"]
+        self.hydro = HydroParams(**params["hydro"]) if params["hydro"] else None
+        self.gravity = GravityParams(**params["gravity"]) if params["gravity"] else None
+        self.external = ExternalParams(**params["external"]) if params["external"] else None
+        self._make_backend(checkpoint["periodic_box"])
+        self.backend.set_arrays(**checkpoint["arrays"])
+        self.backend.key_box = checkpoint["key_box"]
+        self.time = checkpoint["time"]
+        self.step_count = checkpoint["step"]
+        self.dt = checkpoint["dt"]
+        self.initial_energy = checkpoint["initial_energy"]
+        self.floor_counts.update(checkpoint["floor_counts"])
+        for line in [f"resumed at step {self.step_count}, t = {self.time:.6g}", *self.describe()]:
+            self.log(line)
+
+    def _make_backend(self, periodic_box) -> None:
+        run = self.scene.run
+        self.kernel_gamma = get_kernel(self.hydro.kernel, self.hydro.gaussian_cutoff).gamma if self.hydro else 1.0
+        self.periodic_box = periodic_box
+        self.backend = create_backend(
+            run.backend,
+            self.n,
+            precision=run.precision,
+            device=run.device,
+            threads=run.threads,
+            periodic_box=periodic_box,
+        )
+
+    def checkpoint_state(self) -> dict:
+        """What a checkpoint holds (see sim.checkpoint)."""
+        from dataclasses import asdict
+
+        return {
+            "n": self.n,
+            "arrays": self.backend.get_arrays(*ALL_ARRAYS),
+            "key_box": self.backend.key_box,
+            "periodic_box": self.periodic_box,
+            "time": self.time,
+            "step": self.step_count,
+            "dt": self.dt,
+            "initial_energy": self.initial_energy,
+            "floor_counts": dict(self.floor_counts),
+            "params": {
+                "hydro": asdict(self.hydro) if self.hydro else None,
+                "gravity": asdict(self.gravity) if self.gravity else None,
+                "external": asdict(self.external) if self.external else None,
+            },
+            "scene": self.scene.to_dict(),
+        }
 
     # -- set-up ------------------------------------------------------------------------
     def _hydro_params(self, ic) -> HydroParams:
         s = self.scene.hydro
         h_max = 10.0 * float(ic.smoothing_length.max()) if s.h_max == AUTO else s.h_max
+        if s.h_max == AUTO and ic.periodic_box is not None:  # supports must stay below half the box
+            h_max = min(h_max, 0.45 * min(ic.periodic_box) / get_kernel(s.kernel, s.gaussian_cutoff).gamma)
         return HydroParams(
             kernel=s.kernel, gaussian_cutoff=s.gaussian_cutoff, eta=s.eta, adaptive=s.adaptive,
             h_min=s.h_min, h_max=h_max, h_tolerance=s.h_tolerance, h_max_iterations=s.h_max_iterations,
@@ -194,6 +260,13 @@ class Simulation:
     def _equation_of_state(self) -> None:
         arrays = self.backend.get_arrays("density", "internal_energy_predicted")
         rho = arrays["density"]
+        floor = self.scene.hydro.density_floor
+        if floor > 0:
+            low = rho < floor
+            if low.any():
+                rho = np.maximum(rho, floor)  # for the pressure only; the SPH density stays
+                self.floor_counts["density"] += int(low.sum())
+                self.log(f"step {self.step_count + 1}: density floor {floor:g} used for {int(low.sum())} particles")
         if self.eos.evolves_internal_energy:
             pressure, sound_speed = self.eos.pressure_sound_speed(rho, arrays["internal_energy_predicted"])
             self.backend.set_arrays(pressure=pressure, sound_speed=sound_speed)
@@ -213,22 +286,90 @@ class Simulation:
         dt = min(dt, ts.dt_max)
         if not (dt > 0.0 and math.isfinite(dt)):
             raise SimulationError(f"step {self.step_count}: no usable time step (dt = {dt}); set timestep.dt_max")
+        if dt < ts.dt_min:
+            raise SimulationError(
+                f"step {self.step_count}: the time step collapsed to {dt:.3e}, below timestep.dt_min = {ts.dt_min:g}"
+            )
         return dt
 
-    def step(self, dt: float | None = None) -> StepReport:
-        """Advance one step of dt (default: the adaptive step)."""
-        dt = self.dt if dt is None else dt
-        self.stage_seconds = defaultdict(float)
-        start = time.perf_counter()
-        evolve_u = bool(self.hydro) and self.eos.evolves_internal_energy
+    @property
+    def evolves_internal_energy(self) -> bool:
+        return bool(self.hydro) and self.eos.evolves_internal_energy
+
+    def _advance(self, dt: float) -> None:
+        evolve_u = self.evolves_internal_energy
         self._timed("integration", self.backend.kick_drift, dt, evolve_u, bool(self.hydro and self.hydro.adaptive))
         self._evaluate_forces()
         self._timed("integration", self.backend.kick, dt, evolve_u)
+        if self.scene.hydro.internal_energy_floor > 0 and self.hydro:
+            self._apply_internal_energy_floor()
+
+    def step(self, dt: float | None = None) -> StepReport:
+        """Advance one step of dt (default: the adaptive step).  A step whose state fails
+        the checks of sim/guards.py is rolled back and retried with dt/4, up to
+        guards.retries times; then StepFailed is raised with the state as before the step."""
+        dt = self.dt if dt is None else dt
+        self.stage_seconds = defaultdict(float)
+        start = time.perf_counter()
+        retries = self.scene.guards.retries
+        saved = self.backend.save_state() if retries > 0 else None
+        for attempt in range(retries + 1):
+            try:
+                self._advance(dt)
+                failure = self._check(self.step_count + 1)
+            except RuntimeError as error:  # e.g. a support outgrowing the periodic box
+                failure = Failure(str(error).splitlines()[0], 0, [], [], [])
+            if failure is None:
+                break
+            if saved is not None:
+                self.backend.restore_state(saved)
+                self._cached = None
+            if attempt == retries:
+                raise StepFailed(
+                    failure.message(self.step_count + 1)
+                    + (f"; {retries} retries with smaller time steps failed" if retries else "")
+                )
+            dt *= 0.25
+            self.log(
+                f"step {self.step_count + 1}: {failure.check}; retrying with dt = {dt:.4g} ({attempt + 1}/{retries})"
+            )
         self.time += dt
         self.step_count += 1
         self.dt = self._next_timestep()
+        self._watch_energy()
         wall = time.perf_counter() - start
         return StepReport(self.step_count, self.time, dt, wall, dict(self.stage_seconds))
+
+    def _check(self, step: int):
+        """Read the arrays once: check them and keep the diagnostics computed from them."""
+        arrays = self.backend.get_arrays(*dict.fromkeys(GUARDED_ARRAYS + DIAGNOSTIC_ARRAYS))
+        failure = check_state(arrays, hydro=self.hydro, evolves_internal_energy=self.evolves_internal_energy)
+        self._cached = None if failure else (step, self._conserved(arrays))
+        return failure
+
+    def _apply_internal_energy_floor(self) -> None:
+        floor = self.scene.hydro.internal_energy_floor
+        arrays = self.backend.get_arrays("internal_energy", "internal_energy_predicted")
+        low = arrays["internal_energy"] < floor
+        if low.any():
+            self.backend.set_arrays(**{name: np.maximum(values, floor) for name, values in arrays.items()})
+            self.floor_counts["internal_energy"] += int(low.sum())
+            self.log(f"step {self.step_count + 1}: internal-energy floor {floor:g} raised {int(low.sum())} particles")
+
+    def _watch_energy(self) -> None:
+        """Stop (or warn once) when |E - E0| / |E0| passes guards.energy_tolerance."""
+        tolerance = self.scene.guards.energy_tolerance
+        if not math.isfinite(tolerance):
+            return
+        error = abs(self.diagnostics()["E_tot"] - self.initial_energy) / abs(self.initial_energy)
+        if error <= tolerance:
+            return
+        message = f"step {self.step_count}: relative total-energy error {error:.3e} exceeds guards.energy_tolerance = {tolerance:g}"
+        if self.scene.guards.on_energy_error == "stop":
+            raise SimulationError(message)
+        if not self._energy_warned:
+            self.log("warning: " + message + " (guards.on_energy_error = warn: going on)")
+            self._energy_warned = True
 
     # -- reading the state -------------------------------------------------------------
     def particles(self, *names: str) -> dict[str, np.ndarray]:
@@ -238,19 +379,15 @@ class Simulation:
         return {name: arrays[name][order] for name in names}
 
     def diagnostics(self) -> dict[str, float]:
-        """Energies, momentum and angular momentum now; raises SimulationError on a
-        non-finite state."""
-        arrays = self.backend.get_arrays("id", *DIAGNOSTIC_ARRAYS)
-        for name in ("position", "velocity", "internal_energy", "potential"):
-            bad = ~np.isfinite(arrays[name])
-            if bad.ndim == 2:
-                bad = bad.any(axis=1)
-            if bad.any():
-                first = int(np.flatnonzero(bad)[0])
-                raise SimulationError(
-                    f"step {self.step_count}: {int(bad.sum())} particles have non-finite {name}, "
-                    f"e.g. id {int(arrays['id'][first])} at {arrays['position'][first].tolist()}"
-                )
+        """Energies, momentum and angular momentum now (computed by the step's checks, or
+        read afresh)."""
+        if self._cached is not None and self._cached[0] == self.step_count:
+            return self._cached[1]
+        values = self._conserved(self.backend.get_arrays(*DIAGNOSTIC_ARRAYS))
+        self._cached = (self.step_count, values)
+        return values
+
+    def _conserved(self, arrays) -> dict[str, float]:
         return conserved_quantities(
             arrays, gravity=self.gravity is not None, linear_force=self.external.linear_force if self.external else 0.0
         )

@@ -67,8 +67,23 @@ class TaichiBackend(Backend):
         self._tree: Octree | None = None  # built only when gravity uses it
         self.key_box = None
         self._sample_order = None
+        self._backup = None  # device copies for rolling a failed step back
         self._periodic_box = ti.math.vec3(*self.periodic_box)
         runtime.register(self)
+
+    def save_state(self):
+        """Copies of every particle array, kept on the device."""
+        if self._backup is None:
+            self._backup = {name: self._new_array(name) for name in self._arrays}
+        for name, array in self._arrays.items():
+            self._backup[name].copy_from(array)
+        return {"key_box": self.key_box}
+
+    def restore_state(self, saved) -> None:
+        runtime.check_generation(self._generation)
+        for name, array in self._arrays.items():
+            array.copy_from(self._backup[name])
+        self.key_box = saved["key_box"]
 
     def release(self) -> None:
         """Drop every Taichi array (called before Taichi is re-initialised)."""

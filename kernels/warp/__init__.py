@@ -67,6 +67,7 @@ class WarpBackend(Backend):
         self._nodes = None  # octree arrays, allocated when gravity uses the tree
         self._tree_levels: list[tuple[int, int]] = []
         self.key_box = None
+        self._backup = None  # device copies for rolling a failed step back
         self._periodic_box = self._vec(*self.periodic_box)
 
     # -- arrays ------------------------------------------------------------------------
@@ -93,6 +94,19 @@ class WarpBackend(Backend):
 
     def get_arrays(self, *names: str) -> dict[str, np.ndarray]:
         return {name: self._arrays[name].numpy().copy() for name in names}
+
+    def save_state(self):
+        """Copies of every particle array, kept on the device."""
+        if self._backup is None:
+            self._backup = {name: wp.empty_like(array) for name, array in self._arrays.items()}
+        for name, array in self._arrays.items():
+            wp.copy(self._backup[name], array)
+        return {"key_box": self.key_box}
+
+    def restore_state(self, saved) -> None:
+        for name, array in self._arrays.items():
+            wp.copy(array, self._backup[name])
+        self.key_box = saved["key_box"]
 
     def _launch(self, kernel, dim: int, *inputs) -> None:
         if dim > 0:

@@ -14,7 +14,8 @@ class IdealGas:
 
     def pressure_sound_speed(self, density: np.ndarray, internal_energy: np.ndarray):
         pressure = (self.gamma - 1.0) * density * internal_energy
-        sound_speed = np.sqrt(self.gamma * (self.gamma - 1.0) * internal_energy)
+        with np.errstate(invalid="ignore"):  # u < 0 gives NaN, which the step's checks catch
+            sound_speed = np.sqrt(self.gamma * (self.gamma - 1.0) * internal_energy)
         return pressure, sound_speed
 
     def internal_energy_of(self, density: np.ndarray, pressure: np.ndarray) -> np.ndarray:
