@@ -84,11 +84,27 @@ def _parser() -> argparse.ArgumentParser:
         type=float,
         help="the same for positions and velocities after the steps (default: 100 x --tolerance)",
     )
-    commands.add_parser("keys", help="print the scene keys as a markdown table")
+    keys = commands.add_parser("keys", help="print the scene keys as a markdown table")
+    keys.add_argument(
+        "--update", metavar="FILE", help="rewrite the table between the keys-table markers of FILE (the README)"
+    )
     commands.add_parser(
         "report", help="error against run time for every accuracy knob (see planetsim report --help)", add_help=False
     )
     return parser
+
+
+KEYS_START, KEYS_END = "<!-- keys-table:start -->", "<!-- keys-table:end -->"
+
+
+def update_keys_table(path: Path) -> int:
+    text = path.read_text()
+    if KEYS_START not in text or KEYS_END not in text:
+        return fail(f"{path}: no {KEYS_START} ... {KEYS_END} markers", 2)
+    head, rest = text.split(KEYS_START, 1)
+    _, tail = rest.split(KEYS_END, 1)
+    path.write_text(f"{head}{KEYS_START}\n{keys_table()}\n{KEYS_END}{tail}")
+    return 0
 
 
 def fail(message: str, code: int) -> int:
@@ -196,6 +212,35 @@ def resume_command(args) -> int:
     return _execute(simulation, out, args, next_recording_path(out), options, resumed=True)
 
 
+def crosscheck_command(args) -> int:
+    from .crosscheck import TOLERANCE, crosscheck, format_table
+
+    backends = [b.strip() for b in args.backends.split(",") if b.strip()]
+    try:
+        if len(backends) < 2:
+            raise SceneError(f"--backends {args.backends}: name at least two backends")
+        if args.steps < 0:
+            raise SceneError(f"--steps = {args.steps}: must be >= 0")
+        scene = load_scene(args.scene, args.set)
+        initial, final = crosscheck(scene, backends, args.steps)
+    except SceneError as error:
+        return fail(str(error), 2)
+    except (RuntimeError, ValueError) as error:
+        return fail(str(error).splitlines()[0], 2)
+    tolerance = args.tolerance if args.tolerance is not None else TOLERANCE[scene.run.precision]
+    step_tolerance = args.step_tolerance if args.step_tolerance is not None else 100.0 * tolerance
+    print(
+        f"{scene.source}: {', '.join(backends)}, {scene.run.precision}; differences per particle relative to the RMS of the quantity"
+    )
+    print(format_table(initial + final, backends[0]))
+    worst = max((d.max_relative for d in initial), default=0.0)
+    worst_steps = max((d.max_relative for d in final), default=0.0)
+    ok = worst <= tolerance and worst_steps <= step_tolerance
+    print(f"{'agree' if ok else 'DISAGREE'}: worst {worst:.2e} at t = 0 (tolerance {tolerance:.0e}), "
+          f"{worst_steps:.2e} after {args.steps} steps (tolerance {step_tolerance:.0e})")  # fmt: skip
+    return 0 if ok else 1
+
+
 def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else argv
     if argv[:1] == ["report"]:
@@ -204,6 +249,8 @@ def main(argv: list[str] | None = None) -> int:
         return report_main(argv[1:])
     args = _parser().parse_args(argv)
     if args.command == "keys":
+        if args.update:
+            return update_keys_table(Path(args.update))
         print(keys_table())
         return 0
     if args.command == "crosscheck":

@@ -78,4 +78,4 @@ def test_override_of_a_non_table_is_an_error():
 def test_readme_lists_every_scene_key():
     readme = (ROOT / "README.md").read_text()
     table = re.search(r"<!-- keys-table:start -->\n(.*?)\n<!-- keys-table:end -->", readme, re.S).group(1)
-    assert table == keys_table(), "README scene-key table is stale: paste the output of `python -m sim keys`"
+    assert table == keys_table(), "README scene-key table is stale: run `python -m sim keys --update README.md`"
