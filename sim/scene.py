@@ -374,13 +374,19 @@ def _coerce_array(path: str, kind: str, value: Any) -> list:
 
 def _show(value: Any) -> str:
     text = repr(value) if isinstance(value, str) else str(value).replace("True", "true").replace("False", "false")
+    text = text.replace("\n", "\\n").replace("\r", "\\r")
     return text if len(text) <= 60 else text[:57] + "..."
+
+
+def _printable(name: str) -> str:
+    """A key as written in a message: quoted and escaped unless it is a plain name."""
+    return name if name.isidentifier() or name.replace(".", "").isidentifier() else repr(name)
 
 
 def _unknown(path: str, name: str, known) -> SceneError:
     close = difflib.get_close_matches(name, list(known), n=1)
     hint = f" (did you mean '{close[0]}'?)" if close else f"; known: {', '.join(known)}"
-    return SceneError(f"{path}: unknown key{hint}")
+    return SceneError(f"{_printable(path)}: unknown key{hint}")
 
 
 def _validate_section(section: str, schema: dict[str, Key], given: dict[str, Any]) -> dict[str, Any]:
@@ -413,7 +419,7 @@ def validate(raw: dict[str, Any], source: str = "<scene>") -> Scene:
         if section not in GENERAL and section != "initial_conditions":
             raise _unknown(section, section, [*GENERAL, "initial_conditions"])
         if not isinstance(given, dict):
-            raise SceneError(f"{section} = {_show(given)}: must be a table ([{section}])")
+            raise SceneError(f"{_printable(section)} = {_show(given)}: must be a table ([{section}])")
     for section, schema in GENERAL.items():
         values[section] = _validate_section(section, schema, raw.get(section, {}))
     ic = dict(raw.get("initial_conditions", {}))

@@ -71,7 +71,7 @@ class Simulation:
     def _start(self, scene: Scene) -> None:
         G = self.units.gravitational_constant if scene.gravity.constant == AUTO else scene.gravity.constant
         ic = initial_conditions.build(scene, self.eos, G)
-        _check_initial_state(ic)
+        _check_initial_state(ic, scene.initial_conditions.type, scene.run.precision)
         self.n = ic.n
         self.hydro = self._hydro_params(ic) if scene.hydro.enabled else None
         self.gravity = self._gravity_params(ic, G) if scene.gravity.enabled else None
@@ -393,15 +393,21 @@ class Simulation:
         )
 
 
-def _check_initial_state(ic) -> None:
+def _check_initial_state(ic, ic_type: str, precision: str) -> None:
+    """Finite values, also once cast to the run's precision, and positive masses."""
+    real = np.float32 if precision == "f32" else np.float64
     for name in ("position", "velocity", "mass", "internal_energy", "smoothing_length"):
-        values = getattr(ic, name)
-        bad = ~np.isfinite(values)
+        values = np.asarray(getattr(ic, name), dtype=np.float64)
+        with np.errstate(over="ignore"):
+            bad = ~np.isfinite(values.astype(real))
         if bad.ndim == 2:
             bad = bad.any(axis=1)
         if bad.any():
             i = int(np.flatnonzero(bad)[0])
-            raise SceneError(f"initial {name} of particle {i} is not finite ({getattr(ic, name)[i].tolist()})")
+            raise SceneError(f"initial_conditions ({ic_type}): {name} of particle {i} = {values[i].tolist()} is not finite in {precision}")
     if np.any(ic.mass <= 0):
         i = int(np.flatnonzero(ic.mass <= 0)[0])
-        raise SceneError(f"initial mass of particle {i} = {ic.mass[i]}: must be > 0")
+        raise SceneError(f"initial_conditions ({ic_type}): mass of particle {i} = {ic.mass[i]}: must be > 0")
+    if np.any(ic.material_id < 0):
+        i = int(np.flatnonzero(ic.material_id < 0)[0])
+        raise SceneError(f"initial_conditions ({ic_type}): material id of particle {i} = {ic.material_id[i]}: must be >= 0")
