@@ -250,7 +250,8 @@ class Backend(abc.ABC):
         self, *, cfl: float, acceleration_factor: float, hydro: bool, softening: float, kernel_gamma: float = 1.0
     ) -> float:
         """min over particles of 2 cfl H / v_sig (with hydro; H = kernel_gamma h) and
-        acceleration_factor * sqrt(length / |a|), length = h with hydro, else softening."""
+        acceleration_factor * sqrt(length / |a|), length = min(h, softening) (h without
+        gravity or with zero softening, softening without hydro)."""
 
     @abc.abstractmethod
     def kick(self, dt: float, evolve_internal_energy: bool) -> None:

@@ -63,6 +63,13 @@ def _parser() -> argparse.ArgumentParser:
     resume.add_argument("--serve", nargs="?", const=9876, type=int, metavar="PORT")
     resume.add_argument("--connect", metavar="URL")
     resume.add_argument("--quiet", action="store_true")
+    resume.add_argument(
+        "--set",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="change a timestep.*, guards.* or run.* key (not run.precision), e.g. to get past a failed step",
+    )
     check = commands.add_parser("crosscheck", help="run a scene on two backends from the same state and compare them")
     check.add_argument("scene", help="scene file (TOML)")
     check.add_argument(
@@ -185,17 +192,28 @@ def _execute(simulation, out: Path, args, recording_path, run_options: dict, res
     return 0
 
 
+# what a resume may change: how the run steps, not what it simulates
+RESUMABLE_SECTIONS = ("timestep.", "guards.", "run.")
+
+
 def resume_command(args) -> int:
     from .checkpoint import CHECKPOINT, read_checkpoint
     from .runner import Checkpointing, next_recording_path, truncate_statistics
-    from .scene import validate
+    from .scene import apply_overrides, parse_override, validate
 
     out = Path(args.out)
     log = (lambda line: None) if args.quiet else (lambda line: print(f"planetsim: {line}", file=sys.stderr))
     try:
         _check_counts(args, ("steps",))
         state = read_checkpoint(out / CHECKPOINT)
-        scene = validate(state["scene"], str(out / CHECKPOINT))
+        for text in args.set:
+            key = parse_override(text)[0]
+            if not key.startswith(RESUMABLE_SECTIONS) or key == "run.precision":
+                raise SceneError(
+                    f"resume --set {key}: only timestep.*, guards.* and run.* keys (not run.precision) can change"
+                    " on resume; the particles and the physics come from the checkpoint"
+                )
+        scene = validate(apply_overrides(state["scene"], args.set), str(out / CHECKPOINT))
         simulation = Simulation(scene, log=log, checkpoint=state)
     except SceneError as error:
         return fail(str(error), 2)

@@ -266,10 +266,16 @@ def _impact(scene, ic, eos, G, rng) -> InitialConditions:
 def _polytrope(scene, ic, eos, G, rng) -> InitialConditions:
     profile = PolytropeProfile(ic.mass, ic.radius, ic.polytropic_index, G)
     position, mass, u, h = polytrope_body(ic.particles, profile, eos, scene.hydro.eta, ic.placement, rng)
-    return InitialConditions(
-        position, np.zeros_like(position), mass, u, h, np.zeros(ic.particles, np.int32),
-        info=[f"polytrope: n = {ic.polytropic_index:g}, K = {profile.polytrope_constant:.6g}, rho_c = {profile.central_density:.6g}"],
-    )  # fmt: skip
+    velocity = np.zeros_like(position)
+    info = [
+        f"polytrope: n = {ic.polytropic_index:g}, K = {profile.polytrope_constant:.6g}, rho_c = {profile.central_density:.6g}"
+    ]
+    if ic.escaper_distance > 0:  # one particle far out, flying away
+        position = np.vstack([position, [ic.escaper_distance, 0.0, 0.0]])
+        velocity = np.vstack([velocity, [ic.escaper_speed, 0.0, 0.0]])
+        mass, u, h = np.append(mass, mass[0]), np.append(u, u.min()), np.append(h, h.max())
+        info.append(f"polytrope: one escaping particle at {ic.escaper_distance:g}, speed {ic.escaper_speed:g}")
+    return InitialConditions(position, velocity, mass, u, h, np.zeros(len(mass), np.int32), info=info)
 
 
 def toy_star_linear_force(mass: float, radius: float, constant: float, index: float) -> float:

@@ -156,7 +156,7 @@ GENERAL = {
     },
     "timestep": {
         "cfl": Key("float", 0.1, "CFL factor: dt <= 2 cfl H / v_sig (SWIFT convention) [1]", positive),
-        "acceleration_factor": Key("float", 0.25, "dt <= factor sqrt(h / |a|) (softening without hydro) [1]", positive),
+        "acceleration_factor": Key("float", 0.25, "dt <= factor sqrt(min(h, softening) / |a|) [1]", positive),
         "dt_max": Key("float", math.inf, "largest time step [time]", positive),
         "dt_min": Key("float", 0.0, "stop when the time step falls below this [time]", non_negative),
     },
@@ -210,6 +210,13 @@ INITIAL_CONDITIONS = {
             "float", 1.0, "polytrope index n [1]", lambda v: None if 0 <= v < 5 else "must be in [0, 5)"
         ),
         "placement": Key("str", "lattice", "particle placement", choices=("lattice", "random")),
+        "escaper_distance": Key(
+            "float",
+            0.0,
+            "also place one particle this far from the centre, flying outward (stress test); 0: none [length]",
+            non_negative,
+        ),
+        "escaper_speed": Key("float", 10.0, "outward speed of that particle [length/time]", non_negative),
     },
     "toy_star": {
         "particles": Key("int", 1000, "particle count", positive),

@@ -27,7 +27,7 @@ from . import eos as eos_module
 from . import initial_conditions
 from .diagnostics import DIAGNOSTIC_ARRAYS, conserved_quantities
 from .guards import GUARDED_ARRAYS, Failure, check_state
-from .scene import AUTO, Scene, SceneError
+from .scene import AUTO, Scene, SceneError, validate
 from .units import Units
 
 
@@ -112,6 +112,8 @@ class Simulation:
         self.dt = checkpoint["dt"]
         self.initial_energy = checkpoint["initial_energy"]
         self.floor_counts.update(checkpoint["floor_counts"])
+        if validate(checkpoint["scene"]).timestep != self.scene.timestep:  # resumed with new step controls
+            self.dt = self._next_timestep()
         for line in [f"resumed at step {self.step_count}, t = {self.time:.6g}", *self.describe()]:
             self.log(line)
 
@@ -404,10 +406,14 @@ def _check_initial_state(ic, ic_type: str, precision: str) -> None:
             bad = bad.any(axis=1)
         if bad.any():
             i = int(np.flatnonzero(bad)[0])
-            raise SceneError(f"initial_conditions ({ic_type}): {name} of particle {i} = {values[i].tolist()} is not finite in {precision}")
+            raise SceneError(
+                f"initial_conditions ({ic_type}): {name} of particle {i} = {values[i].tolist()} is not finite in {precision}"
+            )
     if np.any(ic.mass <= 0):
         i = int(np.flatnonzero(ic.mass <= 0)[0])
         raise SceneError(f"initial_conditions ({ic_type}): mass of particle {i} = {ic.mass[i]}: must be > 0")
     if np.any(ic.material_id < 0):
         i = int(np.flatnonzero(ic.material_id < 0)[0])
-        raise SceneError(f"initial_conditions ({ic_type}): material id of particle {i} = {ic.material_id[i]}: must be >= 0")
+        raise SceneError(
+            f"initial_conditions ({ic_type}): material id of particle {i} = {ic.material_id[i]}: must be >= 0"
+        )

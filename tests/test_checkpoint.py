@@ -88,6 +88,24 @@ def test_failed_step_stops_with_one_line_and_a_checkpoint(tmp_path, capsys):
     failed = re.search(r"step (\d+): negative internal energy for \d+ particles: id \d+ at \[", error[0])
     assert failed and "retries with smaller time steps failed" in error[0]
     assert read_checkpoint(out / "checkpoint.hdf5")["step"] == int(failed.group(1)) - 1
+    # the checkpoint holds exactly the last good state: resumed, the same step fails the same way
+    assert main(["resume", str(out), "--quiet"]) == 1
+    assert capsys.readouterr().err.strip() == error[0]
+    # what the run simulates is fixed by the checkpoint
+    assert main(["resume", str(out), "--quiet", "--set", "hydro.eta=1.3"]) == 2
+    assert "resume --set hydro.eta: only timestep.*" in capsys.readouterr().err
+
+
+def test_resume_with_new_step_controls(tmp_path):
+    """resume --set timestep.cfl=...: the run goes on from the checkpoint with the new
+    CFL number (the impact scene's step is CFL-limited, so halving cfl halves dt)."""
+    out = tmp_path / "run"
+    assert main(["run", *RUN[:1], "--out", str(out), "--steps", "10", *RUN[3:], "--checkpoint-every", "10"]) == 0
+    assert main(["resume", str(out), "--quiet", "--steps", "14", "--set", "timestep.cfl=0.1"]) == 0
+    rows = list(csv.DictReader(open(out / "statistics.csv")))
+    assert [int(r["step"]) for r in rows] == list(range(15))
+    before, after = float(rows[10]["dt"]), float(rows[11]["dt"])
+    assert after == pytest.approx(0.5 * before, rel=0.1)
 
 
 def test_energy_watchdog(tmp_path, capsys):

@@ -15,7 +15,10 @@ from sim.cli import main
 from sim.scene import GENERAL, INITIAL_CONDITIONS, SceneError, parse_override, validate
 from sim.snapshot import read_snapshot, write_snapshot
 
-KNOWN_KEYS = sorted({key for schema in GENERAL.values() for key in schema} | {key for schema in INITIAL_CONDITIONS.values() for key in schema})
+KNOWN_KEYS = sorted(
+    {key for schema in GENERAL.values() for key in schema}
+    | {key for schema in INITIAL_CONDITIONS.values() for key in schema}
+)
 values = st.recursive(
     st.none() | st.booleans() | st.integers(-10**12, 10**12) | st.floats(allow_nan=True, allow_infinity=True)
     | st.text(max_size=8) | st.sampled_from(["auto", "tree", "f32", "impact", "plummer", "taichi"]),
@@ -101,14 +104,28 @@ def damaged(tmp_path, kind):
     return path
 
 
-KINDS = ["truncated", "not hdf5", "empty file", "wrong shape", "wrong dtype", "nan", "huge", "zero mass", "unknown material", "missing dataset", "no particles"]
+KINDS = [
+    "truncated",
+    "not hdf5",
+    "empty file",
+    "wrong shape",
+    "wrong dtype",
+    "nan",
+    "huge",
+    "zero mass",
+    "unknown material",
+    "missing dataset",
+    "no particles",
+]
 
 
 @pytest.mark.parametrize("kind", KINDS)
 def test_damaged_snapshot_is_one_line_exit_2(tmp_path, capsys, kind):
     snapshot = damaged(tmp_path, kind)
     scene = tmp_path / "scene.toml"
-    scene.write_text(f'[run]\nprecision = "f32"\nbackend = "reference"\n[initial_conditions]\ntype = "snapshot"\nfile = "{snapshot}"\n[gravity]\nenabled = false\n')
+    scene.write_text(
+        f'[run]\nprecision = "f32"\nbackend = "reference"\n[initial_conditions]\ntype = "snapshot"\nfile = "{snapshot}"\n[gravity]\nenabled = false\n'
+    )
     out = tmp_path / "out"
     code = main(["run", str(scene), "--out", str(out), "--steps", "1", "--quiet"])
     error = capsys.readouterr().err.strip().splitlines()

@@ -244,6 +244,8 @@ class ReferenceBackend(Backend):
         a = self._a
         acc = np.linalg.norm(a["acceleration_hydro"] + a["acceleration_gravity"] + a["acceleration_external"], axis=1)
         length = a["smoothing_length"] if hydro else np.full(self.n, softening)
+        if hydro and softening > 0:
+            length = np.minimum(length, softening)
         candidates = [np.inf]
         with np.errstate(divide="ignore"):
             if hydro:

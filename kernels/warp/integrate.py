@@ -92,6 +92,8 @@ def timestep_kernel(real, hydro: bool):
         length = softening
         if wp.static(hydro):
             length = smoothing_length[i]
+            if softening > real(0.0):
+                length = wp.min(length, softening)
             if signal_speed[i] > real(0.0):
                 wp.atomic_min(result, 0, real(2.0) * cfl * gamma * smoothing_length[i] / signal_speed[i])
         if a > real(0.0) and length > real(0.0):
