@@ -7,6 +7,10 @@ Stages follow the paper's categories: grid initialisation (sort + grid), density
 equation of state), tree build, gravity, SPH forces, integration, plus logging (diagnostics,
 reading the arrays back and one recording frame).  Also printed: candidates visited per
 true neighbour in the density and force passes, and gravity interactions per particle.
+Also: peak resident memory (bytes, and bytes per particle; run one size per process for a
+per-size figure: ru_maxrss is the peak of the whole process), set-up time (initial
+conditions, backend, kernels compiled, forces at t = 0), the first step's time and the
+time from process start to the end of the first step.
 Times are wall seconds on this machine; compare ratios measured in one run.
 """
 
@@ -15,8 +19,6 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import platform
-import subprocess
 import sys
 import tempfile
 import time
@@ -25,6 +27,8 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
+
+from common import commit, cpu_model, machine, peak_rss_bytes, process_age_s  # noqa: E402
 
 import sim  # noqa: E402
 from viewer import Recording  # noqa: E402
@@ -39,18 +43,6 @@ CATEGORIES = {  # paper category: simulator stages
 }
 
 
-def commit() -> str:
-    try:
-        return (
-            subprocess.run(
-                ["git", "rev-parse", "--short", "HEAD"], cwd=ROOT, capture_output=True, text=True
-            ).stdout.strip()
-            or "unknown"
-        )
-    except OSError:
-        return "unknown"
-
-
 def benchmark(n: int, steps: int, precision: str, backend: str, threads: int, overrides: list[str]) -> dict:
     scene = sim.load_scene(ROOT / "scenes/impact.toml", [
         f"initial_conditions.particles={n}", f"run.precision={precision}", f"run.backend={backend}", f"run.threads={threads}", *overrides,
@@ -58,7 +50,10 @@ def benchmark(n: int, steps: int, precision: str, backend: str, threads: int, ov
     started = time.perf_counter()
     simulation = sim.Simulation(scene)
     setup = time.perf_counter() - started
+    start = time.perf_counter()
     simulation.step()  # warm-up: kernels compiled, tables sized
+    first_step = time.perf_counter() - start
+    to_first_step = process_age_s()
     totals = defaultdict(float)
     logging_s = 0.0
     with tempfile.TemporaryDirectory() as tmp, Recording(Path(tmp) / "bench.rrd") as recording:
@@ -87,6 +82,8 @@ def benchmark(n: int, steps: int, precision: str, backend: str, threads: int, ov
         "threads": threads or os.cpu_count(),
         "steps_timed": steps,
         "setup_s": setup,
+        "first_step_s": first_step,
+        "time_to_first_step_s": to_first_step,  # process start to the end of the first step
         "stage_s": per_step,
         "step_s": step_s,
         "particle_steps_per_s": simulation.n / step_s,
@@ -98,13 +95,19 @@ def benchmark(n: int, steps: int, precision: str, backend: str, threads: int, ov
         else None,
         "neighbours_mean": stats.get("density", {}).get("neighbours_mean"),
         "gravity_interactions_per_particle": stats.get("gravity", {}).get("interactions_mean"),
+        "peak_rss_bytes": peak_rss_bytes(),  # of the process so far
+        "bytes_per_particle": peak_rss_bytes() / simulation.n,
+        "overrides": list(overrides),
         "commit": commit(),
-        "machine": f"{platform.processor() or platform.machine()}, {os.cpu_count()} cores",
+        "cores": os.cpu_count(),
+        "cpu": cpu_model(),
+        "machine": machine(),
     }
 
 
 def print_table(results: list[dict]) -> None:
     columns = [*CATEGORIES, "logging"]
+    print("seconds per step, by stage")
     print(f"{'N':>9} " + " ".join(f"{c:>11}" for c in columns) + f" {'step [s]':>9} {'part-steps/s':>13}")
     for r in results:
         print(
@@ -117,7 +120,8 @@ def print_table(results: list[dict]) -> None:
         print(
             f"N = {r['particles']}: {r['neighbours_mean']:.1f} neighbours, candidates per neighbour "
             f"{r['density_candidates_per_neighbour']:.2f} (density), {r['force_candidates_per_neighbour']:.2f} (forces); "
-            f"{r['gravity_interactions_per_particle']:.0f} gravity interactions per particle; setup {r['setup_s']:.1f} s"
+            f"{r['gravity_interactions_per_particle']:.0f} gravity interactions per particle; setup {r['setup_s']:.1f} s; "
+            f"peak RSS {r['peak_rss_bytes'] / 2**20:.0f} MiB ({r['bytes_per_particle']:.0f} bytes per particle)"
         )
     r = results[0]
     print(f"\n{r['backend']} {r['precision']}, {r['threads']} threads, {r['machine']}, commit {r['commit']}")

@@ -120,6 +120,7 @@ class GravityParams:
     softening: float = 0.0
     quadrupole: bool = True
     leaf_size: int = 16  # nodes with at most this many particles are not split
+    group_size: int = 128  # particles that share one tree walk (the largest nodes with at most this many)
     method: str = "tree"  # tree | direct
 
 

@@ -140,6 +140,12 @@ GENERAL = {
             auto=True,
         ),
         "leaf_size": Key("int", 16, "octree nodes with at most this many particles are not split", positive),
+        "group_size": Key(
+            "int",
+            128,
+            "particles that share one tree walk (the largest nodes with at most this many); the criterion is applied at the group's nearest point, so larger groups are more accurate and do more interactions",
+            positive,
+        ),
         "constant": Key(
             "float", AUTO, "gravitational constant G in code units; auto: from the units section", positive, auto=True
         ),

@@ -176,6 +176,7 @@ class Simulation:
             softening=softening,
             quadrupole=s.quadrupole,
             leaf_size=s.leaf_size,
+            group_size=s.group_size,
             method=s.method,
         )
 

@@ -1,7 +1,8 @@
 """Tree gravity against direct summation on a Plummer sphere (the issue's acceptance test).
 
 Bound: RMS relative force error <= 2e-3 at theta = 0.7 with quadrupoles on 2e4 particles
-(measured 1.8e-3 with this realisation), and the error falls as theta falls.
+(measured 7.5e-4 with this realisation and the default walk groups of up to 128 particles;
+1.8e-3 with a walk per particle), and the error falls as theta falls.
 """
 
 from __future__ import annotations
@@ -31,14 +32,14 @@ def plummer():
     return position, mass, exact
 
 
-def tree_errors(backend_name, plummer, thetas, quadrupole, precision="f64"):
+def tree_errors(backend_name, plummer, thetas, quadrupole, precision="f64", group_size=64):
     position, mass, exact = plummer
     b = create_backend(backend_name, N, precision=precision)
     b.set_arrays(position=position, mass=mass, id=np.arange(N))
     b.sort()
     out = {}
     for theta in thetas:
-        params = GravityParams(theta=theta, softening=SOFTENING, quadrupole=quadrupole)
+        params = GravityParams(theta=theta, softening=SOFTENING, quadrupole=quadrupole, group_size=group_size)
         b.build_tree(params)
         interactions = b.gravity(params)["interactions_mean"]
         got = b.get_arrays("id", "acceleration_gravity")
@@ -86,3 +87,35 @@ def test_direct_sum_matches_reference_to_rounding(backend, plummer):
 def test_f32_tree_is_as_accurate(backend, plummer):
     rms, _ = tree_errors(backend, plummer, [0.7], quadrupole=True, precision="f32")[0.7]
     assert rms <= 2e-3
+
+
+def test_larger_walk_groups_are_more_accurate(backend, plummer):
+    """The criterion is applied at the group's nearest point, so a larger group opens more
+    nodes: the error falls and the interactions rise with group_size (measured at theta 0.7:
+    1.0e-3, 9.4e-4, 8.0e-4, 7.5e-4 for 16, 32, 64, 128)."""
+    sizes = [16, 32, 64, 128]
+    results = [tree_errors(backend, plummer, [0.7], quadrupole=True, group_size=g)[0.7] for g in sizes]
+    rms, cost = [r[0] for r in results], [r[1] for r in results]
+    assert all(a > b for a, b in zip(rms, rms[1:])), rms
+    assert all(a < b for a, b in zip(cost, cost[1:])), cost
+
+
+def test_walk_groups_partition_the_particles(plummer):
+    """Every particle is in exactly one group, whatever the group size."""
+    from kernels.groups import group_nodes
+
+    position, mass, _ = plummer
+    b = create_backend("taichi", N, precision="f64")
+    b.set_arrays(position=position, mass=mass, id=np.arange(N))
+    b.sort()
+    for group_size in (1, 16, 64, 1000, 10 * N):
+        b.build_tree(GravityParams(group_size=group_size))
+        tree = b._tree
+        m = tree.node_count
+        start, count, parent_count, child_count = (
+            a.to_numpy()[:m] for a in (tree.start, tree.count, tree.parent_count, tree.child_count)
+        )
+        groups = group_nodes(start, count, parent_count, child_count, group_size)
+        covered = np.concatenate([np.arange(start[g], start[g] + count[g]) for g in groups])
+        assert np.array_equal(covered, np.arange(N)), group_size
+        assert np.all((count[groups] <= group_size) | (child_count[groups] == 0))

@@ -35,7 +35,8 @@ def test_stress_case(backend, case):
     assert result["energy"] <= energy_bound
     assert result["dt_min"] >= dt_floor
     assert result["candidates_per_neighbour"] < 12.0
-    assert result["interactions"] < 650.0
+    # walk groups of up to 128 particles: at most 1185 measured (the 1:100 impact)
+    assert result["interactions"] < 1300.0
 
 
 def test_strong_shock_jump_conditions(backend):

@@ -12,6 +12,7 @@ os.environ.setdefault("ENABLE_TAICHI_HEADER_PRINT", "0")  # the run log names th
 import numpy as np  # noqa: E402
 import taichi as ti  # noqa: E402
 
+from ..groups import batches, list_offsets
 from ..interface import (
     INTEGER_ARRAYS,
     PERSISTENT_ARRAYS,
@@ -252,12 +253,29 @@ class TaichiBackend(Backend):
         tree = self._tree
         if tree is None or not tree.levels:
             raise RuntimeError("build_tree() must run before gravity()")
-        gravity_kernels.tree_gravity(
-            gravity.quadrupole, a["position"], a["mass"], tree.start, tree.count, tree.depth,
-            tree.first_child, tree.next, tree.mass, tree.com, tree.quadrupole, tree.lower, tree.upper, tree.offset,
-            a["acceleration_gravity"], a["potential"], self._interactions, self.key_box.size,
-            gravity.theta, gravity.constant, gravity.softening,
+        tree.walk_groups(gravity.group_size)
+        nodes = (tree.start, tree.count, tree.depth, tree.first_child, tree.next, tree.mass, tree.com, tree.quadrupole,
+                 tree.lower, tree.upper, tree.offset)  # fmt: skip
+        walk_args = (self.key_box.size, gravity.theta, gravity.softening)
+        sources = (a["position"], a["mass"])
+        gravity_kernels.count_lists(
+            tree.group_node, tree.node_list_length, tree.particle_list_length, tree.n_groups, *sources, *nodes, *walk_args
         )  # fmt: skip
+        node_offsets = list_offsets(tree.node_list_length.to_numpy()[: tree.n_groups])
+        particle_offsets = list_offsets(tree.particle_list_length.to_numpy()[: tree.n_groups])
+        tree.node_list_offset.from_numpy(np.resize(node_offsets, tree.node_list_offset.shape[0]))
+        tree.particle_list_offset.from_numpy(np.resize(particle_offsets, tree.particle_list_offset.shape[0]))
+        offsets = (tree.group_node, tree.node_list_offset, tree.particle_list_offset)
+        for first_group, end_group in batches(node_offsets, particle_offsets):
+            lists = tree.lists(
+                int(node_offsets[end_group] - node_offsets[first_group]),
+                int(particle_offsets[end_group] - particle_offsets[first_group]),
+            )
+            gravity_kernels.fill_lists(*offsets, first_group, end_group, *lists, *sources, *nodes, *walk_args)
+            gravity_kernels.evaluate_lists(
+                gravity.quadrupole, *offsets, first_group, end_group, *lists, a["position"], tree.start, tree.count,
+                a["acceleration_gravity"], a["potential"], self._interactions, gravity.constant, gravity.softening,
+            )  # fmt: skip
         return StageStats({"interactions_mean": float(self._interactions.to_numpy().mean())})
 
     def external(self, external: ExternalParams) -> None:

@@ -1,17 +1,19 @@
-"""Barnes-Hut gravity: a stackless walk of the octree for each particle.
+"""Barnes-Hut gravity: a stackless walk of the octree for each group of nearby particles.
 
 A node is used as a multipole (monopole, plus quadrupole if enabled) when its cell side s
 and the distance d to its centre of mass satisfy s / (d - delta) < theta, where delta is the
 distance of the centre of mass from the cell's centre (the usual guard against a centre of
-mass near a cell corner; delta = 0 recovers the paper's s/d < theta), the particle lies outside
+mass near a cell corner; delta = 0 recovers the paper's s/d < theta), the particles lie outside
 the node's particle bounding box, and d is beyond the softening kernel (2.8 epsilon), where
-the multipole formulas are exact Newtonian.  Otherwise the node is opened; leaves that are
+the multipole formulas are exact Newtonian.  The walk is shared by a group of up to
+``group_size`` particles (a tree node, Barnes 1990), with d the distance to the group's
+bounding box: the tree is walked N / group_size times instead of N.  Otherwise the node is opened; leaves that are
 opened are summed particle by particle with the spline-softened force of GADGET-2.
 """
 
 import taichi as ti
 
-from .types import Ints, Matrices, Reals, Vectors
+from .types import Ints, Matrices, Offsets, Reals, Vectors
 
 SOFTENING_SUPPORT = 2.8  # spline support / Plummer-equivalent softening
 
@@ -53,9 +55,100 @@ def softened_pair(d, r2, m, softening_support):
     return ti.math.vec2(factor, phi)
 
 
+@ti.func
+def walk(
+    group,
+    fill: ti.template(),
+    node_base,
+    particle_base,
+    node_x: ti.template(),
+    node_y: ti.template(),
+    node_z: ti.template(),
+    node_m: ti.template(),
+    node_qxx: ti.template(),
+    node_qxy: ti.template(),
+    node_qxz: ti.template(),
+    node_qyy: ti.template(),
+    node_qyz: ti.template(),
+    node_qzz: ti.template(),
+    source_x: ti.template(),
+    source_y: ti.template(),
+    source_z: ti.template(),
+    source_m: ti.template(),
+    source_index: ti.template(),
+    position: ti.template(),
+    mass: ti.template(),
+    node_start: ti.template(),
+    node_count: ti.template(),
+    node_depth: ti.template(),
+    node_first_child: ti.template(),
+    node_next: ti.template(),
+    node_mass: ti.template(),
+    node_com: ti.template(),
+    node_quadrupole: ti.template(),
+    node_lower: ti.template(),
+    node_upper: ti.template(),
+    node_offset: ti.template(),
+    box_size,
+    theta,
+    softening_support,
+):
+    """Walk the tree for one group; return the lengths of its two interaction lists (nodes
+    used as multipoles, particles of opened leaves) and, if fill, copy the sources into
+    the lists at node_base and particle_base, so that evaluating them reads memory in
+    order.  A node is accepted for the whole group when the criterion holds at the
+    distance from its centre of mass to the group's bounding box, the nearest any group
+    particle can be (so each particle is treated at least as accurately as by a walk of
+    its own), and its particle box does not overlap the group's."""
+    group_lower = node_lower[group]
+    group_upper = node_upper[group]
+    nodes = 0
+    particles = 0
+    node = 0
+    while node >= 0:
+        com = node_com[node]
+        nearest = ti.max(group_lower - com, 0.0, com - group_upper).norm()
+        side = box_size / ti.cast(1 << node_depth[node], float)
+        apart = any(node_lower[node] > group_upper) or any(node_upper[node] < group_lower)
+        if apart and nearest >= softening_support and side < theta * (nearest - node_offset[node]):
+            if ti.static(fill):
+                k = node_base + nodes
+                q = node_quadrupole[node]
+                node_x[k] = com[0]
+                node_y[k] = com[1]
+                node_z[k] = com[2]
+                node_m[k] = node_mass[node]
+                node_qxx[k] = q[0, 0]
+                node_qxy[k] = q[0, 1]
+                node_qxz[k] = q[0, 2]
+                node_qyy[k] = q[1, 1]
+                node_qyz[k] = q[1, 2]
+                node_qzz[k] = q[2, 2]
+            nodes += 1
+            node = node_next[node]
+        elif node_first_child[node] < 0:
+            if ti.static(fill):
+                for j in range(node_start[node], node_start[node] + node_count[node]):
+                    k = particle_base + particles + j - node_start[node]
+                    xj = position[j]
+                    source_x[k] = xj[0]
+                    source_y[k] = xj[1]
+                    source_z[k] = xj[2]
+                    source_m[k] = mass[j]
+                    source_index[k] = j
+            particles += node_count[node]
+            node = node_next[node]
+        else:
+            node = node_first_child[node]
+    return ti.math.ivec2(nodes, particles)
+
+
 @ti.kernel
-def tree_gravity(
-    use_quadrupole: ti.template(),
+def count_lists(
+    group_node: Ints,
+    node_lengths: Ints,
+    particle_lengths: Ints,
+    n_groups: ti.i32,
     position: Vectors,
     mass: Reals,
     node_start: Ints,
@@ -69,54 +162,136 @@ def tree_gravity(
     node_lower: Vectors,
     node_upper: Vectors,
     node_offset: Reals,
+    box_size: float,
+    theta: float,
+    softening: float,
+):
+    for g in range(n_groups):
+        # counting writes no list: any arrays stand in for them
+        lengths = walk(
+            group_node[g], False, 0, 0, node_offset, node_offset, node_offset, node_offset, node_offset, node_offset,
+            node_offset, node_offset, node_offset, node_offset, node_offset, node_offset, node_offset, node_offset,
+            node_count, position, mass, node_start, node_count, node_depth,
+            node_first_child, node_next, node_mass, node_com, node_quadrupole, node_lower, node_upper, node_offset,
+            box_size, theta, SOFTENING_SUPPORT * softening,
+        )  # fmt: skip
+        node_lengths[g] = lengths[0]
+        particle_lengths[g] = lengths[1]
+
+
+@ti.kernel
+def fill_lists(
+    group_node: Ints,
+    node_offsets: Offsets,
+    particle_offsets: Offsets,
+    first_group: ti.i32,
+    end_group: ti.i32,
+    node_x: Reals, node_y: Reals, node_z: Reals, node_m: Reals,
+    node_qxx: Reals, node_qxy: Reals, node_qxz: Reals, node_qyy: Reals, node_qyz: Reals, node_qzz: Reals,
+    source_x: Reals, source_y: Reals, source_z: Reals, source_m: Reals, source_index: Ints,
+    position: Vectors,
+    mass: Reals,
+    node_start: Ints,
+    node_count: Ints,
+    node_depth: Ints,
+    node_first_child: Ints,
+    node_next: Ints,
+    node_mass: Reals,
+    node_com: Vectors,
+    node_quadrupole: Matrices,
+    node_lower: Vectors,
+    node_upper: Vectors,
+    node_offset: Reals,
+    box_size: float,
+    theta: float,
+    softening: float,
+):  # fmt: skip
+    for g in range(first_group, end_group):
+        walk(
+            group_node[g], True, ti.cast(node_offsets[g] - node_offsets[first_group], ti.i32),
+            ti.cast(particle_offsets[g] - particle_offsets[first_group], ti.i32), node_x, node_y, node_z, node_m,
+            node_qxx, node_qxy, node_qxz, node_qyy, node_qyz, node_qzz, source_x, source_y, source_z, source_m,
+            source_index, position, mass, node_start, node_count, node_depth, node_first_child, node_next, node_mass,
+            node_com, node_quadrupole, node_lower, node_upper, node_offset, box_size, theta,
+            SOFTENING_SUPPORT * softening,
+        )  # fmt: skip
+
+
+@ti.kernel
+def evaluate_lists(
+    use_quadrupole: ti.template(),
+    group_node: Ints,
+    node_offsets: Offsets,
+    particle_offsets: Offsets,
+    first_group: ti.i32,
+    end_group: ti.i32,
+    node_x: Reals, node_y: Reals, node_z: Reals, node_m: Reals,
+    node_qxx: Reals, node_qxy: Reals, node_qxz: Reals, node_qyy: Reals, node_qyz: Reals, node_qzz: Reals,
+    source_x: Reals, source_y: Reals, source_z: Reals, source_m: Reals, source_index: Ints,
+    position: Vectors,
+    node_start: Ints,
+    node_count: Ints,
     acceleration: Vectors,
     potential: Reals,
     interactions: Ints,
-    box_size: float,
-    theta: float,
     constant: float,
     softening: float,
-):
+):  # fmt: skip
+    """Each particle of a group sums its group's two lists in order (a gather: no atomics);
+    the loops read the lists contiguously and have no branches, so they vectorise."""
     softening_support = SOFTENING_SUPPORT * softening
-    for i in position:
-        x = position[i]
-        acc = ti.math.vec3(0.0)
-        phi = 0.0
-        count = 0
-        node = 0
-        while node >= 0:
-            d = node_com[node] - x
-            r2 = d.dot(d)
-            side = box_size / ti.cast(1 << node_depth[node], float)
-            r = ti.sqrt(r2)
-            inside = all(x >= node_lower[node]) and all(x <= node_upper[node])
-            if side < theta * (r - node_offset[node]) and r >= softening_support and not inside:
-                m = node_mass[node]
-                acc += m / (r2 * r) * d
-                phi -= m / r
+    for g in range(first_group, end_group):
+        group = group_node[g]
+        node_begin = ti.cast(node_offsets[g] - node_offsets[first_group], ti.i32)
+        node_end = ti.cast(node_offsets[g + 1] - node_offsets[first_group], ti.i32)
+        source_begin = ti.cast(particle_offsets[g] - particle_offsets[first_group], ti.i32)
+        source_end = ti.cast(particle_offsets[g + 1] - particle_offsets[first_group], ti.i32)
+        for i in range(node_start[group], node_start[group] + node_count[group]):
+            x = position[i]
+            ax = 0.0
+            ay = 0.0
+            az = 0.0
+            phi = 0.0
+            for k in range(node_begin, node_end):
+                dx = node_x[k] - x[0]
+                dy = node_y[k] - x[1]
+                dz = node_z[k] - x[2]
+                r2 = dx * dx + dy * dy + dz * dz
+                inv_r = 1.0 / ti.sqrt(r2)
+                inv_r2 = inv_r * inv_r
+                m = node_m[k]
+                f = m * inv_r * inv_r2
+                p = -m * inv_r
                 if ti.static(use_quadrupole):
-                    qd = node_quadrupole[node] @ d
-                    dqd = d.dot(qd)
-                    r5 = r2 * r2 * r
-                    acc += -qd / r5 + 2.5 * dqd / (r5 * r2) * d
-                    phi -= 0.5 * dqd / r5
-                count += 1
-                node = node_next[node]
-            elif node_first_child[node] < 0:
-                start = node_start[node]
-                for j in range(start, start + node_count[node]):
-                    if j != i:
-                        dj = position[j] - x
-                        pair = softened_pair(dj, dj.dot(dj), mass[j], softening_support)
-                        acc += pair[0] * dj
-                        phi += pair[1]
-                        count += 1
-                node = node_next[node]
-            else:
-                node = node_first_child[node]
-        acceleration[i] = constant * acc
-        potential[i] = constant * phi
-        interactions[i] = count
+                    qx = node_qxx[k] * dx + node_qxy[k] * dy + node_qxz[k] * dz
+                    qy = node_qxy[k] * dx + node_qyy[k] * dy + node_qyz[k] * dz
+                    qz = node_qxz[k] * dx + node_qyz[k] * dy + node_qzz[k] * dz
+                    inv_r5 = inv_r2 * inv_r2 * inv_r
+                    dqd = dx * qx + dy * qy + dz * qz
+                    f += 2.5 * dqd * inv_r2 * inv_r5
+                    ax -= qx * inv_r5
+                    ay -= qy * inv_r5
+                    az -= qz * inv_r5
+                    p -= 0.5 * dqd * inv_r5
+                ax += f * dx
+                ay += f * dy
+                az += f * dz
+                phi += p
+            for k in range(source_begin, source_end):
+                dx = source_x[k] - x[0]
+                dy = source_y[k] - x[1]
+                dz = source_z[k] - x[2]
+                pair = softened_pair(
+                    ti.math.vec3(dx, dy, dz), dx * dx + dy * dy + dz * dz, source_m[k], softening_support
+                )
+                if source_index[k] != i:
+                    ax += pair[0] * dx
+                    ay += pair[0] * dy
+                    az += pair[0] * dz
+                    phi += pair[1]
+            acceleration[i] = constant * ti.math.vec3(ax, ay, az)
+            potential[i] = constant * phi
+            interactions[i] = (node_end - node_begin) + (source_end - source_begin) - 1
 
 
 @ti.kernel

@@ -10,8 +10,10 @@ needs no stack.  Node numbering is fixed by the keys alone, so every backend bui
 same tree from the same keys.
 """
 
+import numpy as np
 import taichi as ti
 
+from ..groups import group_nodes
 from ..keys import BITS_PER_AXIS
 from .grid import unmorton
 from .types import Doubles, Ints, Keys, Matrices, Reals, Vectors
@@ -91,6 +93,7 @@ def make_children(
     keys: Keys,
     node_start: Ints,
     node_count: Ints,
+    node_parent_count: Ints,
     node_depth: Ints,
     node_child_count: Ints,
     node_first_child: Ints,
@@ -109,6 +112,7 @@ def make_children(
                 if lo < hi:
                     node_start[child] = lo
                     node_count[child] = hi - lo
+                    node_parent_count[child] = node_count[n]
                     node_depth[child] = depth + 1
                     child += 1
 
@@ -206,7 +210,7 @@ class Octree:
     def __init__(self, n_particles: int, real):
         capacity = 2 * n_particles + 8  # every internal node has >= 2 children
         i32 = lambda: ti.ndarray(ti.i32, capacity)  # noqa: E731
-        self.start, self.count, self.depth = i32(), i32(), i32()
+        self.start, self.count, self.parent_count, self.depth = i32(), i32(), i32(), i32()
         self.child_count, self.first_child, self.next = i32(), i32(), i32()
         self.mass = ti.ndarray(real, capacity)
         self.com = ti.Vector.ndarray(3, real, capacity)
@@ -217,13 +221,42 @@ class Octree:
         self.n_particles = n_particles
         self._next_free = ti.ndarray(ti.i32, 1)
         self.levels: list[tuple[int, int]] = []
+        # the walk's groups (kernels.groups) and their interaction lists
+        self.group_node = ti.ndarray(ti.i32, n_particles)
+        self.node_list_length = ti.ndarray(ti.i32, n_particles)
+        self.particle_list_length = ti.ndarray(ti.i32, n_particles)
+        self.node_list_offset = ti.ndarray(ti.i64, n_particles + 1)
+        self.particle_list_offset = ti.ndarray(ti.i64, n_particles + 1)
+        self.n_groups = 0
+        self._real = real
+        self._node_lists = None
+        self._source_lists = None
+
+    def walk_groups(self, group_size: int) -> None:
+        """Choose the groups of the walk (kernels.groups.group_nodes) for this tree."""
+        m = self.node_count
+        arrays = [a.to_numpy()[:m] for a in (self.start, self.count, self.parent_count, self.child_count)]
+        nodes = group_nodes(*arrays, group_size)
+        self.n_groups = len(nodes)
+        self.group_node.from_numpy(np.resize(nodes, self.group_node.shape[0]))
+
+    def lists(self, nodes: int, particles: int) -> tuple:
+        """The interaction-list buffers, one array per component (contiguous loads):
+        node x, y, z, mass, Qxx, Qxy, Qxz, Qyy, Qyz, Qzz; source x, y, z, mass, index.
+        Each kind grows to hold at least the given length and is never shrunk."""
+        if self._node_lists is None or self._node_lists[0].shape[0] < nodes:
+            self._node_lists = tuple(ti.ndarray(self._real, max(nodes, 1)) for _ in range(10))
+        if self._source_lists is None or self._source_lists[0].shape[0] < particles:
+            size = max(particles, 1)
+            self._source_lists = tuple(ti.ndarray(self._real, size) for _ in range(4)) + (ti.ndarray(ti.i32, size),)
+        return self._node_lists + self._source_lists
 
     @property
     def node_count(self) -> int:
         return self.levels[-1][1] if self.levels else 0
 
     def build(self, keys, position, mass, leaf_size: int, grid_meta) -> None:
-        set_root(self.start, self.count, self.depth, self.next, self.n_particles)
+        set_root(self.start, self.count, self.parent_count, self.depth, self.next, self.n_particles)
         self.levels = []
         begin, end = 0, 1
         while begin < end:
@@ -231,7 +264,9 @@ class Octree:
             count_children(keys, self.start, self.count, self.depth, self.child_count, begin, end, leaf_size)
             assign_children(self.child_count, self.first_child, begin, end, self._next_free)
             new_end = int(self._next_free.to_numpy()[0])
-            make_children(keys, self.start, self.count, self.depth, self.child_count, self.first_child, begin, end)
+            make_children(
+                keys, self.start, self.count, self.parent_count, self.depth, self.child_count, self.first_child, begin, end
+            )  # fmt: skip
             begin, end = end, new_end
         for begin, end in reversed(self.levels):
             node_moments(
@@ -247,6 +282,7 @@ class Octree:
 def set_root(
     node_start: Ints,
     node_count: Ints,
+    node_parent_count: Ints,
     node_depth: Ints,
     node_next: Ints,
     n: ti.i32,
@@ -254,5 +290,6 @@ def set_root(
     for _ in range(1):
         node_start[0] = 0
         node_count[0] = n
+        node_parent_count[0] = 2**31 - 1  # the root has no parent: a group if small enough
         node_depth[0] = 0
         node_next[0] = -1

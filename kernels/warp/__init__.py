@@ -10,6 +10,7 @@ from __future__ import annotations
 import numpy as np
 import warp as wp
 
+from ..groups import batches, group_nodes, list_offsets
 from ..interface import (
     ALL_ARRAYS,
     INTEGER_ARRAYS,
@@ -253,7 +254,7 @@ class WarpBackend(Backend):
             mat = wp.types.matrix((3, 3), self._wp_real)
             self._nodes = {
                 name: wp.zeros(capacity, dtype=int, device=self._device)
-                for name in ("start", "count", "depth", "child_count", "first_child", "next")
+                for name in ("start", "count", "parent_count", "depth", "child_count", "first_child", "next")
             }
             self._nodes.update(
                 {name: wp.zeros(capacity, dtype=self._wp_real, device=self._device) for name in ("mass", "offset")}
@@ -264,7 +265,7 @@ class WarpBackend(Backend):
             self._nodes["quadrupole"] = wp.zeros(capacity, dtype=mat, device=self._device)
         t = self._nodes
         keys = self._keys[: self.n]
-        self._launch(tree_kernels.set_root, 1, t["start"], t["count"], t["depth"], t["next"], self.n)
+        self._launch(tree_kernels.set_root, 1, t["start"], t["count"], t["parent_count"], t["depth"], t["next"], self.n)
         self._tree_levels = []
         begin, end = 0, 1
         while begin < end:
@@ -295,6 +296,7 @@ class WarpBackend(Backend):
                 keys,
                 t["start"],
                 t["count"],
+                t["parent_count"],
                 t["depth"],
                 t["child_count"],
                 t["first_child"],
@@ -316,7 +318,7 @@ class WarpBackend(Backend):
     def gravity(self, gravity: GravityParams) -> StageStats:
         a = self._arrays
         real = self._wp_real
-        tree_walk, direct = gravity_kernels.kernels(real, gravity.quadrupole)
+        count_lists, fill_lists, evaluate_lists, direct = gravity_kernels.kernels(real, gravity.quadrupole)
         if gravity.method == "direct":
             self._launch(
                 direct,
@@ -332,12 +334,39 @@ class WarpBackend(Backend):
         if not self._tree_levels:
             raise RuntimeError("build_tree() must run before gravity()")
         t = self._nodes
-        self._launch(
-            tree_walk, self.n, a["position"], a["mass"], t["start"], t["count"], t["depth"], t["first_child"], t["next"],
-            t["mass"], t["com"], t["quadrupole"], t["lower"], t["upper"], t["offset"], a["acceleration_gravity"],
-            a["potential"], self._interactions, real(self.key_box.size), real(gravity.theta), real(gravity.constant),
-            real(gravity.softening),
-        )  # fmt: skip
+        m = self._tree_levels[-1][1]
+        nodes = group_nodes(
+            *(t[k].numpy()[:m] for k in ("start", "count", "parent_count", "child_count")), gravity.group_size
+        )
+        device = self._device
+        group_node = wp.array(nodes, dtype=int, device=device)
+        node_lengths = wp.zeros(len(nodes), dtype=int, device=device)
+        particle_lengths = wp.zeros(len(nodes), dtype=int, device=device)
+        tree = (a["position"], a["mass"], t["start"], t["count"], t["depth"], t["first_child"], t["next"], t["mass"],
+                t["com"], t["quadrupole"], t["lower"], t["upper"], t["offset"])  # fmt: skip
+        walk_args = (real(self.key_box.size), real(gravity.theta), real(gravity.softening))
+        empty = (wp.empty((10, 1), dtype=real, device=device), wp.empty((4, 1), dtype=real, device=device),
+                 wp.empty(1, dtype=int, device=device))  # fmt: skip
+        self._launch(count_lists, len(nodes), group_node, node_lengths, particle_lengths, *empty, *tree, *walk_args)
+        node_offsets_host = list_offsets(node_lengths.numpy())
+        particle_offsets_host = list_offsets(particle_lengths.numpy())
+        offsets = (
+            group_node,
+            wp.array(node_offsets_host, dtype=wp.int64, device=device),
+            wp.array(particle_offsets_host, dtype=wp.int64, device=device),
+        )
+        for first_group, end_group in batches(node_offsets_host, particle_offsets_host):
+            n_nodes = max(int(node_offsets_host[end_group] - node_offsets_host[first_group]), 1)
+            n_sources = max(int(particle_offsets_host[end_group] - particle_offsets_host[first_group]), 1)
+            lists = (wp.empty((10, n_nodes), dtype=real, device=device), wp.empty((4, n_sources), dtype=real, device=device),
+                     wp.empty(n_sources, dtype=int, device=device))  # fmt: skip
+            count = end_group - first_group
+            self._launch(fill_lists, count, *offsets, first_group, *lists, *tree, *walk_args)
+            self._launch(
+                evaluate_lists, count, *offsets, first_group, *lists, a["position"], t["start"], t["count"],
+                a["acceleration_gravity"], a["potential"], self._interactions, real(gravity.constant),
+                real(gravity.softening),
+            )  # fmt: skip
         return StageStats({"interactions_mean": float(self._interactions.numpy().mean())})
 
     def external(self, external: ExternalParams) -> None:

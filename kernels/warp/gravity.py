@@ -1,4 +1,5 @@
-"""Barnes-Hut tree walk and direct summation in Warp (as kernels/taichi/gravity.py)."""
+"""Barnes-Hut gravity with one tree walk per group of particles (interaction lists), and
+direct summation, in Warp (as kernels/taichi/gravity.py)."""
 
 import functools
 
@@ -38,64 +39,162 @@ def kernels(real, use_quadrupole: bool):
             phi = -m / r
         return factor, phi
 
-    @wp.kernel(module="unique")
-    def tree_gravity(
-        position: wp.array(dtype=vec), mass: wp.array(dtype=real), node_start: wp.array(dtype=int),
-        node_count: wp.array(dtype=int), node_depth: wp.array(dtype=int), node_first_child: wp.array(dtype=int),
-        node_next: wp.array(dtype=int), node_mass: wp.array(dtype=real), node_com: wp.array(dtype=vec),
-        node_quadrupole: wp.array(dtype=mat), node_lower: wp.array(dtype=vec), node_upper: wp.array(dtype=vec),
-        node_offset: wp.array(dtype=real), acceleration: wp.array(dtype=vec), potential: wp.array(dtype=real),
-        interactions: wp.array(dtype=int), box_size: real, theta: real, constant: real, softening: real,
+    @wp.func
+    def walk(
+        group: int, fill: bool, node_base: int, particle_base: int, node_lists: wp.array2d(dtype=real),
+        source_lists: wp.array2d(dtype=real), source_index: wp.array(dtype=int), position: wp.array(dtype=vec),
+        mass: wp.array(dtype=real), node_start: wp.array(dtype=int), node_count: wp.array(dtype=int),
+        node_depth: wp.array(dtype=int), node_first_child: wp.array(dtype=int), node_next: wp.array(dtype=int),
+        node_mass: wp.array(dtype=real), node_com: wp.array(dtype=vec), node_quadrupole: wp.array(dtype=mat),
+        node_lower: wp.array(dtype=vec), node_upper: wp.array(dtype=vec), node_offset: wp.array(dtype=real), box_size: real,
+        theta: real, softening_support: real,
     ):  # fmt: skip
-        i = wp.tid()
-        softening_support = real(SOFTENING_SUPPORT) * softening
-        x = position[i]
-        acc = vec(real(0.0))
-        phi = real(0.0)
-        count = int(0)
+        group_lower = node_lower[group]
+        group_upper = node_upper[group]
+        nodes = int(0)
+        particles = int(0)
         node = int(0)
         while node >= 0:
-            d = node_com[node] - x
-            r2 = wp.dot(d, d)
+            com = node_com[node]
+            nearest = wp.length(wp.max(wp.max(group_lower - com, com - group_upper), vec(real(0.0))))
             side = box_size / real(1 << node_depth[node])
-            r = wp.sqrt(r2)
             lower = node_lower[node]
             upper = node_upper[node]
-            inside = (
-                x[0] >= lower[0]
-                and x[1] >= lower[1]
-                and x[2] >= lower[2]
-                and x[0] <= upper[0]
-                and x[1] <= upper[1]
-                and x[2] <= upper[2]
-            )
-            if side < theta * (r - node_offset[node]) and r >= softening_support and not inside:
-                m = node_mass[node]
-                acc += m / (r2 * r) * d
-                phi -= m / r
-                if wp.static(use_quadrupole):
-                    qd = node_quadrupole[node] * d
-                    dqd = wp.dot(d, qd)
-                    r5 = r2 * r2 * r
-                    acc += -qd / r5 + real(2.5) * dqd / (r5 * r2) * d
-                    phi -= real(0.5) * dqd / r5
-                count += 1
+            apart = (
+                lower[0] > group_upper[0] or lower[1] > group_upper[1] or lower[2] > group_upper[2]
+                or upper[0] < group_lower[0] or upper[1] < group_lower[1] or upper[2] < group_lower[2]
+            )  # fmt: skip
+            if apart and nearest >= softening_support and side < theta * (nearest - node_offset[node]):
+                if fill:
+                    k = node_base + nodes
+                    q = node_quadrupole[node]
+                    node_lists[0, k] = com[0]
+                    node_lists[1, k] = com[1]
+                    node_lists[2, k] = com[2]
+                    node_lists[3, k] = node_mass[node]
+                    node_lists[4, k] = q[0, 0]
+                    node_lists[5, k] = q[0, 1]
+                    node_lists[6, k] = q[0, 2]
+                    node_lists[7, k] = q[1, 1]
+                    node_lists[8, k] = q[1, 2]
+                    node_lists[9, k] = q[2, 2]
+                nodes += 1
                 node = node_next[node]
             elif node_first_child[node] < 0:
-                start = node_start[node]
-                for j in range(start, start + node_count[node]):
-                    if j != i:
-                        dj = position[j] - x
-                        f, p = softened_pair(dj, wp.dot(dj, dj), mass[j], softening_support)
-                        acc += f * dj
-                        phi += p
-                        count += 1
+                if fill:
+                    for j in range(node_start[node], node_start[node] + node_count[node]):
+                        k = particle_base + particles + j - node_start[node]
+                        xj = position[j]
+                        source_lists[0, k] = xj[0]
+                        source_lists[1, k] = xj[1]
+                        source_lists[2, k] = xj[2]
+                        source_lists[3, k] = mass[j]
+                        source_index[k] = j
+                particles += node_count[node]
                 node = node_next[node]
             else:
                 node = node_first_child[node]
-        acceleration[i] = constant * acc
-        potential[i] = constant * phi
-        interactions[i] = count
+        return wp.vec2i(nodes, particles)
+
+    @wp.kernel(module="unique")
+    def count_lists(
+        group_node: wp.array(dtype=int), node_lengths: wp.array(dtype=int), particle_lengths: wp.array(dtype=int),
+        node_lists: wp.array2d(dtype=real), source_lists: wp.array2d(dtype=real), source_index: wp.array(dtype=int),
+        position: wp.array(dtype=vec), mass: wp.array(dtype=real), node_start: wp.array(dtype=int), node_count: wp.array(dtype=int),
+        node_depth: wp.array(dtype=int), node_first_child: wp.array(dtype=int), node_next: wp.array(dtype=int),
+        node_mass: wp.array(dtype=real), node_com: wp.array(dtype=vec), node_quadrupole: wp.array(dtype=mat),
+        node_lower: wp.array(dtype=vec), node_upper: wp.array(dtype=vec), node_offset: wp.array(dtype=real), box_size: real,
+        theta: real, softening: real,
+    ):  # fmt: skip
+        g = wp.tid()
+        lengths = walk(
+            group_node[g], False, 0, 0, node_lists, source_lists, source_index, position, mass, node_start, node_count,
+            node_depth, node_first_child, node_next, node_mass, node_com, node_quadrupole, node_lower, node_upper,
+            node_offset, box_size, theta, real(SOFTENING_SUPPORT) * softening,
+        )  # fmt: skip
+        node_lengths[g] = lengths[0]
+        particle_lengths[g] = lengths[1]
+
+    @wp.kernel(module="unique")
+    def fill_lists(
+        group_node: wp.array(dtype=int), node_offsets: wp.array(dtype=wp.int64),
+        particle_offsets: wp.array(dtype=wp.int64), first_group: int, node_lists: wp.array2d(dtype=real),
+        source_lists: wp.array2d(dtype=real), source_index: wp.array(dtype=int), position: wp.array(dtype=vec),
+        mass: wp.array(dtype=real), node_start: wp.array(dtype=int), node_count: wp.array(dtype=int),
+        node_depth: wp.array(dtype=int), node_first_child: wp.array(dtype=int), node_next: wp.array(dtype=int),
+        node_mass: wp.array(dtype=real), node_com: wp.array(dtype=vec), node_quadrupole: wp.array(dtype=mat),
+        node_lower: wp.array(dtype=vec), node_upper: wp.array(dtype=vec), node_offset: wp.array(dtype=real), box_size: real,
+        theta: real, softening: real,
+    ):  # fmt: skip
+        g = first_group + wp.tid()
+        walk(
+            group_node[g], True, int(node_offsets[g] - node_offsets[first_group]),
+            int(particle_offsets[g] - particle_offsets[first_group]), node_lists, source_lists, source_index, position,
+            mass, node_start, node_count, node_depth, node_first_child, node_next, node_mass, node_com,
+            node_quadrupole, node_lower, node_upper, node_offset, box_size, theta, real(SOFTENING_SUPPORT) * softening,
+        )  # fmt: skip
+
+    @wp.kernel(module="unique")
+    def evaluate_lists(
+        group_node: wp.array(dtype=int), node_offsets: wp.array(dtype=wp.int64),
+        particle_offsets: wp.array(dtype=wp.int64), first_group: int, node_lists: wp.array2d(dtype=real),
+        source_lists: wp.array2d(dtype=real), source_index: wp.array(dtype=int), position: wp.array(dtype=vec),
+        node_start: wp.array(dtype=int), node_count: wp.array(dtype=int), acceleration: wp.array(dtype=vec),
+        potential: wp.array(dtype=real), interactions: wp.array(dtype=int), constant: real, softening: real,
+    ):  # fmt: skip
+        g = first_group + wp.tid()
+        softening_support = real(SOFTENING_SUPPORT) * softening
+        group = group_node[g]
+        node_begin = int(node_offsets[g] - node_offsets[first_group])
+        node_end = int(node_offsets[g + 1] - node_offsets[first_group])
+        source_begin = int(particle_offsets[g] - particle_offsets[first_group])
+        source_end = int(particle_offsets[g + 1] - particle_offsets[first_group])
+        for i in range(node_start[group], node_start[group] + node_count[group]):
+            x = position[i]
+            ax = real(0.0)
+            ay = real(0.0)
+            az = real(0.0)
+            phi = real(0.0)
+            for k in range(node_begin, node_end):
+                dx = node_lists[0, k] - x[0]
+                dy = node_lists[1, k] - x[1]
+                dz = node_lists[2, k] - x[2]
+                r2 = dx * dx + dy * dy + dz * dz
+                inv_r = real(1.0) / wp.sqrt(r2)
+                inv_r2 = inv_r * inv_r
+                m = node_lists[3, k]
+                f = m * inv_r * inv_r2
+                p = -m * inv_r
+                if wp.static(use_quadrupole):
+                    qx = node_lists[4, k] * dx + node_lists[5, k] * dy + node_lists[6, k] * dz
+                    qy = node_lists[5, k] * dx + node_lists[7, k] * dy + node_lists[8, k] * dz
+                    qz = node_lists[6, k] * dx + node_lists[8, k] * dy + node_lists[9, k] * dz
+                    inv_r5 = inv_r2 * inv_r2 * inv_r
+                    dqd = dx * qx + dy * qy + dz * qz
+                    f += real(2.5) * dqd * inv_r2 * inv_r5
+                    ax -= qx * inv_r5
+                    ay -= qy * inv_r5
+                    az -= qz * inv_r5
+                    p -= real(0.5) * dqd * inv_r5
+                ax += f * dx
+                ay += f * dy
+                az += f * dz
+                phi += p
+            for k in range(source_begin, source_end):
+                dx = source_lists[0, k] - x[0]
+                dy = source_lists[1, k] - x[1]
+                dz = source_lists[2, k] - x[2]
+                fs, ps = softened_pair(
+                    vec(dx, dy, dz), dx * dx + dy * dy + dz * dz, source_lists[3, k], softening_support
+                )
+                if source_index[k] != i:
+                    ax += fs * dx
+                    ay += fs * dy
+                    az += fs * dz
+                    phi += ps
+            acceleration[i] = constant * vec(ax, ay, az)
+            potential[i] = constant * phi
+            interactions[i] = (node_end - node_begin) + (source_end - source_begin) - 1
 
     @wp.kernel(module="unique")
     def direct_gravity(
@@ -120,4 +219,4 @@ def kernels(real, use_quadrupole: bool):
         acceleration[i] = constant * acc
         potential[i] = constant * phi
 
-    return tree_gravity, direct_gravity
+    return count_lists, fill_lists, evaluate_lists, direct_gravity

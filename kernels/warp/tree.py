@@ -33,12 +33,14 @@ def octant_start(keys: wp.array(dtype=wp.uint64), start: int, end: int, depth: i
 def set_root(
     node_start: wp.array(dtype=int),
     node_count: wp.array(dtype=int),
+    node_parent_count: wp.array(dtype=int),
     node_depth: wp.array(dtype=int),
     node_next: wp.array(dtype=int),
     n: int,
 ):
     node_start[0] = 0
     node_count[0] = n
+    node_parent_count[0] = 2147483647
     node_depth[0] = 0
     node_next[0] = -1
 
@@ -84,7 +86,8 @@ def assign_children(
 @wp.kernel
 def make_children(
     keys: wp.array(dtype=wp.uint64), node_start: wp.array(dtype=int), node_count: wp.array(dtype=int),
-    node_depth: wp.array(dtype=int), node_child_count: wp.array(dtype=int), node_first_child: wp.array(dtype=int), begin: int,
+    node_parent_count: wp.array(dtype=int), node_depth: wp.array(dtype=int), node_child_count: wp.array(dtype=int),
+    node_first_child: wp.array(dtype=int), begin: int,
 ):  # fmt: skip
     n = begin + wp.tid()
     if node_child_count[n] > 0:
@@ -98,6 +101,7 @@ def make_children(
             if lo < hi:
                 node_start[child] = lo
                 node_count[child] = hi - lo
+                node_parent_count[child] = node_count[n]
                 node_depth[child] = depth + 1
                 child += 1
 

@@ -1,0 +1,153 @@
+"""Planetsim's tree gravity against pytreegrav on the same positions, both checked against a
+float64 direct sum on a random subset of particles.
+
+    python benchmarks/gravity_vs_pytreegrav.py                  # impact initial conditions, 1e5 particles
+    python benchmarks/gravity_vs_pytreegrav.py --n 1000000
+    python benchmarks/gravity_vs_pytreegrav.py --ic plummer --softening 1e-3
+
+Both codes use the GADGET-2 spline softening, Newtonian beyond 2.8 epsilon (pytreegrav's
+softening argument is that support radius, so it gets 2.8 epsilon), theta = 0.7 and
+quadrupoles.  Printed: time of one evaluation once compiled (best of --repeats; planetsim's
+includes the Morton sort and the tree build, as pytreegrav's includes its tree build), the
+first call (planetsim: kernels compiled or loaded from Taichi's cache; pytreegrav: numba's
+JIT, on a small problem first), and the RMS and largest relative force error on the subset.
+Softening: the simulator's default for the impact scene (the mean initial h), or --softening.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+
+import numpy as np
+from common import ROOT, commit, impact_initial_conditions, log, machine, print_table
+
+sys.path.insert(0, str(ROOT))
+
+from kernels import create_backend  # noqa: E402
+from kernels.interface import GravityParams  # noqa: E402
+from sim.initial_conditions import plummer_positions  # noqa: E402
+from sim.report import timed  # noqa: E402
+
+SUPPORT = 2.8  # spline support radius / Plummer-equivalent softening
+
+
+def particles(args):
+    """Positions, masses, G and softening epsilon."""
+    if args.ic == "impact":
+        ic, G, _ = impact_initial_conditions(args.n)
+        softening = args.softening or float(np.mean(ic.smoothing_length))  # the simulator's "auto"
+        return ic.position, ic.mass, G, softening
+    position = plummer_positions(args.n, 1.0, 20.0, np.random.default_rng(7))
+    return position, np.full(args.n, 1.0 / args.n), 1.0, args.softening or 1e-3
+
+
+def direct_sum(targets: np.ndarray, position, mass, G: float, softening: float) -> np.ndarray:
+    """Spline-softened (GADGET-2) accelerations at position[targets], float64, every source."""
+    h = SUPPORT * softening
+    x = [np.ascontiguousarray(position[:, k], dtype=np.float64) for k in range(3)]
+    out = np.empty((len(targets), 3))
+    chunk = max(1, 2_000_000 // len(mass))
+    for start in range(0, len(targets), chunk):
+        i = targets[start : start + chunk]
+        d = [xk[None, :] - xk[i, None] for xk in x]  # (targets, sources) per axis
+        r2 = d[0] * d[0] + d[1] * d[1] + d[2] * d[2]
+        with np.errstate(divide="ignore"):
+            factor = mass / (r2 * np.sqrt(r2))  # Newtonian beyond the support
+        near = r2 < h * h
+        u = np.sqrt(r2[near]) / h
+        with np.errstate(divide="ignore", invalid="ignore"):
+            inner = 10.666666666667 + u * u * (32.0 * u - 38.4)
+            outer = 21.333333333333 - 48.0 * u + 38.4 * u * u - 10.666666666667 * u**3 - 0.066666666667 / u**3
+        spline = np.where(u < 0.5, inner, outer) / h**3
+        spline[u == 0] = 0.0  # the particle itself (and exact duplicates)
+        factor[near] = spline * np.broadcast_to(mass, r2.shape)[near]
+        out[start : start + len(i)] = G * np.stack([np.einsum("ts,ts->t", factor, dk) for dk in d], axis=1)
+    return out
+
+
+def errors(acc: np.ndarray, exact: np.ndarray) -> tuple[float, float]:
+    e = np.linalg.norm(acc - exact, axis=1) / np.linalg.norm(exact, axis=1)
+    return float(np.sqrt(np.mean(e * e))), float(e.max())
+
+
+def planetsim(args, precision: str, position, mass, G, softening):
+    n = len(mass)
+    b = create_backend(args.backend, n, precision=precision, threads=args.threads)
+    b.set_arrays(position=position, mass=mass, id=np.arange(n))
+    params = GravityParams(constant=G, theta=args.theta, softening=softening, quadrupole=True)
+
+    def evaluate():
+        b.sort()
+        b.build_tree(params)
+        return b.gravity(params)
+
+    _, first = timed(evaluate)
+    stats, seconds = timed(evaluate, args.repeats)
+    got = b.get_arrays("id", "acceleration_gravity")
+    acc = np.empty((n, 3))
+    acc[got["id"]] = got["acceleration_gravity"]
+    return acc, seconds, first, stats["interactions_mean"]
+
+
+def pytreegrav_accel(args, position, mass, G, softening):
+    import numba
+    import pytreegrav
+
+    if args.threads:
+        numba.set_num_threads(args.threads)
+    support = np.full(len(mass), SUPPORT * softening)
+
+    def evaluate(k=None):
+        s = slice(None, k)
+        return pytreegrav.Accel(position[s], mass[s], support[s], G=G, theta=args.theta, quadrupole=True,
+                                parallel=True, method="tree")  # fmt: skip
+
+    _, jit = timed(lambda: evaluate(min(len(mass), 2000)))  # numba compiles on the first call
+    acc, seconds = timed(evaluate, args.repeats)
+    return acc, seconds, jit
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--n", type=int, default=100_000)
+    parser.add_argument("--ic", default="impact", choices=["impact", "plummer"], help="positions")
+    parser.add_argument("--softening", type=float, help="epsilon (default: impact: mean initial h; plummer: 1e-3)")
+    parser.add_argument("--theta", type=float, default=0.7)
+    parser.add_argument("--precision", nargs="+", default=["f32", "f64"], choices=["f32", "f64"])
+    parser.add_argument("--sample", type=int, default=1000, help="particles checked against the direct sum")
+    parser.add_argument("--repeats", type=int, default=3, help="timed evaluations (best is shown)")
+    parser.add_argument("--backend", default="taichi")
+    parser.add_argument("--threads", type=int, default=0, help="0: all cores (planetsim and numba)")
+    args = parser.parse_args()
+
+    position, mass, G, softening = particles(args)
+    n = len(mass)
+    subset = np.sort(np.random.default_rng(11).choice(n, min(args.sample, n), replace=False))
+    start = time.perf_counter()
+    exact = direct_sum(subset, position, mass, G, softening)
+    log(f"direct sum on {len(subset)} particles: {time.perf_counter() - start:.1f} s")
+    rows = []
+    for precision in args.precision:
+        acc, seconds, first, interactions = planetsim(args, precision, position, mass, G, softening)
+        rows.append([f"planetsim {args.backend}", precision, seconds, first, *errors(acc[subset], exact), interactions])
+        log(f"planetsim {precision}: {seconds:.3f} s")
+    try:
+        acc, seconds, jit = pytreegrav_accel(args, position, mass, G, softening)
+        rows.append(["pytreegrav", "f64", seconds, jit, *errors(acc[subset], exact), None])
+        log(f"pytreegrav: {seconds:.3f} s (JIT {jit:.1f} s)")
+    except ImportError:
+        log("pytreegrav is not installed (pip install pytreegrav): its row is left out")
+    print_table(
+        ["code", "precision", "time [s]", "first call [s]", "RMS relative error", "max relative error",
+         "interactions per particle"],
+        rows,
+        f"Tree gravity, {args.ic} initial conditions, N = {n}, theta = {args.theta}, quadrupoles, softening "
+        f"{softening:.4g} (spline support {SUPPORT * softening:.4g}); errors against a float64 direct sum on "
+        f"{len(subset)} random particles; {machine()}, commit {commit()}",
+    )  # fmt: skip
+
+
+if __name__ == "__main__":
+    main()
