@@ -82,7 +82,7 @@ def main() -> int:
         f"- commit: {commit()}",
         f"- machine: {machine()} ({platform.platform()})",
         f"- software: {versions()}",
-        f"- reproduce: `{interpreter()} benchmarks/run_all.py{' --quick' if args.quick else ''}`",
+        f"- reproduce: `{interpreter()} {' '.join(['benchmarks/run_all.py', *sys.argv[1:]])}`",
         "",
         "Times are wall seconds on this machine; the machine may be shared, so compare ratios measured in one run.",
     ]

@@ -6,7 +6,7 @@ from __future__ import annotations
 
 import numpy as np
 
-LIST_CAPACITY = 1 << 23  # interaction-list entries held at once (10 numbers each: 320 MiB in f32)
+LIST_CAPACITY = 1 << 22  # interaction-list entries held at once (10 numbers each: 160 MiB in f32)
 
 
 def group_nodes(start, count, parent_count, child_count, group_size: int) -> np.ndarray:

@@ -119,3 +119,23 @@ def test_walk_groups_partition_the_particles(plummer):
         covered = np.concatenate([np.arange(start[g], start[g] + count[g]) for g in groups])
         assert np.array_equal(covered, np.arange(N)), group_size
         assert np.all((count[groups] <= group_size) | (child_count[groups] == 0))
+
+
+def test_tree_grows_past_its_first_allocation(backend, plummer):
+    """Node arrays start at N/2 + 64 and grow while the tree is built: leaves of one
+    particle need about 1.5 N nodes, and the forces stay as accurate."""
+    position, mass, exact = plummer
+    b = create_backend(backend, N, precision="f64")
+    b.set_arrays(position=position, mass=mass, id=np.arange(N))
+    b.sort()
+    params = GravityParams(theta=0.7, softening=SOFTENING, quadrupole=True, leaf_size=1)
+    nodes = b.build_tree(params)["tree_nodes"]
+    b.gravity(params)
+    got = b.get_arrays("id", "acceleration_gravity")
+    acc = np.empty_like(got["acceleration_gravity"])
+    acc[got["id"]] = got["acceleration_gravity"]
+    err = np.linalg.norm(acc - exact["acceleration_gravity"], axis=1) / np.linalg.norm(
+        exact["acceleration_gravity"], axis=1
+    )
+    assert nodes > N // 2 + 64
+    assert np.sqrt(np.mean(err**2)) <= 2e-3

@@ -207,17 +207,14 @@ def link_next(
 class Octree:
     """Node arrays of one backend, rebuilt from the sorted keys every step."""
 
+    NODE_ARRAYS = ("start", "count", "parent_count", "depth", "child_count", "first_child", "next", "mass", "com",
+                   "quadrupole", "lower", "upper", "offset")  # fmt: skip
+
     def __init__(self, n_particles: int, real):
-        capacity = 2 * n_particles + 8  # every internal node has >= 2 children
-        i32 = lambda: ti.ndarray(ti.i32, capacity)  # noqa: E731
-        self.start, self.count, self.parent_count, self.depth = i32(), i32(), i32(), i32()
-        self.child_count, self.first_child, self.next = i32(), i32(), i32()
-        self.mass = ti.ndarray(real, capacity)
-        self.com = ti.Vector.ndarray(3, real, capacity)
-        self.quadrupole = ti.Matrix.ndarray(3, 3, real, capacity)
-        self.lower = ti.Vector.ndarray(3, real, capacity)
-        self.upper = ti.Vector.ndarray(3, real, capacity)
-        self.offset = ti.ndarray(real, capacity)
+        self._real = real
+        self.capacity = 0
+        # a start that fits typical trees (about N / 4 nodes with leaves of 16); build() grows it
+        self._allocate(n_particles // 2 + 64)
         self.n_particles = n_particles
         self._next_free = ti.ndarray(ti.i32, 1)
         self.levels: list[tuple[int, int]] = []
@@ -228,9 +225,27 @@ class Octree:
         self.node_list_offset = ti.ndarray(ti.i64, n_particles + 1)
         self.particle_list_offset = ti.ndarray(ti.i64, n_particles + 1)
         self.n_groups = 0
-        self._real = real
         self._node_lists = None
         self._source_lists = None
+
+    def _allocate(self, capacity: int) -> None:
+        """Node arrays for capacity nodes, keeping the first self.capacity nodes' values."""
+        real, old = self._real, {name: getattr(self, name, None) for name in self.NODE_ARRAYS}
+        for name in self.NODE_ARRAYS:
+            if name in ("mass", "offset"):
+                array = ti.ndarray(real, capacity)
+            elif name in ("com", "lower", "upper"):
+                array = ti.Vector.ndarray(3, real, capacity)
+            elif name == "quadrupole":
+                array = ti.Matrix.ndarray(3, 3, real, capacity)
+            else:
+                array = ti.ndarray(ti.i32, capacity)
+            if old[name] is not None:
+                values = array.to_numpy()
+                values[: self.capacity] = old[name].to_numpy()
+                array.from_numpy(values)
+            setattr(self, name, array)
+        self.capacity = capacity
 
     def walk_groups(self, group_size: int) -> None:
         """Choose the groups of the walk (kernels.groups.group_nodes) for this tree."""
@@ -264,6 +279,8 @@ class Octree:
             count_children(keys, self.start, self.count, self.depth, self.child_count, begin, end, leaf_size)
             assign_children(self.child_count, self.first_child, begin, end, self._next_free)
             new_end = int(self._next_free.to_numpy()[0])
+            if new_end > self.capacity:
+                self._allocate(max(new_end, self.capacity * 3 // 2))
             make_children(
                 keys, self.start, self.count, self.parent_count, self.depth, self.child_count, self.first_child, begin, end
             )  # fmt: skip

@@ -246,23 +246,25 @@ class WarpBackend(Backend):
             "boundary_pairs_dropped": int(self._small["dropped"].numpy()[0]),
         })  # fmt: skip
 
+    def _allocate_nodes(self, capacity: int) -> None:
+        """Octree arrays for capacity nodes, keeping the values of the nodes there are."""
+        old = self._nodes or {}
+        kinds = {"mass": self._wp_real, "offset": self._wp_real, "com": self._vec, "lower": self._vec,
+                 "upper": self._vec, "quadrupole": wp.types.matrix((3, 3), self._wp_real)}  # fmt: skip
+        names = ("start", "count", "parent_count", "depth", "child_count", "first_child", "next", *kinds)
+        self._nodes = {}
+        for name in names:
+            array = wp.zeros(capacity, dtype=kinds.get(name, int), device=self._device)
+            if name in old:
+                wp.copy(array, old[name], count=old[name].shape[0])
+            self._nodes[name] = array
+        self._node_capacity = capacity
+
     def build_tree(self, gravity: GravityParams) -> StageStats:
         if gravity.method == "direct":
             return StageStats({})
         if self._nodes is None:
-            capacity = 2 * self.n + 8  # every internal node has >= 2 children
-            mat = wp.types.matrix((3, 3), self._wp_real)
-            self._nodes = {
-                name: wp.zeros(capacity, dtype=int, device=self._device)
-                for name in ("start", "count", "parent_count", "depth", "child_count", "first_child", "next")
-            }
-            self._nodes.update(
-                {name: wp.zeros(capacity, dtype=self._wp_real, device=self._device) for name in ("mass", "offset")}
-            )
-            self._nodes.update(
-                {name: wp.zeros(capacity, dtype=self._vec, device=self._device) for name in ("com", "lower", "upper")}
-            )
-            self._nodes["quadrupole"] = wp.zeros(capacity, dtype=mat, device=self._device)
+            self._allocate_nodes(self.n // 2 + 64)  # about N / 4 nodes with leaves of 16; grown below
         t = self._nodes
         keys = self._keys[: self.n]
         self._launch(tree_kernels.set_root, 1, t["start"], t["count"], t["parent_count"], t["depth"], t["next"], self.n)
@@ -290,6 +292,10 @@ class WarpBackend(Backend):
                 end,
                 self._small["next_free"],
             )
+            new_end = int(self._small["next_free"].numpy()[0])
+            if new_end > self._node_capacity:
+                self._allocate_nodes(max(new_end, self._node_capacity * 3 // 2))
+                t = self._nodes
             self._launch(
                 tree_kernels.make_children,
                 end - begin,
@@ -302,7 +308,7 @@ class WarpBackend(Backend):
                 t["first_child"],
                 begin,
             )
-            begin, end = end, int(self._small["next_free"].numpy()[0])
+            begin, end = end, new_end
         moments = tree_kernels.moment_kernel(self._wp_real)
         a = self._arrays
         for begin, end in reversed(self._tree_levels):
