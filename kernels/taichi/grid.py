@@ -20,7 +20,10 @@ from .types import Doubles, Ints, Keys, Ranges, Vectors
 EMPTY = 0xFFFFFFFFFFFFFFFF  # never a cell key: keys use 63 bits
 HASH_MULTIPLIER = 0x9E3779B97F4A7C15  # 2^64 / golden ratio (Fibonacci hashing)
 
-SearchBox = ti.types.struct(level=ti.i32, lo=ti.math.ivec3, n=ti.math.ivec3)
+# centre and reach: the search sphere in lattice units (f64), for skipping cells outside it
+SearchBox = ti.types.struct(
+    level=ti.i32, lo=ti.math.ivec3, n=ti.math.ivec3, centre=ti.types.vector(3, ti.f64), reach=ti.f64
+)
 
 
 @ti.func
@@ -163,7 +166,8 @@ def search_box(x, radius, grid_meta: ti.template(), levels: ti.template()) -> Se
     xd = ti.cast(x, ti.f64)
     lo = lattice(xd - pad, grid_meta) >> level
     hi = lattice(xd + pad, grid_meta) >> level
-    return SearchBox(level=level, lo=lo, n=hi - lo + 1)
+    origin = ti.Vector([grid_meta[0], grid_meta[1], grid_meta[2]], dt=ti.f64)
+    return SearchBox(level=level, lo=lo, n=hi - lo + 1, centre=(xd - origin) * grid_meta[3], reach=pad * grid_meta[3])
 
 
 @ti.func
@@ -214,10 +218,24 @@ def box_cell_count(box: ti.template()):
 
 @ti.func
 def cell_particles(box: ti.template(), c, table_key: ti.template(), table_range: ti.template(), levels: ti.template()):
-    """Particle index range [start, end) of the c-th cell of a search box."""
+    """Particle index range [start, end) of the c-th cell of a search box; empty, without a
+    table lookup, for a cell wholly outside the search sphere (cells on the lattice's edge
+    are always looked up: they hold the particles clamped into the key box)."""
     cell = box.lo + ti.math.ivec3(c % box.n.x, (c // box.n.x) % box.n.y, c // (box.n.x * box.n.y))
+    side = 1 << box.level
+    lower = ti.cast(cell * side, ti.f64)
+    gap = ti.max(lower - box.centre, 0.0, box.centre - (lower + ti.f64(side)))
+    edge = any(cell == 0) or any((cell + 1) * side >= LATTICE_SIZE)
+    found = ti.math.ivec2(0, 0)
+    if edge or gap.dot(gap) <= box.reach * box.reach:
+        found = _cell_range(box.level, cell, table_key, table_range, levels)
+    return found
+
+
+@ti.func
+def _cell_range(level, cell, table_key: ti.template(), table_range: ti.template(), levels: ti.template()):
     cell_key = morton(cell)
-    l = box.level - levels[0]
+    l = level - levels[0]
     offset = levels[3 + 2 * l]
     bits = levels[4 + 2 * l]
     mask = (1 << bits) - 1

@@ -10,6 +10,7 @@ from ..keys import BITS_PER_AXIS, LATTICE_SIZE
 EMPTY = wp.constant(wp.uint64(0xFFFFFFFFFFFFFFFF))
 HASH_MULTIPLIER = wp.constant(wp.uint64(0x9E3779B97F4A7C15))
 LATTICE_MAX = wp.constant(wp.float64(LATTICE_SIZE - 1))
+LATTICE_CELLS = wp.constant(LATTICE_SIZE)
 MAX_LEVEL = BITS_PER_AXIS
 
 
@@ -18,6 +19,8 @@ class SearchBox:
     level: int
     lo: wp.vec3i
     n: wp.vec3i
+    centre: wp.vec3d  # the search sphere in lattice units
+    reach: wp.float64
 
 
 @wp.func
@@ -85,6 +88,8 @@ def search_box(
     box.n = wp.vec3i(
         (hi[0] >> level) - box.lo[0] + 1, (hi[1] >> level) - box.lo[1] + 1, (hi[2] >> level) - box.lo[2] + 1
     )
+    box.centre = (x - origin) * scale
+    box.reach = pad * scale
     return box
 
 
@@ -101,10 +106,22 @@ def cell_particles(
     table_range: wp.array(dtype=wp.vec2i),
     levels: wp.array(dtype=int),
 ) -> wp.vec2i:
-    """Particle index range [start, end) of the c-th cell of a search box."""
+    """Particle index range [start, end) of the c-th cell of a search box; empty, without a
+    lookup, for a cell wholly outside the search sphere, except on the lattice's edge (as in
+    Taichi)."""
     nx = box.n[0]
     ny = box.n[1]
     cell = wp.vec3i(box.lo[0] + c % nx, box.lo[1] + (c // nx) % ny, box.lo[2] + c // (nx * ny))
+    side = 1 << box.level
+    gap2 = wp.float64(0.0)
+    edge = False
+    for d in range(3):
+        lower = wp.float64(cell[d] * side)
+        gap = wp.max(wp.max(lower - box.centre[d], box.centre[d] - (lower + wp.float64(side))), wp.float64(0.0))
+        gap2 += gap * gap
+        edge = edge or cell[d] == 0 or (cell[d] + 1) * side >= LATTICE_CELLS
+    if not edge and gap2 > box.reach * box.reach:
+        return wp.vec2i(0, 0)
     cell_key = morton(cell)
     l = box.level - levels[0]
     offset = levels[3 + 2 * l]
