@@ -115,18 +115,15 @@ def add_run_options(parser, steps: int = 2) -> None:
 
 
 def impact_initial_conditions(n: int, overrides: list[str] = ()):
-    """The impact scene's initial conditions at n particles (no backend, no forces) and G."""
+    """The impact scene's initial conditions at n particles (no backend, no forces), G and
+    the softening the simulator would use."""
     from sim import eos, initial_conditions, load_scene
-    from sim.scene import AUTO
-    from sim.units import Units
+    from sim.simulation import gravitational_constant, softening_length
 
     scene = load_scene(IMPACT_SCENE, [f"initial_conditions.particles={n}", *overrides])
-    G = (
-        Units.from_scene(scene.units).gravitational_constant
-        if scene.gravity.constant == AUTO
-        else scene.gravity.constant
-    )
-    return initial_conditions.build(scene, eos.create(scene.eos), G), G, scene
+    G = gravitational_constant(scene)
+    ic = initial_conditions.build(scene, eos.create(scene.eos), G)
+    return ic, G, softening_length(scene, ic.smoothing_length)
 
 
 # -- output ----------------------------------------------------------------------------------

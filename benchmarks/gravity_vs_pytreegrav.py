@@ -26,44 +26,31 @@ from common import ROOT, commit, impact_initial_conditions, log, machine, print_
 sys.path.insert(0, str(ROOT))
 
 from kernels import create_backend  # noqa: E402
-from kernels.interface import GravityParams  # noqa: E402
+from kernels.interface import SOFTENING_SUPPORT, GravityParams  # noqa: E402
+from kernels.reference import softened_kernel  # noqa: E402
 from sim.initial_conditions import plummer_positions  # noqa: E402
 from sim.report import timed  # noqa: E402
-
-SUPPORT = 2.8  # spline support radius / Plummer-equivalent softening
 
 
 def particles(args):
     """Positions, masses, G and softening epsilon."""
     if args.ic == "impact":
-        ic, G, _ = impact_initial_conditions(args.n)
-        softening = args.softening or float(np.mean(ic.smoothing_length))  # the simulator's "auto"
-        return ic.position, ic.mass, G, softening
+        ic, G, softening = impact_initial_conditions(args.n)
+        return ic.position, ic.mass, G, args.softening or softening
     position = plummer_positions(args.n, 1.0, 20.0, np.random.default_rng(7))
     return position, np.full(args.n, 1.0 / args.n), 1.0, args.softening or 1e-3
 
 
 def direct_sum(targets: np.ndarray, position, mass, G: float, softening: float) -> np.ndarray:
     """Spline-softened (GADGET-2) accelerations at position[targets], float64, every source."""
-    h = SUPPORT * softening
-    x = [np.ascontiguousarray(position[:, k], dtype=np.float64) for k in range(3)]
+    x = np.asarray(position, dtype=np.float64)
     out = np.empty((len(targets), 3))
     chunk = max(1, 2_000_000 // len(mass))
     for start in range(0, len(targets), chunk):
         i = targets[start : start + chunk]
-        d = [xk[None, :] - xk[i, None] for xk in x]  # (targets, sources) per axis
-        r2 = d[0] * d[0] + d[1] * d[1] + d[2] * d[2]
-        with np.errstate(divide="ignore"):
-            factor = mass / (r2 * np.sqrt(r2))  # Newtonian beyond the support
-        near = r2 < h * h
-        u = np.sqrt(r2[near]) / h
-        with np.errstate(divide="ignore", invalid="ignore"):
-            inner = 10.666666666667 + u * u * (32.0 * u - 38.4)
-            outer = 21.333333333333 - 48.0 * u + 38.4 * u * u - 10.666666666667 * u**3 - 0.066666666667 / u**3
-        spline = np.where(u < 0.5, inner, outer) / h**3
-        spline[u == 0] = 0.0  # the particle itself (and exact duplicates)
-        factor[near] = spline * np.broadcast_to(mass, r2.shape)[near]
-        out[start : start + len(i)] = G * np.stack([np.einsum("ts,ts->t", factor, dk) for dk in d], axis=1)
+        d = x[None, :, :] - x[i, None, :]  # (targets, sources, 3)
+        factor, _ = softened_kernel(np.sqrt(np.einsum("tsk,tsk->ts", d, d)), SOFTENING_SUPPORT * softening)
+        out[start : start + len(i)] = G * np.einsum("ts,s,tsk->tk", factor, mass, d)  # zero for the particle itself
     return out
 
 
@@ -97,7 +84,7 @@ def pytreegrav_accel(args, position, mass, G, softening):
 
     if args.threads:
         numba.set_num_threads(args.threads)
-    support = np.full(len(mass), SUPPORT * softening)
+    support = np.full(len(mass), SOFTENING_SUPPORT * softening)
 
     def evaluate(k=None):
         s = slice(None, k)
@@ -144,7 +131,7 @@ def main() -> None:
          "interactions per particle"],
         rows,
         f"Tree gravity, {args.ic} initial conditions, N = {n}, theta = {args.theta}, quadrupoles, softening "
-        f"{softening:.4g} (spline support {SUPPORT * softening:.4g}); errors against a float64 direct sum on "
+        f"{softening:.4g} (spline support {SOFTENING_SUPPORT * softening:.4g}); errors against a float64 direct sum on "
         f"{len(subset)} random particles; {machine()}, commit {commit()}",
     )  # fmt: skip
 

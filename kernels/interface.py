@@ -110,10 +110,13 @@ class HydroParams:
     cells_per_support: int = 1  # neighbour-grid cells per support radius (1 or 2)
 
 
+SOFTENING_SUPPORT = 2.8  # spline support / Plummer-equivalent softening (GADGET-2)
+
+
 @dataclass(frozen=True)
 class GravityParams:
     """Self-gravity settings.  softening is the Plummer-equivalent length epsilon; the
-    spline-softened force is Newtonian beyond 2.8 epsilon (GADGET-2 convention)."""
+    spline-softened force is Newtonian beyond SOFTENING_SUPPORT epsilon (GADGET-2)."""
 
     constant: float = 1.0  # G in code units
     theta: float = 0.7  # opening angle: a node is used when s/d < theta

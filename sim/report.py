@@ -25,7 +25,7 @@ from pathlib import Path
 import numpy as np
 
 from kernels import create_backend
-from kernels.interface import GravityParams, HydroParams
+from kernels.interface import SOFTENING_SUPPORT, GravityParams, HydroParams
 
 from .analytic import noh_density, riemann_solution, sedov_radius
 from .initial_conditions import PolytropeProfile, plummer_positions, polytrope_body, toy_star_density
@@ -119,7 +119,7 @@ def gravity_sweep(n: int, backend: str, precision: str, log) -> list[Row]:
     except ImportError:
         log("gravity: pytreegrav not installed; its rows are left out (pip install pytreegrav)")
         return rows
-    support = np.full(n, 2.8 * softening)  # pytreegrav's softening is the spline support
+    support = np.full(n, SOFTENING_SUPPORT * softening)  # pytreegrav's softening is the spline support
     for quadrupole in (False, True):
         for theta in (1.0, 0.7, 0.5, 0.3):
 

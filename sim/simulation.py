@@ -69,7 +69,7 @@ class Simulation:
             self._continue(checkpoint)
 
     def _start(self, scene: Scene) -> None:
-        G = self.units.gravitational_constant if scene.gravity.constant == AUTO else scene.gravity.constant
+        G = gravitational_constant(scene)
         ic = initial_conditions.build(scene, self.eos, G)
         _check_initial_state(ic, scene.initial_conditions.type, scene.run.precision)
         self.n = ic.n
@@ -167,13 +167,10 @@ class Simulation:
 
     def _gravity_params(self, ic, G: float) -> GravityParams:
         s = self.scene.gravity
-        softening = s.softening
-        if softening == AUTO:
-            softening = float(np.mean(ic.smoothing_length)) if self.scene.hydro.enabled else 0.0
         return GravityParams(
             constant=G,
             theta=s.theta,
-            softening=softening,
+            softening=softening_length(self.scene, ic.smoothing_length),
             quadrupole=s.quadrupole,
             leaf_size=s.leaf_size,
             group_size=s.group_size,
@@ -394,6 +391,20 @@ class Simulation:
         return conserved_quantities(
             arrays, gravity=self.gravity is not None, linear_force=self.external.linear_force if self.external else 0.0
         )
+
+
+def gravitational_constant(scene: Scene) -> float:
+    """G in the scene's code units: gravity.constant, or from the units section when auto."""
+    if scene.gravity.constant == AUTO:
+        return Units.from_scene(scene.units).gravitational_constant
+    return scene.gravity.constant
+
+
+def softening_length(scene: Scene, smoothing_length: np.ndarray) -> float:
+    """gravity.softening, or when auto the mean initial h (0 without hydro)."""
+    if scene.gravity.softening != AUTO:
+        return scene.gravity.softening
+    return float(np.mean(smoothing_length)) if scene.hydro.enabled else 0.0
 
 
 def _check_initial_state(ic, ic_type: str, precision: str) -> None:

@@ -13,6 +13,7 @@ import numpy as np
 from ..interface import (
     ALL_ARRAYS,
     INTEGER_ARRAYS,
+    SOFTENING_SUPPORT,
     VECTOR_ARRAYS,
     Backend,
     ExternalParams,
@@ -22,7 +23,6 @@ from ..interface import (
 )
 from ..smoothing_kernels import get_kernel
 
-SOFTENING_SUPPORT = 2.8  # spline support / Plummer-equivalent softening (GADGET-2)
 CHUNK_ELEMENTS = 1_000_000  # pairs held in memory at once
 
 

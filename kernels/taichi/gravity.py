@@ -13,9 +13,8 @@ opened are summed particle by particle with the spline-softened force of GADGET-
 
 import taichi as ti
 
+from ..interface import SOFTENING_SUPPORT
 from .types import Ints, Matrices, Offsets, Reals, Vectors
-
-SOFTENING_SUPPORT = 2.8  # spline support / Plummer-equivalent softening
 
 
 @ti.func

@@ -5,7 +5,7 @@ import functools
 
 import warp as wp
 
-SOFTENING_SUPPORT = 2.8
+from ..interface import SOFTENING_SUPPORT
 
 
 @functools.cache
