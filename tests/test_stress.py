@@ -96,3 +96,31 @@ def test_h_min_clamps_the_shocked_gas(backend):
     assert at_min > 1000
     assert result["simulation"].stage_stats["density"]["h_at_min"] == at_min
     assert result["energy"] <= BOUNDS["mach_1000"][0]
+
+
+def test_floors_act_and_are_counted(backend):
+    """The cold Mach 800 streams (u = 1.5e-6, rho about 1) with a density floor of 1.5 and
+    an internal-energy floor of 1e-4: the pressure of every particle below the density floor
+    is evaluated at the floor, every particle below the energy floor is raised to it after
+    the step, and both are counted."""
+    import sim
+
+    from .stress_cases import TEST_SIZE
+
+    overrides = {
+        "run.backend": backend,
+        **TEST_SIZE["mach_1000"],
+        "hydro.density_floor": 1.5,
+        "hydro.internal_energy_floor": 1e-4,
+    }
+    simulation = sim.Simulation(sim.load_scene("scenes/stress/mach_1000.toml", overrides))
+    p = simulation.particles("density", "pressure", "internal_energy")
+    low = p["density"] < 1.5
+    assert low.any()
+    gamma = 5.0 / 3.0
+    assert np.allclose(p["pressure"][low], (gamma - 1) * 1.5 * p["internal_energy"][low], rtol=1e-12, atol=0)
+    assert simulation.floor_counts["density"] == int(low.sum())
+    simulation.step()
+    u = simulation.particles("internal_energy")["internal_energy"]
+    assert u.min() >= 1e-4
+    assert simulation.floor_counts["internal_energy"] > 0
