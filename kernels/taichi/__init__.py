@@ -52,9 +52,9 @@ class TaichiBackend(Backend):
         self._incoming_count = ti.ndarray(ti.i32, n)  # partners whose support holds a particle
         self._incoming_offset = ti.ndarray(ti.i32, n)
         self._incoming_fill = ti.ndarray(ti.i32, n)
-        self._incoming = ti.ndarray(ti.i32, 1)
-        self._incoming_total = ti.ndarray(ti.i32, 1)
-        self._dropped = ti.ndarray(ti.i32, 1)
+        self._incoming = ti.ndarray(ti.i32, n)
+        self._partner_pairs = ti.Vector.ndarray(2, ti.i32, n)  # (j, i), appended by sph_forces, grown on demand
+        self._pair_total = ti.ndarray(ti.i32, 1)
         self._balsara = ti.ndarray(real, n)
         self._candidates = ti.ndarray(ti.i32, n)
         self._iterations = ti.ndarray(ti.i32, n)
@@ -176,15 +176,10 @@ class TaichiBackend(Backend):
         grid = self._grid
         tables = (grid.table_key, grid.table_range, grid.levels, grid.grid_meta, self._periodic_box)
         density_kernels.solve_density(
-            kind, hydro.adaptive, a["position"], a["mass"], a["smoothing_length"], a["density"],
-            a["grad_h_term"], a["neighbour_count"], self._candidates, self._iterations,
-            self._h_status, *tables, *constants, hydro.eta, hydro.h_min, hydro.h_max,
-            hydro.h_tolerance, hydro.h_max_iterations,
-        )  # fmt: skip
-        self._incoming_count.fill(0)
-        density_kernels.velocity_gradients(
-            kind, a["position"], a["velocity_predicted"], a["mass"], a["smoothing_length"], a["density"],
-            a["velocity_divergence"], a["velocity_curl"], self._incoming_count, *tables, *constants,
+            kind, hydro.adaptive, a["position"], a["velocity_predicted"], a["mass"], a["smoothing_length"],
+            a["density"], a["grad_h_term"], a["velocity_divergence"], a["velocity_curl"], a["neighbour_count"],
+            self._candidates, self._iterations, self._h_status, *tables, *constants, hydro.eta, hydro.h_min,
+            hydro.h_max, hydro.h_tolerance, hydro.h_max_iterations,
         )  # fmt: skip
         if self.periodic:
             self.check_support(constants[0] * float(a["smoothing_length"].to_numpy().max()))
@@ -209,27 +204,38 @@ class TaichiBackend(Backend):
             self._balsara,
         )
         tables = (grid.table_key, grid.table_range, grid.levels, grid.grid_meta, self._periodic_box)
-        force_kernels.exclusive_scan(self._incoming_count, self._incoming_offset, self._incoming_total)
-        total = int(self._incoming_total.to_numpy()[0])
+        fields = (
+            a["position"], a["velocity_predicted"], a["mass"], a["smoothing_length"], a["density"], a["pressure"],
+            a["sound_speed"], a["grad_h_term"], self._balsara,
+        )  # fmt: skip
+        rates = (a["acceleration_hydro"], a["internal_energy_rate"], a["signal_speed"], self._candidates)
+        parameters = (*constants, hydro.viscosity_alpha, hydro.viscosity_beta)
+        while True:  # once, unless the pair list was too short (then it is grown and the pass rerun)
+            self._incoming_count.fill(0)
+            self._pair_total.fill(0)
+            force_kernels.sph_forces(
+                kind, *fields, *rates, self._partner_pairs, self._pair_total, self._incoming_count, *tables,
+                *parameters,
+            )  # fmt: skip
+            total = int(self._pair_total.to_numpy()[0])
+            if total <= self._partner_pairs.shape[0]:
+                break
+            self._partner_pairs = ti.Vector.ndarray(2, ti.i32, int(total * 1.25) + 1)
+        force_kernels.exclusive_scan(self._incoming_count, self._incoming_offset, self._pair_total)
         if total > self._incoming.shape[0]:
             self._incoming = ti.ndarray(ti.i32, int(total * 1.25) + 1)
         self._incoming_fill.fill(0)
-        self._dropped.fill(0)
-        force_kernels.collect_incoming(
-            a["position"], a["smoothing_length"], self._incoming_count, self._incoming_offset, self._incoming_fill,
-            self._incoming, self._dropped,
-            *tables, constants[0],
+        force_kernels.list_partners(
+            self._partner_pairs, self._pair_total, self._incoming_count, self._incoming_offset, self._incoming_fill,
+            self._incoming,
         )  # fmt: skip
-        force_kernels.sph_forces(
-            kind, a["position"], a["velocity_predicted"], a["mass"], a["smoothing_length"], a["density"],
-            a["pressure"], a["sound_speed"], a["grad_h_term"], self._balsara, self._incoming_offset,
-            self._incoming_fill, self._incoming, a["acceleration_hydro"], a["internal_energy_rate"],
-            a["signal_speed"], self._candidates, *tables, *constants, hydro.viscosity_alpha, hydro.viscosity_beta,
+        force_kernels.partner_forces(
+            kind, *fields, self._incoming_count, self._incoming_offset, self._incoming, *rates, self._periodic_box,
+            *parameters,
         )  # fmt: skip
         return StageStats({
             "candidates_mean": float(self._candidates.to_numpy().mean()),
             "listed_partners_mean": total / self.n,
-            "boundary_pairs_dropped": int(self._dropped.to_numpy()[0]),
         })  # fmt: skip
 
     def build_tree(self, gravity: GravityParams) -> StageStats:

@@ -3,7 +3,9 @@
 The smoothing length solves  sum_j m_j w(r_ij / H) = (gamma eta)^3 m_i,  i.e.
 h = eta (m / rho)^(1/3), with H = gamma h.  The left side never decreases with h, so a
 Newton iteration kept inside a bracket (bisection when Newton leaves it) always
-converges; the evaluation at the accepted h gives rho, so no extra pass is needed.
+converges; the evaluation at the accepted h gives rho, so no extra pass is needed.  Each
+evaluation also sums the velocity differences, so the accepted one gives div v and
+|curl v| (for the Balsara switch) without a pass of their own.
 """
 
 import taichi as ti
@@ -47,6 +49,7 @@ def density_sums(
     i,
     support,
     position: ti.template(),
+    velocity: ti.template(),
     mass: ti.template(),
     table_key: ti.template(),
     table_range: ti.template(),
@@ -56,12 +59,16 @@ def density_sums(
     norm,
     alpha2,
 ):
-    """sum m_j w(q), sum m_j q dw/dq, neighbours and candidates of i within support."""
+    """The density and velocity-gradient sums over the neighbours of i within support:
+    sum_j m_j w(q), sum_j m_j q dw/dq, sum_j m_j (dw/dq / q) (v_i - v_j) . (x_i - x_j)
+    (= -H^5 rho div v), the same with the cross product (= H^5 rho curl v), the number of
+    neighbours and of candidates."""
     x = position[i]
-    sum_w = 0.0
-    sum_q_dw = 0.0
-    neighbours = 0
-    candidates = 0
+    v = velocity[i]
+    sums = ti.math.vec2(0.0)  # w, q dw/dq
+    divergence = 0.0
+    rotation = ti.math.vec3(0.0)
+    counts = ti.math.ivec2(0)  # neighbours, candidates
     offsets = image_offsets(x, support, periodic_box)
     for image in range(image_count(periodic_box)):
         shift, valid = image_shift(image, offsets)
@@ -70,17 +77,22 @@ def density_sums(
             box = search_box(x_image, support, grid_meta, levels)
             for c in range(box_cell_count(box)):
                 cell = cell_particles(box, c, table_key, table_range, levels)
+                counts[1] += cell[1] - cell[0]
                 for j in range(cell[0], cell[1]):
                     dx = x_image - position[j]
                     r2 = dx.dot(dx)
-                    candidates += 1
                     if r2 < support * support:
                         q = ti.sqrt(r2) / support
                         wd = kernel_w_dw(kind, q, norm, alpha2)
-                        sum_w += mass[j] * wd[0]
-                        sum_q_dw += mass[j] * q * wd[1]
-                        neighbours += 1
-    return sum_w, sum_q_dw, neighbours, candidates
+                        m_j = mass[j]
+                        sums += ti.math.vec2(m_j * wd[0], m_j * q * wd[1])
+                        counts[0] += 1
+                        if r2 > 0.0:
+                            dv = v - velocity[j]
+                            weight = m_j * wd[1] / q
+                            divergence += weight * dv.dot(dx)
+                            rotation += weight * dv.cross(dx)
+    return sums, divergence, rotation, counts
 
 
 @ti.kernel
@@ -88,10 +100,13 @@ def solve_density(
     kind: ti.template(),
     adaptive: ti.template(),
     position: Vectors,
+    velocity: Vectors,
     mass: Reals,
     smoothing_length: Reals,
     density: Reals,
     grad_h_term: Reals,
+    divergence: Reals,
+    curl: Reals,
     neighbour_count: Ints,
     candidate_count: Ints,
     iterations: Ints,
@@ -119,15 +134,16 @@ def solve_density(
         hi_evaluated = False
         last_step = ti.math.inf
         outcome = NOT_CONVERGED
-        sum_w, sum_q_dw, neighbours, candidates = density_sums(
-            kind, i, gamma * h, position, mass, table_key, table_range, levels, grid_meta, periodic_box, norm, alpha2
-        )
+        sums, divergence_sum, rotation_sum, counts = density_sums(
+            kind, i, gamma * h, position, velocity, mass, table_key, table_range, levels, grid_meta, periodic_box, norm,
+            alpha2,
+        )  # fmt: skip
         it = 1
         if ti.static(not adaptive):
             outcome = CONVERGED
         else:
             while outcome == NOT_CONVERGED:
-                excess = sum_w - target  # increases with h
+                excess = sums[0] - target  # increases with h
                 if excess < 0.0 and h >= h_max:
                     outcome = AT_H_MAX
                 elif excess > 0.0 and h <= h_min:
@@ -139,7 +155,7 @@ def solve_density(
                     else:
                         lo = h
                         lo_evaluated = True
-                    slope = -sum_q_dw / h  # d(excess)/dh >= 0
+                    slope = -sums[1] / h  # d(excess)/dh >= 0
                     h_new = h
                     if slope > 0.0:
                         h_new = ti.math.clamp(h - excess / slope, 0.5 * h, 2.0 * h)
@@ -162,86 +178,25 @@ def solve_density(
                             h_new = 0.5 * (lo + hi)
                         last_step = ti.abs(h_new - h)
                         h = h_new
-                        sum_w, sum_q_dw, neighbours, candidates = density_sums(
-                            kind,
-                            i,
-                            gamma * h,
-                            position,
-                            mass,
-                            table_key,
-                            table_range,
-                            levels,
-                            grid_meta,
-                            periodic_box,
-                            norm,
-                            alpha2,
-                        )
+                        sums, divergence_sum, rotation_sum, counts = density_sums(
+                            kind, i, gamma * h, position, velocity, mass, table_key, table_range, levels, grid_meta,
+                            periodic_box, norm, alpha2,
+                        )  # fmt: skip
                         it += 1
         support = gamma * h
         smoothing_length[i] = h
-        density[i] = sum_w / (support * support * support)
+        rho = sums[0] / (support * support * support)
+        density[i] = rho
         # Omega = 1 + h/(3 rho) d rho/dh; exactly 1 where h does not follow rho.
         omega = 1.0
         if ti.static(adaptive):
             if outcome == CONVERGED or outcome == NOT_CONVERGED:
-                omega = -sum_q_dw / (3.0 * sum_w)
+                omega = -sums[1] / (3.0 * sums[0])
         grad_h_term[i] = omega
-        neighbour_count[i] = neighbours
-        candidate_count[i] = candidates
+        gradient_scale = 1.0 / (support**5 * rho)  # grad W = (dw/dq / q) dx / H^5
+        divergence[i] = -divergence_sum * gradient_scale
+        curl[i] = rotation_sum.norm() * gradient_scale
+        neighbour_count[i] = counts[0]
+        candidate_count[i] = counts[1]
         iterations[i] = it
         status[i] = outcome
-
-
-@ti.kernel
-def velocity_gradients(
-    kind: ti.template(),
-    position: Vectors,
-    velocity: Vectors,
-    mass: Reals,
-    smoothing_length: Reals,
-    density: Reals,
-    divergence: Reals,
-    curl: Reals,
-    incoming_count: Ints,
-    table_key: Keys,
-    table_range: Ranges,
-    levels: Ints,
-    grid_meta: Doubles,
-    periodic_box: ti.math.vec3,
-    gamma: float,
-    norm: float,
-    alpha2: float,
-):
-    """div v and |curl v| with the converged h; and, for every particle j, how many
-    particles i hold j inside their support while j does not hold i (r_ij >= H_j): j's own
-    search in sph_forces misses these partners, so they are listed for it (incoming_count
-    must be zero on entry)."""
-    for i in position:
-        x = position[i]
-        v = velocity[i]
-        support = gamma * smoothing_length[i]
-        div = 0.0
-        rot = ti.math.vec3(0.0)
-        offsets = image_offsets(x, support, periodic_box)
-        for image in range(image_count(periodic_box)):
-            shift, valid = image_shift(image, offsets)
-            if valid:
-                x_image = x + shift
-                box = search_box(x_image, support, grid_meta, levels)
-                for c in range(box_cell_count(box)):
-                    cell = cell_particles(box, c, table_key, table_range, levels)
-                    for j in range(cell[0], cell[1]):
-                        dx = x_image - position[j]
-                        r2 = dx.dot(dx)
-                        if r2 < support * support and r2 > 0.0:
-                            r = ti.sqrt(r2)
-                            dw_dr = kernel_w_dw(kind, r / support, norm, alpha2)[1] / support**4
-                            grad = (dw_dr / r) * dx
-                            dv = v - velocity[j]
-                            div -= mass[j] * dv.dot(grad)
-                            rot += mass[j] * dv.cross(grad)
-                            support_j = gamma * smoothing_length[j]
-                            if r2 >= support_j * support_j:
-                                ti.atomic_add(incoming_count[j], 1)
-        divergence[i] = div / density[i]
-        curl[i] = rot.norm() / density[i]

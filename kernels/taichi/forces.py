@@ -16,7 +16,7 @@ import taichi as ti
 
 from .density import kernel_w_dw
 from .grid import box_cell_count, cell_particles, image_count, image_offsets, image_shift, minimum_image, search_box
-from .types import Doubles, Ints, Keys, Ranges, Reals, Vectors
+from .types import Doubles, Ints, Keys, PairList, Ranges, Reals, Vectors
 
 
 @ti.kernel
@@ -49,55 +49,24 @@ def exclusive_scan(counts: Ints, offsets: Ints, total: Ints):
 
 
 @ti.kernel
-def collect_incoming(
-    position: Vectors,
-    smoothing_length: Reals,
+def list_partners(
+    partner_pairs: PairList,
+    pair_total: Ints,
     incoming_count: Ints,
     incoming_offset: Ints,
     incoming_fill: Ints,
     incoming: Ints,
-    dropped: Ints,
-    table_key: Keys,
-    table_range: Ranges,
-    levels: Ints,
-    grid_meta: Doubles,
-    periodic_box: ti.math.vec3,
-    gamma: float,
 ):
-    """List, for every particle j, the particles i with r_ij < H_i but r_ij >= H_j (the pairs
-    counted by velocity_gradients), then sort each list so the sums run in a fixed order.
-
-    The two kernels test the same inequalities, but the compiler may contract r^2 into
-    fused multiply-adds differently in each, so a pair exactly on a support boundary can be
-    classified differently: a list never takes more entries than were counted for it.  Such
-    a pair sits where the kernel gradient vanishes (Wendland, cubic spline), so nothing is
-    lost; with the truncated Gaussian it costs at most that one pair term.  dropped[0]
-    counts such pairs (a run where it is non-zero is not bit-reproducible)."""
-    for i in position:
-        x = position[i]
-        support = gamma * smoothing_length[i]
-        offsets = image_offsets(x, support, periodic_box)
-        for image in range(image_count(periodic_box)):
-            shift, valid = image_shift(image, offsets)
-            if valid:
-                x_image = x + shift
-                box = search_box(x_image, support, grid_meta, levels)
-                for c in range(box_cell_count(box)):
-                    cell = cell_particles(box, c, table_key, table_range, levels)
-                    for j in range(cell[0], cell[1]):
-                        dx = x_image - position[j]
-                        r2 = dx.dot(dx)
-                        support_j = gamma * smoothing_length[j]
-                        if r2 < support * support and r2 > 0.0 and r2 >= support_j * support_j:
-                            slot = ti.atomic_add(incoming_fill[j], 1)
-                            if slot < incoming_count[j]:
-                                incoming[incoming_offset[j] + slot] = i
-    for j in position:  # insertion sort of j's short list
-        if incoming_fill[j] > incoming_count[j]:
-            ti.atomic_add(dropped[0], incoming_fill[j] - incoming_count[j])
-            incoming_fill[j] = incoming_count[j]
+    """Sort the pairs (j, i) that sph_forces appended, in whatever order its threads
+    reached them, into one list per j of its partners i, in increasing i: the partner sums
+    then run in a fixed order (incoming_fill must be zero on entry)."""
+    for p in range(pair_total[0]):
+        pair = partner_pairs[p]
+        slot = ti.atomic_add(incoming_fill[pair[0]], 1)
+        incoming[incoming_offset[pair[0]] + slot] = pair[1]
+    for j in incoming_count:  # insertion sort of j's short list
         start = incoming_offset[j]
-        for a in range(start + 1, start + incoming_fill[j]):
+        for a in range(start + 1, start + incoming_count[j]):
             value = incoming[a]
             b = a - 1
             while b >= start and incoming[b] > value:
@@ -171,13 +140,13 @@ def sph_forces(
     sound_speed: Reals,
     grad_h_term: Reals,
     balsara: Reals,
-    incoming_offset: Ints,
-    incoming_fill: Ints,
-    incoming: Ints,
     acceleration: Vectors,
     internal_energy_rate: Reals,
     signal_speed: Reals,
     candidate_count: Ints,
+    partner_pairs: PairList,
+    pair_total: Ints,
+    incoming_count: Ints,
     table_key: Keys,
     table_range: Ranges,
     levels: Ints,
@@ -189,8 +158,13 @@ def sph_forces(
     viscosity_alpha: float,
     viscosity_beta: float,
 ):
-    """Every pair with r < max(H_i, H_j): the neighbours inside i's own support, found in
-    the grid, then the listed partners whose larger support holds i."""
+    """The pair terms of every neighbour inside i's own support, found in the grid.  A
+    neighbour j whose support does not hold i (r_ij >= H_j) will not find i in its own
+    search, so the pair (j, i) is appended to partner_pairs (while it has room: pair_total
+    counts them all) and incoming_count[j] counts it (both zero on entry); partner_forces
+    adds those terms.  The two tests use one r_ij, so every pair is taken exactly once from
+    each side."""
+    capacity = partner_pairs.shape[0]
     for i in position:
         x = position[i]
         support_i = gamma * smoothing_length[i]
@@ -206,10 +180,10 @@ def sph_forces(
                 box = search_box(x_image, support_i, grid_meta, levels)
                 for c in range(box_cell_count(box)):
                     cell = cell_particles(box, c, table_key, table_range, levels)
+                    candidates += cell[1] - cell[0]
                     for j in range(cell[0], cell[1]):
                         dx = x_image - position[j]
                         r2 = dx.dot(dx)
-                        candidates += 1
                         if r2 < support_i * support_i and r2 > 0.0:
                             a, d, s = pair_terms(
                                 kind, i, j, dx, support_i, position, velocity, mass, smoothing_length, density, pressure,
@@ -218,8 +192,54 @@ def sph_forces(
                             acc += a
                             du += d
                             v_sig = ti.max(v_sig, s)
+                            support_j = gamma * smoothing_length[j]
+                            if r2 >= support_j * support_j:
+                                ti.atomic_add(incoming_count[j], 1)
+                                slot = ti.atomic_add(pair_total[0], 1)
+                                if slot < capacity:
+                                    partner_pairs[slot] = ti.math.ivec2(j, i)
+        acceleration[i] = acc
+        internal_energy_rate[i] = du
+        signal_speed[i] = v_sig
+        candidate_count[i] = candidates
+
+
+@ti.kernel
+def partner_forces(
+    kind: ti.template(),
+    position: Vectors,
+    velocity: Vectors,
+    mass: Reals,
+    smoothing_length: Reals,
+    density: Reals,
+    pressure: Reals,
+    sound_speed: Reals,
+    grad_h_term: Reals,
+    balsara: Reals,
+    incoming_count: Ints,
+    incoming_offset: Ints,
+    incoming: Ints,
+    acceleration: Vectors,
+    internal_energy_rate: Reals,
+    signal_speed: Reals,
+    candidate_count: Ints,
+    periodic_box: ti.math.vec3,
+    gamma: float,
+    norm: float,
+    alpha2: float,
+    viscosity_alpha: float,
+    viscosity_beta: float,
+):
+    """Add to each particle the pair terms of its listed partners (list_partners), whose
+    larger support holds it, after those of its own neighbours."""
+    for i in position:
+        x = position[i]
+        support_i = gamma * smoothing_length[i]
+        acc = acceleration[i]
+        du = internal_energy_rate[i]
+        v_sig = signal_speed[i]
         start = incoming_offset[i]
-        for k in range(start, start + incoming_fill[i]):
+        for k in range(start, start + incoming_count[i]):
             partner = incoming[k]
             a, d, s = pair_terms(
                 kind, i, partner, minimum_image(x - position[partner], periodic_box), support_i, position, velocity, mass, smoothing_length, density, pressure,
@@ -231,4 +251,4 @@ def sph_forces(
         acceleration[i] = acc
         internal_energy_rate[i] = du
         signal_speed[i] = v_sig
-        candidate_count[i] = candidates + incoming_fill[i]
+        candidate_count[i] += incoming_count[i]
