@@ -1,5 +1,9 @@
 """SPH density, smoothing length and velocity gradients in Warp: the same bracketed Newton
-solve and the same neighbour bookkeeping as kernels/taichi/density.py."""
+solve as kernels/taichi/density.py, with the neighbour passes arranged differently.  Here
+div v and curl v, and the partners whose support holds a particle (kernels/warp/forces.py),
+each take a neighbour pass of their own, as Taichi's did before it folded them into the
+density and force passes; the cross-check therefore compares two arrangements of the same
+sums (which agree to rounding), not one code twice."""
 
 import functools
 
