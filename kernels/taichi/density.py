@@ -5,13 +5,22 @@ h = eta (m / rho)^(1/3), with H = gamma h.  The left side never decreases with h
 Newton iteration kept inside a bracket (bisection when Newton leaves it) always
 converges; the evaluation at the accepted h gives rho, so no extra pass is needed.  Each
 evaluation also sums the velocity differences, so the accepted one gives div v and
-|curl v| (for the Balsara switch) without a pass of their own.
+|curl v| (for the Balsara switch) without a pass of their own.  The neighbours found are
+summed in batches (grid.NEIGHBOUR_BATCH).
 """
 
 import taichi as ti
 
 from ..interface import AT_H_MAX, AT_H_MIN, CONVERGED, NOT_CONVERGED
-from .grid import box_cell_count, cell_particles, image_count, image_offsets, image_shift, search_box
+from .grid import (
+    NEIGHBOUR_BATCH,
+    box_cell_count,
+    cell_particles,
+    image_count,
+    image_offsets,
+    image_shift,
+    search_box,
+)
 from .types import Doubles, Ints, Keys, Ranges, Reals, Vectors
 
 WENDLAND_C2, CUBIC_SPLINE, GAUSSIAN = 0, 1, 2
@@ -44,6 +53,38 @@ def kernel_w_dw(kind: ti.template(), q, norm, alpha2):
 
 
 @ti.func
+def neighbour_sums(
+    kind: ti.template(),
+    found: ti.template(),
+    n_found,
+    x,
+    v,
+    support,
+    position: ti.template(),
+    velocity: ti.template(),
+    mass: ti.template(),
+    norm,
+    alpha2,
+):
+    """density_sums' terms of the first n_found neighbours in found (the buffer of
+    grid.NEIGHBOUR_BATCH: branch-free, so that the loop vectorises), as one vector:
+    w, q dw/dq, the divergence sum, the rotation sum (3 components)."""
+    sums = ti.Vector([0.0] * 6)
+    for k in range(n_found):
+        j = found[k]
+        dx = x - position[j]
+        r2 = dx.dot(dx)
+        q = ti.sqrt(r2) / support
+        wd = kernel_w_dw(kind, q, norm, alpha2)
+        m_j = mass[j]
+        weight = ti.select(r2 > 0.0, m_j * wd[1] / q, 0.0)  # the particle itself adds no gradient
+        dv = v - velocity[j]
+        rotation = weight * dv.cross(dx)
+        sums += ti.Vector([m_j * wd[0], m_j * q * wd[1], weight * dv.dot(dx), rotation[0], rotation[1], rotation[2]])
+    return sums
+
+
+@ti.func
 def density_sums(
     kind: ti.template(),
     i,
@@ -65,9 +106,7 @@ def density_sums(
     neighbours and of candidates."""
     x = position[i]
     v = velocity[i]
-    sums = ti.math.vec2(0.0)  # w, q dw/dq
-    divergence = 0.0
-    rotation = ti.math.vec3(0.0)
+    sums = ti.Vector([0.0] * 6)  # as neighbour_sums
     counts = ti.math.ivec2(0)  # neighbours, candidates
     offsets = image_offsets(x, support, periodic_box)
     for image in range(image_count(periodic_box)):
@@ -75,24 +114,24 @@ def density_sums(
         if valid:
             x_image = x + shift
             box = search_box(x_image, support, grid_meta, levels)
+            found = ti.Vector([0] * NEIGHBOUR_BATCH, dt=ti.i32)
+            n_found = 0
             for c in range(box_cell_count(box)):
                 cell = cell_particles(box, c, table_key, table_range, levels)
                 counts[1] += cell[1] - cell[0]
                 for j in range(cell[0], cell[1]):
                     dx = x_image - position[j]
-                    r2 = dx.dot(dx)
-                    if r2 < support * support:
-                        q = ti.sqrt(r2) / support
-                        wd = kernel_w_dw(kind, q, norm, alpha2)
-                        m_j = mass[j]
-                        sums += ti.math.vec2(m_j * wd[0], m_j * q * wd[1])
-                        counts[0] += 1
-                        if r2 > 0.0:
-                            dv = v - velocity[j]
-                            weight = m_j * wd[1] / q
-                            divergence += weight * dv.dot(dx)
-                            rotation += weight * dv.cross(dx)
-    return sums, divergence, rotation, counts
+                    found[n_found] = j  # kept only if inside: no branch in the scan
+                    n_found += ti.select(dx.dot(dx) < support * support, 1, 0)
+                    if n_found == NEIGHBOUR_BATCH:
+                        sums += neighbour_sums(
+                            kind, found, n_found, x_image, v, support, position, velocity, mass, norm, alpha2
+                        )
+                        counts[0] += n_found
+                        n_found = 0
+            sums += neighbour_sums(kind, found, n_found, x_image, v, support, position, velocity, mass, norm, alpha2)
+            counts[0] += n_found
+    return ti.math.vec2(sums[0], sums[1]), sums[2], ti.math.vec3(sums[3], sums[4], sums[5]), counts
 
 
 @ti.kernel

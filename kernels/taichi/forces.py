@@ -15,7 +15,16 @@ pairs, times the mean Balsara factor (Balsara 1995), which switches viscosity of
 import taichi as ti
 
 from .density import kernel_w_dw
-from .grid import box_cell_count, cell_particles, image_count, image_offsets, image_shift, minimum_image, search_box
+from .grid import (
+    NEIGHBOUR_BATCH,
+    box_cell_count,
+    cell_particles,
+    image_count,
+    image_offsets,
+    image_shift,
+    minimum_image,
+    search_box,
+)
 from .types import Doubles, Ints, Keys, PairList, Ranges, Reals, Vectors
 
 
@@ -76,6 +85,12 @@ def list_partners(
 
 
 @ti.func
+def pair_signal_speed(c_i, c_j, w):
+    """Signal speed of a pair (Monaghan 1997) from the sound speeds and w = v_ij . unit."""
+    return c_i + c_j - 3.0 * ti.min(w, 0.0)
+
+
+@ti.func
 def pair_terms(
     kind: ti.template(),
     i,
@@ -117,15 +132,125 @@ def pair_terms(
     c_j = sound_speed[j]
     acc = -m_j * (a_i * dw_i + a_j * dw_j) * unit
     du = m_j * a_i * w * dw_i
-    if w < 0.0:
-        h_ij = 0.5 * (h_i + h_j)
-        mu = h_ij * w * r / (r2 + 0.01 * h_ij * h_ij)
-        visc = (-viscosity_alpha * 0.5 * (c_i + c_j) * mu + viscosity_beta * mu * mu) / (0.5 * (rho_i + rho_j))
-        visc *= 0.5 * (balsara[i] + balsara[j])
-        mean_dw = 0.5 * (dw_i + dw_j)
-        acc -= m_j * visc * mean_dw * unit
-        du += 0.5 * m_j * visc * w * mean_dw
-    return acc, du, c_i + c_j - 3.0 * ti.min(w, 0.0)
+    # Viscosity only for approaching pairs: mu = 0 when w >= 0, so the term needs no branch
+    # (the loop of neighbour_terms stays branch-free).
+    h_ij = 0.5 * (h_i + h_j)
+    mu = h_ij * ti.min(w, 0.0) * r / (r2 + 0.01 * h_ij * h_ij)
+    visc = (-viscosity_alpha * 0.5 * (c_i + c_j) * mu + viscosity_beta * mu * mu) / (0.5 * (rho_i + rho_j))
+    visc *= 0.5 * (balsara[i] + balsara[j])
+    mean_dw = 0.5 * (dw_i + dw_j)
+    acc -= m_j * visc * mean_dw * unit
+    du += 0.5 * m_j * visc * w * mean_dw
+    return acc, du, pair_signal_speed(c_i, c_j, w)
+
+
+@ti.func
+def neighbour_terms(
+    kind: ti.template(),
+    i,
+    x_image,
+    found: ti.template(),
+    n_found,
+    support_i,
+    position: ti.template(),
+    velocity: ti.template(),
+    mass: ti.template(),
+    smoothing_length: ti.template(),
+    density: ti.template(),
+    pressure: ti.template(),
+    sound_speed: ti.template(),
+    grad_h_term: ti.template(),
+    balsara: ti.template(),
+    gamma,
+    norm,
+    alpha2,
+    viscosity_alpha,
+    viscosity_beta,
+):
+    """Acceleration and du/dt summed over the first n_found neighbours in found (the buffer
+    of grid.NEIGHBOUR_BATCH); the signal speed, a max, is left to partner_pairs_and_signal."""
+    terms = ti.math.vec4(0.0)
+    for k in range(n_found):
+        j = found[k]
+        a, d, _ = pair_terms(
+            kind, i, j, x_image - position[j], support_i, position, velocity, mass, smoothing_length, density,
+            pressure, sound_speed, grad_h_term, balsara, gamma, norm, alpha2, viscosity_alpha, viscosity_beta,
+        )  # fmt: skip
+        terms += ti.math.vec4(a, d)
+    return terms
+
+
+@ti.func
+def partner_pairs_and_signal(
+    i,
+    x_image,
+    found: ti.template(),
+    n_found,
+    position: ti.template(),
+    velocity: ti.template(),
+    smoothing_length: ti.template(),
+    sound_speed: ti.template(),
+    gamma,
+    partner_pairs: ti.template(),
+    pair_total: ti.template(),
+    incoming_count: ti.template(),
+):
+    """Append (j, i) for each of the first n_found neighbours j in found whose support
+    does not hold i (see sph_forces), and return the largest pair signal speed over them."""
+    capacity = partner_pairs.shape[0]
+    v_sig = 0.0
+    for k in range(n_found):
+        j = found[k]
+        dx = x_image - position[j]
+        r2 = dx.dot(dx)
+        w = (velocity[i] - velocity[j]).dot(dx / ti.sqrt(r2))
+        v_sig = ti.max(v_sig, pair_signal_speed(sound_speed[i], sound_speed[j], w))
+        support_j = gamma * smoothing_length[j]
+        if r2 >= support_j * support_j:
+            ti.atomic_add(incoming_count[j], 1)
+            slot = ti.atomic_add(pair_total[0], 1)
+            if slot < capacity:
+                partner_pairs[slot] = ti.math.ivec2(j, i)
+    return v_sig
+
+
+@ti.func
+def batch_terms(
+    kind: ti.template(),
+    i,
+    x_image,
+    found: ti.template(),
+    n_found,
+    support_i,
+    position: ti.template(),
+    velocity: ti.template(),
+    mass: ti.template(),
+    smoothing_length: ti.template(),
+    density: ti.template(),
+    pressure: ti.template(),
+    sound_speed: ti.template(),
+    grad_h_term: ti.template(),
+    balsara: ti.template(),
+    partner_pairs: ti.template(),
+    pair_total: ti.template(),
+    incoming_count: ti.template(),
+    gamma,
+    norm,
+    alpha2,
+    viscosity_alpha,
+    viscosity_beta,
+):
+    """Acceleration and du/dt (a vec4) and the largest signal speed of a batch of found
+    neighbours, whose partner pairs are appended on the way."""
+    terms = neighbour_terms(
+        kind, i, x_image, found, n_found, support_i, position, velocity, mass, smoothing_length, density, pressure,
+        sound_speed, grad_h_term, balsara, gamma, norm, alpha2, viscosity_alpha, viscosity_beta,
+    )  # fmt: skip
+    v_sig = partner_pairs_and_signal(
+        i, x_image, found, n_found, position, velocity, smoothing_length, sound_speed, gamma, partner_pairs, pair_total,
+        incoming_count,
+    )  # fmt: skip
+    return terms, v_sig
 
 
 @ti.kernel
@@ -163,13 +288,11 @@ def sph_forces(
     search, so the pair (j, i) is appended to partner_pairs (while it has room: pair_total
     counts them all) and incoming_count[j] counts it (both zero on entry); partner_forces
     adds those terms.  The two tests use one r_ij, so every pair is taken exactly once from
-    each side."""
-    capacity = partner_pairs.shape[0]
+    each side.  The neighbours found are summed in batches (grid.NEIGHBOUR_BATCH)."""
     for i in position:
         x = position[i]
         support_i = gamma * smoothing_length[i]
-        acc = ti.math.vec3(0.0)
-        du = 0.0
+        terms = ti.math.vec4(0.0)  # acceleration, du/dt
         v_sig = 2.0 * sound_speed[i]
         candidates = 0
         offsets = image_offsets(x, support_i, periodic_box)
@@ -178,28 +301,34 @@ def sph_forces(
             if valid:
                 x_image = x + shift
                 box = search_box(x_image, support_i, grid_meta, levels)
+                found = ti.Vector([0] * NEIGHBOUR_BATCH, dt=ti.i32)
+                n_found = 0
                 for c in range(box_cell_count(box)):
                     cell = cell_particles(box, c, table_key, table_range, levels)
                     candidates += cell[1] - cell[0]
                     for j in range(cell[0], cell[1]):
                         dx = x_image - position[j]
                         r2 = dx.dot(dx)
-                        if r2 < support_i * support_i and r2 > 0.0:
-                            a, d, s = pair_terms(
-                                kind, i, j, dx, support_i, position, velocity, mass, smoothing_length, density, pressure,
-                                sound_speed, grad_h_term, balsara, gamma, norm, alpha2, viscosity_alpha, viscosity_beta,
+                        found[n_found] = j  # kept only if inside: no branch in the scan
+                        n_found += ti.select(r2 < support_i * support_i and r2 > 0.0, 1, 0)
+                        if n_found == NEIGHBOUR_BATCH:
+                            batch, batch_signal = batch_terms(
+                                kind, i, x_image, found, n_found, support_i, position, velocity, mass, smoothing_length,
+                                density, pressure, sound_speed, grad_h_term, balsara, partner_pairs, pair_total,
+                                incoming_count, gamma, norm, alpha2, viscosity_alpha, viscosity_beta,
                             )  # fmt: skip
-                            acc += a
-                            du += d
-                            v_sig = ti.max(v_sig, s)
-                            support_j = gamma * smoothing_length[j]
-                            if r2 >= support_j * support_j:
-                                ti.atomic_add(incoming_count[j], 1)
-                                slot = ti.atomic_add(pair_total[0], 1)
-                                if slot < capacity:
-                                    partner_pairs[slot] = ti.math.ivec2(j, i)
-        acceleration[i] = acc
-        internal_energy_rate[i] = du
+                            terms += batch
+                            v_sig = ti.max(v_sig, batch_signal)
+                            n_found = 0
+                batch, batch_signal = batch_terms(
+                    kind, i, x_image, found, n_found, support_i, position, velocity, mass, smoothing_length, density,
+                    pressure, sound_speed, grad_h_term, balsara, partner_pairs, pair_total, incoming_count, gamma, norm,
+                    alpha2, viscosity_alpha, viscosity_beta,
+                )  # fmt: skip
+                terms += batch
+                v_sig = ti.max(v_sig, batch_signal)
+        acceleration[i] = terms.xyz
+        internal_energy_rate[i] = terms.w
         signal_speed[i] = v_sig
         candidate_count[i] = candidates
 

@@ -20,6 +20,15 @@ from .types import Doubles, Ints, Keys, Ranges, Vectors
 EMPTY = 0xFFFFFFFFFFFFFFFF  # never a cell key: keys use 63 bits
 HASH_MULTIPLIER = 0x9E3779B97F4A7C15  # 2^64 / golden ratio (Fibonacci hashing)
 
+# The SPH passes scan the candidates of the grid cells and copy the index of each true
+# neighbour, without a branch, into a local buffer of this many; the buffer's pair terms are
+# then summed in a loop of their own.  That loop has no branch, atomic or max reduction
+# (an atomic or a max stops LLVM 15, Taichi 1.7's compiler, from vectorising it: checked in
+# the generated IR), so it runs 8 neighbours at a time (f32) and only over true neighbours,
+# where a loop over all candidates does the terms' work for every candidate (about 8 of 9
+# are outside the support).
+NEIGHBOUR_BATCH = 64
+
 # centre and reach: the search sphere in lattice units (f64), for skipping cells outside it
 SearchBox = ti.types.struct(
     level=ti.i32, lo=ti.math.ivec3, n=ti.math.ivec3, centre=ti.types.vector(3, ti.f64), reach=ti.f64
