@@ -133,7 +133,7 @@ def pair_terms(
     acc = -m_j * (a_i * dw_i + a_j * dw_j) * unit
     du = m_j * a_i * w * dw_i
     # Viscosity only for approaching pairs: mu = 0 when w >= 0, so the term needs no branch
-    # (the loop of neighbour_terms stays branch-free).
+    # (the first loop of batch_terms stays branch-free).
     h_ij = 0.5 * (h_i + h_j)
     mu = h_ij * ti.min(w, 0.0) * r / (r2 + 0.01 * h_ij * h_ij)
     visc = (-viscosity_alpha * 0.5 * (c_i + c_j) * mu + viscosity_beta * mu * mu) / (0.5 * (rho_i + rho_j))
@@ -142,42 +142,6 @@ def pair_terms(
     acc -= m_j * visc * mean_dw * unit
     du += 0.5 * m_j * visc * w * mean_dw
     return acc, du, pair_signal_speed(c_i, c_j, w)
-
-
-@ti.func
-def neighbour_terms(
-    kind: ti.template(),
-    i,
-    x_image,
-    found: ti.template(),
-    n_found,
-    support_i,
-    position: ti.template(),
-    velocity: ti.template(),
-    mass: ti.template(),
-    smoothing_length: ti.template(),
-    density: ti.template(),
-    pressure: ti.template(),
-    sound_speed: ti.template(),
-    grad_h_term: ti.template(),
-    balsara: ti.template(),
-    gamma,
-    norm,
-    alpha2,
-    viscosity_alpha,
-    viscosity_beta,
-):
-    """Acceleration and du/dt summed over the first n_found neighbours in found (the buffer
-    of grid.NEIGHBOUR_BATCH); the signal speed, a max, is left to partner_pairs_and_signal."""
-    terms = ti.math.vec4(0.0)
-    for k in range(n_found):
-        j = found[k]
-        a, d, _ = pair_terms(
-            kind, i, j, x_image - position[j], support_i, position, velocity, mass, smoothing_length, density,
-            pressure, sound_speed, grad_h_term, balsara, gamma, norm, alpha2, viscosity_alpha, viscosity_beta,
-        )  # fmt: skip
-        terms += ti.math.vec4(a, d)
-    return terms
 
 
 @ti.func
@@ -240,12 +204,18 @@ def batch_terms(
     viscosity_alpha,
     viscosity_beta,
 ):
-    """Acceleration and du/dt (a vec4) and the largest signal speed of a batch of found
-    neighbours, whose partner pairs are appended on the way."""
-    terms = neighbour_terms(
-        kind, i, x_image, found, n_found, support_i, position, velocity, mass, smoothing_length, density, pressure,
-        sound_speed, grad_h_term, balsara, gamma, norm, alpha2, viscosity_alpha, viscosity_beta,
-    )  # fmt: skip
+    """Acceleration and du/dt (a vec4) summed over the first n_found neighbours in found
+    (the buffer of grid.NEIGHBOUR_BATCH), and their largest signal speed; their partner
+    pairs are appended on the way.  The signal speed, a max, is left to the second loop so
+    that the first vectorises."""
+    terms = ti.math.vec4(0.0)
+    for k in range(n_found):
+        j = found[k]
+        a, d, _ = pair_terms(
+            kind, i, j, x_image - position[j], support_i, position, velocity, mass, smoothing_length, density,
+            pressure, sound_speed, grad_h_term, balsara, gamma, norm, alpha2, viscosity_alpha, viscosity_beta,
+        )  # fmt: skip
+        terms += ti.math.vec4(a, d)
     v_sig = partner_pairs_and_signal(
         i, x_image, found, n_found, position, velocity, smoothing_length, sound_speed, gamma, partner_pairs, pair_total,
         incoming_count,
