@@ -85,12 +85,6 @@ def list_partners(
 
 
 @ti.func
-def pair_signal_speed(c_i, c_j, w):
-    """Signal speed of a pair (Monaghan 1997) from the sound speeds and w = v_ij . unit."""
-    return c_i + c_j - 3.0 * ti.min(w, 0.0)
-
-
-@ti.func
 def pair_terms(
     kind: ti.template(),
     i,
@@ -141,7 +135,7 @@ def pair_terms(
     mean_dw = 0.5 * (dw_i + dw_j)
     acc -= m_j * visc * mean_dw * unit
     du += 0.5 * m_j * visc * w * mean_dw
-    return acc, du, pair_signal_speed(c_i, c_j, w)
+    return acc, du, c_i + c_j - 3.0 * ti.min(w, 0.0)
 
 
 @ti.func
@@ -149,26 +143,25 @@ def partner_pairs_and_signal(
     i,
     x_image,
     found: ti.template(),
+    signal: ti.template(),
     n_found,
     position: ti.template(),
-    velocity: ti.template(),
     smoothing_length: ti.template(),
-    sound_speed: ti.template(),
     gamma,
     partner_pairs: ti.template(),
     pair_total: ti.template(),
     incoming_count: ti.template(),
 ):
     """Append (j, i) for each of the first n_found neighbours j in found whose support
-    does not hold i (see sph_forces), and return the largest pair signal speed over them."""
+    does not hold i (see sph_forces), and return the largest of their signal speeds (in
+    signal, as batch_terms' first loop left them)."""
     capacity = partner_pairs.shape[0]
     v_sig = 0.0
     for k in range(n_found):
         j = found[k]
+        v_sig = ti.max(v_sig, signal[k])
         dx = x_image - position[j]
         r2 = dx.dot(dx)
-        w = (velocity[i] - velocity[j]).dot(dx / ti.sqrt(r2))
-        v_sig = ti.max(v_sig, pair_signal_speed(sound_speed[i], sound_speed[j], w))
         support_j = gamma * smoothing_length[j]
         if r2 >= support_j * support_j:
             ti.atomic_add(incoming_count[j], 1)
@@ -206,20 +199,21 @@ def batch_terms(
 ):
     """Acceleration and du/dt (a vec4) summed over the first n_found neighbours in found
     (the buffer of grid.NEIGHBOUR_BATCH), and their largest signal speed; their partner
-    pairs are appended on the way.  The signal speed, a max, is left to the second loop so
-    that the first vectorises."""
+    pairs are appended on the way.  The first loop stores the signal speeds and the second
+    takes their max, so that the first vectorises."""
     terms = ti.math.vec4(0.0)
+    signal = ti.Vector([0.0] * NEIGHBOUR_BATCH)
     for k in range(n_found):
         j = found[k]
-        a, d, _ = pair_terms(
+        a, d, s = pair_terms(
             kind, i, j, x_image - position[j], support_i, position, velocity, mass, smoothing_length, density,
             pressure, sound_speed, grad_h_term, balsara, gamma, norm, alpha2, viscosity_alpha, viscosity_beta,
         )  # fmt: skip
         terms += ti.math.vec4(a, d)
+        signal[k] = s
     v_sig = partner_pairs_and_signal(
-        i, x_image, found, n_found, position, velocity, smoothing_length, sound_speed, gamma, partner_pairs, pair_total,
-        incoming_count,
-    )  # fmt: skip
+        i, x_image, found, signal, n_found, position, smoothing_length, gamma, partner_pairs, pair_total, incoming_count
+    )
     return terms, v_sig
 
 
