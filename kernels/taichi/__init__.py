@@ -31,6 +31,7 @@ from . import density as density_kernels
 from . import forces as force_kernels
 from . import gravity as gravity_kernels
 from . import integrate, runtime
+from .blocks import block_count
 from .grid import NeighbourGrid, bounding_box, compute_keys, gather
 from .tree import Octree
 
@@ -62,8 +63,8 @@ class TaichiBackend(Backend):
         self._interactions = ti.ndarray(ti.i32, n)
         self._keys = ti.ndarray(ti.u64, n)
         self._order = ti.ndarray(ti.i32, n)
-        self._bounds = ti.ndarray(ti.f64, 6)
-        self._dt = ti.ndarray(real, 1)
+        self._bounds = ti.ndarray(ti.f64, 6 * block_count(n))  # per block of particles
+        self._dt = ti.ndarray(real, block_count(n))
         self._grid = NeighbourGrid()
         self._tree: Octree | None = None  # built only when gravity uses it
         self.key_box = None
@@ -125,7 +126,8 @@ class TaichiBackend(Backend):
         runtime.check_generation(self._generation)
         a = self._arrays
         bounding_box(a["position"], self._bounds)
-        bounds = self._bounds.to_numpy()
+        blocks = self._bounds.to_numpy().reshape(-1, 6)
+        bounds = np.concatenate([blocks[:, :3].min(axis=0), blocks[:, 3:].max(axis=0)])
         sample = self._position_sample() if needs_sample(bounds[:3], bounds[3:], self.key_box) else None
         self.key_box = periodic_key_box(bounds[:3], bounds[3:], self.periodic_box, self.key_box, sample)
         self._grid.set_box(self.key_box)
@@ -164,7 +166,10 @@ class TaichiBackend(Backend):
         h_lo = max(float(h.min()), hydro.h_min)
         h_hi = min(float(h.max()), hydro.h_max)
         self.check_support(gamma * h_hi)
-        self._grid.build(self._keys, self.key_box, gamma * h_lo, gamma * h_hi, hydro.cells_per_support)
+        self._grid.build(
+            self._keys, self._arrays["position"], self._ti_real, self.key_box, gamma * h_lo, gamma * h_hi,
+            hydro.cells_per_support,
+        )  # fmt: skip
         return StageStats({"grid_levels": self._grid.level_range, "cells_per_level": self._grid.cells_per_level})
 
     def density(self, hydro: HydroParams) -> StageStats:
@@ -174,7 +179,7 @@ class TaichiBackend(Backend):
         a = self._arrays
         _, kind, constants = self._kernel_constants(hydro)
         grid = self._grid
-        tables = (grid.table_key, grid.table_range, grid.levels, grid.grid_meta, self._periodic_box)
+        tables = (*grid.coordinates, grid.table_key, grid.table_range, grid.levels, grid.grid_meta, self._periodic_box)
         density_kernels.solve_density(
             kind, hydro.adaptive, a["position"], a["velocity_predicted"], a["mass"], a["smoothing_length"],
             a["density"], a["grad_h_term"], a["velocity_divergence"], a["velocity_curl"], a["neighbour_count"],
@@ -203,7 +208,7 @@ class TaichiBackend(Backend):
             a["smoothing_length"],
             self._balsara,
         )
-        tables = (grid.table_key, grid.table_range, grid.levels, grid.grid_meta, self._periodic_box)
+        tables = (*grid.coordinates, grid.table_key, grid.table_range, grid.levels, grid.grid_meta, self._periodic_box)
         fields = (
             a["position"], a["velocity_predicted"], a["mass"], a["smoothing_length"], a["density"], a["pressure"],
             a["sound_speed"], a["grad_h_term"], self._balsara,
@@ -300,7 +305,7 @@ class TaichiBackend(Backend):
             hydro, a["smoothing_length"], a["signal_speed"], a["acceleration_hydro"], a["acceleration_gravity"],
             a["acceleration_external"], cfl, kernel_gamma, acceleration_factor, softening, self._dt,
         )  # fmt: skip
-        return float(self._dt.to_numpy()[0])
+        return float(self._dt.to_numpy().min())
 
     def _accelerations(self):
         a = self._arrays

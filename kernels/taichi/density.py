@@ -14,7 +14,6 @@ import taichi as ti
 from ..interface import AT_H_MAX, AT_H_MIN, CONVERGED, NOT_CONVERGED
 from .grid import (
     NEIGHBOUR_BATCH,
-    box_cell_count,
     cell_particles,
     image_count,
     image_offsets,
@@ -92,6 +91,9 @@ def density_sums(
     position: ti.template(),
     velocity: ti.template(),
     mass: ti.template(),
+    coordinate_x: ti.template(),
+    coordinate_y: ti.template(),
+    coordinate_z: ti.template(),
     table_key: ti.template(),
     table_range: ti.template(),
     levels: ti.template(),
@@ -116,19 +118,23 @@ def density_sums(
             box = search_box(x_image, support, grid_meta, levels)
             found = ti.Vector([0] * NEIGHBOUR_BATCH, dt=ti.i32)
             n_found = 0
-            for c in range(box_cell_count(box)):
-                cell = cell_particles(box, c, table_key, table_range, levels)
-                counts[1] += cell[1] - cell[0]
-                for j in range(cell[0], cell[1]):
-                    dx = x_image - position[j]
-                    found[n_found] = j  # kept only if inside: no branch in the scan
-                    n_found += ti.select(dx.dot(dx) < support * support, 1, 0)
-                    if n_found == NEIGHBOUR_BATCH:
-                        sums += neighbour_sums(
-                            kind, found, n_found, x_image, v, support, position, velocity, mass, norm, alpha2
-                        )
-                        counts[0] += n_found
-                        n_found = 0
+            for cz in range(box.n.z):
+                for cy in range(box.n.y):
+                    for cx in range(box.n.x):
+                        cell = cell_particles(box, ti.math.ivec3(cx, cy, cz), table_key, table_range, levels)
+                        counts[1] += cell[1] - cell[0]
+                        for j in range(cell[0], cell[1]):
+                            dx = x_image[0] - coordinate_x[j]
+                            dy = x_image[1] - coordinate_y[j]
+                            dz = x_image[2] - coordinate_z[j]
+                            found[n_found] = j  # kept only if inside: no branch in the scan
+                            n_found += ti.select(dx * dx + dy * dy + dz * dz < support * support, 1, 0)
+                            if n_found == NEIGHBOUR_BATCH:
+                                sums += neighbour_sums(
+                                    kind, found, n_found, x_image, v, support, position, velocity, mass, norm, alpha2
+                                )
+                                counts[0] += n_found
+                                n_found = 0
             sums += neighbour_sums(kind, found, n_found, x_image, v, support, position, velocity, mass, norm, alpha2)
             counts[0] += n_found
     return ti.math.vec2(sums[0], sums[1]), sums[2], ti.math.vec3(sums[3], sums[4], sums[5]), counts
@@ -150,6 +156,9 @@ def solve_density(
     candidate_count: Ints,
     iterations: Ints,
     status: Ints,
+    coordinate_x: Reals,
+    coordinate_y: Reals,
+    coordinate_z: Reals,
     table_key: Keys,
     table_range: Ranges,
     levels: Ints,
@@ -174,8 +183,8 @@ def solve_density(
         last_step = ti.math.inf
         outcome = NOT_CONVERGED
         sums, divergence_sum, rotation_sum, counts = density_sums(
-            kind, i, gamma * h, position, velocity, mass, table_key, table_range, levels, grid_meta, periodic_box, norm,
-            alpha2,
+            kind, i, gamma * h, position, velocity, mass, coordinate_x, coordinate_y, coordinate_z, table_key,
+            table_range, levels, grid_meta, periodic_box, norm, alpha2,
         )  # fmt: skip
         it = 1
         if ti.static(not adaptive):
@@ -218,8 +227,8 @@ def solve_density(
                         last_step = ti.abs(h_new - h)
                         h = h_new
                         sums, divergence_sum, rotation_sum, counts = density_sums(
-                            kind, i, gamma * h, position, velocity, mass, table_key, table_range, levels, grid_meta,
-                            periodic_box, norm, alpha2,
+                            kind, i, gamma * h, position, velocity, mass, coordinate_x, coordinate_y, coordinate_z,
+                            table_key, table_range, levels, grid_meta, periodic_box, norm, alpha2,
                         )  # fmt: skip
                         it += 1
         support = gamma * h

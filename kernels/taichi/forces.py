@@ -17,7 +17,6 @@ import taichi as ti
 from .density import kernel_w_dw
 from .grid import (
     NEIGHBOUR_BATCH,
-    box_cell_count,
     cell_particles,
     image_count,
     image_offsets,
@@ -154,20 +153,27 @@ def partner_pairs_and_signal(
 ):
     """Append (j, i) for each of the first n_found neighbours j in found whose support
     does not hold i (see sph_forces), and return the largest of their signal speeds (in
-    signal, as batch_terms' first loop left them)."""
+    signal, as batch_terms' first loop left them).  The batch's pairs reserve their slots
+    with one atomic on the shared pair counter: one per pair, from every thread on one
+    cache line, took 7% of the force pass."""
     capacity = partner_pairs.shape[0]
     v_sig = 0.0
+    partners = ti.Vector([0] * NEIGHBOUR_BATCH, dt=ti.i32)
+    n_partners = 0
     for k in range(n_found):
         j = found[k]
         v_sig = ti.max(v_sig, signal[k])
         dx = x_image - position[j]
-        r2 = dx.dot(dx)
         support_j = gamma * smoothing_length[j]
-        if r2 >= support_j * support_j:
+        partners[n_partners] = j  # kept only if a partner: no branch
+        n_partners += ti.select(dx.dot(dx) >= support_j * support_j, 1, 0)
+    if n_partners > 0:
+        first = ti.atomic_add(pair_total[0], n_partners)
+        for k in range(n_partners):
+            j = partners[k]
             ti.atomic_add(incoming_count[j], 1)
-            slot = ti.atomic_add(pair_total[0], 1)
-            if slot < capacity:
-                partner_pairs[slot] = ti.math.ivec2(j, i)
+            if first + k < capacity:
+                partner_pairs[first + k] = ti.math.ivec2(j, i)
     return v_sig
 
 
@@ -236,6 +242,9 @@ def sph_forces(
     partner_pairs: PairList,
     pair_total: Ints,
     incoming_count: Ints,
+    coordinate_x: Reals,
+    coordinate_y: Reals,
+    coordinate_z: Reals,
     table_key: Keys,
     table_range: Ranges,
     levels: Ints,
@@ -267,23 +276,28 @@ def sph_forces(
                 box = search_box(x_image, support_i, grid_meta, levels)
                 found = ti.Vector([0] * NEIGHBOUR_BATCH, dt=ti.i32)
                 n_found = 0
-                for c in range(box_cell_count(box)):
-                    cell = cell_particles(box, c, table_key, table_range, levels)
-                    candidates += cell[1] - cell[0]
-                    for j in range(cell[0], cell[1]):
-                        dx = x_image - position[j]
-                        r2 = dx.dot(dx)
-                        found[n_found] = j  # kept only if inside: no branch in the scan
-                        n_found += ti.select(r2 < support_i * support_i and r2 > 0.0, 1, 0)
-                        if n_found == NEIGHBOUR_BATCH:
-                            batch, batch_signal = batch_terms(
-                                kind, i, x_image, found, n_found, support_i, position, velocity, mass, smoothing_length,
-                                density, pressure, sound_speed, grad_h_term, balsara, partner_pairs, pair_total,
-                                incoming_count, gamma, norm, alpha2, viscosity_alpha, viscosity_beta,
-                            )  # fmt: skip
-                            terms += batch
-                            v_sig = ti.max(v_sig, batch_signal)
-                            n_found = 0
+                for cz in range(box.n.z):
+                    for cy in range(box.n.y):
+                        for cx in range(box.n.x):
+                            cell = cell_particles(box, ti.math.ivec3(cx, cy, cz), table_key, table_range, levels)
+                            candidates += cell[1] - cell[0]
+                            for j in range(cell[0], cell[1]):
+                                dx = x_image[0] - coordinate_x[j]
+                                dy = x_image[1] - coordinate_y[j]
+                                dz = x_image[2] - coordinate_z[j]
+                                r2 = dx * dx + dy * dy + dz * dz
+                                found[n_found] = j  # kept only if inside: no branch in the scan
+                                n_found += ti.select(r2 < support_i * support_i and r2 > 0.0, 1, 0)
+                                if n_found == NEIGHBOUR_BATCH:
+                                    batch, batch_signal = batch_terms(
+                                        kind, i, x_image, found, n_found, support_i, position, velocity, mass,
+                                        smoothing_length, density, pressure, sound_speed, grad_h_term, balsara,
+                                        partner_pairs, pair_total, incoming_count, gamma, norm, alpha2,
+                                        viscosity_alpha, viscosity_beta,
+                                    )  # fmt: skip
+                                    terms += batch
+                                    v_sig = ti.max(v_sig, batch_signal)
+                                    n_found = 0
                 batch, batch_signal = batch_terms(
                     kind, i, x_image, found, n_found, support_i, position, velocity, mass, smoothing_length, density,
                     pressure, sound_speed, grad_h_term, balsara, partner_pairs, pair_total, incoming_count, gamma, norm,

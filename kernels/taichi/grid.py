@@ -15,7 +15,8 @@ import taichi as ti
 
 from ..keys import LATTICE_SIZE, KeyBox
 from ..layout import LEVELS_METADATA_SIZE, grid_levels, table_layout
-from .types import Doubles, Ints, Keys, Ranges, Vectors
+from .blocks import BLOCK, block_count, block_end
+from .types import Doubles, Ints, Keys, Ranges, Reals, Vectors
 
 EMPTY = 0xFFFFFFFFFFFFFFFF  # never a cell key: keys use 63 bits
 HASH_MULTIPLIER = 0x9E3779B97F4A7C15  # 2^64 / golden ratio (Fibonacci hashing)
@@ -82,12 +83,18 @@ def lattice(x, grid_meta: ti.template()):
 
 @ti.kernel
 def bounding_box(position: Vectors, out: Doubles):
-    for i in range(6):
-        out[i] = ti.select(i < 3, ti.math.inf, -ti.math.inf)
-    for i in position:
+    """out[6 b : 6 b + 6] = lower and upper corner of block b of the particles (blocks.py)."""
+    n = position.shape[0]
+    for block in range(block_count(n)):
+        lower = ti.Vector([ti.math.inf] * 3, dt=ti.f64)
+        upper = -lower
+        for i in range(block * BLOCK, block_end(block, n)):
+            x = ti.cast(position[i], ti.f64)
+            lower = ti.min(lower, x)
+            upper = ti.max(upper, x)
         for d in ti.static(range(3)):
-            ti.atomic_min(out[d], ti.cast(position[i][d], ti.f64))
-            ti.atomic_max(out[3 + d], ti.cast(position[i][d], ti.f64))
+            out[6 * block + d] = lower[d]
+            out[6 * block + 3 + d] = upper[d]
 
 
 @ti.kernel
@@ -101,21 +108,31 @@ def compute_keys(
 
 
 @ti.kernel
+def split_coordinates(position: Vectors, coordinate_x: Reals, coordinate_y: Reals, coordinate_z: Reals):
+    for i in position:
+        coordinate_x[i] = position[i][0]
+        coordinate_y[i] = position[i][1]
+        coordinate_z[i] = position[i][2]
+
+
+@ti.kernel
 def gather(src: ti.types.ndarray(), dst: ti.types.ndarray(), order: Ints):
     for i in order:
         dst[i] = src[order[i]]
 
 
 @ti.kernel
-def count_cells(keys: Keys, counts: Ints, level_lo: ti.i32):
-    """counts[l] = number of occupied cells at level level_lo + l (keys sorted)."""
-    for l in counts:
-        counts[l] = 1
-    for i in range(1, keys.shape[0]):
-        for l in range(counts.shape[0]):
+def count_cells(keys: Keys, counts: Ints, levels: ti.i32, level_lo: ti.i32):
+    """counts[b levels + l] = cells of level level_lo + l that start in block b (keys
+    sorted; blocks.py); their sum over blocks is the number of occupied cells."""
+    n = keys.shape[0]
+    for block in range(block_count(n)):
+        for l in range(levels):
             shift = ti.u64(3 * (level_lo + l))
-            if (keys[i] >> shift) != (keys[i - 1] >> shift):
-                ti.atomic_add(counts[l], 1)
+            starts = ti.select(block == 0, 1, 0)
+            for i in range(ti.max(block * BLOCK, 1), block_end(block, n)):
+                starts += ti.select((keys[i] >> shift) != (keys[i - 1] >> shift), 1, 0)
+            counts[block * levels + l] = starts
 
 
 @ti.kernel
@@ -221,16 +238,16 @@ def minimum_image(dx, periodic_box):
 
 
 @ti.func
-def box_cell_count(box: ti.template()):
-    return box.n.x * box.n.y * box.n.z
-
-
-@ti.func
-def cell_particles(box: ti.template(), c, table_key: ti.template(), table_range: ti.template(), levels: ti.template()):
-    """Particle index range [start, end) of the c-th cell of a search box; empty, without a
-    table lookup, for a cell wholly outside the search sphere (cells on the lattice's edge
-    are always looked up: they hold the particles clamped into the key box)."""
-    cell = box.lo + ti.math.ivec3(c % box.n.x, (c // box.n.x) % box.n.y, c // (box.n.x * box.n.y))
+def cell_particles(
+    box: ti.template(), offset, table_key: ti.template(), table_range: ti.template(), levels: ti.template()
+):
+    """Particle index range [start, end) of the cell at ``offset`` (ivec3) from the search
+    box's lower corner; empty, without a table lookup, for a cell wholly outside the search
+    sphere (cells on the lattice's edge are always looked up: they hold the particles
+    clamped into the key box).  Callers loop over the offsets in three nested loops, x
+    innermost: a flat index split by division and modulo (as ti.ndrange does too) cost 7%
+    of the density pass."""
+    cell = box.lo + offset
     side = 1 << box.level
     lower = ti.cast(cell * side, ti.f64)
     gap = ti.max(lower - box.centre, 0.0, box.centre - (lower + ti.f64(side)))
@@ -259,9 +276,13 @@ def _cell_range(level, cell, table_key: ti.template(), table_range: ti.template(
 
 
 class NeighbourGrid:
-    """Host-side owner of the cell tables of one backend."""
+    """Host-side owner of the cell tables of one backend, and of a copy of the particle
+    coordinates, one array per axis: the SPH scans load a candidate's x, y and z with one
+    index, where the vec3 array took three index computations (the scan of the density
+    pass was 1.14x faster at 1e6 particles)."""
 
     def __init__(self):
+        self.coordinates = None  # x, y, z arrays, in the particles' (sorted) order
         self.table_key = None
         self.table_range = None
         self.capacity = 0
@@ -273,11 +294,18 @@ class NeighbourGrid:
     def set_box(self, box: KeyBox) -> None:
         self.grid_meta.from_numpy(np.array([*box.origin, box.scale], dtype=np.float64))
 
-    def build(self, keys, box: KeyBox, support_lo: float, support_hi: float, cells_per_support: int) -> None:
+    def build(
+        self, keys, position, real, box: KeyBox, support_lo: float, support_hi: float, cells_per_support: int
+    ) -> None:
+        n = keys.shape[0]
+        if self.coordinates is None:
+            self.coordinates = tuple(ti.ndarray(real, n) for _ in range(3))
+        split_coordinates(position, *self.coordinates)
         level_lo, level_hi = grid_levels(box, support_lo, support_hi, cells_per_support)
-        counts = ti.ndarray(ti.i32, level_hi - level_lo + 1)
-        count_cells(keys, counts, level_lo)
-        cells = counts.to_numpy()
+        levels = level_hi - level_lo + 1
+        counts = ti.ndarray(ti.i32, block_count(keys.shape[0]) * levels)
+        count_cells(keys, counts, levels, level_lo)
+        cells = counts.to_numpy().reshape(-1, levels).sum(axis=0)
         bits, offsets, total, meta = table_layout(cells, level_lo, level_hi, cells_per_support)
         if total > self.capacity:
             self.capacity = int(total * 1.25)

@@ -2,6 +2,7 @@
 
 import taichi as ti
 
+from .blocks import BLOCK, block_count, block_end
 from .types import Reals, Vectors
 
 
@@ -91,18 +92,21 @@ def max_timestep(
     softening: float,
     result: Reals,
 ):
-    """min over particles of the CFL step 2 cfl H / v_sig and of
-    acceleration_factor sqrt(length / |a|), length = min(h, softening) (h alone without
-    gravity, softening alone without hydro); min is exact, so the result is deterministic."""
-    result[0] = ti.math.inf
-    for i in smoothing_length:
-        a = (acceleration_hydro[i] + acceleration_gravity[i] + acceleration_external[i]).norm()
-        length = softening
-        if ti.static(hydro):
-            # A clamped h (at h_min or h_max) no longer follows the spacing; the
-            # softening still bounds the scale on which gravity changes.
-            length = smoothing_length[i] if softening <= 0.0 else ti.min(smoothing_length[i], softening)
-            if signal_speed[i] > 0.0:
-                ti.atomic_min(result[0], 2.0 * cfl * gamma * smoothing_length[i] / signal_speed[i])
-        if a > 0.0 and length > 0.0:
-            ti.atomic_min(result[0], acceleration_factor * ti.sqrt(length / a))
+    """result[b] = min over block b of the particles (blocks.py) of the CFL step
+    2 cfl H / v_sig and of acceleration_factor sqrt(length / |a|), length = min(h, softening)
+    (h alone without gravity, softening alone without hydro)."""
+    n = smoothing_length.shape[0]
+    for block in range(block_count(n)):
+        dt = ti.math.inf
+        for i in range(block * BLOCK, block_end(block, n)):
+            a = (acceleration_hydro[i] + acceleration_gravity[i] + acceleration_external[i]).norm()
+            length = softening
+            if ti.static(hydro):
+                # A clamped h (at h_min or h_max) no longer follows the spacing; the
+                # softening still bounds the scale on which gravity changes.
+                length = smoothing_length[i] if softening <= 0.0 else ti.min(smoothing_length[i], softening)
+                if signal_speed[i] > 0.0:
+                    dt = ti.min(dt, 2.0 * cfl * gamma * smoothing_length[i] / signal_speed[i])
+            if a > 0.0 and length > 0.0:
+                dt = ti.min(dt, acceleration_factor * ti.sqrt(length / a))
+        result[block] = dt
