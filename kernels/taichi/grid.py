@@ -14,7 +14,7 @@ import numpy as np
 import taichi as ti
 
 from ..keys import LATTICE_SIZE, KeyBox
-from ..layout import LEVELS_METADATA_SIZE, grid_levels, table_layout
+from ..layout import CELL_SIDE_FACTOR, LEVELS_METADATA_SIZE, grid_levels, table_layout
 from .blocks import BLOCK, block_count, block_end
 from .types import Doubles, Ints, Keys, Ranges, Reals, Vectors
 
@@ -178,13 +178,14 @@ def search_box(x, radius, grid_meta: ti.template(), levels: ti.template()) -> Se
     """The cells of the best built level that cover the cube [x - radius, x + radius].
 
     levels = [level_lo, level_hi, cells_per_support, offset_0, bits_0, offset_1, ...].
-    The chosen level is the finest whose cell side is at least radius / cells_per_support;
+    The chosen level is the finest whose cell side is at least
+    CELL_SIDE_FACTOR * radius / cells_per_support (see kernels.layout);
     the cube is widened by a relative 1e-6 so that a pair accepted by a distance test in
     working precision is never outside it.
     """
     level_lo = levels[0]
     level_hi = levels[1]
-    target = ti.cast(radius, ti.f64) * grid_meta[3] / ti.cast(levels[2], ti.f64)
+    target = ti.f64(CELL_SIDE_FACTOR) * ti.cast(radius, ti.f64) * grid_meta[3] / ti.cast(levels[2], ti.f64)
     level = level_lo
     while level < level_hi and ti.f64(1 << level) < target:
         level += 1

@@ -6,11 +6,13 @@ import functools
 import warp as wp
 
 from ..keys import BITS_PER_AXIS, LATTICE_SIZE
+from ..layout import CELL_SIDE_FACTOR
 
 EMPTY = wp.constant(wp.uint64(0xFFFFFFFFFFFFFFFF))
 HASH_MULTIPLIER = wp.constant(wp.uint64(0x9E3779B97F4A7C15))
 LATTICE_MAX = wp.constant(wp.float64(LATTICE_SIZE - 1))
 LATTICE_CELLS = wp.constant(LATTICE_SIZE)
+SEARCH_CELL_FACTOR = wp.constant(wp.float64(CELL_SIDE_FACTOR))
 MAX_LEVEL = BITS_PER_AXIS
 
 
@@ -76,7 +78,7 @@ def search_box(
 ) -> SearchBox:
     """Cells of the best built level covering [x - radius, x + radius] (as in Taichi)."""
     level = levels[0]
-    target = radius * scale / wp.float64(levels[2])
+    target = SEARCH_CELL_FACTOR * radius * scale / wp.float64(levels[2])
     while level < levels[1] and wp.float64(1 << level) < target:
         level += 1
     pad = radius * wp.float64(1.000001)
