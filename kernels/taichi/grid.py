@@ -304,7 +304,7 @@ class NeighbourGrid:
         split_coordinates(position, *self.coordinates)
         level_lo, level_hi = grid_levels(box, support_lo, support_hi, cells_per_support)
         levels = level_hi - level_lo + 1
-        counts = ti.ndarray(ti.i32, block_count(keys.shape[0]) * levels)
+        counts = ti.ndarray(ti.i32, block_count(n) * levels)
         count_cells(keys, counts, levels, level_lo)
         cells = counts.to_numpy().reshape(-1, levels).sum(axis=0)
         bits, offsets, total, meta = table_layout(cells, level_lo, level_hi, cells_per_support)
