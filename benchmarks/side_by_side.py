@@ -35,6 +35,7 @@ from common import ROOT, commit, machine, print_table
 
 import kernels.taichi.runtime  # noqa: E402
 import sim  # noqa: E402
+from kernels.interface import ALL_ARRAYS  # noqa: E402
 
 OUTPUTS = ("density", "smoothing_length", "acceleration_hydro", "internal_energy_rate", "signal_speed",
            "acceleration_gravity", "potential")  # fmt: skip
@@ -89,8 +90,7 @@ def main() -> None:
     ours = simulation.backend
     with tempfile.TemporaryDirectory() as tmp:
         base = import_base_kernels(args.base, Path(tmp))(ours.n, precision="f32", threads=ours.threads)
-        names = list(ours._arrays)
-        base.set_arrays(**ours.get_arrays(*names))
+        base.set_arrays(**ours.get_arrays(*ALL_ARRAYS))
         calls = stages(simulation)
         times = {(stage, who): [] for stage in calls for who in ("base", "this")}
         for round_ in range(args.repeats + 1):

@@ -167,9 +167,8 @@ class TaichiBackend(Backend):
         h_hi = min(float(h.max()), hydro.h_max)
         self.check_support(gamma * h_hi)
         self._grid.build(
-            self._keys, self._arrays["position"], self._ti_real, self.key_box, gamma * h_lo, gamma * h_hi,
-            hydro.cells_per_support,
-        )  # fmt: skip
+            self._keys, self._arrays["position"], self.key_box, gamma * h_lo, gamma * h_hi, hydro.cells_per_support
+        )
         return StageStats({"grid_levels": self._grid.level_range, "cells_per_level": self._grid.cells_per_level})
 
     def density(self, hydro: HydroParams) -> StageStats:

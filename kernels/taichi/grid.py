@@ -295,12 +295,10 @@ class NeighbourGrid:
     def set_box(self, box: KeyBox) -> None:
         self.grid_meta.from_numpy(np.array([*box.origin, box.scale], dtype=np.float64))
 
-    def build(
-        self, keys, position, real, box: KeyBox, support_lo: float, support_hi: float, cells_per_support: int
-    ) -> None:
+    def build(self, keys, position, box: KeyBox, support_lo: float, support_hi: float, cells_per_support: int) -> None:
         n = keys.shape[0]
         if self.coordinates is None:
-            self.coordinates = tuple(ti.ndarray(real, n) for _ in range(3))
+            self.coordinates = tuple(ti.ndarray(position.dtype, n) for _ in range(3))
         split_coordinates(position, *self.coordinates)
         level_lo, level_hi = grid_levels(box, support_lo, support_hi, cells_per_support)
         levels = level_hi - level_lo + 1
