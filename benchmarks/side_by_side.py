@@ -3,6 +3,7 @@ same particles.
 
     python benchmarks/side_by_side.py --base 2ba2caa                      # 1e6 particles
     python benchmarks/side_by_side.py --base 2ba2caa --n 300000 --repeats 8
+    python benchmarks/side_by_side.py --base HEAD --stages "sort + grid" density
 
 The ``kernels`` package of the base commit is read from git into a temporary directory and
 imported under another name, sharing this tree's Taichi runtime.  Both backends get the same
@@ -80,6 +81,7 @@ def main() -> None:
     parser.add_argument("--n", type=int, default=1_000_000, help="particles (impact scene)")
     parser.add_argument("--repeats", type=int, default=5, help="timed rounds (after one warm-up round)")
     parser.add_argument("--threads", type=int, default=0, help="0: all cores")
+    parser.add_argument("--stages", nargs="+", metavar="STAGE", help="only these stages (default: all)")
     args = parser.parse_args()
 
     scene = sim.load_scene(ROOT / "scenes/impact.toml", [
@@ -92,6 +94,10 @@ def main() -> None:
         base = import_base_kernels(args.base, Path(tmp))(ours.n, precision="f32", threads=ours.threads)
         base.set_arrays(**ours.get_arrays(*ALL_ARRAYS))
         calls = stages(simulation)
+        unknown = set(args.stages or ()) - set(calls)
+        if unknown:
+            raise SystemExit(f"--stages: unknown {', '.join(sorted(unknown))}; known: {', '.join(calls)}")
+        calls = {stage: call for stage, call in calls.items() if not args.stages or stage in args.stages}
         times = {(stage, who): [] for stage in calls for who in ("base", "this")}
         for round_ in range(args.repeats + 1):
             for who, backend in (("base", base), ("this", ours)):

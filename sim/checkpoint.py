@@ -57,4 +57,7 @@ def read_checkpoint(path: Path) -> dict:
     if any(len(values) != meta["n"] for values in meta["arrays"].values()):
         raise SceneError(f"checkpoint '{path}': arrays do not all hold {meta['n']} particles")
     meta["arrays"] = {name: np.asarray(values) for name, values in meta["arrays"].items()}
+    ids = meta["arrays"].get("id")
+    if ids is None or not np.array_equal(np.sort(ids), np.arange(meta["n"])):
+        raise SceneError(f"checkpoint '{path}': arrays/id is not a permutation of 0 .. {meta['n'] - 1}")
     return meta

@@ -373,10 +373,16 @@ class Simulation:
 
     # -- reading the state -------------------------------------------------------------
     def particles(self, *names: str) -> dict[str, np.ndarray]:
-        """Particle arrays in id order (names from kernels.interface)."""
+        """Particle arrays in id order (names from kernels.interface).  The ids are a
+        permutation of 0 .. n-1 (set at the start, checked in checkpoints), so putting each
+        value at its id is the order: a scatter, a third of the time of sorting the ids."""
         arrays = self.backend.get_arrays("id", *names)
-        order = np.argsort(arrays.pop("id"), kind="stable")
-        return {name: arrays[name][order] for name in names}
+        ids = arrays.pop("id")
+        ordered = {}
+        for name in names:
+            ordered[name] = np.empty_like(arrays[name])
+            ordered[name][ids] = arrays[name]
+        return ordered
 
     def diagnostics(self) -> dict[str, float]:
         """Energies, momentum and angular momentum now (computed by the step's checks, or

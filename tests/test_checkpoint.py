@@ -123,3 +123,19 @@ def test_energy_watchdog(tmp_path, capsys):
     assert main([*base, "--out", str(tmp_path / "stop")]) == 1
     assert "exceeds guards.energy_tolerance = 1e-12" in capsys.readouterr().err
     assert main([*base, "--out", str(tmp_path / "warn"), "--set", "guards.on_energy_error=warn"]) == 0
+
+
+def test_checkpoint_with_ids_that_are_not_a_permutation_is_refused(tmp_path, capsys):
+    """Particles are put in id order by their ids (Simulation.particles), which needs the
+    ids to be 0 .. n-1 once each: a checkpoint with a repeated id stops resume with one
+    line, before any step."""
+    out = tmp_path / "run"
+    assert main(["run", *RUN[:1], "--out", str(out), "--steps", "2", *RUN[3:], "--checkpoint-every", "2"]) == 0
+    with h5py.File(out / "checkpoint.hdf5", "r+") as f:
+        ids = f["arrays/id"][()]
+        ids[1] = ids[0]
+        f["arrays/id"][...] = ids
+    capsys.readouterr()
+    assert main(["resume", str(out), "--quiet", "--steps", "4"]) == 2
+    error = capsys.readouterr().err.strip().splitlines()
+    assert len(error) == 1 and "arrays/id is not a permutation of 0 .. 499" in error[0], error

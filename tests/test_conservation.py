@@ -45,3 +45,35 @@ def test_small_impact_with_tree_gravity(backend, precision):
     energy, momentum = worst_errors({"run.backend": backend, "run.precision": precision})
     assert energy <= 1e-3
     assert momentum <= 1e-3
+
+
+@pytest.mark.parametrize("n", [1, 70001])
+def test_conserved_quantities_against_elementwise_sums(n):
+    """The chunked BLAS sums of sim.diagnostics against the definitions written out
+    elementwise in float64 (np.cross for L), for a count that leaves a partial chunk."""
+    from sim.diagnostics import CHUNK, conserved_quantities
+
+    assert n < CHUNK or n % CHUNK
+    rng = np.random.default_rng(5)
+    arrays = {
+        "position": rng.normal(size=(n, 3)).astype(np.float32),
+        "velocity": rng.normal(size=(n, 3)).astype(np.float32),
+        "mass": rng.random(n).astype(np.float32),
+        "internal_energy": rng.random(n).astype(np.float32),
+        "potential": -rng.random(n).astype(np.float32),
+    }
+    x, v, m = (arrays[k].astype(np.float64) for k in ("position", "velocity", "mass"))
+    linear_force = 0.3
+    e_kin = 0.5 * np.sum(m * np.sum(v * v, axis=1))
+    e_int = np.sum(m * arrays["internal_energy"])
+    e_pot = 0.5 * np.sum(m * arrays["potential"]) + 0.5 * linear_force * np.sum(m * np.sum(x * x, axis=1))
+    p = np.sum(m[:, None] * v, axis=0)
+    L = np.sum(m[:, None] * np.cross(x, v), axis=0)
+    got = conserved_quantities(arrays, gravity=True, linear_force=linear_force)
+    expected = {"E_kin": e_kin, "E_int": e_int, "E_pot": e_pot, "E_tot": e_kin + e_int + e_pot,
+                "p_x": p[0], "p_y": p[1], "p_z": p[2], "L_x": L[0], "L_y": L[1], "L_z": L[2]}  # fmt: skip
+    scale = np.sum(m * (1 + np.sum(x * x + v * v, axis=1)))
+    for key, value in expected.items():
+        assert abs(got[key] - value) <= 1e-12 * scale, (key, got[key], value)
+    without = conserved_quantities(arrays, gravity=False, linear_force=0.0)
+    assert without["E_pot"] == 0.0 and without["E_kin"] == got["E_kin"]
