@@ -97,6 +97,8 @@ def main() -> None:
         unknown = set(args.stages or ()) - set(calls)
         if unknown:
             raise SystemExit(f"--stages: unknown {', '.join(sorted(unknown))}; known: {', '.join(calls)}")
+        for backend in (base, ours):  # keys, grid and key box for stages run without the sort
+            calls["sort + grid"](backend)
         calls = {stage: call for stage, call in calls.items() if not args.stages or stage in args.stages}
         times = {(stage, who): [] for stage in calls for who in ("base", "this")}
         for round_ in range(args.repeats + 1):

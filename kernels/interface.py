@@ -124,6 +124,7 @@ class GravityParams:
     quadrupole: bool = True
     leaf_size: int = 16  # nodes with at most this many particles are not split
     group_size: int = 128  # particles that share one tree walk (the largest nodes with at most this many)
+    subgroup_size: int = 32  # particles that share one evaluation of the near field (see gravity.evaluate_lists)
     method: str = "tree"  # tree | direct
 
 

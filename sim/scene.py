@@ -146,6 +146,12 @@ GENERAL = {
             "particles that share one tree walk (the largest nodes with at most this many); the criterion is applied at the group's nearest point, so larger groups are more accurate and do more interactions",
             positive,
         ),
+        "subgroup_size": Key(
+            "int",
+            32,
+            "particles that share one evaluation of a walk group's near field (the largest nodes with at most this many): each re-tests the group's opened leaves at its own nearest point and uses those that pass as multipoles; group_size or more: groups are evaluated whole",
+            positive,
+        ),
         "constant": Key(
             "float", AUTO, "gravitational constant G in code units; auto: from the units section", positive, auto=True
         ),

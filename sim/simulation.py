@@ -174,6 +174,7 @@ class Simulation:
             quadrupole=s.quadrupole,
             leaf_size=s.leaf_size,
             group_size=s.group_size,
+            subgroup_size=s.subgroup_size,
             method=s.method,
         )
 

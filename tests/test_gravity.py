@@ -1,11 +1,13 @@
 """Tree gravity against direct summation on a Plummer sphere (the issue's acceptance test).
 
 Bound: RMS relative force error <= 2e-3 at theta = 0.7 with quadrupoles on 2e4 particles
-(measured 7.5e-4 with this realisation and the default walk groups of up to 128 particles;
-1.8e-3 with a walk per particle), and the error falls as theta falls.
+(measured 9.0e-4 with this realisation, walk groups of up to 64 particles and subgroups of
+32; 1.8e-3 with a walk per particle), and the error falls as theta falls.
 """
 
 from __future__ import annotations
+
+import dataclasses
 
 import numpy as np
 import pytest
@@ -32,7 +34,7 @@ def plummer():
     return position, mass, exact
 
 
-def tree_errors(backend_name, plummer, thetas, quadrupole, precision="f64", group_size=64):
+def tree_errors(backend_name, plummer, thetas, quadrupole, precision="f64", group_size=64, subgroup_size=None):
     position, mass, exact = plummer
     b = create_backend(backend_name, N, precision=precision)
     b.set_arrays(position=position, mass=mass, id=np.arange(N))
@@ -40,6 +42,8 @@ def tree_errors(backend_name, plummer, thetas, quadrupole, precision="f64", grou
     out = {}
     for theta in thetas:
         params = GravityParams(theta=theta, softening=SOFTENING, quadrupole=quadrupole, group_size=group_size)
+        if subgroup_size is not None:
+            params = dataclasses.replace(params, subgroup_size=subgroup_size)
         b.build_tree(params)
         interactions = b.gravity(params)["interactions_mean"]
         got = b.get_arrays("id", "acceleration_gravity")
@@ -92,12 +96,25 @@ def test_f32_tree_is_as_accurate(backend, plummer):
 def test_larger_walk_groups_are_more_accurate(backend, plummer):
     """The criterion is applied at the group's nearest point, so a larger group opens more
     nodes: the error falls and the interactions rise with group_size (measured at theta 0.7:
-    1.0e-3, 9.4e-4, 8.0e-4, 7.5e-4 for 16, 32, 64, 128)."""
+    1.07e-3, 9.7e-4, 8.2e-4, 7.4e-4 for 16, 32, 64, 128, each group evaluated whole)."""
     sizes = [16, 32, 64, 128]
-    results = [tree_errors(backend, plummer, [0.7], quadrupole=True, group_size=g)[0.7] for g in sizes]
+    results = [tree_errors(backend, plummer, [0.7], True, group_size=g, subgroup_size=g)[0.7] for g in sizes]
     rms, cost = [r[0] for r in results], [r[1] for r in results]
     assert all(a > b for a, b in zip(rms, rms[1:])), rms
     assert all(a < b for a, b in zip(cost, cost[1:])), cost
+
+
+def test_subgroups_refine_the_near_field(backend, plummer):
+    """A walk group of 128 evaluated by subgroups of 32, each re-testing the group's opened
+    leaves against its own box, lies between the two walks: fewer interactions than the
+    group evaluated whole and more than walk groups of 32, and an error between theirs
+    (measured at theta 0.7: 1650, 1416, 1297 interactions; 7.4e-4, 8.7e-4, 9.7e-4)."""
+    whole, refined, small = (
+        tree_errors(backend, plummer, [0.7], True, group_size=g, subgroup_size=s)[0.7]
+        for g, s in ((128, 128), (128, 32), (32, 32))
+    )
+    assert whole[1] > refined[1] > small[1], (whole, refined, small)
+    assert whole[0] < refined[0] < small[0], (whole, refined, small)
 
 
 def test_walk_groups_partition_the_particles(plummer):

@@ -269,22 +269,29 @@ class TaichiBackend(Backend):
         walk_args = (self.key_box.size, gravity.theta, gravity.softening)
         sources = (a["position"], a["mass"])
         gravity_kernels.count_lists(
-            tree.group_node, tree.node_list_length, tree.particle_list_length, tree.n_groups, *sources, *nodes, *walk_args
+            tree.group_node, tree.node_list_length, tree.particle_list_length, tree.leaf_list_length, tree.n_groups,
+            *sources, *nodes, *walk_args,
         )  # fmt: skip
-        node_offsets = list_offsets(tree.node_list_length.to_numpy()[: tree.n_groups])
-        particle_offsets = list_offsets(tree.particle_list_length.to_numpy()[: tree.n_groups])
-        tree.node_list_offset.from_numpy(np.resize(node_offsets, tree.node_list_offset.shape[0]))
-        tree.particle_list_offset.from_numpy(np.resize(particle_offsets, tree.particle_list_offset.shape[0]))
-        offsets = (tree.group_node, tree.node_list_offset, tree.particle_list_offset)
-        for first_group, end_group in batches(node_offsets, particle_offsets):
-            lists = tree.lists(
-                int(node_offsets[end_group] - node_offsets[first_group]),
-                int(particle_offsets[end_group] - particle_offsets[first_group]),
+        offsets = []
+        for lengths, device_offsets in ((tree.node_list_length, tree.node_list_offset),
+                                        (tree.particle_list_length, tree.particle_list_offset),
+                                        (tree.leaf_list_length, tree.leaf_list_offset)):  # fmt: skip
+            offsets.append(list_offsets(lengths.to_numpy()[: tree.n_groups]))
+            device_offsets.from_numpy(np.resize(offsets[-1], device_offsets.shape[0]))
+        device = (tree.group_node, tree.node_list_offset, tree.particle_list_offset, tree.leaf_list_offset)
+        for first_group, end_group in batches(*offsets):
+            node_lists, source_lists, leaf_lists, leaf_multipoles, kept = tree.lists(
+                *(int(o[end_group] - o[first_group]) for o in offsets)
             )
-            gravity_kernels.fill_lists(*offsets, first_group, end_group, *lists, *sources, *nodes, *walk_args)
+            gravity_kernels.fill_lists(
+                *device, first_group, end_group, *node_lists, *source_lists, *leaf_lists, *sources, *nodes, *walk_args
+            )  # fmt: skip
             gravity_kernels.evaluate_lists(
-                gravity.quadrupole, *offsets, first_group, end_group, *lists, a["position"], tree.start, tree.count,
-                a["acceleration_gravity"], a["potential"], self._interactions, gravity.constant, gravity.softening,
+                gravity.quadrupole, gravity.subgroup_size, *device, first_group, end_group, *node_lists,
+                *source_lists, *leaf_lists, *leaf_multipoles, *kept, a["position"], tree.start, tree.count, tree.depth,
+                tree.first_child, tree.next, tree.mass, tree.com, tree.quadrupole, tree.lower, tree.upper, tree.offset,
+                a["acceleration_gravity"], a["potential"], self._interactions, gravity.constant, self.key_box.size,
+                gravity.theta, gravity.softening,
             )  # fmt: skip
         return StageStats({"interactions_mean": float(self._interactions.to_numpy().mean())})
 

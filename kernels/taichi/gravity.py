@@ -8,7 +8,11 @@ the node's particle bounding box, and d is beyond the softening kernel (2.8 epsi
 the multipole formulas are exact Newtonian.  The walk is shared by a group of up to
 ``group_size`` particles (a tree node, Barnes 1990), with d the distance to the group's
 bounding box: the tree is walked N / group_size times instead of N.  Otherwise the node is opened; leaves that are
-opened are summed particle by particle with the spline-softened force of GADGET-2.
+opened are summed particle by particle with the spline-softened force of GADGET-2.  The
+group's near field is evaluated per subgroup of up to ``subgroup_size`` particles, which
+re-tests the group's opened leaves against its own box: at 1e6 particles (impact scene,
+f32) groups of 128 and subgroups of 32 need 1347 interactions per particle, against 1900
+for the groups evaluated whole, and gravity is 1.2x faster (benchmarks/side_by_side.py).
 """
 
 import taichi as ti
@@ -55,11 +59,27 @@ def softened_pair(d, r2, m, softening_support):
 
 
 @ti.func
+def accepts(node, group_lower, group_upper, node_com: ti.template(), node_lower: ti.template(),
+            node_upper: ti.template(), node_depth: ti.template(), node_offset: ti.template(), box_size, theta,
+            softening_support):  # fmt: skip
+    """Whether node may be used as a multipole for every particle in the box [group_lower,
+    group_upper] (see the module docstring)."""
+    com = node_com[node]
+    nearest = ti.max(group_lower - com, 0.0, com - group_upper).norm()
+    side = box_size / ti.cast(1 << node_depth[node], float)
+    apart = any(node_lower[node] > group_upper) or any(node_upper[node] < group_lower)
+    return apart and nearest >= softening_support and side < theta * (nearest - node_offset[node])
+
+
+@ti.func
 def walk(
     group,
     fill: ti.template(),
     node_base,
     particle_base,
+    leaf_base,
+    leaf_node: ti.template(),
+    leaf_source: ti.template(),
     node_x: ti.template(),
     node_y: ti.template(),
     node_z: ti.template(),
@@ -103,30 +123,20 @@ def walk(
     group_upper = node_upper[group]
     nodes = 0
     particles = 0
+    leaves = 0
     node = 0
     while node >= 0:
-        com = node_com[node]
-        nearest = ti.max(group_lower - com, 0.0, com - group_upper).norm()
-        side = box_size / ti.cast(1 << node_depth[node], float)
-        apart = any(node_lower[node] > group_upper) or any(node_upper[node] < group_lower)
-        if apart and nearest >= softening_support and side < theta * (nearest - node_offset[node]):
+        if accepts(node, group_lower, group_upper, node_com, node_lower, node_upper, node_depth, node_offset, box_size,
+                   theta, softening_support):  # fmt: skip
             if ti.static(fill):
-                k = node_base + nodes
-                q = node_quadrupole[node]
-                node_x[k] = com[0]
-                node_y[k] = com[1]
-                node_z[k] = com[2]
-                node_m[k] = node_mass[node]
-                node_qxx[k] = q[0, 0]
-                node_qxy[k] = q[0, 1]
-                node_qxz[k] = q[0, 2]
-                node_qyy[k] = q[1, 1]
-                node_qyz[k] = q[1, 2]
-                node_qzz[k] = q[2, 2]
+                copy_multipole(node, node_base + nodes, node_mass, node_com, node_quadrupole, node_x, node_y, node_z,
+                               node_m, node_qxx, node_qxy, node_qxz, node_qyy, node_qyz, node_qzz)  # fmt: skip
             nodes += 1
             node = node_next[node]
         elif node_first_child[node] < 0:
             if ti.static(fill):
+                leaf_node[leaf_base + leaves] = node
+                leaf_source[leaf_base + leaves] = particle_base + particles
                 for j in range(node_start[node], node_start[node] + node_count[node]):
                     k = particle_base + particles + j - node_start[node]
                     xj = position[j]
@@ -136,10 +146,30 @@ def walk(
                     source_m[k] = mass[j]
                     source_index[k] = j
             particles += node_count[node]
+            leaves += 1
             node = node_next[node]
         else:
             node = node_first_child[node]
-    return ti.math.ivec2(nodes, particles)
+    return ti.math.ivec3(nodes, particles, leaves)
+
+
+@ti.func
+def copy_multipole(node, k, node_mass: ti.template(), node_com: ti.template(), node_quadrupole: ti.template(),
+                   node_x: ti.template(), node_y: ti.template(), node_z: ti.template(), node_m: ti.template(),
+                   node_qxx: ti.template(), node_qxy: ti.template(), node_qxz: ti.template(), node_qyy: ti.template(),
+                   node_qyz: ti.template(), node_qzz: ti.template()):  # fmt: skip
+    com = node_com[node]
+    q = node_quadrupole[node]
+    node_x[k] = com[0]
+    node_y[k] = com[1]
+    node_z[k] = com[2]
+    node_m[k] = node_mass[node]
+    node_qxx[k] = q[0, 0]
+    node_qxy[k] = q[0, 1]
+    node_qxz[k] = q[0, 2]
+    node_qyy[k] = q[1, 1]
+    node_qyz[k] = q[1, 2]
+    node_qzz[k] = q[2, 2]
 
 
 @ti.kernel
@@ -147,6 +177,7 @@ def count_lists(
     group_node: Ints,
     node_lengths: Ints,
     particle_lengths: Ints,
+    leaf_lengths: Ints,
     n_groups: ti.i32,
     position: Vectors,
     mass: Reals,
@@ -168,7 +199,7 @@ def count_lists(
     for g in range(n_groups):
         # counting writes no list: any arrays stand in for them
         lengths = walk(
-            group_node[g], False, 0, 0, node_offset, node_offset, node_offset, node_offset, node_offset, node_offset,
+            group_node[g], False, 0, 0, 0, node_count, node_count, node_offset, node_offset, node_offset, node_offset, node_offset, node_offset,
             node_offset, node_offset, node_offset, node_offset, node_offset, node_offset, node_offset, node_offset,
             node_count, position, mass, node_start, node_count, node_depth,
             node_first_child, node_next, node_mass, node_com, node_quadrupole, node_lower, node_upper, node_offset,
@@ -176,6 +207,7 @@ def count_lists(
         )  # fmt: skip
         node_lengths[g] = lengths[0]
         particle_lengths[g] = lengths[1]
+        leaf_lengths[g] = lengths[2]
 
 
 @ti.kernel
@@ -183,11 +215,13 @@ def fill_lists(
     group_node: Ints,
     node_offsets: Offsets,
     particle_offsets: Offsets,
+    leaf_offsets: Offsets,
     first_group: ti.i32,
     end_group: ti.i32,
     node_x: Reals, node_y: Reals, node_z: Reals, node_m: Reals,
     node_qxx: Reals, node_qxy: Reals, node_qxz: Reals, node_qyy: Reals, node_qyz: Reals, node_qzz: Reals,
     source_x: Reals, source_y: Reals, source_z: Reals, source_m: Reals, source_index: Ints,
+    leaf_node: Ints, leaf_source: Ints,
     position: Vectors,
     mass: Reals,
     node_start: Ints,
@@ -208,7 +242,8 @@ def fill_lists(
     for g in range(first_group, end_group):
         walk(
             group_node[g], True, ti.cast(node_offsets[g] - node_offsets[first_group], ti.i32),
-            ti.cast(particle_offsets[g] - particle_offsets[first_group], ti.i32), node_x, node_y, node_z, node_m,
+            ti.cast(particle_offsets[g] - particle_offsets[first_group], ti.i32),
+            ti.cast(leaf_offsets[g] - leaf_offsets[first_group], ti.i32), leaf_node, leaf_source, node_x, node_y, node_z, node_m,
             node_qxx, node_qxy, node_qxz, node_qyy, node_qyz, node_qzz, source_x, source_y, source_z, source_m,
             source_index, position, mass, node_start, node_count, node_depth, node_first_child, node_next, node_mass,
             node_com, node_quadrupole, node_lower, node_upper, node_offset, box_size, theta,
@@ -216,28 +251,110 @@ def fill_lists(
         )  # fmt: skip
 
 
+@ti.func
+def multipole_sum(use_quadrupole: ti.template(), x, begin, end, node_x: ti.template(), node_y: ti.template(),
+                  node_z: ti.template(), node_m: ti.template(), node_qxx: ti.template(), node_qxy: ti.template(),
+                  node_qxz: ti.template(), node_qyy: ti.template(), node_qyz: ti.template(),
+                  node_qzz: ti.template()):  # fmt: skip
+    """Acceleration (G = 1) and potential at x of the multipoles [begin, end) of a list:
+    contiguous loads and no branch, so the loop vectorises."""
+    ax = 0.0
+    ay = 0.0
+    az = 0.0
+    phi = 0.0
+    for k in range(begin, end):
+        dx = node_x[k] - x[0]
+        dy = node_y[k] - x[1]
+        dz = node_z[k] - x[2]
+        r2 = dx * dx + dy * dy + dz * dz
+        inv_r = 1.0 / ti.sqrt(r2)
+        inv_r2 = inv_r * inv_r
+        m = node_m[k]
+        f = m * inv_r * inv_r2
+        p = -m * inv_r
+        if ti.static(use_quadrupole):
+            qx = node_qxx[k] * dx + node_qxy[k] * dy + node_qxz[k] * dz
+            qy = node_qxy[k] * dx + node_qyy[k] * dy + node_qyz[k] * dz
+            qz = node_qxz[k] * dx + node_qyz[k] * dy + node_qzz[k] * dz
+            inv_r5 = inv_r2 * inv_r2 * inv_r
+            dqd = dx * qx + dy * qy + dz * qz
+            f += 2.5 * dqd * inv_r2 * inv_r5
+            ax -= qx * inv_r5
+            ay -= qy * inv_r5
+            az -= qz * inv_r5
+            p -= 0.5 * dqd * inv_r5
+        ax += f * dx
+        ay += f * dy
+        az += f * dz
+        phi += p
+    return ti.math.vec4(ax, ay, az, phi)
+
+
+@ti.func
+def particle_sum(i, x, begin, end, source_x: ti.template(), source_y: ti.template(), source_z: ti.template(),
+                 source_m: ti.template(), source_index: ti.template(), softening_support):  # fmt: skip
+    """Acceleration (G = 1) and potential at particle i (at x) of the particles [begin,
+    end) of a list, softened, i itself left out."""
+    ax = 0.0
+    ay = 0.0
+    az = 0.0
+    phi = 0.0
+    for k in range(begin, end):
+        dx = source_x[k] - x[0]
+        dy = source_y[k] - x[1]
+        dz = source_z[k] - x[2]
+        pair = softened_pair(ti.math.vec3(dx, dy, dz), dx * dx + dy * dy + dz * dz, source_m[k], softening_support)
+        if source_index[k] != i:
+            ax += pair[0] * dx
+            ay += pair[0] * dy
+            az += pair[0] * dz
+            phi += pair[1]
+    return ti.math.vec4(ax, ay, az, phi)
+
+
 @ti.kernel
 def evaluate_lists(
     use_quadrupole: ti.template(),
+    subgroup_size: ti.i32,
     group_node: Ints,
     node_offsets: Offsets,
     particle_offsets: Offsets,
+    leaf_offsets: Offsets,
     first_group: ti.i32,
     end_group: ti.i32,
     node_x: Reals, node_y: Reals, node_z: Reals, node_m: Reals,
     node_qxx: Reals, node_qxy: Reals, node_qxz: Reals, node_qyy: Reals, node_qyz: Reals, node_qzz: Reals,
     source_x: Reals, source_y: Reals, source_z: Reals, source_m: Reals, source_index: Ints,
+    leaf_node: Ints, leaf_source: Ints,
+    leaf_x: Reals, leaf_y: Reals, leaf_z: Reals, leaf_m: Reals,
+    leaf_qxx: Reals, leaf_qxy: Reals, leaf_qxz: Reals, leaf_qyy: Reals, leaf_qyz: Reals, leaf_qzz: Reals,
+    kept_x: Reals, kept_y: Reals, kept_z: Reals, kept_m: Reals, kept_index: Ints,
     position: Vectors,
     node_start: Ints,
     node_count: Ints,
+    node_depth: Ints,
+    node_first_child: Ints,
+    node_next: Ints,
+    node_mass: Reals,
+    node_com: Vectors,
+    node_quadrupole: Matrices,
+    node_lower: Vectors,
+    node_upper: Vectors,
+    node_offset: Reals,
     acceleration: Vectors,
     potential: Reals,
     interactions: Ints,
     constant: float,
+    box_size: float,
+    theta: float,
     softening: float,
 ):  # fmt: skip
-    """Each particle of a group sums its group's two lists in order (a gather: no atomics);
-    the loops read the lists contiguously and have no branches, so they vectorise."""
+    """Each particle of a group sums its group's lists in order (a gather: no atomics).
+    A group larger than subgroup_size is evaluated by the nodes of at most subgroup_size
+    particles below it (subgroups): each re-tests the group's opened leaves against its own,
+    smaller box, uses those that pass as multipoles (leaf_* lists) and keeps the particles
+    of the others (kept_* lists), so the near field costs what a walk per subgroup would
+    give, without the walks."""
     softening_support = SOFTENING_SUPPORT * softening
     for g in range(first_group, end_group):
         group = group_node[g]
@@ -245,52 +362,54 @@ def evaluate_lists(
         node_end = ti.cast(node_offsets[g + 1] - node_offsets[first_group], ti.i32)
         source_begin = ti.cast(particle_offsets[g] - particle_offsets[first_group], ti.i32)
         source_end = ti.cast(particle_offsets[g + 1] - particle_offsets[first_group], ti.i32)
-        for i in range(node_start[group], node_start[group] + node_count[group]):
-            x = position[i]
-            ax = 0.0
-            ay = 0.0
-            az = 0.0
-            phi = 0.0
-            for k in range(node_begin, node_end):
-                dx = node_x[k] - x[0]
-                dy = node_y[k] - x[1]
-                dz = node_z[k] - x[2]
-                r2 = dx * dx + dy * dy + dz * dz
-                inv_r = 1.0 / ti.sqrt(r2)
-                inv_r2 = inv_r * inv_r
-                m = node_m[k]
-                f = m * inv_r * inv_r2
-                p = -m * inv_r
-                if ti.static(use_quadrupole):
-                    qx = node_qxx[k] * dx + node_qxy[k] * dy + node_qxz[k] * dz
-                    qy = node_qxy[k] * dx + node_qyy[k] * dy + node_qyz[k] * dz
-                    qz = node_qxz[k] * dx + node_qyz[k] * dy + node_qzz[k] * dz
-                    inv_r5 = inv_r2 * inv_r2 * inv_r
-                    dqd = dx * qx + dy * qy + dz * qz
-                    f += 2.5 * dqd * inv_r2 * inv_r5
-                    ax -= qx * inv_r5
-                    ay -= qy * inv_r5
-                    az -= qz * inv_r5
-                    p -= 0.5 * dqd * inv_r5
-                ax += f * dx
-                ay += f * dy
-                az += f * dz
-                phi += p
-            for k in range(source_begin, source_end):
-                dx = source_x[k] - x[0]
-                dy = source_y[k] - x[1]
-                dz = source_z[k] - x[2]
-                pair = softened_pair(
-                    ti.math.vec3(dx, dy, dz), dx * dx + dy * dy + dz * dz, source_m[k], softening_support
-                )
-                if source_index[k] != i:
-                    ax += pair[0] * dx
-                    ay += pair[0] * dy
-                    az += pair[0] * dz
-                    phi += pair[1]
-            acceleration[i] = constant * ti.math.vec3(ax, ay, az)
-            potential[i] = constant * phi
-            interactions[i] = (node_end - node_begin) + (source_end - source_begin) - 1
+        leaf_begin = ti.cast(leaf_offsets[g] - leaf_offsets[first_group], ti.i32)
+        leaf_end = ti.cast(leaf_offsets[g + 1] - leaf_offsets[first_group], ti.i32)
+        sub = group
+        while sub != node_next[group]:
+            if node_count[sub] > subgroup_size and node_first_child[sub] >= 0:
+                sub = node_first_child[sub]
+            else:
+                leaf_stop = leaf_begin
+                kept_stop = source_begin
+                if sub != group:
+                    lower = node_lower[sub]
+                    upper = node_upper[sub]
+                    for l in range(leaf_begin, leaf_end):
+                        leaf = leaf_node[l]
+                        if accepts(leaf, lower, upper, node_com, node_lower, node_upper, node_depth, node_offset,
+                                   box_size, theta, softening_support):  # fmt: skip
+                            copy_multipole(leaf, leaf_stop, node_mass, node_com, node_quadrupole, leaf_x, leaf_y,
+                                           leaf_z, leaf_m, leaf_qxx, leaf_qxy, leaf_qxz, leaf_qyy, leaf_qyz,
+                                           leaf_qzz)  # fmt: skip
+                            leaf_stop += 1
+                        else:
+                            for k in range(leaf_source[l], leaf_source[l] + node_count[leaf]):
+                                kept_x[kept_stop] = source_x[k]
+                                kept_y[kept_stop] = source_y[k]
+                                kept_z[kept_stop] = source_z[k]
+                                kept_m[kept_stop] = source_m[k]
+                                kept_index[kept_stop] = source_index[k]
+                                kept_stop += 1
+                for i in range(node_start[sub], node_start[sub] + node_count[sub]):
+                    x = position[i]
+                    total = multipole_sum(use_quadrupole, x, node_begin, node_end, node_x, node_y, node_z, node_m,
+                                          node_qxx, node_qxy, node_qxz, node_qyy, node_qyz, node_qzz)  # fmt: skip
+                    sources = 0
+                    if sub == group:
+                        total += particle_sum(i, x, source_begin, source_end, source_x, source_y, source_z, source_m,
+                                              source_index, softening_support)  # fmt: skip
+                        sources = source_end - source_begin
+                    else:
+                        total += multipole_sum(use_quadrupole, x, leaf_begin, leaf_stop, leaf_x, leaf_y, leaf_z,
+                                               leaf_m, leaf_qxx, leaf_qxy, leaf_qxz, leaf_qyy, leaf_qyz,
+                                               leaf_qzz)  # fmt: skip
+                        total += particle_sum(i, x, source_begin, kept_stop, kept_x, kept_y, kept_z, kept_m,
+                                              kept_index, softening_support)  # fmt: skip
+                        sources = (leaf_stop - leaf_begin) + (kept_stop - source_begin)
+                    acceleration[i] = constant * ti.math.vec3(total[0], total[1], total[2])
+                    potential[i] = constant * total[3]
+                    interactions[i] = (node_end - node_begin) + sources - 1
+                sub = node_next[sub]
 
 
 @ti.kernel

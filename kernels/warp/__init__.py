@@ -346,32 +346,29 @@ class WarpBackend(Backend):
         )
         device = self._device
         group_node = wp.array(nodes, dtype=int, device=device)
-        node_lengths = wp.zeros(len(nodes), dtype=int, device=device)
-        particle_lengths = wp.zeros(len(nodes), dtype=int, device=device)
+        lengths = [wp.zeros(len(nodes), dtype=int, device=device) for _ in range(3)]  # nodes, particles, leaves
         tree = (a["position"], a["mass"], t["start"], t["count"], t["depth"], t["first_child"], t["next"], t["mass"],
                 t["com"], t["quadrupole"], t["lower"], t["upper"], t["offset"])  # fmt: skip
         walk_args = (real(self.key_box.size), real(gravity.theta), real(gravity.softening))
         empty = (wp.empty((10, 1), dtype=real, device=device), wp.empty((4, 1), dtype=real, device=device),
-                 wp.empty(1, dtype=int, device=device))  # fmt: skip
-        self._launch(count_lists, len(nodes), group_node, node_lengths, particle_lengths, *empty, *tree, *walk_args)
-        node_offsets_host = list_offsets(node_lengths.numpy())
-        particle_offsets_host = list_offsets(particle_lengths.numpy())
-        offsets = (
-            group_node,
-            wp.array(node_offsets_host, dtype=wp.int64, device=device),
-            wp.array(particle_offsets_host, dtype=wp.int64, device=device),
-        )
-        for first_group, end_group in batches(node_offsets_host, particle_offsets_host):
-            n_nodes = max(int(node_offsets_host[end_group] - node_offsets_host[first_group]), 1)
-            n_sources = max(int(particle_offsets_host[end_group] - particle_offsets_host[first_group]), 1)
+                 wp.empty(1, dtype=int, device=device), wp.empty((2, 1), dtype=int, device=device))  # fmt: skip
+        self._launch(count_lists, len(nodes), group_node, *lengths, *empty, *tree, *walk_args)
+        offsets_host = [list_offsets(length.numpy()) for length in lengths]
+        offsets = (group_node, *(wp.array(o, dtype=wp.int64, device=device) for o in offsets_host))
+        for first_group, end_group in batches(*offsets_host):
+            n_nodes, n_sources, n_leaves = (max(int(o[end_group] - o[first_group]), 1) for o in offsets_host)
             lists = (wp.empty((10, n_nodes), dtype=real, device=device), wp.empty((4, n_sources), dtype=real, device=device),
-                     wp.empty(n_sources, dtype=int, device=device))  # fmt: skip
+                     wp.empty(n_sources, dtype=int, device=device), wp.empty((2, n_leaves), dtype=int, device=device))  # fmt: skip
+            subgroup_lists = (wp.empty((10, n_leaves), dtype=real, device=device),
+                              wp.empty((4, n_sources), dtype=real, device=device),
+                              wp.empty(n_sources, dtype=int, device=device))  # fmt: skip
             count = end_group - first_group
             self._launch(fill_lists, count, *offsets, first_group, *lists, *tree, *walk_args)
             self._launch(
-                evaluate_lists, count, *offsets, first_group, *lists, a["position"], t["start"], t["count"],
-                a["acceleration_gravity"], a["potential"], self._interactions, real(gravity.constant),
-                real(gravity.softening),
+                evaluate_lists, count, gravity.subgroup_size, *offsets, first_group, *lists, *subgroup_lists,
+                a["position"], t["start"], t["count"], t["depth"], t["first_child"], t["next"], t["mass"], t["com"],
+                t["quadrupole"], t["lower"], t["upper"], t["offset"], a["acceleration_gravity"], a["potential"],
+                self._interactions, real(gravity.constant), *walk_args,
             )  # fmt: skip
         return StageStats({"interactions_mean": float(self._interactions.numpy().mean())})
 

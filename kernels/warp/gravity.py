@@ -39,49 +39,70 @@ def kernels(real, use_quadrupole: bool):
             phi = -m / r
         return factor, phi
 
+    vec4 = wp.types.vector(4, real)
+
+    @wp.func
+    def accepts(
+        node: int, group_lower: vec, group_upper: vec, node_com: wp.array(dtype=vec), node_lower: wp.array(dtype=vec),
+        node_upper: wp.array(dtype=vec), node_depth: wp.array(dtype=int), node_offset: wp.array(dtype=real),
+        box_size: real, theta: real, softening_support: real,
+    ):  # fmt: skip
+        com = node_com[node]
+        nearest = wp.length(wp.max(wp.max(group_lower - com, com - group_upper), vec(real(0.0))))
+        side = box_size / real(1 << node_depth[node])
+        lower = node_lower[node]
+        upper = node_upper[node]
+        apart = (
+            lower[0] > group_upper[0] or lower[1] > group_upper[1] or lower[2] > group_upper[2]
+            or upper[0] < group_lower[0] or upper[1] < group_lower[1] or upper[2] < group_lower[2]
+        )  # fmt: skip
+        return apart and nearest >= softening_support and side < theta * (nearest - node_offset[node])
+
+    @wp.func
+    def copy_multipole(
+        node: int, k: int, node_mass: wp.array(dtype=real), node_com: wp.array(dtype=vec),
+        node_quadrupole: wp.array(dtype=mat), lists: wp.array2d(dtype=real),
+    ):  # fmt: skip
+        com = node_com[node]
+        q = node_quadrupole[node]
+        lists[0, k] = com[0]
+        lists[1, k] = com[1]
+        lists[2, k] = com[2]
+        lists[3, k] = node_mass[node]
+        lists[4, k] = q[0, 0]
+        lists[5, k] = q[0, 1]
+        lists[6, k] = q[0, 2]
+        lists[7, k] = q[1, 1]
+        lists[8, k] = q[1, 2]
+        lists[9, k] = q[2, 2]
+
     @wp.func
     def walk(
-        group: int, fill: bool, node_base: int, particle_base: int, node_lists: wp.array2d(dtype=real),
-        source_lists: wp.array2d(dtype=real), source_index: wp.array(dtype=int), position: wp.array(dtype=vec),
-        mass: wp.array(dtype=real), node_start: wp.array(dtype=int), node_count: wp.array(dtype=int),
-        node_depth: wp.array(dtype=int), node_first_child: wp.array(dtype=int), node_next: wp.array(dtype=int),
-        node_mass: wp.array(dtype=real), node_com: wp.array(dtype=vec), node_quadrupole: wp.array(dtype=mat),
-        node_lower: wp.array(dtype=vec), node_upper: wp.array(dtype=vec), node_offset: wp.array(dtype=real), box_size: real,
-        theta: real, softening_support: real,
+        group: int, fill: bool, node_base: int, particle_base: int, leaf_base: int, node_lists: wp.array2d(dtype=real),
+        source_lists: wp.array2d(dtype=real), source_index: wp.array(dtype=int), leaf_lists: wp.array2d(dtype=int),
+        position: wp.array(dtype=vec), mass: wp.array(dtype=real), node_start: wp.array(dtype=int),
+        node_count: wp.array(dtype=int), node_depth: wp.array(dtype=int), node_first_child: wp.array(dtype=int),
+        node_next: wp.array(dtype=int), node_mass: wp.array(dtype=real), node_com: wp.array(dtype=vec),
+        node_quadrupole: wp.array(dtype=mat), node_lower: wp.array(dtype=vec), node_upper: wp.array(dtype=vec),
+        node_offset: wp.array(dtype=real), box_size: real, theta: real, softening_support: real,
     ):  # fmt: skip
         group_lower = node_lower[group]
         group_upper = node_upper[group]
         nodes = int(0)
         particles = int(0)
+        leaves = int(0)
         node = int(0)
         while node >= 0:
-            com = node_com[node]
-            nearest = wp.length(wp.max(wp.max(group_lower - com, com - group_upper), vec(real(0.0))))
-            side = box_size / real(1 << node_depth[node])
-            lower = node_lower[node]
-            upper = node_upper[node]
-            apart = (
-                lower[0] > group_upper[0] or lower[1] > group_upper[1] or lower[2] > group_upper[2]
-                or upper[0] < group_lower[0] or upper[1] < group_lower[1] or upper[2] < group_lower[2]
-            )  # fmt: skip
-            if apart and nearest >= softening_support and side < theta * (nearest - node_offset[node]):
+            if accepts(node, group_lower, group_upper, node_com, node_lower, node_upper, node_depth, node_offset,
+                       box_size, theta, softening_support):  # fmt: skip
                 if fill:
-                    k = node_base + nodes
-                    q = node_quadrupole[node]
-                    node_lists[0, k] = com[0]
-                    node_lists[1, k] = com[1]
-                    node_lists[2, k] = com[2]
-                    node_lists[3, k] = node_mass[node]
-                    node_lists[4, k] = q[0, 0]
-                    node_lists[5, k] = q[0, 1]
-                    node_lists[6, k] = q[0, 2]
-                    node_lists[7, k] = q[1, 1]
-                    node_lists[8, k] = q[1, 2]
-                    node_lists[9, k] = q[2, 2]
+                    copy_multipole(node, node_base + nodes, node_mass, node_com, node_quadrupole, node_lists)
                 nodes += 1
                 node = node_next[node]
             elif node_first_child[node] < 0:
                 if fill:
+                    leaf_lists[0, leaf_base + leaves] = node
+                    leaf_lists[1, leaf_base + leaves] = particle_base + particles
                     for j in range(node_start[node], node_start[node] + node_count[node]):
                         k = particle_base + particles + j - node_start[node]
                         xj = position[j]
@@ -91,16 +112,18 @@ def kernels(real, use_quadrupole: bool):
                         source_lists[3, k] = mass[j]
                         source_index[k] = j
                 particles += node_count[node]
+                leaves += 1
                 node = node_next[node]
             else:
                 node = node_first_child[node]
-        return wp.vec2i(nodes, particles)
+        return wp.vec3i(nodes, particles, leaves)
 
     @wp.kernel(module="unique")
     def count_lists(
         group_node: wp.array(dtype=int), node_lengths: wp.array(dtype=int), particle_lengths: wp.array(dtype=int),
-        node_lists: wp.array2d(dtype=real), source_lists: wp.array2d(dtype=real), source_index: wp.array(dtype=int),
-        position: wp.array(dtype=vec), mass: wp.array(dtype=real), node_start: wp.array(dtype=int), node_count: wp.array(dtype=int),
+        leaf_lengths: wp.array(dtype=int), node_lists: wp.array2d(dtype=real), source_lists: wp.array2d(dtype=real),
+        source_index: wp.array(dtype=int), leaf_lists: wp.array2d(dtype=int), position: wp.array(dtype=vec),
+        mass: wp.array(dtype=real), node_start: wp.array(dtype=int), node_count: wp.array(dtype=int),
         node_depth: wp.array(dtype=int), node_first_child: wp.array(dtype=int), node_next: wp.array(dtype=int),
         node_mass: wp.array(dtype=real), node_com: wp.array(dtype=vec), node_quadrupole: wp.array(dtype=mat),
         node_lower: wp.array(dtype=vec), node_upper: wp.array(dtype=vec), node_offset: wp.array(dtype=real), box_size: real,
@@ -108,40 +131,102 @@ def kernels(real, use_quadrupole: bool):
     ):  # fmt: skip
         g = wp.tid()
         lengths = walk(
-            group_node[g], False, 0, 0, node_lists, source_lists, source_index, position, mass, node_start, node_count,
-            node_depth, node_first_child, node_next, node_mass, node_com, node_quadrupole, node_lower, node_upper,
-            node_offset, box_size, theta, real(SOFTENING_SUPPORT) * softening,
+            group_node[g], False, 0, 0, 0, node_lists, source_lists, source_index, leaf_lists, position, mass,
+            node_start, node_count, node_depth, node_first_child, node_next, node_mass, node_com, node_quadrupole,
+            node_lower, node_upper, node_offset, box_size, theta, real(SOFTENING_SUPPORT) * softening,
         )  # fmt: skip
         node_lengths[g] = lengths[0]
         particle_lengths[g] = lengths[1]
+        leaf_lengths[g] = lengths[2]
 
     @wp.kernel(module="unique")
     def fill_lists(
         group_node: wp.array(dtype=int), node_offsets: wp.array(dtype=wp.int64),
-        particle_offsets: wp.array(dtype=wp.int64), first_group: int, node_lists: wp.array2d(dtype=real),
-        source_lists: wp.array2d(dtype=real), source_index: wp.array(dtype=int), position: wp.array(dtype=vec),
-        mass: wp.array(dtype=real), node_start: wp.array(dtype=int), node_count: wp.array(dtype=int),
-        node_depth: wp.array(dtype=int), node_first_child: wp.array(dtype=int), node_next: wp.array(dtype=int),
-        node_mass: wp.array(dtype=real), node_com: wp.array(dtype=vec), node_quadrupole: wp.array(dtype=mat),
-        node_lower: wp.array(dtype=vec), node_upper: wp.array(dtype=vec), node_offset: wp.array(dtype=real), box_size: real,
-        theta: real, softening: real,
+        particle_offsets: wp.array(dtype=wp.int64), leaf_offsets: wp.array(dtype=wp.int64), first_group: int,
+        node_lists: wp.array2d(dtype=real), source_lists: wp.array2d(dtype=real), source_index: wp.array(dtype=int),
+        leaf_lists: wp.array2d(dtype=int), position: wp.array(dtype=vec), mass: wp.array(dtype=real),
+        node_start: wp.array(dtype=int), node_count: wp.array(dtype=int), node_depth: wp.array(dtype=int),
+        node_first_child: wp.array(dtype=int), node_next: wp.array(dtype=int), node_mass: wp.array(dtype=real),
+        node_com: wp.array(dtype=vec), node_quadrupole: wp.array(dtype=mat), node_lower: wp.array(dtype=vec),
+        node_upper: wp.array(dtype=vec), node_offset: wp.array(dtype=real), box_size: real, theta: real, softening: real,
     ):  # fmt: skip
         g = first_group + wp.tid()
         walk(
             group_node[g], True, int(node_offsets[g] - node_offsets[first_group]),
-            int(particle_offsets[g] - particle_offsets[first_group]), node_lists, source_lists, source_index, position,
-            mass, node_start, node_count, node_depth, node_first_child, node_next, node_mass, node_com,
-            node_quadrupole, node_lower, node_upper, node_offset, box_size, theta, real(SOFTENING_SUPPORT) * softening,
+            int(particle_offsets[g] - particle_offsets[first_group]), int(leaf_offsets[g] - leaf_offsets[first_group]),
+            node_lists, source_lists, source_index, leaf_lists, position, mass, node_start, node_count, node_depth,
+            node_first_child, node_next, node_mass, node_com, node_quadrupole, node_lower, node_upper, node_offset,
+            box_size, theta, real(SOFTENING_SUPPORT) * softening,
         )  # fmt: skip
+
+    @wp.func
+    def multipole_sum(x: vec, begin: int, end: int, lists: wp.array2d(dtype=real)):
+        ax = real(0.0)
+        ay = real(0.0)
+        az = real(0.0)
+        phi = real(0.0)
+        for k in range(begin, end):
+            dx = lists[0, k] - x[0]
+            dy = lists[1, k] - x[1]
+            dz = lists[2, k] - x[2]
+            r2 = dx * dx + dy * dy + dz * dz
+            inv_r = real(1.0) / wp.sqrt(r2)
+            inv_r2 = inv_r * inv_r
+            m = lists[3, k]
+            f = m * inv_r * inv_r2
+            p = -m * inv_r
+            if wp.static(use_quadrupole):
+                qx = lists[4, k] * dx + lists[5, k] * dy + lists[6, k] * dz
+                qy = lists[5, k] * dx + lists[7, k] * dy + lists[8, k] * dz
+                qz = lists[6, k] * dx + lists[8, k] * dy + lists[9, k] * dz
+                inv_r5 = inv_r2 * inv_r2 * inv_r
+                dqd = dx * qx + dy * qy + dz * qz
+                f += real(2.5) * dqd * inv_r2 * inv_r5
+                ax -= qx * inv_r5
+                ay -= qy * inv_r5
+                az -= qz * inv_r5
+                p -= real(0.5) * dqd * inv_r5
+            ax += f * dx
+            ay += f * dy
+            az += f * dz
+            phi += p
+        return vec4(ax, ay, az, phi)
+
+    @wp.func
+    def particle_sum(
+        i: int, x: vec, begin: int, end: int, lists: wp.array2d(dtype=real), index: wp.array(dtype=int),
+        softening_support: real,
+    ):  # fmt: skip
+        ax = real(0.0)
+        ay = real(0.0)
+        az = real(0.0)
+        phi = real(0.0)
+        for k in range(begin, end):
+            dx = lists[0, k] - x[0]
+            dy = lists[1, k] - x[1]
+            dz = lists[2, k] - x[2]
+            fs, ps = softened_pair(vec(dx, dy, dz), dx * dx + dy * dy + dz * dz, lists[3, k], softening_support)
+            if index[k] != i:
+                ax += fs * dx
+                ay += fs * dy
+                az += fs * dz
+                phi += ps
+        return vec4(ax, ay, az, phi)
 
     @wp.kernel(module="unique")
     def evaluate_lists(
-        group_node: wp.array(dtype=int), node_offsets: wp.array(dtype=wp.int64),
-        particle_offsets: wp.array(dtype=wp.int64), first_group: int, node_lists: wp.array2d(dtype=real),
-        source_lists: wp.array2d(dtype=real), source_index: wp.array(dtype=int), position: wp.array(dtype=vec),
-        node_start: wp.array(dtype=int), node_count: wp.array(dtype=int), acceleration: wp.array(dtype=vec),
-        potential: wp.array(dtype=real), interactions: wp.array(dtype=int), constant: real, softening: real,
+        subgroup_size: int, group_node: wp.array(dtype=int), node_offsets: wp.array(dtype=wp.int64),
+        particle_offsets: wp.array(dtype=wp.int64), leaf_offsets: wp.array(dtype=wp.int64), first_group: int,
+        node_lists: wp.array2d(dtype=real), source_lists: wp.array2d(dtype=real), source_index: wp.array(dtype=int),
+        leaf_lists: wp.array2d(dtype=int), leaf_multipoles: wp.array2d(dtype=real), kept_lists: wp.array2d(dtype=real),
+        kept_index: wp.array(dtype=int), position: wp.array(dtype=vec), node_start: wp.array(dtype=int),
+        node_count: wp.array(dtype=int), node_depth: wp.array(dtype=int), node_first_child: wp.array(dtype=int),
+        node_next: wp.array(dtype=int), node_mass: wp.array(dtype=real), node_com: wp.array(dtype=vec),
+        node_quadrupole: wp.array(dtype=mat), node_lower: wp.array(dtype=vec), node_upper: wp.array(dtype=vec),
+        node_offset: wp.array(dtype=real), acceleration: wp.array(dtype=vec), potential: wp.array(dtype=real),
+        interactions: wp.array(dtype=int), constant: real, box_size: real, theta: real, softening: real,
     ):  # fmt: skip
+        """As kernels/taichi/gravity.py evaluate_lists: subgroups re-test the group's leaves."""
         g = first_group + wp.tid()
         softening_support = real(SOFTENING_SUPPORT) * softening
         group = group_node[g]
@@ -149,52 +234,49 @@ def kernels(real, use_quadrupole: bool):
         node_end = int(node_offsets[g + 1] - node_offsets[first_group])
         source_begin = int(particle_offsets[g] - particle_offsets[first_group])
         source_end = int(particle_offsets[g + 1] - particle_offsets[first_group])
-        for i in range(node_start[group], node_start[group] + node_count[group]):
-            x = position[i]
-            ax = real(0.0)
-            ay = real(0.0)
-            az = real(0.0)
-            phi = real(0.0)
-            for k in range(node_begin, node_end):
-                dx = node_lists[0, k] - x[0]
-                dy = node_lists[1, k] - x[1]
-                dz = node_lists[2, k] - x[2]
-                r2 = dx * dx + dy * dy + dz * dz
-                inv_r = real(1.0) / wp.sqrt(r2)
-                inv_r2 = inv_r * inv_r
-                m = node_lists[3, k]
-                f = m * inv_r * inv_r2
-                p = -m * inv_r
-                if wp.static(use_quadrupole):
-                    qx = node_lists[4, k] * dx + node_lists[5, k] * dy + node_lists[6, k] * dz
-                    qy = node_lists[5, k] * dx + node_lists[7, k] * dy + node_lists[8, k] * dz
-                    qz = node_lists[6, k] * dx + node_lists[8, k] * dy + node_lists[9, k] * dz
-                    inv_r5 = inv_r2 * inv_r2 * inv_r
-                    dqd = dx * qx + dy * qy + dz * qz
-                    f += real(2.5) * dqd * inv_r2 * inv_r5
-                    ax -= qx * inv_r5
-                    ay -= qy * inv_r5
-                    az -= qz * inv_r5
-                    p -= real(0.5) * dqd * inv_r5
-                ax += f * dx
-                ay += f * dy
-                az += f * dz
-                phi += p
-            for k in range(source_begin, source_end):
-                dx = source_lists[0, k] - x[0]
-                dy = source_lists[1, k] - x[1]
-                dz = source_lists[2, k] - x[2]
-                fs, ps = softened_pair(
-                    vec(dx, dy, dz), dx * dx + dy * dy + dz * dz, source_lists[3, k], softening_support
-                )
-                if source_index[k] != i:
-                    ax += fs * dx
-                    ay += fs * dy
-                    az += fs * dz
-                    phi += ps
-            acceleration[i] = constant * vec(ax, ay, az)
-            potential[i] = constant * phi
-            interactions[i] = (node_end - node_begin) + (source_end - source_begin) - 1
+        leaf_begin = int(leaf_offsets[g] - leaf_offsets[first_group])
+        leaf_end = int(leaf_offsets[g + 1] - leaf_offsets[first_group])
+        sub = group
+        while sub != node_next[group]:
+            if node_count[sub] > subgroup_size and node_first_child[sub] >= 0:
+                sub = node_first_child[sub]
+            else:
+                leaf_stop = leaf_begin
+                kept_stop = source_begin
+                if sub != group:
+                    lower = node_lower[sub]
+                    upper = node_upper[sub]
+                    for l in range(leaf_begin, leaf_end):
+                        leaf = leaf_lists[0, l]
+                        if accepts(leaf, lower, upper, node_com, node_lower, node_upper, node_depth, node_offset,
+                                   box_size, theta, softening_support):  # fmt: skip
+                            copy_multipole(leaf, leaf_stop, node_mass, node_com, node_quadrupole, leaf_multipoles)
+                            leaf_stop += 1
+                        else:
+                            first = leaf_lists[1, l]
+                            for k in range(first, first + node_count[leaf]):
+                                kept_lists[0, kept_stop] = source_lists[0, k]
+                                kept_lists[1, kept_stop] = source_lists[1, k]
+                                kept_lists[2, kept_stop] = source_lists[2, k]
+                                kept_lists[3, kept_stop] = source_lists[3, k]
+                                kept_index[kept_stop] = source_index[k]
+                                kept_stop += 1
+                for i in range(node_start[sub], node_start[sub] + node_count[sub]):
+                    x = position[i]
+                    total = multipole_sum(x, node_begin, node_end, node_lists)
+                    sources = int(0)
+                    if sub == group:
+                        total += particle_sum(i, x, source_begin, source_end, source_lists, source_index,
+                                              softening_support)  # fmt: skip
+                        sources = source_end - source_begin
+                    else:
+                        total += multipole_sum(x, leaf_begin, leaf_stop, leaf_multipoles)
+                        total += particle_sum(i, x, source_begin, kept_stop, kept_lists, kept_index, softening_support)
+                        sources = (leaf_stop - leaf_begin) + (kept_stop - source_begin)
+                    acceleration[i] = constant * vec(total[0], total[1], total[2])
+                    potential[i] = constant * total[3]
+                    interactions[i] = (node_end - node_begin) + sources - 1
+                sub = node_next[sub]
 
     @wp.kernel(module="unique")
     def direct_gravity(
