@@ -219,7 +219,8 @@ class Simulation:
         if self.gravity:
             g = self.gravity
             method = (
-                f"tree (theta = {g.theta:g}, {'quadrupole' if g.quadrupole else 'monopole'}, leaf size {g.leaf_size})"
+                f"tree (theta = {g.theta:g}, {'quadrupole' if g.quadrupole else 'monopole'}, leaf size {g.leaf_size}, "
+                f"walk groups of {g.group_size}, subgroups of {g.subgroup_size})"
                 if g.method == "tree"
                 else "direct sum"
             )

@@ -105,3 +105,35 @@ def test_candidates_per_neighbour_stays_bounded_where_h_varies(backend, state):
     """The multi-level grid lets each particle search cells matched to its own h."""
     _, stats = evaluate(backend, "f64", HydroParams(h_max=5.0), state)
     assert stats["candidates_per_neighbour"] < 15.0
+
+
+@pytest.mark.parametrize("precision", ["f64", "f32"])
+def test_force_pass_from_the_density_neighbour_list_is_bit_identical(precision, state):
+    """The Taichi density pass lists each particle's neighbours, in the order of its search,
+    and the force pass takes them from there instead of searching again: the same pairs in
+    the same order, so the same bits as a force pass that searches (forced by setting the
+    positions again, which drops the list)."""
+    position, velocity, mass, u, h = state
+    n = len(mass)
+    hydro = HydroParams()
+    b = create_backend("taichi", n, precision=precision)
+    b.set_arrays(position=position, velocity=velocity, velocity_predicted=velocity, mass=mass,
+                 internal_energy=u, internal_energy_predicted=u, smoothing_length=h, id=np.arange(n))  # fmt: skip
+    b.sort()
+    b.build_grid(hydro)
+    b.density(hydro)
+    arrays = b.get_arrays("density", "internal_energy_predicted", "position", "neighbour_count")
+    pressure, sound_speed = IdealGas(5.0 / 3.0).pressure_sound_speed(
+        arrays["density"], arrays["internal_energy_predicted"]
+    )
+    b.set_arrays(pressure=pressure, sound_speed=sound_speed)
+    outputs = ("acceleration_hydro", "internal_energy_rate", "signal_speed")
+    listed = b.sph_forces(hydro)["candidates_mean"]
+    from_list = b.get_arrays(*outputs)
+    b.set_arrays(position=arrays["position"])
+    searched = b.sph_forces(hydro)["candidates_mean"]
+    from_search = b.get_arrays(*outputs)
+    assert listed < 0.5 * searched, (listed, searched)  # the list was used: no candidates beyond the neighbours
+    assert np.count_nonzero(arrays["neighbour_count"] > 64) > 0  # some particles fall back to the search
+    for name in outputs:
+        assert np.array_equal(from_list[name], from_search[name]), name

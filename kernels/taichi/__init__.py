@@ -33,6 +33,12 @@ from . import gravity as gravity_kernels
 from . import integrate, runtime
 from .blocks import block_count
 from .grid import NeighbourGrid, bounding_box, compute_keys, gather
+
+# The density pass lists each particle's neighbours (up to NEIGHBOUR_LIST_CAPACITY: about
+# 56 in the impact scene) so that the force pass need not search the grid again, while the
+# list takes at most NEIGHBOUR_LIST_BYTES (64 per particle: up to 4.2e6 particles).
+NEIGHBOUR_LIST_CAPACITY = 64
+NEIGHBOUR_LIST_BYTES = 1 << 30
 from .tree import Octree
 
 
@@ -66,6 +72,10 @@ class TaichiBackend(Backend):
         self._bounds = ti.ndarray(ti.f64, 6 * block_count(n))  # per block of particles
         self._dt = ti.ndarray(real, block_count(n))
         self._grid = NeighbourGrid()
+        # the neighbours the density pass finds, for the force pass (open boxes, while it fits)
+        fits = n * NEIGHBOUR_LIST_CAPACITY * 4 <= NEIGHBOUR_LIST_BYTES
+        self._neighbour_list = ti.ndarray(ti.i32, n * NEIGHBOUR_LIST_CAPACITY) if fits and not self.periodic else None
+        self._listed = None  # the kernel gamma of the list, if it is that of the current particles and h
         self._tree: Octree | None = None  # built only when gravity uses it
         self.key_box = None
         self._sample_order = None
@@ -83,6 +93,7 @@ class TaichiBackend(Backend):
 
     def restore_state(self, saved) -> None:
         runtime.check_generation(self._generation)
+        self._listed = None
         for name, array in self._arrays.items():
             array.copy_from(self._backup[name])
         self.key_box = saved["key_box"]
@@ -107,6 +118,8 @@ class TaichiBackend(Backend):
 
     def set_arrays(self, **arrays: np.ndarray) -> None:
         runtime.check_generation(self._generation)
+        if {"position", "smoothing_length", "neighbour_count"} & set(arrays):
+            self._listed = None  # the neighbour list depends on these (the equation of state sets others)
         for name, value in arrays.items():
             if name not in self._arrays:
                 raise KeyError(f"unknown particle array {name!r}")
@@ -124,6 +137,7 @@ class TaichiBackend(Backend):
     # -- stages ------------------------------------------------------------------------
     def sort(self) -> None:
         runtime.check_generation(self._generation)
+        self._listed = None
         a = self._arrays
         bounding_box(a["position"], self._bounds)
         blocks = self._bounds.to_numpy().reshape(-1, 6)
@@ -179,12 +193,15 @@ class TaichiBackend(Backend):
         _, kind, constants = self._kernel_constants(hydro)
         grid = self._grid
         tables = (*grid.coordinates, grid.table_key, grid.table_range, grid.levels, grid.grid_meta, self._periodic_box)
+        store = self._neighbour_list is not None
         density_kernels.solve_density(
-            kind, hydro.adaptive, a["position"], a["velocity_predicted"], a["mass"], a["smoothing_length"],
+            kind, hydro.adaptive, store, self._neighbour_list if store else self._candidates, NEIGHBOUR_LIST_CAPACITY,
+            a["position"], a["velocity_predicted"], a["mass"], a["smoothing_length"],
             a["density"], a["grad_h_term"], a["velocity_divergence"], a["velocity_curl"], a["neighbour_count"],
             self._candidates, self._iterations, self._h_status, *tables, *constants, hydro.eta, hydro.h_min,
             hydro.h_max, hydro.h_tolerance, hydro.h_max_iterations,
         )  # fmt: skip
+        self._listed = constants[0] if store else None
         if self.periodic:
             self.check_support(constants[0] * float(a["smoothing_length"].to_numpy().max()))
         return density_stats(
@@ -217,9 +234,11 @@ class TaichiBackend(Backend):
         while True:  # once, unless the pair list was too short (then it is grown and the pass rerun)
             self._incoming_count.fill(0)
             self._pair_total.fill(0)
+            use_list = self._listed == constants[0]
             force_kernels.sph_forces(
-                kind, *fields, *rates, self._partner_pairs, self._pair_total, self._incoming_count, *tables,
-                *parameters,
+                kind, *fields, *rates, self._partner_pairs, self._pair_total, self._incoming_count, use_list,
+                self._neighbour_list if use_list else self._candidates, a["neighbour_count"], NEIGHBOUR_LIST_CAPACITY,
+                *tables, *parameters,
             )  # fmt: skip
             total = int(self._pair_total.to_numpy()[0])
             if total <= self._partner_pairs.shape[0]:
@@ -327,6 +346,7 @@ class TaichiBackend(Backend):
 
     def kick_drift(self, dt: float, evolve_internal_energy: bool, predict_smoothing_length: bool = False) -> None:
         runtime.check_generation(self._generation)
+        self._listed = None
         a = self._arrays
         integrate.kick_drift(
             evolve_internal_energy, predict_smoothing_length, a["position"], a["velocity"],

@@ -84,6 +84,13 @@ def neighbour_sums(
 
 
 @ti.func
+def store_found(i, found: ti.template(), n_found, stored, neighbour_list: ti.template(), list_capacity):
+    """Append the first n_found entries of found to i's neighbour list, which holds stored."""
+    for k in range(ti.min(n_found, list_capacity - stored)):
+        neighbour_list[i * list_capacity + stored + k] = found[k]
+
+
+@ti.func
 def density_sums(
     kind: ti.template(),
     i,
@@ -101,11 +108,15 @@ def density_sums(
     periodic_box,
     norm,
     alpha2,
+    store: ti.template(),
+    neighbour_list: ti.template(),
+    list_capacity,
 ):
     """The density and velocity-gradient sums over the neighbours of i within support:
     sum_j m_j w(q), sum_j m_j q dw/dq, sum_j m_j (dw/dq / q) (v_i - v_j) . (x_i - x_j)
     (= -H^5 rho div v), the same with the cross product (= H^5 rho curl v), the number of
-    neighbours and of candidates."""
+    neighbours and of candidates.  If store, the first list_capacity neighbours found
+    (candidates in scan order) are written to neighbour_list from i * list_capacity."""
     x = position[i]
     v = velocity[i]
     sums = ti.Vector([0.0] * 6)  # as neighbour_sums
@@ -133,9 +144,13 @@ def density_sums(
                                 sums += neighbour_sums(
                                     kind, found, n_found, x_image, v, support, position, velocity, mass, norm, alpha2
                                 )
+                                if ti.static(store):
+                                    store_found(i, found, n_found, counts[0], neighbour_list, list_capacity)
                                 counts[0] += n_found
                                 n_found = 0
             sums += neighbour_sums(kind, found, n_found, x_image, v, support, position, velocity, mass, norm, alpha2)
+            if ti.static(store):
+                store_found(i, found, n_found, counts[0], neighbour_list, list_capacity)
             counts[0] += n_found
     return ti.math.vec2(sums[0], sums[1]), sums[2], ti.math.vec3(sums[3], sums[4], sums[5]), counts
 
@@ -144,6 +159,9 @@ def density_sums(
 def solve_density(
     kind: ti.template(),
     adaptive: ti.template(),
+    store: ti.template(),
+    neighbour_list: Ints,
+    list_capacity: ti.i32,
     position: Vectors,
     velocity: Vectors,
     mass: Reals,
@@ -184,7 +202,7 @@ def solve_density(
         outcome = NOT_CONVERGED
         sums, divergence_sum, rotation_sum, counts = density_sums(
             kind, i, gamma * h, position, velocity, mass, coordinate_x, coordinate_y, coordinate_z, table_key,
-            table_range, levels, grid_meta, periodic_box, norm, alpha2,
+            table_range, levels, grid_meta, periodic_box, norm, alpha2, store, neighbour_list, list_capacity,
         )  # fmt: skip
         it = 1
         if ti.static(not adaptive):
@@ -228,7 +246,8 @@ def solve_density(
                         h = h_new
                         sums, divergence_sum, rotation_sum, counts = density_sums(
                             kind, i, gamma * h, position, velocity, mass, coordinate_x, coordinate_y, coordinate_z,
-                            table_key, table_range, levels, grid_meta, periodic_box, norm, alpha2,
+                            table_key, table_range, levels, grid_meta, periodic_box, norm, alpha2, store,
+                            neighbour_list, list_capacity,
                         )  # fmt: skip
                         it += 1
         support = gamma * h

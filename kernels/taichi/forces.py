@@ -242,6 +242,10 @@ def sph_forces(
     partner_pairs: PairList,
     pair_total: Ints,
     incoming_count: Ints,
+    use_list: ti.template(),
+    neighbour_list: Ints,
+    neighbour_count: Ints,
+    list_capacity: ti.i32,
     coordinate_x: Reals,
     coordinate_y: Reals,
     coordinate_z: Reals,
@@ -261,15 +265,49 @@ def sph_forces(
     search, so the pair (j, i) is appended to partner_pairs (while it has room: pair_total
     counts them all) and incoming_count[j] counts it (both zero on entry); partner_forces
     adds those terms.  The two tests use one r_ij, so every pair is taken exactly once from
-    each side.  The neighbours found are summed in batches (grid.NEIGHBOUR_BATCH)."""
+    each side.  The neighbours found are summed in batches (grid.NEIGHBOUR_BATCH).  With
+    use_list, a particle whose neighbours the density pass listed (all of them: at most
+    list_capacity) takes them from the list, in the order of the search, instead of
+    searching again."""
     for i in position:
         x = position[i]
         support_i = gamma * smoothing_length[i]
         terms = ti.math.vec4(0.0)  # acceleration, du/dt
         v_sig = 2.0 * sound_speed[i]
         candidates = 0
+        listed = False
+        if ti.static(use_list):
+            if neighbour_count[i] <= list_capacity:
+                listed = True
+                candidates = neighbour_count[i]
+                found = ti.Vector([0] * NEIGHBOUR_BATCH, dt=ti.i32)
+                n_found = 0
+                for k in range(i * list_capacity, i * list_capacity + neighbour_count[i]):
+                    j = neighbour_list[k]
+                    dx = x[0] - coordinate_x[j]
+                    dy = x[1] - coordinate_y[j]
+                    dz = x[2] - coordinate_z[j]
+                    r2 = dx * dx + dy * dy + dz * dz
+                    found[n_found] = j  # the particle itself is listed: kept only if r > 0
+                    n_found += ti.select(r2 < support_i * support_i and r2 > 0.0, 1, 0)
+                    if n_found == NEIGHBOUR_BATCH:
+                        batch, batch_signal = batch_terms(
+                            kind, i, x, found, n_found, support_i, position, velocity, mass, smoothing_length,
+                            density, pressure, sound_speed, grad_h_term, balsara, partner_pairs, pair_total,
+                            incoming_count, gamma, norm, alpha2, viscosity_alpha, viscosity_beta,
+                        )  # fmt: skip
+                        terms += batch
+                        v_sig = ti.max(v_sig, batch_signal)
+                        n_found = 0
+                batch, batch_signal = batch_terms(
+                    kind, i, x, found, n_found, support_i, position, velocity, mass, smoothing_length, density,
+                    pressure, sound_speed, grad_h_term, balsara, partner_pairs, pair_total, incoming_count, gamma, norm,
+                    alpha2, viscosity_alpha, viscosity_beta,
+                )  # fmt: skip
+                terms += batch
+                v_sig = ti.max(v_sig, batch_signal)
         offsets = image_offsets(x, support_i, periodic_box)
-        for image in range(image_count(periodic_box)):
+        for image in range(ti.select(listed, 0, image_count(periodic_box))):
             shift, valid = image_shift(image, offsets)
             if valid:
                 x_image = x + shift
