@@ -33,13 +33,13 @@ from . import gravity as gravity_kernels
 from . import integrate, runtime
 from .blocks import block_count
 from .grid import NeighbourGrid, bounding_box, compute_keys, gather
+from .tree import Octree
 
 # The density pass lists each particle's neighbours (up to NEIGHBOUR_LIST_CAPACITY: about
 # 56 in the impact scene) so that the force pass need not search the grid again, while the
 # list takes at most NEIGHBOUR_LIST_BYTES (64 per particle: up to 4.2e6 particles).
 NEIGHBOUR_LIST_CAPACITY = 64
 NEIGHBOUR_LIST_BYTES = 1 << 30
-from .tree import Octree
 
 
 class TaichiBackend(Backend):

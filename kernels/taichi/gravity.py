@@ -199,9 +199,9 @@ def count_lists(
     for g in range(n_groups):
         # counting writes no list: any arrays stand in for them
         lengths = walk(
-            group_node[g], False, 0, 0, 0, node_count, node_count, node_offset, node_offset, node_offset, node_offset, node_offset, node_offset,
+            group_node[g], False, 0, 0, 0, node_count, node_count, node_offset, node_offset, node_offset,
             node_offset, node_offset, node_offset, node_offset, node_offset, node_offset, node_offset, node_offset,
-            node_count, position, mass, node_start, node_count, node_depth,
+            node_offset, node_offset, node_offset, node_count, position, mass, node_start, node_count, node_depth,
             node_first_child, node_next, node_mass, node_com, node_quadrupole, node_lower, node_upper, node_offset,
             box_size, theta, SOFTENING_SUPPORT * softening,
         )  # fmt: skip
@@ -243,8 +243,8 @@ def fill_lists(
         walk(
             group_node[g], True, ti.cast(node_offsets[g] - node_offsets[first_group], ti.i32),
             ti.cast(particle_offsets[g] - particle_offsets[first_group], ti.i32),
-            ti.cast(leaf_offsets[g] - leaf_offsets[first_group], ti.i32), leaf_node, leaf_source, node_x, node_y, node_z, node_m,
-            node_qxx, node_qxy, node_qxz, node_qyy, node_qyz, node_qzz, source_x, source_y, source_z, source_m,
+            ti.cast(leaf_offsets[g] - leaf_offsets[first_group], ti.i32), leaf_node, leaf_source, node_x, node_y,
+            node_z, node_m, node_qxx, node_qxy, node_qxz, node_qyy, node_qyz, node_qzz, source_x, source_y, source_z, source_m,
             source_index, position, mass, node_start, node_count, node_depth, node_first_child, node_next, node_mass,
             node_com, node_quadrupole, node_lower, node_upper, node_offset, box_size, theta,
             SOFTENING_SUPPORT * softening,

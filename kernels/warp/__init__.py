@@ -357,8 +357,9 @@ class WarpBackend(Backend):
         offsets = (group_node, *(wp.array(o, dtype=wp.int64, device=device) for o in offsets_host))
         for first_group, end_group in batches(*offsets_host):
             n_nodes, n_sources, n_leaves = (max(int(o[end_group] - o[first_group]), 1) for o in offsets_host)
-            lists = (wp.empty((10, n_nodes), dtype=real, device=device), wp.empty((4, n_sources), dtype=real, device=device),
-                     wp.empty(n_sources, dtype=int, device=device), wp.empty((2, n_leaves), dtype=int, device=device))  # fmt: skip
+            lists = (wp.empty((10, n_nodes), dtype=real, device=device),
+                     wp.empty((4, n_sources), dtype=real, device=device), wp.empty(n_sources, dtype=int, device=device),
+                     wp.empty((2, n_leaves), dtype=int, device=device))  # fmt: skip
             subgroup_lists = (wp.empty((10, n_leaves), dtype=real, device=device),
                               wp.empty((4, n_sources), dtype=real, device=device),
                               wp.empty(n_sources, dtype=int, device=device))  # fmt: skip
