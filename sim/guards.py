@@ -1,5 +1,7 @@
 """Checks after every step: a state that is not finite or not physical is caught before it
-is written anywhere.  The step is then rolled back and retried with a smaller time step;
+is written anywhere.  The backend counts the failing particles on its device
+(``Backend.summarise``); only when a count is not zero are the arrays read back, to name the
+check and the particles.  The step is then rolled back and retried with a smaller time step;
 a failure that persists stops the run with one line naming the step, the check, and the
 first particles that failed it."""
 
@@ -9,8 +11,30 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from kernels.interface import StateSummary, finite_range
+
 GUARDED_ARRAYS = ("id", "position", "velocity", "internal_energy", "density", "smoothing_length", "potential")
 SHOWN = 3  # particles named in a failure message
+H_SLACK = 1e-6  # relative: an h solved to h_min or h_max in working precision is inside
+
+
+def smoothing_length_range(hydro) -> tuple[float, float]:
+    """The accepted smoothing lengths [lo, hi] (any finite h without hydro)."""
+    if hydro is None:
+        return finite_range(-np.inf, np.inf)
+    return finite_range(hydro.h_min * (1 - H_SLACK), hydro.h_max * (1 + H_SLACK))
+
+
+def failing_particles(summary: StateSummary, *, hydro, evolves_internal_energy: bool) -> int:
+    """How many particles the backend's summary counts against the checks of check_state
+    (0: the state passes, and no array has to be read)."""
+    counts = summary.counts
+    total = counts["non_finite"]
+    if hydro is not None:
+        total += counts["bad_density"] + counts["smoothing_length_outside"]
+        if evolves_internal_energy:
+            total += counts["negative_internal_energy"]
+    return total
 
 
 @dataclass(frozen=True)
@@ -51,13 +75,11 @@ def check_state(arrays: dict[str, np.ndarray], *, hydro, evolves_internal_energy
             return failure
     if hydro is not None:
         rho, h = arrays["density"], arrays["smoothing_length"]
+        h_lo, h_hi = smoothing_length_range(hydro)
+        h64 = h.astype(np.float64)  # compared in float64, as by the backends' summaries
         checks = [
             ("non-finite or non-positive density", ~(np.isfinite(rho) & (rho > 0)), rho),
-            (
-                "smoothing length outside [h_min, h_max]",
-                ~((h >= hydro.h_min * (1 - 1e-6)) & (h <= hydro.h_max * (1 + 1e-6))),
-                h,
-            ),
+            ("smoothing length outside [h_min, h_max]", ~((h64 >= h_lo) & (h64 <= h_hi)), h),
         ]
         if evolves_internal_energy:
             checks.append(("negative internal energy", arrays["internal_energy"] < 0, arrays["internal_energy"]))

@@ -25,8 +25,8 @@ from kernels.smoothing_kernels import get_kernel
 
 from . import eos as eos_module
 from . import initial_conditions
-from .diagnostics import DIAGNOSTIC_ARRAYS, conserved_quantities
-from .guards import GUARDED_ARRAYS, Failure, check_state
+from .diagnostics import conserved_quantities
+from .guards import GUARDED_ARRAYS, Failure, check_state, failing_particles, smoothing_length_range
 from .scene import AUTO, Scene, SceneError, validate
 from .units import Units
 
@@ -343,10 +343,19 @@ class Simulation:
         return StepReport(self.step_count, self.time, dt, wall, dict(self.stage_seconds))
 
     def _check(self, step: int):
-        """Read the arrays once: check them and keep the diagnostics computed from them."""
-        arrays = self.backend.get_arrays(*dict.fromkeys(GUARDED_ARRAYS + DIAGNOSTIC_ARRAYS))
-        failure = check_state(arrays, hydro=self.hydro, evolves_internal_energy=self.evolves_internal_energy)
-        self._cached = None if failure else (step, self._conserved(arrays))
+        """One pass on the backend's device checks the state and sums the diagnostics, which
+        are kept; the arrays are read back only to name the particles of a failed check."""
+        summary = self.backend.summarise(*smoothing_length_range(self.hydro))
+        failing = failing_particles(summary, hydro=self.hydro, evolves_internal_energy=self.evolves_internal_energy)
+        failure = None
+        if failing:
+            arrays = self.backend.get_arrays(*GUARDED_ARRAYS)
+            failure = check_state(arrays, hydro=self.hydro, evolves_internal_energy=self.evolves_internal_energy)
+            if failure is None:  # a bug: the two definitions of the checks must agree
+                failure = Failure(
+                    f"{failing} particles fail the backend's step checks and none the host's", 0, [], [], []
+                )
+        self._cached = None if failure else (step, self._conserved(summary))
         return failure
 
     def _apply_internal_energy_floor(self) -> None:
@@ -391,13 +400,13 @@ class Simulation:
         read afresh)."""
         if self._cached is not None and self._cached[0] == self.step_count:
             return self._cached[1]
-        values = self._conserved(self.backend.get_arrays(*DIAGNOSTIC_ARRAYS))
+        values = self._conserved(self.backend.summarise(*smoothing_length_range(self.hydro)))
         self._cached = (self.step_count, values)
         return values
 
-    def _conserved(self, arrays) -> dict[str, float]:
+    def _conserved(self, summary) -> dict[str, float]:
         return conserved_quantities(
-            arrays, gravity=self.gravity is not None, linear_force=self.external.linear_force if self.external else 0.0
+            summary, gravity=self.gravity is not None, linear_force=self.external.linear_force if self.external else 0.0
         )
 
 

@@ -13,7 +13,10 @@ import numpy as np
 import pytest
 
 import sim
-from sim.diagnostics import momentum_scale
+from kernels import available_backends, create_backend
+from kernels.interface import HydroParams
+from sim.diagnostics import conserved_quantities, momentum_scale
+from sim.guards import check_state, failing_particles, smoothing_length_range
 
 STEPS = 300
 
@@ -47,21 +50,28 @@ def test_small_impact_with_tree_gravity(backend, precision):
     assert momentum <= 1e-3
 
 
-@pytest.mark.parametrize("n", [1, 70001])
-def test_conserved_quantities_against_elementwise_sums(n):
-    """The chunked BLAS sums of sim.diagnostics against the definitions written out
-    elementwise in float64 (np.cross for L), for a count that leaves a partial chunk."""
-    from sim.diagnostics import CHUNK, conserved_quantities
-
-    assert n < CHUNK or n % CHUNK
-    rng = np.random.default_rng(5)
+def random_state(n: int, precision: str, seed: int = 5) -> dict[str, np.ndarray]:
+    rng = np.random.default_rng(seed)
+    real = np.float32 if precision == "f32" else np.float64
     arrays = {
-        "position": rng.normal(size=(n, 3)).astype(np.float32),
-        "velocity": rng.normal(size=(n, 3)).astype(np.float32),
-        "mass": rng.random(n).astype(np.float32),
-        "internal_energy": rng.random(n).astype(np.float32),
-        "potential": -rng.random(n).astype(np.float32),
-    }
+        "position": rng.normal(size=(n, 3)), "velocity": rng.normal(size=(n, 3)), "mass": rng.random(n),
+        "internal_energy": rng.random(n), "potential": -rng.random(n), "density": rng.random(n) + 0.1,
+        "smoothing_length": 0.25 + 0.5 * rng.random(n),
+    }  # fmt: skip
+    return {name: values.astype(real) for name, values in arrays.items()}
+
+
+@pytest.mark.parametrize("name", available_backends())
+@pytest.mark.parametrize("n", [1, 70001])
+def test_summary_against_elementwise_sums(name, n):
+    """Each backend's summarise() (float64 sums over blocks on its device; the reference
+    backend: the host definition in kernels/interface.py) against the conserved quantities
+    written out elementwise in float64 (np.cross for L), for counts that leave partial blocks."""
+    arrays = random_state(n, "f32")
+    backend = create_backend(name, n, precision="f32")
+    backend.set_arrays(**arrays)
+    summary = backend.summarise(0.0, 1.0)
+    assert summary.counts == dict.fromkeys(summary.counts, 0)
     x, v, m = (arrays[k].astype(np.float64) for k in ("position", "velocity", "mass"))
     linear_force = 0.3
     e_kin = 0.5 * np.sum(m * np.sum(v * v, axis=1))
@@ -69,11 +79,43 @@ def test_conserved_quantities_against_elementwise_sums(n):
     e_pot = 0.5 * np.sum(m * arrays["potential"]) + 0.5 * linear_force * np.sum(m * np.sum(x * x, axis=1))
     p = np.sum(m[:, None] * v, axis=0)
     L = np.sum(m[:, None] * np.cross(x, v), axis=0)
-    got = conserved_quantities(arrays, gravity=True, linear_force=linear_force)
+    got = conserved_quantities(summary, gravity=True, linear_force=linear_force)
     expected = {"E_kin": e_kin, "E_int": e_int, "E_pot": e_pot, "E_tot": e_kin + e_int + e_pot,
                 "p_x": p[0], "p_y": p[1], "p_z": p[2], "L_x": L[0], "L_y": L[1], "L_z": L[2]}  # fmt: skip
     scale = np.sum(m * (1 + np.sum(x * x + v * v, axis=1)))
     for key, value in expected.items():
         assert abs(got[key] - value) <= 1e-12 * scale, (key, got[key], value)
-    without = conserved_quantities(arrays, gravity=False, linear_force=0.0)
+    without = conserved_quantities(summary, gravity=False, linear_force=0.0)
     assert without["E_pot"] == 0.0 and without["E_kin"] == got["E_kin"]
+
+
+@pytest.mark.parametrize("name", available_backends())
+@pytest.mark.parametrize("precision", ["f32", "f64"])
+def test_summary_counts_the_particles_that_fail_the_step_checks(name, precision):
+    """The device counts of summarise() against hand-placed bad values (nan and inf, which
+    fast-math kernels must not optimise away), and the host checks of sim/guards.py naming
+    the same failures on the same arrays."""
+    hydro = HydroParams(h_min=0.2, h_max=0.9)
+    arrays = random_state(5000, precision)
+    arrays["position"][5, 1] = np.nan
+    arrays["velocity"][7, 2] = np.inf
+    arrays["internal_energy"][9] = -np.inf
+    arrays["potential"][11] = np.nan
+    arrays["density"][13:16] = 0.0, np.nan, -np.inf
+    arrays["smoothing_length"][17:20] = 0.1, np.nan, np.inf
+    arrays["internal_energy"][21] = -1.0
+    backend = create_backend(name, 5000, precision=precision)
+    backend.set_arrays(**arrays)
+    counts = backend.summarise(*smoothing_length_range(hydro)).counts
+    assert counts == {"non_finite": 4, "bad_density": 3, "smoothing_length_outside": 3, "negative_internal_energy": 2}
+    arrays["id"] = np.arange(5000)
+    assert check_state(arrays, hydro=hydro, evolves_internal_energy=True).check == "non-finite position"
+    clean = random_state(5000, precision)
+    clean["id"] = np.arange(5000)
+    clean["smoothing_length"][42] = 0.9 * (1 + 2e-6)  # just outside h_max and its slack
+    backend.set_arrays(**{k: v for k, v in clean.items() if k != "id"})
+    summary = backend.summarise(*smoothing_length_range(hydro))
+    assert failing_particles(summary, hydro=hydro, evolves_internal_energy=True) == 1
+    failure = check_state(clean, hydro=hydro, evolves_internal_energy=True)
+    assert failure.check == "smoothing length outside [h_min, h_max]" and failure.ids == [42]
+    assert failing_particles(summary, hydro=None, evolves_internal_energy=True) == 0

@@ -17,13 +17,18 @@ from ..interface import (
     INTEGER_ARRAYS,
     PERSISTENT_ARRAYS,
     SCALAR_ARRAYS,
+    SUMMARY_ARRAYS,
+    SUMMARY_COUNTS,
+    SUMMARY_SUMS,
     VECTOR_ARRAYS,
     Backend,
     ExternalParams,
     GravityParams,
     HydroParams,
     StageStats,
+    StateSummary,
     density_stats,
+    finite_range,
 )
 from ..keys import SAMPLE_SIZE, needs_sample, periodic_key_box
 from ..smoothing_kernels import get_kernel
@@ -71,6 +76,8 @@ class TaichiBackend(Backend):
         self._order = ti.ndarray(ti.i32, n)
         self._bounds = ti.ndarray(ti.f64, 6 * block_count(n))  # per block of particles
         self._dt = ti.ndarray(real, block_count(n))
+        self._summary_sums = ti.ndarray(ti.f64, (block_count(n), SUMMARY_SUMS))
+        self._summary_counts = ti.ndarray(ti.i32, (block_count(n), len(SUMMARY_COUNTS)))
         self._grid = NeighbourGrid()
         # the neighbours the density pass finds, for the force pass (open boxes, while it fits)
         fits = n * NEIGHBOUR_LIST_CAPACITY * 4 <= NEIGHBOUR_LIST_BYTES
@@ -331,6 +338,14 @@ class TaichiBackend(Backend):
             a["acceleration_external"], cfl, kernel_gamma, acceleration_factor, softening, self._dt,
         )  # fmt: skip
         return float(self._dt.to_numpy().min())
+
+    def summarise(self, h_lo: float, h_hi: float) -> StateSummary:
+        runtime.check_generation(self._generation)
+        integrate.summarise(
+            *(self._arrays[name] for name in SUMMARY_ARRAYS), *finite_range(h_lo, h_hi), self._summary_sums,
+            self._summary_counts,
+        )  # fmt: skip
+        return StateSummary.from_rows(self._summary_sums.to_numpy(), self._summary_counts.to_numpy())
 
     def _accelerations(self):
         a = self._arrays

@@ -110,3 +110,63 @@ def max_timestep(
             if a > 0.0 and length > 0.0:
                 dt = ti.min(dt, acceleration_factor * ti.sqrt(length / a))
         result[block] = dt
+
+
+EXPONENT_BITS = 0x7FF0000000000000  # all set: inf or nan (float64)
+
+
+@ti.func
+def is_finite(value):
+    """By the bits of the value widened to float64: the compiler's fast-math flags let it
+    assume that no operand is infinite, so a comparison with inf could be folded away."""
+    return (ti.bit_cast(ti.cast(value, ti.f64), ti.u64) & ti.u64(EXPONENT_BITS)) != ti.u64(EXPONENT_BITS)
+
+
+@ti.kernel
+def summarise(
+    position: Vectors,
+    velocity: Vectors,
+    mass: Reals,
+    internal_energy: Reals,
+    potential: Reals,
+    density: Reals,
+    smoothing_length: Reals,
+    h_lo: ti.f64,
+    h_hi: ti.f64,
+    sums: ti.types.ndarray(dtype=ti.f64, ndim=2),
+    counts: ti.types.ndarray(dtype=ti.i32, ndim=2),
+):
+    """Row b of sums and counts: the StateSummary terms (kernels/interface.py) of block b of
+    the particles (blocks.py), summed in float64 in particle order."""
+    n = mass.shape[0]
+    for block in range(block_count(n)):
+        momentum = ti.Vector([0.0, 0.0, 0.0], dt=ti.f64)
+        moments = ti.Matrix.zero(ti.f64, 3, 3)
+        scalars = ti.Vector([0.0, 0.0, 0.0, 0.0], dt=ti.f64)  # m |v|^2, m u, m phi, m |x|^2
+        failed = ti.Vector([0, 0, 0, 0], dt=ti.i32)  # in the order of SUMMARY_COUNTS
+        for i in range(block * BLOCK, block_end(block, n)):
+            x = ti.cast(position[i], ti.f64)
+            v = ti.cast(velocity[i], ti.f64)
+            m = ti.cast(mass[i], ti.f64)
+            u = ti.cast(internal_energy[i], ti.f64)
+            phi = ti.cast(potential[i], ti.f64)
+            rho = ti.cast(density[i], ti.f64)
+            h = ti.cast(smoothing_length[i], ti.f64)
+            momentum += m * v
+            moments += x.outer_product(m * v)
+            scalars += ti.Vector([m * v.dot(v), m * u, m * phi, m * x.dot(x)])
+            finite = is_finite(u) and is_finite(phi)
+            for d in ti.static(range(3)):
+                finite = finite and is_finite(x[d]) and is_finite(v[d])
+            failed += ti.Vector([
+                ti.select(finite, 0, 1), ti.select(is_finite(rho) and rho > 0.0, 0, 1),
+                ti.select(h >= h_lo and h <= h_hi, 0, 1), ti.select(u < 0.0, 1, 0),
+            ])  # fmt: skip
+        for k in ti.static(range(3)):
+            sums[block, k] = momentum[k]
+        for a in ti.static(range(3)):
+            for b in ti.static(range(3)):
+                sums[block, 3 + 3 * a + b] = moments[a, b]
+        for k in ti.static(range(4)):
+            sums[block, 12 + k] = scalars[k]
+            counts[block, k] = failed[k]

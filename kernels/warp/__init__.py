@@ -15,13 +15,18 @@ from ..interface import (
     ALL_ARRAYS,
     INTEGER_ARRAYS,
     PERSISTENT_ARRAYS,
+    SUMMARY_ARRAYS,
+    SUMMARY_COUNTS,
+    SUMMARY_SUMS,
     VECTOR_ARRAYS,
     Backend,
     ExternalParams,
     GravityParams,
     HydroParams,
     StageStats,
+    StateSummary,
     density_stats,
+    finite_range,
 )
 from ..keys import SAMPLE_SIZE, needs_sample, periodic_key_box
 from ..layout import LEVELS_METADATA_SIZE, grid_levels, table_layout
@@ -397,6 +402,16 @@ class WarpBackend(Backend):
             a["acceleration_external"], real(cfl), real(kernel_gamma), real(acceleration_factor), real(softening), result,
         )  # fmt: skip
         return float(result.numpy()[0])
+
+    def summarise(self, h_lo: float, h_hi: float) -> StateSummary:
+        rows = (self.n + integrate.SUMMARY_BLOCK - 1) // integrate.SUMMARY_BLOCK
+        sums = wp.zeros((rows, SUMMARY_SUMS), dtype=wp.float64, device=self._device)
+        counts = wp.zeros((rows, len(SUMMARY_COUNTS)), dtype=int, device=self._device)
+        self._launch(
+            integrate.summary_kernel(self._wp_real), rows, *(self._arrays[name] for name in SUMMARY_ARRAYS),
+            *(wp.float64(bound) for bound in finite_range(h_lo, h_hi)), sums, counts,
+        )  # fmt: skip
+        return StateSummary.from_rows(sums.numpy(), counts.numpy())
 
     def kick(self, dt: float, evolve_internal_energy: bool) -> None:
         a = self._arrays

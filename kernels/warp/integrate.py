@@ -100,3 +100,68 @@ def timestep_kernel(real, hydro: bool):
             wp.atomic_min(result, 0, acceleration_factor * wp.sqrt(length / a))
 
     return max_timestep
+
+
+SUMMARY_BLOCK = 4096  # particles summed in order by one thread: one row of the summary
+
+
+@functools.cache
+def summary_kernel(real):
+    vec = wp.types.vector(3, real)
+
+    @wp.kernel(module="unique")
+    def summarise(
+        position: wp.array(dtype=vec), velocity: wp.array(dtype=vec), mass: wp.array(dtype=real),
+        internal_energy: wp.array(dtype=real), potential: wp.array(dtype=real), density: wp.array(dtype=real),
+        smoothing_length: wp.array(dtype=real), h_lo: wp.float64, h_hi: wp.float64, sums: wp.array2d(dtype=wp.float64),
+        counts: wp.array2d(dtype=int),
+    ):  # fmt: skip
+        """Row b: the StateSummary terms (kernels/interface.py) of particles
+        [b SUMMARY_BLOCK, (b + 1) SUMMARY_BLOCK), summed in float64 in particle order."""
+        block = wp.tid()
+        momentum = wp.vec3d()
+        moments = wp.mat33d()
+        kinetic = wp.float64(0.0)
+        internal = wp.float64(0.0)
+        potential_sum = wp.float64(0.0)
+        radius2 = wp.float64(0.0)
+        non_finite = int(0)
+        bad_density = int(0)
+        h_outside = int(0)
+        negative_u = int(0)
+        for i in range(block * SUMMARY_BLOCK, wp.min((block + 1) * SUMMARY_BLOCK, mass.shape[0])):
+            x = wp.vec3d(wp.float64(position[i][0]), wp.float64(position[i][1]), wp.float64(position[i][2]))
+            v = wp.vec3d(wp.float64(velocity[i][0]), wp.float64(velocity[i][1]), wp.float64(velocity[i][2]))
+            m = wp.float64(mass[i])
+            u = wp.float64(internal_energy[i])
+            phi = wp.float64(potential[i])
+            rho = wp.float64(density[i])
+            h = wp.float64(smoothing_length[i])
+            momentum = momentum + m * v
+            moments = moments + wp.outer(x, m * v)
+            kinetic = kinetic + m * wp.dot(v, v)
+            internal = internal + m * u
+            potential_sum = potential_sum + m * phi
+            radius2 = radius2 + m * wp.dot(x, x)
+            if not (wp.isfinite(x) and wp.isfinite(v) and wp.isfinite(u) and wp.isfinite(phi)):
+                non_finite = non_finite + 1
+            if not (wp.isfinite(rho) and rho > wp.float64(0.0)):
+                bad_density = bad_density + 1
+            if not (h >= h_lo and h <= h_hi):
+                h_outside = h_outside + 1
+            if u < wp.float64(0.0):
+                negative_u = negative_u + 1
+        for k in range(3):
+            sums[block, k] = momentum[k]
+            for j in range(3):
+                sums[block, 3 + 3 * k + j] = moments[k, j]
+        sums[block, 12] = kinetic
+        sums[block, 13] = internal
+        sums[block, 14] = potential_sum
+        sums[block, 15] = radius2
+        counts[block, 0] = non_finite
+        counts[block, 1] = bad_density
+        counts[block, 2] = h_outside
+        counts[block, 3] = negative_u
+
+    return summarise
