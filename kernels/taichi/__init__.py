@@ -293,10 +293,9 @@ class TaichiBackend(Backend):
         nodes = (tree.start, tree.count, tree.depth, tree.first_child, tree.next, tree.mass, tree.com, tree.quadrupole,
                  tree.lower, tree.upper, tree.offset)  # fmt: skip
         walk_args = (self.key_box.size, gravity.theta, gravity.softening)
-        sources = (a["position"], a["mass"])
         gravity_kernels.count_lists(
             tree.group_node, tree.node_list_length, tree.particle_list_length, tree.leaf_list_length, tree.n_groups,
-            *sources, *nodes, *walk_args,
+            *nodes, *walk_args,
         )  # fmt: skip
         offsets = []
         for lengths, device_offsets in ((tree.node_list_length, tree.node_list_offset),
@@ -306,15 +305,16 @@ class TaichiBackend(Backend):
             device_offsets.from_numpy(np.resize(offsets[-1], device_offsets.shape[0]))
         device = (tree.group_node, tree.node_list_offset, tree.particle_list_offset, tree.leaf_list_offset)
         for first_group, end_group in batches(*offsets):
-            node_lists, source_lists, leaf_lists, leaf_multipoles, kept = tree.lists(
+            node_lists, leaf_lists, leaf_multipoles, kept = tree.lists(
                 *(int(o[end_group] - o[first_group]) for o in offsets)
             )
             gravity_kernels.fill_lists(
-                *device, first_group, end_group, *node_lists, *source_lists, *leaf_lists, *sources, *nodes, *walk_args
+                tree.group_node, tree.node_list_offset, tree.leaf_list_offset, first_group, end_group, *node_lists,
+                *leaf_lists, *nodes, *walk_args,
             )  # fmt: skip
             gravity_kernels.evaluate_lists(
-                gravity.quadrupole, gravity.subgroup_size, *device, first_group, end_group, *node_lists,
-                *source_lists, *leaf_lists, *leaf_multipoles, *kept, a["position"], tree.start, tree.count, tree.depth,
+                gravity.quadrupole, gravity.subgroup_size, *device, first_group, end_group, *node_lists, *leaf_lists,
+                *leaf_multipoles, *kept, a["position"], a["mass"], tree.start, tree.count, tree.depth,
                 tree.first_child, tree.next, tree.mass, tree.com, tree.quadrupole, tree.lower, tree.upper, tree.offset,
                 a["acceleration_gravity"], a["potential"], self._interactions, gravity.constant, self.key_box.size,
                 gravity.theta, gravity.softening,

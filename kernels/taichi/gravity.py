@@ -76,10 +76,8 @@ def walk(
     group,
     fill: ti.template(),
     node_base,
-    particle_base,
     leaf_base,
     leaf_node: ti.template(),
-    leaf_source: ti.template(),
     node_x: ti.template(),
     node_y: ti.template(),
     node_z: ti.template(),
@@ -90,13 +88,6 @@ def walk(
     node_qyy: ti.template(),
     node_qyz: ti.template(),
     node_qzz: ti.template(),
-    source_x: ti.template(),
-    source_y: ti.template(),
-    source_z: ti.template(),
-    source_m: ti.template(),
-    source_index: ti.template(),
-    position: ti.template(),
-    mass: ti.template(),
     node_start: ti.template(),
     node_count: ti.template(),
     node_depth: ti.template(),
@@ -112,10 +103,11 @@ def walk(
     theta,
     softening_support,
 ):
-    """Walk the tree for one group; return the lengths of its two interaction lists (nodes
-    used as multipoles, particles of opened leaves) and, if fill, copy the sources into
-    the lists at node_base and particle_base, so that evaluating them reads memory in
-    order.  A node is accepted for the whole group when the criterion holds at the
+    """Walk the tree for one group; return the lengths of its interaction lists (nodes
+    used as multipoles, particles of opened leaves, opened leaves) and, if fill, copy the
+    multipoles into the lists at node_base, so that evaluating them reads memory in order,
+    and the opened leaves' nodes into the leaf list at leaf_base (their particles are
+    copied per subgroup, by evaluate_lists).  A node is accepted for the whole group when the criterion holds at the
     distance from its centre of mass to the group's bounding box, the nearest any group
     particle can be (so each particle is treated at least as accurately as by a walk of
     its own), and its particle box does not overlap the group's."""
@@ -136,15 +128,6 @@ def walk(
         elif node_first_child[node] < 0:
             if ti.static(fill):
                 leaf_node[leaf_base + leaves] = node
-                leaf_source[leaf_base + leaves] = particle_base + particles
-                for j in range(node_start[node], node_start[node] + node_count[node]):
-                    k = particle_base + particles + j - node_start[node]
-                    xj = position[j]
-                    source_x[k] = xj[0]
-                    source_y[k] = xj[1]
-                    source_z[k] = xj[2]
-                    source_m[k] = mass[j]
-                    source_index[k] = j
             particles += node_count[node]
             leaves += 1
             node = node_next[node]
@@ -179,8 +162,6 @@ def count_lists(
     particle_lengths: Ints,
     leaf_lengths: Ints,
     n_groups: ti.i32,
-    position: Vectors,
-    mass: Reals,
     node_start: Ints,
     node_count: Ints,
     node_depth: Ints,
@@ -199,9 +180,8 @@ def count_lists(
     for g in range(n_groups):
         # counting writes no list: any arrays stand in for them
         lengths = walk(
-            group_node[g], False, 0, 0, 0, node_count, node_count, node_offset, node_offset, node_offset,
-            node_offset, node_offset, node_offset, node_offset, node_offset, node_offset, node_offset, node_offset,
-            node_offset, node_offset, node_offset, node_count, position, mass, node_start, node_count, node_depth,
+            group_node[g], False, 0, 0, node_count, node_offset, node_offset, node_offset, node_offset, node_offset,
+            node_offset, node_offset, node_offset, node_offset, node_offset, node_start, node_count, node_depth,
             node_first_child, node_next, node_mass, node_com, node_quadrupole, node_lower, node_upper, node_offset,
             box_size, theta, SOFTENING_SUPPORT * softening,
         )  # fmt: skip
@@ -214,16 +194,12 @@ def count_lists(
 def fill_lists(
     group_node: Ints,
     node_offsets: Offsets,
-    particle_offsets: Offsets,
     leaf_offsets: Offsets,
     first_group: ti.i32,
     end_group: ti.i32,
     node_x: Reals, node_y: Reals, node_z: Reals, node_m: Reals,
     node_qxx: Reals, node_qxy: Reals, node_qxz: Reals, node_qyy: Reals, node_qyz: Reals, node_qzz: Reals,
-    source_x: Reals, source_y: Reals, source_z: Reals, source_m: Reals, source_index: Ints,
-    leaf_node: Ints, leaf_source: Ints,
-    position: Vectors,
-    mass: Reals,
+    leaf_node: Ints,
     node_start: Ints,
     node_count: Ints,
     node_depth: Ints,
@@ -242,12 +218,10 @@ def fill_lists(
     for g in range(first_group, end_group):
         walk(
             group_node[g], True, ti.cast(node_offsets[g] - node_offsets[first_group], ti.i32),
-            ti.cast(particle_offsets[g] - particle_offsets[first_group], ti.i32),
-            ti.cast(leaf_offsets[g] - leaf_offsets[first_group], ti.i32), leaf_node, leaf_source, node_x, node_y,
-            node_z, node_m, node_qxx, node_qxy, node_qxz, node_qyy, node_qyz, node_qzz, source_x, source_y, source_z, source_m,
-            source_index, position, mass, node_start, node_count, node_depth, node_first_child, node_next, node_mass,
-            node_com, node_quadrupole, node_lower, node_upper, node_offset, box_size, theta,
-            SOFTENING_SUPPORT * softening,
+            ti.cast(leaf_offsets[g] - leaf_offsets[first_group], ti.i32), leaf_node, node_x, node_y, node_z, node_m,
+            node_qxx, node_qxy, node_qxz, node_qyy, node_qyz, node_qzz, node_start, node_count, node_depth,
+            node_first_child, node_next, node_mass, node_com, node_quadrupole, node_lower, node_upper, node_offset,
+            box_size, theta, SOFTENING_SUPPORT * softening,
         )  # fmt: skip
 
 
@@ -324,12 +298,12 @@ def evaluate_lists(
     end_group: ti.i32,
     node_x: Reals, node_y: Reals, node_z: Reals, node_m: Reals,
     node_qxx: Reals, node_qxy: Reals, node_qxz: Reals, node_qyy: Reals, node_qyz: Reals, node_qzz: Reals,
-    source_x: Reals, source_y: Reals, source_z: Reals, source_m: Reals, source_index: Ints,
-    leaf_node: Ints, leaf_source: Ints,
+    leaf_node: Ints,
     leaf_x: Reals, leaf_y: Reals, leaf_z: Reals, leaf_m: Reals,
     leaf_qxx: Reals, leaf_qxy: Reals, leaf_qxz: Reals, leaf_qyy: Reals, leaf_qyz: Reals, leaf_qzz: Reals,
     kept_x: Reals, kept_y: Reals, kept_z: Reals, kept_m: Reals, kept_index: Ints,
     position: Vectors,
+    mass: Reals,
     node_start: Ints,
     node_count: Ints,
     node_depth: Ints,
@@ -361,7 +335,6 @@ def evaluate_lists(
         node_begin = ti.cast(node_offsets[g] - node_offsets[first_group], ti.i32)
         node_end = ti.cast(node_offsets[g + 1] - node_offsets[first_group], ti.i32)
         source_begin = ti.cast(particle_offsets[g] - particle_offsets[first_group], ti.i32)
-        source_end = ti.cast(particle_offsets[g + 1] - particle_offsets[first_group], ti.i32)
         leaf_begin = ti.cast(leaf_offsets[g] - leaf_offsets[first_group], ti.i32)
         leaf_end = ti.cast(leaf_offsets[g + 1] - leaf_offsets[first_group], ti.i32)
         sub = group
@@ -371,41 +344,38 @@ def evaluate_lists(
             else:
                 leaf_stop = leaf_begin
                 kept_stop = source_begin
-                if sub != group:
-                    lower = node_lower[sub]
-                    upper = node_upper[sub]
-                    for l in range(leaf_begin, leaf_end):
-                        leaf = leaf_node[l]
-                        if accepts(leaf, lower, upper, node_com, node_lower, node_upper, node_depth, node_offset,
-                                   box_size, theta, softening_support):  # fmt: skip
-                            copy_multipole(leaf, leaf_stop, node_mass, node_com, node_quadrupole, leaf_x, leaf_y,
-                                           leaf_z, leaf_m, leaf_qxx, leaf_qxy, leaf_qxz, leaf_qyy, leaf_qyz,
-                                           leaf_qzz)  # fmt: skip
-                            leaf_stop += 1
-                        else:
-                            for k in range(leaf_source[l], leaf_source[l] + node_count[leaf]):
-                                kept_x[kept_stop] = source_x[k]
-                                kept_y[kept_stop] = source_y[k]
-                                kept_z[kept_stop] = source_z[k]
-                                kept_m[kept_stop] = source_m[k]
-                                kept_index[kept_stop] = source_index[k]
-                                kept_stop += 1
+                lower = node_lower[sub]
+                upper = node_upper[sub]
+                for l in range(leaf_begin, leaf_end):
+                    leaf = leaf_node[l]
+                    use = False  # the group's own box failed the test in the walk
+                    if sub != group:
+                        use = accepts(leaf, lower, upper, node_com, node_lower, node_upper, node_depth, node_offset,
+                                      box_size, theta, softening_support)  # fmt: skip
+                    if use:
+                        copy_multipole(leaf, leaf_stop, node_mass, node_com, node_quadrupole, leaf_x, leaf_y, leaf_z,
+                                       leaf_m, leaf_qxx, leaf_qxy, leaf_qxz, leaf_qyy, leaf_qyz, leaf_qzz)  # fmt: skip
+                        leaf_stop += 1
+                    else:  # straight from the sorted particles: a leaf is a contiguous range
+                        for j in range(node_start[leaf], node_start[leaf] + node_count[leaf]):
+                            xj = position[j]
+                            kept_x[kept_stop] = xj[0]
+                            kept_y[kept_stop] = xj[1]
+                            kept_z[kept_stop] = xj[2]
+                            kept_m[kept_stop] = mass[j]
+                            kept_index[kept_stop] = j
+                            kept_stop += 1
                 for i in range(node_start[sub], node_start[sub] + node_count[sub]):
                     x = position[i]
                     total = multipole_sum(use_quadrupole, x, node_begin, node_end, node_x, node_y, node_z, node_m,
                                           node_qxx, node_qxy, node_qxz, node_qyy, node_qyz, node_qzz)  # fmt: skip
-                    sources = 0
-                    if sub == group:
-                        total += particle_sum(i, x, source_begin, source_end, source_x, source_y, source_z, source_m,
-                                              source_index, softening_support)  # fmt: skip
-                        sources = source_end - source_begin
-                    else:
+                    if sub != group:
                         total += multipole_sum(use_quadrupole, x, leaf_begin, leaf_stop, leaf_x, leaf_y, leaf_z,
                                                leaf_m, leaf_qxx, leaf_qxy, leaf_qxz, leaf_qyy, leaf_qyz,
                                                leaf_qzz)  # fmt: skip
-                        total += particle_sum(i, x, source_begin, kept_stop, kept_x, kept_y, kept_z, kept_m,
-                                              kept_index, softening_support)  # fmt: skip
-                        sources = (leaf_stop - leaf_begin) + (kept_stop - source_begin)
+                    total += particle_sum(i, x, source_begin, kept_stop, kept_x, kept_y, kept_z, kept_m, kept_index,
+                                          softening_support)  # fmt: skip
+                    sources = (leaf_stop - leaf_begin) + (kept_stop - source_begin)
                     acceleration[i] = constant * ti.math.vec3(total[0], total[1], total[2])
                     potential[i] = constant * total[3]
                     interactions[i] = (node_end - node_begin) + sources - 1

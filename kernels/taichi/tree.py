@@ -228,7 +228,7 @@ class Octree:
         self.leaf_list_offset = ti.ndarray(ti.i64, n_particles + 1)
         self.n_groups = 0
         self._node_lists = None
-        self._source_lists = None
+        self._kept_lists = None
         self._leaf_lists = None
 
     def _allocate(self, capacity: int) -> None:
@@ -259,25 +259,20 @@ class Octree:
         self.group_node.from_numpy(np.resize(nodes, self.group_node.shape[0]))
 
     def lists(self, nodes: int, particles: int, leaves: int) -> tuple:
-        """The interaction-list buffers, one array per component (contiguous loads):
-        node x, y, z, mass, Qxx, Qxy, Qxz, Qyy, Qyz, Qzz; source x, y, z, mass, index; the
-        opened leaves' node and first source; and a subgroup's lists (gravity.evaluate_lists):
-        the leaves it uses as multipoles (as the nodes) and the sources it keeps.  Each
-        kind grows to hold at least the given length and is never shrunk."""
+        """The interaction-list buffers, one array per component (contiguous loads): node
+        x, y, z, mass, Qxx, Qxy, Qxz, Qyy, Qyz, Qzz; the opened leaves' nodes; and a
+        subgroup's lists (gravity.evaluate_lists): the leaves it uses as multipoles (as the
+        nodes) and the particles it keeps (x, y, z, mass, index).  Each kind grows to hold
+        at least the given length and is never shrunk."""
         if self._node_lists is None or self._node_lists[0].shape[0] < nodes:
             self._node_lists = tuple(ti.ndarray(self._real, max(nodes, 1)) for _ in range(10))
-        if self._source_lists is None or self._source_lists[0][0].shape[0] < particles:
+        if self._kept_lists is None or self._kept_lists[0].shape[0] < particles:
             size = max(particles, 1)
-            self._source_lists = tuple(
-                tuple(ti.ndarray(self._real, size) for _ in range(4)) + (ti.ndarray(ti.i32, size),) for _ in range(2)
-            )
+            self._kept_lists = tuple(ti.ndarray(self._real, size) for _ in range(4)) + (ti.ndarray(ti.i32, size),)
         if self._leaf_lists is None or self._leaf_lists[0].shape[0] < leaves:
             size = max(leaves, 1)
-            self._leaf_lists = (ti.ndarray(ti.i32, size), ti.ndarray(ti.i32, size)) + tuple(
-                ti.ndarray(self._real, size) for _ in range(10)
-            )
-        sources, kept = self._source_lists
-        return self._node_lists, sources, self._leaf_lists[:2], self._leaf_lists[2:], kept
+            self._leaf_lists = (ti.ndarray(ti.i32, size),) + tuple(ti.ndarray(self._real, size) for _ in range(10))
+        return self._node_lists, self._leaf_lists[:1], self._leaf_lists[1:], self._kept_lists
 
     @property
     def node_count(self) -> int:
