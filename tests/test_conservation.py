@@ -96,22 +96,23 @@ def test_summary_counts_the_particles_that_fail_the_step_checks(name, precision)
     fast-math kernels must not optimise away), and the host checks of sim/guards.py naming
     the same failures on the same arrays."""
     hydro = HydroParams(h_min=0.2, h_max=0.9)
-    arrays = random_state(5000, precision)
+    n = 9000  # blocks of 4096: the last two bad values sit at the ends of blocks
+    arrays = random_state(n, precision)
     arrays["position"][5, 1] = np.nan
     arrays["velocity"][7, 2] = np.inf
     arrays["internal_energy"][9] = -np.inf
     arrays["potential"][11] = np.nan
     arrays["density"][13:16] = 0.0, np.nan, -np.inf
-    arrays["smoothing_length"][17:20] = 0.1, np.nan, np.inf
-    arrays["internal_energy"][21] = -1.0
-    backend = create_backend(name, 5000, precision=precision)
+    arrays["smoothing_length"][[17, 18, 4095]] = 0.1, np.nan, np.inf
+    arrays["internal_energy"][n - 1] = -1.0
+    backend = create_backend(name, n, precision=precision)
     backend.set_arrays(**arrays)
     counts = backend.summarise(*smoothing_length_range(hydro)).counts
     assert counts == {"non_finite": 4, "bad_density": 3, "smoothing_length_outside": 3, "negative_internal_energy": 2}
-    arrays["id"] = np.arange(5000)
+    arrays["id"] = np.arange(n)
     assert check_state(arrays, hydro=hydro, evolves_internal_energy=True).check == "non-finite position"
-    clean = random_state(5000, precision)
-    clean["id"] = np.arange(5000)
+    clean = random_state(n, precision)
+    clean["id"] = np.arange(n)
     clean["smoothing_length"][42] = 0.9 * (1 + 2e-6)  # just outside h_max and its slack
     backend.set_arrays(**{k: v for k, v in clean.items() if k != "id"})
     summary = backend.summarise(*smoothing_length_range(hydro))
@@ -119,3 +120,17 @@ def test_summary_counts_the_particles_that_fail_the_step_checks(name, precision)
     failure = check_state(clean, hydro=hydro, evolves_internal_energy=True)
     assert failure.check == "smoothing length outside [h_min, h_max]" and failure.ids == [42]
     assert failing_particles(summary, hydro=None, evolves_internal_energy=True) == 0
+
+
+def test_the_checks_and_diagnostics_of_a_step_read_no_particle_array_back(monkeypatch):
+    """The checks and diagnostics of a step come from the device summary (on a GPU a copy
+    of every array per step would cost more than the step); only a failed check reads the
+    arrays.  The one read left in a step is the equation of state's, evaluated on the host."""
+    scene = sim.load_scene("scenes/impact.toml", {"initial_conditions.particles": 2000})
+    simulation = sim.Simulation(scene)
+    reads = []
+    real_get_arrays = simulation.backend.get_arrays
+    monkeypatch.setattr(simulation.backend, "get_arrays", lambda *names: reads.append(names) or real_get_arrays(*names))
+    simulation.step()
+    simulation.diagnostics()
+    assert reads == [("density", "internal_energy_predicted")]
