@@ -5,7 +5,7 @@
 
 Stages follow the paper's categories: grid initialisation (sort + grid), density (with the
 equation of state), tree build, gravity, SPH forces, integration, plus logging (diagnostics,
-reading the arrays back and one recording frame).  Also printed: candidates visited per
+reading the arrays back and one recording frame; ``--no-recording`` leaves the frame out).  Also printed: candidates visited per
 true neighbour in the density and force passes, and gravity interactions per particle.
 Also: peak resident memory (bytes, and bytes per particle; run one size per process for a
 per-size figure: ru_maxrss is the peak of the whole process), set-up time (initial
@@ -17,6 +17,7 @@ Times are wall seconds on this machine; compare ratios measured in one run.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import os
 import sys
@@ -31,7 +32,16 @@ sys.path.insert(0, str(ROOT))
 from common import commit, cpu_model, machine, peak_rss_bytes, process_age_s  # noqa: E402
 
 import sim  # noqa: E402
-from viewer import Recording  # noqa: E402
+
+
+def recording_or_none(path: Path, record: bool):
+    """A Rerun recording at path, or (record=False) a context that gives None."""
+    if not record:
+        return contextlib.nullcontext()
+    from viewer import Recording
+
+    return Recording(path)
+
 
 CATEGORIES = {  # paper category: simulator stages
     "grid": ("sort", "grid"),
@@ -43,7 +53,10 @@ CATEGORIES = {  # paper category: simulator stages
 }
 
 
-def benchmark(n: int, steps: int, precision: str, backend: str, threads: int, overrides: list[str]) -> dict:
+def benchmark(
+    n: int, steps: int, precision: str, backend: str, threads: int, overrides: list[str], record: bool = True
+) -> dict:
+    """record=False leaves out the Rerun frame of each step (for machines without rerun-sdk)."""
     scene = sim.load_scene(ROOT / "scenes/impact.toml", [
         f"initial_conditions.particles={n}", f"run.precision={precision}", f"run.backend={backend}", f"run.threads={threads}", *overrides,
     ])  # fmt: skip
@@ -56,7 +69,7 @@ def benchmark(n: int, steps: int, precision: str, backend: str, threads: int, ov
     to_first_step = process_age_s()
     totals = defaultdict(float)
     logging_s = 0.0
-    with tempfile.TemporaryDirectory() as tmp, Recording(Path(tmp) / "bench.rrd") as recording:
+    with tempfile.TemporaryDirectory() as tmp, recording_or_none(Path(tmp) / "bench.rrd", record) as recording:
         for _ in range(steps):
             report = simulation.step()
             for stage, seconds in report.stage_seconds.items():
@@ -65,11 +78,13 @@ def benchmark(n: int, steps: int, precision: str, backend: str, threads: int, ov
             start = time.perf_counter()
             values = simulation.diagnostics()
             p = simulation.particles("position", "density")
-            recording.log_particles(simulation.step_count, simulation.time, p["position"], p["density"])
-            recording.log_statistics(simulation.step_count, simulation.time, values)
+            if recording is not None:
+                recording.log_particles(simulation.step_count, simulation.time, p["position"], p["density"])
+                recording.log_statistics(simulation.step_count, simulation.time, values)
             logging_s += time.perf_counter() - start
         start = time.perf_counter()
-        recording.flush()
+        if recording is not None:
+            recording.flush()
         logging_s += time.perf_counter() - start
     per_step = {category: sum(totals[s] for s in stages) / steps for category, stages in CATEGORIES.items()}
     per_step["logging"] = logging_s / steps
@@ -98,6 +113,7 @@ def benchmark(n: int, steps: int, precision: str, backend: str, threads: int, ov
         "peak_rss_bytes": peak_rss_bytes(),  # of the process so far
         "bytes_per_particle": peak_rss_bytes() / simulation.n,
         "overrides": list(overrides),
+        "recording": record,
         "commit": commit(),
         "cores": os.cpu_count(),
         "cpu": cpu_model(),
@@ -136,10 +152,13 @@ def main() -> None:
     parser.add_argument("--threads", type=int, default=0, help="0: all cores")
     parser.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="extra scene overrides")
     parser.add_argument("--json", action="store_true", help="print one JSON object per size instead of the table")
+    parser.add_argument(
+        "--no-recording", action="store_true", help="leave out the Rerun frame per step (logging: diagnostics only)"
+    )
     args = parser.parse_args()
     results = []
     for n in args.n:
-        result = benchmark(n, args.steps, args.precision, args.backend, args.threads, args.set)
+        result = benchmark(n, args.steps, args.precision, args.backend, args.threads, args.set, not args.no_recording)
         results.append(result)
         if args.json:
             print(json.dumps(result), flush=True)
