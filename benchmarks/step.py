@@ -5,8 +5,9 @@
 
 Stages follow the paper's categories: grid initialisation (sort + grid), density (with the
 equation of state), tree build, gravity, SPH forces, integration, plus logging (diagnostics,
-reading the arrays back and one recording frame; ``--no-recording`` leaves the frame out).  Also printed: candidates visited per
-true neighbour in the density and force passes, and gravity interactions per particle.
+reading the arrays back and one recording frame; ``--no-recording`` leaves the frame out).
+Also printed: candidates visited per true neighbour in the density and force passes, and
+gravity interactions per particle.
 Also: peak resident memory (bytes, and bytes per particle; run one size per process for a
 per-size figure: ru_maxrss is the peak of the whole process), set-up time (initial
 conditions, backend, kernels compiled, forces at t = 0), the first step's time and the

@@ -107,10 +107,10 @@ def walk(
     used as multipoles, particles of opened leaves, opened leaves) and, if fill, copy the
     multipoles into the lists at node_base, so that evaluating them reads memory in order,
     and the opened leaves' nodes into the leaf list at leaf_base (their particles are
-    copied per subgroup, by evaluate_lists).  A node is accepted for the whole group when the criterion holds at the
-    distance from its centre of mass to the group's bounding box, the nearest any group
-    particle can be (so each particle is treated at least as accurately as by a walk of
-    its own), and its particle box does not overlap the group's."""
+    copied per subgroup, by evaluate_lists).  A node is accepted for the whole group when
+    the criterion holds at the distance from its centre of mass to the group's bounding
+    box, the nearest any group particle can be (so each particle is treated at least as
+    accurately as by a walk of its own), and its particle box does not overlap the group's."""
     group_lower = node_lower[group]
     group_upper = node_upper[group]
     nodes = 0
