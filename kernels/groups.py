@@ -6,7 +6,8 @@ from __future__ import annotations
 
 import numpy as np
 
-LIST_CAPACITY = 1 << 22  # interaction-list entries held at once (10 numbers each: 160 MiB in f32)
+MULTIPOLE_COMPONENTS = 11  # a multipole in a list: centre of mass (3), mass, quadrupole (6), trace
+LIST_CAPACITY = 1 << 22  # interaction-list entries held at once (11 numbers each: 176 MiB in f32)
 
 
 def group_nodes(start, count, parent_count, child_count, group_size: int) -> np.ndarray:

@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 
 from kernels import create_backend
-from kernels.interface import GravityParams
+from kernels.interface import SOFTENING_SUPPORT, GravityParams
 from sim.initial_conditions import plummer_positions
 
 from .conftest import relative_difference
@@ -156,3 +156,63 @@ def test_tree_grows_past_its_first_allocation(backend, plummer):
     )
     assert nodes > N // 2 + 64
     assert np.sqrt(np.mean(err**2)) <= 2e-3
+
+
+def test_nodes_inside_the_softening_are_softened_multipoles(backend, plummer):
+    """With the softening support (2.8 x 0.5 = 1.4) at the Plummer radius, most nodes the
+    walk accepts lie within it of the group: they are used as softened multipoles, not
+    opened, so the walk costs what it costs with little softening (measured 1354
+    interactions per particle at both softenings; 6864 when such nodes were opened), and
+    the error against the direct sum with the same softening stays within the bound
+    (measured RMS 6.1e-4 with quadrupoles, 1.0e-3 with monopoles)."""
+    position, mass, _ = plummer
+    softening = 0.5
+    b = create_backend(backend, N, precision="f64")
+    b.set_arrays(position=position, mass=mass, id=np.arange(N))
+    b.sort()
+    b.gravity(GravityParams(method="direct", softening=softening))
+    exact = b.get_arrays("acceleration_gravity")["acceleration_gravity"]
+    little = tree_errors(backend, plummer, [0.7], quadrupole=True)[0.7][1]
+    for quadrupole in (True, False):
+        params = GravityParams(theta=0.7, softening=softening, quadrupole=quadrupole, group_size=64)
+        b.build_tree(params)
+        interactions = b.gravity(params)["interactions_mean"]
+        acc = b.get_arrays("acceleration_gravity")["acceleration_gravity"]
+        err = np.linalg.norm(acc - exact, axis=1) / np.linalg.norm(exact, axis=1)
+        rms = float(np.sqrt(np.mean(err**2)))
+        assert interactions < 1.1 * little, (quadrupole, interactions, little)
+        assert rms <= (1.2e-3 if quadrupole else 2e-3), (quadrupole, rms)
+
+
+@pytest.mark.parametrize("distance", [0.3, 0.75, 1.5])
+def test_multipole_error_falls_with_the_node_size_at_the_order_of_the_expansion(backend, distance):
+    """One particle sees a node of 8 particles at distance (in units of the softening
+    support: the spline's inner piece, its outer piece, and Newtonian); halving the node's
+    size divides the force error by 8 with quadrupoles (the first term left out is third
+    order) and by 4 with monopoles.  Inside the support that needs the softened
+    derivatives and the trace term (measured ratios with quadrupoles: 8.2, 7.8, 8.1; with
+    the trace left out: 4.0, 4.0, 8.1)."""
+    softening = 1.0 / SOFTENING_SUPPORT
+    pattern = np.random.default_rng(3).uniform(-0.5, 0.5, (8, 3))
+    pattern -= pattern.mean(axis=0)
+    centre = distance * np.ones(3) / np.sqrt(3)
+    for quadrupole, order in ((True, 8.0), (False, 4.0)):
+        errors = []
+        for size in (0.1, 0.05):
+            position = np.vstack([np.zeros(3), centre + size * distance * pattern])
+            got = {}
+            for method in ("tree", "direct"):
+                b = create_backend(backend, 9, precision="f64")
+                b.set_arrays(position=position, mass=np.full(9, 1.0 / 9), id=np.arange(9))
+                b.sort()
+                params = GravityParams(method=method, theta=10.0, softening=softening, quadrupole=quadrupole,
+                                       leaf_size=8, group_size=8)  # fmt: skip
+                b.build_tree(params)
+                stats = b.gravity(params)
+                arrays = b.get_arrays("id", "acceleration_gravity")
+                got[method] = arrays["acceleration_gravity"][arrays["id"] == 0][0]
+                if method == "tree":  # the lone particle sees one node; the node's particles see it and each other
+                    assert stats["interactions_mean"] == pytest.approx((1 + 8 * 8) / 9), (size, stats.values)
+            errors.append(np.linalg.norm(got["tree"] - got["direct"]) / np.linalg.norm(got["direct"]))
+        ratio = errors[0] / errors[1]
+        assert 0.8 * order < ratio < 1.25 * order, (quadrupole, errors, ratio)

@@ -291,11 +291,11 @@ class TaichiBackend(Backend):
             raise RuntimeError("build_tree() must run before gravity()")
         tree.walk_groups(gravity.group_size)
         nodes = (tree.start, tree.count, tree.depth, tree.first_child, tree.next, tree.mass, tree.com, tree.quadrupole,
-                 tree.lower, tree.upper, tree.offset)  # fmt: skip
+                 tree.trace, tree.lower, tree.upper, tree.offset)  # fmt: skip
         walk_args = (self.key_box.size, gravity.theta, gravity.softening)
         gravity_kernels.count_lists(
-            tree.group_node, tree.node_list_length, tree.particle_list_length, tree.leaf_list_length, tree.n_groups,
-            *nodes, *walk_args,
+            tree.group_node, tree.node_list_length, tree.softened_list_length, tree.particle_list_length,
+            tree.leaf_list_length, tree.n_groups, *nodes, *walk_args,
         )  # fmt: skip
         offsets = []
         for lengths, device_offsets in ((tree.node_list_length, tree.node_list_offset),
@@ -303,7 +303,8 @@ class TaichiBackend(Backend):
                                         (tree.leaf_list_length, tree.leaf_list_offset)):  # fmt: skip
             offsets.append(list_offsets(lengths.to_numpy()[: tree.n_groups]))
             device_offsets.from_numpy(np.resize(offsets[-1], device_offsets.shape[0]))
-        device = (tree.group_node, tree.node_list_offset, tree.particle_list_offset, tree.leaf_list_offset)
+        device = (tree.group_node, tree.node_list_offset, tree.softened_list_length, tree.particle_list_offset,
+                  tree.leaf_list_offset)  # fmt: skip
         for first_group, end_group in batches(*offsets):
             node_lists, leaf_lists, leaf_multipoles, kept = tree.lists(
                 *(int(o[end_group] - o[first_group]) for o in offsets)
@@ -314,9 +315,7 @@ class TaichiBackend(Backend):
             )  # fmt: skip
             gravity_kernels.evaluate_lists(
                 gravity.quadrupole, gravity.subgroup_size, *device, first_group, end_group, *node_lists, *leaf_lists,
-                *leaf_multipoles, *kept, a["position"], a["mass"], tree.start, tree.count, tree.depth,
-                tree.first_child, tree.next, tree.mass, tree.com, tree.quadrupole, tree.lower, tree.upper, tree.offset,
-                a["acceleration_gravity"], a["potential"], self._interactions, gravity.constant, self.key_box.size,
+                *leaf_multipoles, *kept, a["position"], a["mass"], *nodes, a["acceleration_gravity"], a["potential"], self._interactions, gravity.constant, self.key_box.size,
                 gravity.theta, gravity.softening,
             )  # fmt: skip
         return StageStats({"interactions_mean": float(self._interactions.to_numpy().mean())})

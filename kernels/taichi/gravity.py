@@ -3,16 +3,30 @@
 A node is used as a multipole (monopole, plus quadrupole if enabled) when its cell side s
 and the distance d to its centre of mass satisfy s / (d - delta) < theta, where delta is the
 distance of the centre of mass from the cell's centre (the usual guard against a centre of
-mass near a cell corner; delta = 0 recovers the paper's s/d < theta), the particles lie outside
-the node's particle bounding box, and d is beyond the softening kernel (2.8 epsilon), where
-the multipole formulas are exact Newtonian.  The walk is shared by a group of up to
+mass near a cell corner; delta = 0 recovers the paper's s/d < theta), and the particles lie
+outside the node's particle bounding box.  The walk is shared by a group of up to
 ``group_size`` particles (a tree node, Barnes 1990), with d the distance to the group's
-bounding box: the tree is walked N / group_size times instead of N.  Otherwise the node is opened; leaves that are
-opened are summed particle by particle with the spline-softened force of GADGET-2.  The
-group's near field is evaluated per subgroup of up to ``subgroup_size`` particles, which
-re-tests the group's opened leaves against its own box: at 1e6 particles (impact scene,
-f32) groups of 128 and subgroups of 32 need 1347 interactions per particle, against 1900
-for the groups evaluated whole, and gravity is 1.2x faster (benchmarks/side_by_side.py).
+bounding box: the tree is walked N / group_size times instead of N.  Otherwise the node is
+opened; leaves that are opened are summed particle by particle with the spline-softened
+force of GADGET-2.  The group's near field is evaluated per subgroup of up to
+``subgroup_size`` particles, which re-tests the group's opened leaves against its own box:
+at 1e6 particles (impact scene, f32) groups of 128 and subgroups of 32 need 1347
+interactions per particle, against 1900 for the groups evaluated whole, and gravity is 1.2x
+faster (benchmarks/side_by_side.py).
+
+Multipoles whose centre of mass lies within the softening support (2.8 epsilon) of the
+group's box are expanded in the softened potential, as SWIFT does, instead of the
+Newtonian 1/r: with Phi the spline potential per unit mass, g1 = Phi'/r, g2 = g1'/r,
+g3 = g2'/r and L = g2 r^2 + 3 g1 its Laplacian, a node of mass m, traceless quadrupole Q
+and second-moment trace T = sum m |x - com|^2, seen at d = com - x, gives
+    potential    = m Phi + g2 (d.Q.d) / 6 + T L / 6
+    acceleration = (m g1 + g3 (d.Q.d) / 6 + T (L'/r) / 6) d + g2 Q.d / 3.
+Beyond the support these reduce to the Newtonian terms (L = 0), which the far multipoles
+use without the branches.  Before, such nodes were always opened: at 2e5 particles (impact
+initial conditions) 533 of 1108 interactions per particle were particle pairs, 324 of 918
+with softened multipoles, at RMS force error 9.4e-4 against 8.6e-4 (1.7e-3 without the
+trace term).  A group's list holds its Newtonian multipoles from the front and its
+softened ones from the back, so one buffer serves both.
 """
 
 import taichi as ti
@@ -59,16 +73,52 @@ def softened_pair(d, r2, m, softening_support):
 
 
 @ti.func
+def softened_derivatives(r, softening_support):
+    """g2, g3, the Laplacian L and L'/r of the spline potential per unit mass at r > 0
+    (see the module docstring); Newtonian (-3/r^5, 15/r^7, 0, 0) beyond the support."""
+    inv_r = 1.0 / r
+    inv_r2 = inv_r * inv_r
+    g2 = -3.0 * inv_r2 * inv_r2 * inv_r
+    g3 = 15.0 * inv_r2 * inv_r2 * inv_r2 * inv_r
+    laplacian = 0.0
+    laplacian_slope = 0.0
+    if r < softening_support:
+        h_inv = 1.0 / softening_support
+        h_inv3 = h_inv * h_inv * h_inv
+        h_inv5 = h_inv3 * h_inv * h_inv
+        u = r * h_inv
+        if u < 0.5:
+            g2 = h_inv5 * (96.0 * u - 76.8)
+            g3 = h_inv5 * h_inv * h_inv * 96.0 / u
+            laplacian = h_inv3 * (32.0 + u * u * (192.0 * u - 192.0))
+            laplacian_slope = h_inv5 * (576.0 * u - 384.0)
+        else:
+            inv_u = 1.0 / u
+            inv_u2 = inv_u * inv_u
+            g2 = h_inv5 * (76.8 - 48.0 * inv_u - 32.0 * u + 0.2 * inv_u2 * inv_u2 * inv_u)
+            g3 = h_inv5 * h_inv * h_inv * inv_u * (48.0 * inv_u2 - 32.0 - inv_u2 * inv_u2 * inv_u2)
+            laplacian = 64.0 * h_inv3 * (1.0 - u) * (1.0 - u) * (1.0 - u)
+            laplacian_slope = h_inv5 * (384.0 - 192.0 * inv_u - 192.0 * u)
+    return ti.math.vec4(g2, g3, laplacian, laplacian_slope)
+
+
+OPEN, NEWTONIAN, SOFTENED = 0, 1, 2  # what the walk does with a node (accepts)
+
+
+@ti.func
 def accepts(node, group_lower, group_upper, node_com: ti.template(), node_lower: ti.template(),
             node_upper: ti.template(), node_depth: ti.template(), node_offset: ti.template(), box_size, theta,
             softening_support):  # fmt: skip
     """Whether node may be used as a multipole for every particle in the box [group_lower,
-    group_upper] (see the module docstring)."""
+    group_upper], and which kind (see the module docstring): OPEN, NEWTONIAN or SOFTENED."""
     com = node_com[node]
     nearest = ti.max(group_lower - com, 0.0, com - group_upper).norm()
     side = box_size / ti.cast(1 << node_depth[node], float)
     apart = any(node_lower[node] > group_upper) or any(node_upper[node] < group_lower)
-    return apart and nearest >= softening_support and side < theta * (nearest - node_offset[node])
+    kind = OPEN
+    if apart and side < theta * (nearest - node_offset[node]):
+        kind = ti.select(nearest >= softening_support, NEWTONIAN, SOFTENED)
+    return kind
 
 
 @ti.func
@@ -76,18 +126,10 @@ def walk(
     group,
     fill: ti.template(),
     node_base,
+    node_end,
     leaf_base,
     leaf_node: ti.template(),
-    node_x: ti.template(),
-    node_y: ti.template(),
-    node_z: ti.template(),
-    node_m: ti.template(),
-    node_qxx: ti.template(),
-    node_qxy: ti.template(),
-    node_qxz: ti.template(),
-    node_qyy: ti.template(),
-    node_qyz: ti.template(),
-    node_qzz: ti.template(),
+    multipoles: ti.template(),
     node_start: ti.template(),
     node_count: ti.template(),
     node_depth: ti.template(),
@@ -96,6 +138,7 @@ def walk(
     node_mass: ti.template(),
     node_com: ti.template(),
     node_quadrupole: ti.template(),
+    node_trace: ti.template(),
     node_lower: ti.template(),
     node_upper: ti.template(),
     node_offset: ti.template(),
@@ -104,26 +147,33 @@ def walk(
     softening_support,
 ):
     """Walk the tree for one group; return the lengths of its interaction lists (nodes
-    used as multipoles, particles of opened leaves, opened leaves) and, if fill, copy the
-    multipoles into the lists at node_base, so that evaluating them reads memory in order,
-    and the opened leaves' nodes into the leaf list at leaf_base (their particles are
-    copied per subgroup, by evaluate_lists).  A node is accepted for the whole group when
-    the criterion holds at the distance from its centre of mass to the group's bounding
-    box, the nearest any group particle can be (so each particle is treated at least as
-    accurately as by a walk of its own), and its particle box does not overlap the group's."""
+    used as multipoles, of which softened, particles of opened leaves, opened leaves) and,
+    if fill, copy the multipoles into the list [node_base, node_end), Newtonian ones from
+    the front and softened ones from the back, so that evaluating them reads memory in
+    order, and the opened leaves' nodes into the leaf list at leaf_base (their particles
+    are copied per subgroup, by evaluate_lists).  A node is accepted for the whole group
+    when the criterion holds at the distance from its centre of mass to the group's
+    bounding box, the nearest any group particle can be (so each particle is treated at
+    least as accurately as by a walk of its own), and its particle box does not overlap
+    the group's."""
     group_lower = node_lower[group]
     group_upper = node_upper[group]
     nodes = 0
+    softened = 0
     particles = 0
     leaves = 0
     node = 0
     while node >= 0:
-        if accepts(node, group_lower, group_upper, node_com, node_lower, node_upper, node_depth, node_offset, box_size,
-                   theta, softening_support):  # fmt: skip
+        kind = accepts(node, group_lower, group_upper, node_com, node_lower, node_upper, node_depth, node_offset,
+                       box_size, theta, softening_support)  # fmt: skip
+        if kind != OPEN:
             if ti.static(fill):
-                copy_multipole(node, node_base + nodes, node_mass, node_com, node_quadrupole, node_x, node_y, node_z,
-                               node_m, node_qxx, node_qxy, node_qxz, node_qyy, node_qyz, node_qzz)  # fmt: skip
+                slot = node_base + nodes - softened
+                if kind == SOFTENED:
+                    slot = node_end - 1 - softened
+                copy_multipole(node, slot, node_mass, node_com, node_quadrupole, node_trace, multipoles)
             nodes += 1
+            softened += ti.select(kind == SOFTENED, 1, 0)
             node = node_next[node]
         elif node_first_child[node] < 0:
             if ti.static(fill):
@@ -133,32 +183,33 @@ def walk(
             node = node_next[node]
         else:
             node = node_first_child[node]
-    return ti.math.ivec3(nodes, particles, leaves)
+    return ti.math.ivec4(nodes, softened, particles, leaves)
 
 
 @ti.func
 def copy_multipole(node, k, node_mass: ti.template(), node_com: ti.template(), node_quadrupole: ti.template(),
-                   node_x: ti.template(), node_y: ti.template(), node_z: ti.template(), node_m: ti.template(),
-                   node_qxx: ti.template(), node_qxy: ti.template(), node_qxz: ti.template(), node_qyy: ti.template(),
-                   node_qyz: ti.template(), node_qzz: ti.template()):  # fmt: skip
+                   node_trace: ti.template(), multipoles: ti.template()):  # fmt: skip
+    """Entry k of a multipole list (the arrays of Octree.lists, in their order)."""
     com = node_com[node]
     q = node_quadrupole[node]
-    node_x[k] = com[0]
-    node_y[k] = com[1]
-    node_z[k] = com[2]
-    node_m[k] = node_mass[node]
-    node_qxx[k] = q[0, 0]
-    node_qxy[k] = q[0, 1]
-    node_qxz[k] = q[0, 2]
-    node_qyy[k] = q[1, 1]
-    node_qyz[k] = q[1, 2]
-    node_qzz[k] = q[2, 2]
+    multipoles[0][k] = com[0]
+    multipoles[1][k] = com[1]
+    multipoles[2][k] = com[2]
+    multipoles[3][k] = node_mass[node]
+    multipoles[4][k] = q[0, 0]
+    multipoles[5][k] = q[0, 1]
+    multipoles[6][k] = q[0, 2]
+    multipoles[7][k] = q[1, 1]
+    multipoles[8][k] = q[1, 2]
+    multipoles[9][k] = q[2, 2]
+    multipoles[10][k] = node_trace[node]
 
 
 @ti.kernel
 def count_lists(
     group_node: Ints,
     node_lengths: Ints,
+    softened_lengths: Ints,
     particle_lengths: Ints,
     leaf_lengths: Ints,
     n_groups: ti.i32,
@@ -170,6 +221,7 @@ def count_lists(
     node_mass: Reals,
     node_com: Vectors,
     node_quadrupole: Matrices,
+    node_trace: Reals,
     node_lower: Vectors,
     node_upper: Vectors,
     node_offset: Reals,
@@ -180,14 +232,14 @@ def count_lists(
     for g in range(n_groups):
         # counting writes no list: any arrays stand in for them
         lengths = walk(
-            group_node[g], False, 0, 0, node_count, node_offset, node_offset, node_offset, node_offset, node_offset,
-            node_offset, node_offset, node_offset, node_offset, node_offset, node_start, node_count, node_depth,
-            node_first_child, node_next, node_mass, node_com, node_quadrupole, node_lower, node_upper, node_offset,
-            box_size, theta, SOFTENING_SUPPORT * softening,
+            group_node[g], False, 0, 0, 0, node_count, (node_offset,), node_start, node_count, node_depth,
+            node_first_child, node_next, node_mass, node_com, node_quadrupole, node_trace, node_lower, node_upper,
+            node_offset, box_size, theta, SOFTENING_SUPPORT * softening,
         )  # fmt: skip
         node_lengths[g] = lengths[0]
-        particle_lengths[g] = lengths[1]
-        leaf_lengths[g] = lengths[2]
+        softened_lengths[g] = lengths[1]
+        particle_lengths[g] = lengths[2]
+        leaf_lengths[g] = lengths[3]
 
 
 @ti.kernel
@@ -199,6 +251,7 @@ def fill_lists(
     end_group: ti.i32,
     node_x: Reals, node_y: Reals, node_z: Reals, node_m: Reals,
     node_qxx: Reals, node_qxy: Reals, node_qxz: Reals, node_qyy: Reals, node_qyz: Reals, node_qzz: Reals,
+    node_tr: Reals,
     leaf_node: Ints,
     node_start: Ints,
     node_count: Ints,
@@ -208,6 +261,7 @@ def fill_lists(
     node_mass: Reals,
     node_com: Vectors,
     node_quadrupole: Matrices,
+    node_trace: Reals,
     node_lower: Vectors,
     node_upper: Vectors,
     node_offset: Reals,
@@ -218,45 +272,84 @@ def fill_lists(
     for g in range(first_group, end_group):
         walk(
             group_node[g], True, ti.cast(node_offsets[g] - node_offsets[first_group], ti.i32),
-            ti.cast(leaf_offsets[g] - leaf_offsets[first_group], ti.i32), leaf_node, node_x, node_y, node_z, node_m,
-            node_qxx, node_qxy, node_qxz, node_qyy, node_qyz, node_qzz, node_start, node_count, node_depth,
-            node_first_child, node_next, node_mass, node_com, node_quadrupole, node_lower, node_upper, node_offset,
-            box_size, theta, SOFTENING_SUPPORT * softening,
+            ti.cast(node_offsets[g + 1] - node_offsets[first_group], ti.i32),
+            ti.cast(leaf_offsets[g] - leaf_offsets[first_group], ti.i32), leaf_node,
+            (node_x, node_y, node_z, node_m, node_qxx, node_qxy, node_qxz, node_qyy, node_qyz, node_qzz, node_tr),
+            node_start, node_count, node_depth, node_first_child, node_next, node_mass, node_com, node_quadrupole,
+            node_trace, node_lower, node_upper, node_offset, box_size, theta, SOFTENING_SUPPORT * softening,
         )  # fmt: skip
 
 
 @ti.func
-def multipole_sum(use_quadrupole: ti.template(), x, begin, end, node_x: ti.template(), node_y: ti.template(),
-                  node_z: ti.template(), node_m: ti.template(), node_qxx: ti.template(), node_qxy: ti.template(),
-                  node_qxz: ti.template(), node_qyy: ti.template(), node_qyz: ti.template(),
-                  node_qzz: ti.template()):  # fmt: skip
-    """Acceleration (G = 1) and potential at x of the multipoles [begin, end) of a list:
-    contiguous loads and no branch, so the loop vectorises."""
+def quadrupole_dot(multipoles: ti.template(), k, dx, dy, dz):
+    """Q.d for entry k of a multipole list."""
+    qx = multipoles[4][k] * dx + multipoles[5][k] * dy + multipoles[6][k] * dz
+    qy = multipoles[5][k] * dx + multipoles[7][k] * dy + multipoles[8][k] * dz
+    qz = multipoles[6][k] * dx + multipoles[8][k] * dy + multipoles[9][k] * dz
+    return ti.math.vec3(qx, qy, qz)
+
+
+@ti.func
+def multipole_sum(use_quadrupole: ti.template(), x, begin, end, multipoles: ti.template()):
+    """Acceleration (G = 1) and potential at x of the Newtonian multipoles [begin, end) of
+    a list: contiguous loads and no branch, so the loop vectorises."""
     ax = 0.0
     ay = 0.0
     az = 0.0
     phi = 0.0
     for k in range(begin, end):
-        dx = node_x[k] - x[0]
-        dy = node_y[k] - x[1]
-        dz = node_z[k] - x[2]
+        dx = multipoles[0][k] - x[0]
+        dy = multipoles[1][k] - x[1]
+        dz = multipoles[2][k] - x[2]
         r2 = dx * dx + dy * dy + dz * dz
         inv_r = 1.0 / ti.sqrt(r2)
         inv_r2 = inv_r * inv_r
-        m = node_m[k]
+        m = multipoles[3][k]
         f = m * inv_r * inv_r2
         p = -m * inv_r
         if ti.static(use_quadrupole):
-            qx = node_qxx[k] * dx + node_qxy[k] * dy + node_qxz[k] * dz
-            qy = node_qxy[k] * dx + node_qyy[k] * dy + node_qyz[k] * dz
-            qz = node_qxz[k] * dx + node_qyz[k] * dy + node_qzz[k] * dz
+            q = quadrupole_dot(multipoles, k, dx, dy, dz)
             inv_r5 = inv_r2 * inv_r2 * inv_r
-            dqd = dx * qx + dy * qy + dz * qz
+            dqd = dx * q[0] + dy * q[1] + dz * q[2]
             f += 2.5 * dqd * inv_r2 * inv_r5
-            ax -= qx * inv_r5
-            ay -= qy * inv_r5
-            az -= qz * inv_r5
+            ax -= q[0] * inv_r5
+            ay -= q[1] * inv_r5
+            az -= q[2] * inv_r5
             p -= 0.5 * dqd * inv_r5
+        ax += f * dx
+        ay += f * dy
+        az += f * dz
+        phi += p
+    return ti.math.vec4(ax, ay, az, phi)
+
+
+@ti.func
+def softened_multipole_sum(use_quadrupole: ti.template(), x, begin, end, multipoles: ti.template(),
+                           softening_support):  # fmt: skip
+    """Acceleration (G = 1) and potential at x of the softened multipoles [begin, end) of
+    a list (the formulas of the module docstring)."""
+    ax = 0.0
+    ay = 0.0
+    az = 0.0
+    phi = 0.0
+    for k in range(begin, end):
+        dx = multipoles[0][k] - x[0]
+        dy = multipoles[1][k] - x[1]
+        dz = multipoles[2][k] - x[2]
+        r2 = dx * dx + dy * dy + dz * dz
+        monopole = softened_pair(ti.math.vec3(dx, dy, dz), r2, multipoles[3][k], softening_support)
+        higher = softened_derivatives(ti.sqrt(r2), softening_support)
+        trace = multipoles[10][k]
+        f = monopole[0] + trace * higher[3] / 6.0
+        p = monopole[1] + trace * higher[2] / 6.0
+        if ti.static(use_quadrupole):
+            q = quadrupole_dot(multipoles, k, dx, dy, dz)
+            dqd = dx * q[0] + dy * q[1] + dz * q[2]
+            f += higher[1] * dqd / 6.0
+            p += higher[0] * dqd / 6.0
+            ax += higher[0] * q[0] / 3.0
+            ay += higher[0] * q[1] / 3.0
+            az += higher[0] * q[2] / 3.0
         ax += f * dx
         ay += f * dy
         az += f * dz
@@ -292,15 +385,18 @@ def evaluate_lists(
     subgroup_size: ti.i32,
     group_node: Ints,
     node_offsets: Offsets,
+    softened_lengths: Ints,
     particle_offsets: Offsets,
     leaf_offsets: Offsets,
     first_group: ti.i32,
     end_group: ti.i32,
     node_x: Reals, node_y: Reals, node_z: Reals, node_m: Reals,
     node_qxx: Reals, node_qxy: Reals, node_qxz: Reals, node_qyy: Reals, node_qyz: Reals, node_qzz: Reals,
+    node_tr: Reals,
     leaf_node: Ints,
     leaf_x: Reals, leaf_y: Reals, leaf_z: Reals, leaf_m: Reals,
     leaf_qxx: Reals, leaf_qxy: Reals, leaf_qxz: Reals, leaf_qyy: Reals, leaf_qyz: Reals, leaf_qzz: Reals,
+    leaf_tr: Reals,
     kept_x: Reals, kept_y: Reals, kept_z: Reals, kept_m: Reals, kept_index: Ints,
     position: Vectors,
     mass: Reals,
@@ -312,6 +408,7 @@ def evaluate_lists(
     node_mass: Reals,
     node_com: Vectors,
     node_quadrupole: Matrices,
+    node_trace: Reals,
     node_lower: Vectors,
     node_upper: Vectors,
     node_offset: Reals,
@@ -326,14 +423,20 @@ def evaluate_lists(
     """Each particle of a group sums its group's lists in order (a gather: no atomics).
     A group larger than subgroup_size is evaluated by the nodes of at most subgroup_size
     particles below it (subgroups): each re-tests the group's opened leaves against its own,
-    smaller box, uses those that pass as multipoles (leaf_* lists) and keeps the particles
-    of the others (kept_* lists), so the near field costs what a walk per subgroup would
-    give, without the walks."""
+    smaller box, uses those that pass as multipoles (leaf_* lists: Newtonian from the front,
+    softened from the back) and keeps the particles of the others (kept_* lists), so the
+    near field costs what a walk per subgroup would give, without the walks."""
     softening_support = SOFTENING_SUPPORT * softening
+    # the lists as tuples (a kernel's arguments are single arrays; its functions may take groups of them)
+    nodes = ti.static((node_x, node_y, node_z, node_m, node_qxx, node_qxy, node_qxz, node_qyy, node_qyz, node_qzz,
+                       node_tr))  # fmt: skip
+    leaves = ti.static((leaf_x, leaf_y, leaf_z, leaf_m, leaf_qxx, leaf_qxy, leaf_qxz, leaf_qyy, leaf_qyz, leaf_qzz,
+                        leaf_tr))  # fmt: skip
     for g in range(first_group, end_group):
         group = group_node[g]
         node_begin = ti.cast(node_offsets[g] - node_offsets[first_group], ti.i32)
         node_end = ti.cast(node_offsets[g + 1] - node_offsets[first_group], ti.i32)
+        softened_begin = node_end - softened_lengths[g]
         source_begin = ti.cast(particle_offsets[g] - particle_offsets[first_group], ti.i32)
         leaf_begin = ti.cast(leaf_offsets[g] - leaf_offsets[first_group], ti.i32)
         leaf_end = ti.cast(leaf_offsets[g + 1] - leaf_offsets[first_group], ti.i32)
@@ -342,20 +445,23 @@ def evaluate_lists(
             if node_count[sub] > subgroup_size and node_first_child[sub] >= 0:
                 sub = node_first_child[sub]
             else:
-                leaf_stop = leaf_begin
+                newtonian_stop = leaf_begin
+                softened_start = leaf_end
                 kept_stop = source_begin
                 lower = node_lower[sub]
                 upper = node_upper[sub]
                 for l in range(leaf_begin, leaf_end):
                     leaf = leaf_node[l]
-                    use = False  # the group's own box failed the test in the walk
+                    kind = OPEN  # the group's own box failed the test in the walk
                     if sub != group:
-                        use = accepts(leaf, lower, upper, node_com, node_lower, node_upper, node_depth, node_offset,
-                                      box_size, theta, softening_support)  # fmt: skip
-                    if use:
-                        copy_multipole(leaf, leaf_stop, node_mass, node_com, node_quadrupole, leaf_x, leaf_y, leaf_z,
-                                       leaf_m, leaf_qxx, leaf_qxy, leaf_qxz, leaf_qyy, leaf_qyz, leaf_qzz)  # fmt: skip
-                        leaf_stop += 1
+                        kind = accepts(leaf, lower, upper, node_com, node_lower, node_upper, node_depth, node_offset,
+                                       box_size, theta, softening_support)  # fmt: skip
+                    if kind == NEWTONIAN:
+                        copy_multipole(leaf, newtonian_stop, node_mass, node_com, node_quadrupole, node_trace, leaves)
+                        newtonian_stop += 1
+                    elif kind == SOFTENED:
+                        softened_start -= 1
+                        copy_multipole(leaf, softened_start, node_mass, node_com, node_quadrupole, node_trace, leaves)
                     else:  # straight from the sorted particles: a leaf is a contiguous range
                         for j in range(node_start[leaf], node_start[leaf] + node_count[leaf]):
                             xj = position[j]
@@ -367,15 +473,15 @@ def evaluate_lists(
                             kept_stop += 1
                 for i in range(node_start[sub], node_start[sub] + node_count[sub]):
                     x = position[i]
-                    total = multipole_sum(use_quadrupole, x, node_begin, node_end, node_x, node_y, node_z, node_m,
-                                          node_qxx, node_qxy, node_qxz, node_qyy, node_qyz, node_qzz)  # fmt: skip
-                    if sub != group:
-                        total += multipole_sum(use_quadrupole, x, leaf_begin, leaf_stop, leaf_x, leaf_y, leaf_z,
-                                               leaf_m, leaf_qxx, leaf_qxy, leaf_qxz, leaf_qyy, leaf_qyz,
-                                               leaf_qzz)  # fmt: skip
+                    total = multipole_sum(use_quadrupole, x, node_begin, softened_begin, nodes)
+                    total += softened_multipole_sum(use_quadrupole, x, softened_begin, node_end, nodes,
+                                                    softening_support)  # fmt: skip
+                    total += multipole_sum(use_quadrupole, x, leaf_begin, newtonian_stop, leaves)
+                    total += softened_multipole_sum(use_quadrupole, x, softened_start, leaf_end, leaves,
+                                                    softening_support)  # fmt: skip
                     total += particle_sum(i, x, source_begin, kept_stop, kept_x, kept_y, kept_z, kept_m, kept_index,
                                           softening_support)  # fmt: skip
-                    sources = (leaf_stop - leaf_begin) + (kept_stop - source_begin)
+                    sources = (newtonian_stop - leaf_begin) + (leaf_end - softened_start) + (kept_stop - source_begin)
                     acceleration[i] = constant * ti.math.vec3(total[0], total[1], total[2])
                     potential[i] = constant * total[3]
                     interactions[i] = (node_end - node_begin) + sources - 1

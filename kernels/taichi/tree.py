@@ -13,7 +13,7 @@ same tree from the same keys.
 import numpy as np
 import taichi as ti
 
-from ..groups import group_nodes
+from ..groups import MULTIPOLE_COMPONENTS, group_nodes
 from ..keys import BITS_PER_AXIS
 from .grid import unmorton
 from .types import Doubles, Ints, Keys, Matrices, Reals, Vectors
@@ -134,6 +134,7 @@ def node_moments(
     node_mass: Reals,
     node_com: Vectors,
     node_quadrupole: Matrices,
+    node_trace: Reals,
     node_lower: Vectors,
     node_upper: Vectors,
     node_offset: Reals,
@@ -143,13 +144,15 @@ def node_moments(
     begin: ti.i32,
     end: ti.i32,
 ):
-    """Mass, centre of mass, traceless quadrupole about it, particle bounding box and the
-    offset of the centre of mass from the cell's geometric centre, for the nodes of one
-    level (their children are done first)."""
+    """Mass, centre of mass, traceless quadrupole about it and the trace of the second
+    moment (sum m |x - com|^2, which softened multipoles need: see gravity.py), particle
+    bounding box and the offset of the centre of mass from the cell's geometric centre,
+    for the nodes of one level (their children are done first)."""
     for n in range(begin, end):
         total = 0.0
         weighted = ti.math.vec3(0.0)
         quad = ti.math.mat3(0.0)
+        trace = 0.0
         lower = ti.math.vec3(ti.math.inf)
         upper = ti.math.vec3(-ti.math.inf)
         if node_child_count[n] == 0:
@@ -162,7 +165,9 @@ def node_moments(
                 upper = ti.max(upper, position[j])
             com = weighted / total
             for j in range(start, stop):
-                quad += quadrupole_of_point(mass[j], position[j] - com)
+                d = position[j] - com
+                quad += quadrupole_of_point(mass[j], d)
+                trace += mass[j] * d.dot(d)
             node_com[n] = com
         else:
             first = node_first_child[n]
@@ -173,10 +178,13 @@ def node_moments(
                 upper = ti.max(upper, node_upper[c])
             com = weighted / total
             for c in range(first, first + node_child_count[n]):
-                quad += node_quadrupole[c] + quadrupole_of_point(node_mass[c], node_com[c] - com)
+                d = node_com[c] - com
+                quad += node_quadrupole[c] + quadrupole_of_point(node_mass[c], d)
+                trace += node_trace[c] + node_mass[c] * d.dot(d)
             node_com[n] = com
         node_mass[n] = total
         node_quadrupole[n] = quad
+        node_trace[n] = trace
         # cell of the node: the first key with its low 3 (21 - depth) bits cleared
         free_bits = BITS_PER_AXIS - node_depth[n]
         corner = unmorton((keys[node_start[n]] >> ti.u64(3 * free_bits)) << ti.u64(3 * free_bits))
@@ -208,7 +216,7 @@ class Octree:
     """Node arrays of one backend, rebuilt from the sorted keys every step."""
 
     NODE_ARRAYS = ("start", "count", "parent_count", "depth", "child_count", "first_child", "next", "mass", "com",
-                   "quadrupole", "lower", "upper", "offset")  # fmt: skip
+                   "quadrupole", "trace", "lower", "upper", "offset")  # fmt: skip
 
     def __init__(self, n_particles: int, real):
         self._real = real
@@ -221,6 +229,7 @@ class Octree:
         # the walk's groups (kernels.groups) and their interaction lists
         self.group_node = ti.ndarray(ti.i32, n_particles)
         self.node_list_length = ti.ndarray(ti.i32, n_particles)
+        self.softened_list_length = ti.ndarray(ti.i32, n_particles)  # of the node lists: softened (gravity.py)
         self.particle_list_length = ti.ndarray(ti.i32, n_particles)
         self.node_list_offset = ti.ndarray(ti.i64, n_particles + 1)
         self.particle_list_offset = ti.ndarray(ti.i64, n_particles + 1)
@@ -235,7 +244,7 @@ class Octree:
         """Node arrays for capacity nodes, keeping the first self.capacity nodes' values."""
         real, old = self._real, {name: getattr(self, name, None) for name in self.NODE_ARRAYS}
         for name in self.NODE_ARRAYS:
-            if name in ("mass", "offset"):
+            if name in ("mass", "trace", "offset"):
                 array = ti.ndarray(real, capacity)
             elif name in ("com", "lower", "upper"):
                 array = ti.Vector.ndarray(3, real, capacity)
@@ -260,18 +269,20 @@ class Octree:
 
     def lists(self, nodes: int, particles: int, leaves: int) -> tuple:
         """The interaction-list buffers, one array per component (contiguous loads): node
-        x, y, z, mass, Qxx, Qxy, Qxz, Qyy, Qyz, Qzz; the opened leaves' nodes; and a
+        x, y, z, mass, Qxx, Qxy, Qxz, Qyy, Qyz, Qzz, trace; the opened leaves' nodes; and a
         subgroup's lists (gravity.evaluate_lists): the leaves it uses as multipoles (as the
         nodes) and the particles it keeps (x, y, z, mass, index).  Each kind grows to hold
         at least the given length and is never shrunk."""
         if self._node_lists is None or self._node_lists[0].shape[0] < nodes:
-            self._node_lists = tuple(ti.ndarray(self._real, max(nodes, 1)) for _ in range(10))
+            self._node_lists = tuple(ti.ndarray(self._real, max(nodes, 1)) for _ in range(MULTIPOLE_COMPONENTS))
         if self._kept_lists is None or self._kept_lists[0].shape[0] < particles:
             size = max(particles, 1)
             self._kept_lists = tuple(ti.ndarray(self._real, size) for _ in range(4)) + (ti.ndarray(ti.i32, size),)
         if self._leaf_lists is None or self._leaf_lists[0].shape[0] < leaves:
             size = max(leaves, 1)
-            self._leaf_lists = (ti.ndarray(ti.i32, size),) + tuple(ti.ndarray(self._real, size) for _ in range(10))
+            self._leaf_lists = (ti.ndarray(ti.i32, size),) + tuple(
+                ti.ndarray(self._real, size) for _ in range(MULTIPOLE_COMPONENTS)
+            )
         return self._node_lists, self._leaf_lists[:1], self._leaf_lists[1:], self._kept_lists
 
     @property
@@ -296,7 +307,7 @@ class Octree:
         for begin, end in reversed(self.levels):
             node_moments(
                 position, mass, self.start, self.count, self.child_count, self.first_child,
-                self.mass, self.com, self.quadrupole, self.lower, self.upper, self.offset, keys,
+                self.mass, self.com, self.quadrupole, self.trace, self.lower, self.upper, self.offset, keys,
                 self.depth, grid_meta, begin, end,
             )  # fmt: skip
         for begin, end in self.levels:

@@ -10,7 +10,7 @@ from __future__ import annotations
 import numpy as np
 import warp as wp
 
-from ..groups import batches, group_nodes, list_offsets
+from ..groups import MULTIPOLE_COMPONENTS, batches, group_nodes, list_offsets
 from ..interface import (
     ALL_ARRAYS,
     INTEGER_ARRAYS,
@@ -254,7 +254,7 @@ class WarpBackend(Backend):
     def _allocate_nodes(self, capacity: int) -> None:
         """Octree arrays for capacity nodes, keeping the values of the nodes there are."""
         old = self._nodes or {}
-        kinds = {"mass": self._wp_real, "offset": self._wp_real, "com": self._vec, "lower": self._vec,
+        kinds = {"mass": self._wp_real, "trace": self._wp_real, "offset": self._wp_real, "com": self._vec, "lower": self._vec,
                  "upper": self._vec, "quadrupole": wp.types.matrix((3, 3), self._wp_real)}  # fmt: skip
         names = ("start", "count", "parent_count", "depth", "child_count", "first_child", "next", *kinds)
         self._nodes = {}
@@ -319,7 +319,8 @@ class WarpBackend(Backend):
         for begin, end in reversed(self._tree_levels):
             self._launch(
                 moments, end - begin, a["position"], a["mass"], t["start"], t["count"], t["child_count"], t["first_child"],
-                t["mass"], t["com"], t["quadrupole"], t["lower"], t["upper"], t["offset"], keys, t["depth"], self._origin,
+                t["mass"], t["com"], t["quadrupole"], t["trace"], t["lower"], t["upper"], t["offset"], keys, t["depth"],
+                self._origin,
                 self._scale, begin,
             )  # fmt: skip
         for begin, end in self._tree_levels:
@@ -351,21 +352,26 @@ class WarpBackend(Backend):
         )
         device = self._device
         group_node = wp.array(nodes, dtype=int, device=device)
-        lengths = [wp.zeros(len(nodes), dtype=int, device=device) for _ in range(3)]  # nodes, particles, leaves
+        # per group: multipoles, of which softened, particles of opened leaves, opened leaves
+        lengths = [wp.zeros(len(nodes), dtype=int, device=device) for _ in range(4)]
         tree = (a["position"], a["mass"], t["start"], t["count"], t["depth"], t["first_child"], t["next"], t["mass"],
-                t["com"], t["quadrupole"], t["lower"], t["upper"], t["offset"])  # fmt: skip
+                t["com"], t["quadrupole"], t["trace"], t["lower"], t["upper"], t["offset"])  # fmt: skip
         walk_args = (real(self.key_box.size), real(gravity.theta), real(gravity.softening))
-        empty = (wp.empty((10, 1), dtype=real, device=device), wp.empty((4, 1), dtype=real, device=device),
-                 wp.empty(1, dtype=int, device=device), wp.empty((2, 1), dtype=int, device=device))  # fmt: skip
+        empty = (wp.empty((MULTIPOLE_COMPONENTS, 1), dtype=real, device=device),
+                 wp.empty((4, 1), dtype=real, device=device), wp.empty(1, dtype=int, device=device),
+                 wp.empty((2, 1), dtype=int, device=device))  # fmt: skip
         self._launch(count_lists, len(nodes), group_node, *lengths, *empty, *tree, *walk_args)
-        offsets_host = [list_offsets(length.numpy()) for length in lengths]
-        offsets = (group_node, *(wp.array(o, dtype=wp.int64, device=device) for o in offsets_host))
+        offsets_host = [list_offsets(lengths[k].numpy()) for k in (0, 2, 3)]
+        node_offsets, particle_offsets, leaf_offsets = (
+            wp.array(o, dtype=wp.int64, device=device) for o in offsets_host
+        )
+        offsets = (group_node, node_offsets, lengths[1], particle_offsets, leaf_offsets)
         for first_group, end_group in batches(*offsets_host):
             n_nodes, n_sources, n_leaves = (max(int(o[end_group] - o[first_group]), 1) for o in offsets_host)
-            lists = (wp.empty((10, n_nodes), dtype=real, device=device),
+            lists = (wp.empty((MULTIPOLE_COMPONENTS, n_nodes), dtype=real, device=device),
                      wp.empty((4, n_sources), dtype=real, device=device), wp.empty(n_sources, dtype=int, device=device),
                      wp.empty((2, n_leaves), dtype=int, device=device))  # fmt: skip
-            subgroup_lists = (wp.empty((10, n_leaves), dtype=real, device=device),
+            subgroup_lists = (wp.empty((MULTIPOLE_COMPONENTS, n_leaves), dtype=real, device=device),
                               wp.empty((4, n_sources), dtype=real, device=device),
                               wp.empty(n_sources, dtype=int, device=device))  # fmt: skip
             count = end_group - first_group
@@ -373,8 +379,8 @@ class WarpBackend(Backend):
             self._launch(
                 evaluate_lists, count, gravity.subgroup_size, *offsets, first_group, *lists, *subgroup_lists,
                 a["position"], t["start"], t["count"], t["depth"], t["first_child"], t["next"], t["mass"], t["com"],
-                t["quadrupole"], t["lower"], t["upper"], t["offset"], a["acceleration_gravity"], a["potential"],
-                self._interactions, real(gravity.constant), *walk_args,
+                t["quadrupole"], t["trace"], t["lower"], t["upper"], t["offset"], a["acceleration_gravity"],
+                a["potential"], self._interactions, real(gravity.constant), *walk_args,
             )  # fmt: skip
         return StageStats({"interactions_mean": float(self._interactions.numpy().mean())})
 

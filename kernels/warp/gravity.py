@@ -1,11 +1,14 @@
 """Barnes-Hut gravity with one tree walk per group of particles (interaction lists), and
-direct summation, in Warp (as kernels/taichi/gravity.py)."""
+direct summation, in Warp (as kernels/taichi/gravity.py, whose docstring gives the opening
+criterion and the softened multipoles)."""
 
 import functools
 
 import warp as wp
 
 from ..interface import SOFTENING_SUPPORT
+
+OPEN, NEWTONIAN, SOFTENED = 0, 1, 2  # what the walk does with a node (accepts)
 
 
 @functools.cache
@@ -42,6 +45,33 @@ def kernels(real, use_quadrupole: bool):
     vec4 = wp.types.vector(4, real)
 
     @wp.func
+    def softened_derivatives(r: real, softening_support: real):
+        inv_r = real(1.0) / r
+        inv_r2 = inv_r * inv_r
+        g2 = real(-3.0) * inv_r2 * inv_r2 * inv_r
+        g3 = real(15.0) * inv_r2 * inv_r2 * inv_r2 * inv_r
+        laplacian = real(0.0)
+        laplacian_slope = real(0.0)
+        if r < softening_support:
+            h_inv = real(1.0) / softening_support
+            h_inv3 = h_inv * h_inv * h_inv
+            h_inv5 = h_inv3 * h_inv * h_inv
+            u = r * h_inv
+            if u < real(0.5):
+                g2 = h_inv5 * (real(96.0) * u - real(76.8))
+                g3 = h_inv5 * h_inv * h_inv * real(96.0) / u
+                laplacian = h_inv3 * (real(32.0) + u * u * (real(192.0) * u - real(192.0)))
+                laplacian_slope = h_inv5 * (real(576.0) * u - real(384.0))
+            else:
+                inv_u = real(1.0) / u
+                inv_u2 = inv_u * inv_u
+                g2 = h_inv5 * (real(76.8) - real(48.0) * inv_u - real(32.0) * u + real(0.2) * inv_u2 * inv_u2 * inv_u)
+                g3 = h_inv5 * h_inv * h_inv * inv_u * (real(48.0) * inv_u2 - real(32.0) - inv_u2 * inv_u2 * inv_u2)
+                laplacian = real(64.0) * h_inv3 * (real(1.0) - u) * (real(1.0) - u) * (real(1.0) - u)
+                laplacian_slope = h_inv5 * (real(384.0) - real(192.0) * inv_u - real(192.0) * u)
+        return vec4(g2, g3, laplacian, laplacian_slope)
+
+    @wp.func
     def accepts(
         node: int, group_lower: vec, group_upper: vec, node_com: wp.array(dtype=vec), node_lower: wp.array(dtype=vec),
         node_upper: wp.array(dtype=vec), node_depth: wp.array(dtype=int), node_offset: wp.array(dtype=real),
@@ -56,12 +86,15 @@ def kernels(real, use_quadrupole: bool):
             lower[0] > group_upper[0] or lower[1] > group_upper[1] or lower[2] > group_upper[2]
             or upper[0] < group_lower[0] or upper[1] < group_lower[1] or upper[2] < group_lower[2]
         )  # fmt: skip
-        return apart and nearest >= softening_support and side < theta * (nearest - node_offset[node])
+        kind = OPEN
+        if apart and side < theta * (nearest - node_offset[node]):
+            kind = wp.where(nearest >= softening_support, NEWTONIAN, SOFTENED)
+        return kind
 
     @wp.func
     def copy_multipole(
         node: int, k: int, node_mass: wp.array(dtype=real), node_com: wp.array(dtype=vec),
-        node_quadrupole: wp.array(dtype=mat), lists: wp.array2d(dtype=real),
+        node_quadrupole: wp.array(dtype=mat), node_trace: wp.array(dtype=real), lists: wp.array2d(dtype=real),
     ):  # fmt: skip
         com = node_com[node]
         q = node_quadrupole[node]
@@ -75,29 +108,38 @@ def kernels(real, use_quadrupole: bool):
         lists[7, k] = q[1, 1]
         lists[8, k] = q[1, 2]
         lists[9, k] = q[2, 2]
+        lists[10, k] = node_trace[node]
 
     @wp.func
     def walk(
-        group: int, fill: bool, node_base: int, particle_base: int, leaf_base: int, node_lists: wp.array2d(dtype=real),
-        source_lists: wp.array2d(dtype=real), source_index: wp.array(dtype=int), leaf_lists: wp.array2d(dtype=int),
-        position: wp.array(dtype=vec), mass: wp.array(dtype=real), node_start: wp.array(dtype=int),
-        node_count: wp.array(dtype=int), node_depth: wp.array(dtype=int), node_first_child: wp.array(dtype=int),
-        node_next: wp.array(dtype=int), node_mass: wp.array(dtype=real), node_com: wp.array(dtype=vec),
-        node_quadrupole: wp.array(dtype=mat), node_lower: wp.array(dtype=vec), node_upper: wp.array(dtype=vec),
-        node_offset: wp.array(dtype=real), box_size: real, theta: real, softening_support: real,
+        group: int, fill: bool, node_base: int, node_end: int, particle_base: int, leaf_base: int,
+        node_lists: wp.array2d(dtype=real), source_lists: wp.array2d(dtype=real), source_index: wp.array(dtype=int),
+        leaf_lists: wp.array2d(dtype=int), position: wp.array(dtype=vec), mass: wp.array(dtype=real),
+        node_start: wp.array(dtype=int), node_count: wp.array(dtype=int), node_depth: wp.array(dtype=int),
+        node_first_child: wp.array(dtype=int), node_next: wp.array(dtype=int), node_mass: wp.array(dtype=real),
+        node_com: wp.array(dtype=vec), node_quadrupole: wp.array(dtype=mat), node_trace: wp.array(dtype=real),
+        node_lower: wp.array(dtype=vec), node_upper: wp.array(dtype=vec), node_offset: wp.array(dtype=real),
+        box_size: real, theta: real, softening_support: real,
     ):  # fmt: skip
         group_lower = node_lower[group]
         group_upper = node_upper[group]
         nodes = int(0)
+        softened = int(0)
         particles = int(0)
         leaves = int(0)
         node = int(0)
         while node >= 0:
-            if accepts(node, group_lower, group_upper, node_com, node_lower, node_upper, node_depth, node_offset,
-                       box_size, theta, softening_support):  # fmt: skip
+            kind = accepts(node, group_lower, group_upper, node_com, node_lower, node_upper, node_depth, node_offset,
+                           box_size, theta, softening_support)  # fmt: skip
+            if kind != OPEN:
                 if fill:
-                    copy_multipole(node, node_base + nodes, node_mass, node_com, node_quadrupole, node_lists)
+                    slot = node_base + nodes - softened
+                    if kind == SOFTENED:
+                        slot = node_end - 1 - softened
+                    copy_multipole(node, slot, node_mass, node_com, node_quadrupole, node_trace, node_lists)
                 nodes += 1
+                if kind == SOFTENED:
+                    softened += 1
                 node = node_next[node]
             elif node_first_child[node] < 0:
                 if fill:
@@ -116,48 +158,60 @@ def kernels(real, use_quadrupole: bool):
                 node = node_next[node]
             else:
                 node = node_first_child[node]
-        return wp.vec3i(nodes, particles, leaves)
+        return wp.vec4i(nodes, softened, particles, leaves)
 
     @wp.kernel(module="unique")
     def count_lists(
-        group_node: wp.array(dtype=int), node_lengths: wp.array(dtype=int), particle_lengths: wp.array(dtype=int),
-        leaf_lengths: wp.array(dtype=int), node_lists: wp.array2d(dtype=real), source_lists: wp.array2d(dtype=real),
-        source_index: wp.array(dtype=int), leaf_lists: wp.array2d(dtype=int), position: wp.array(dtype=vec),
-        mass: wp.array(dtype=real), node_start: wp.array(dtype=int), node_count: wp.array(dtype=int),
-        node_depth: wp.array(dtype=int), node_first_child: wp.array(dtype=int), node_next: wp.array(dtype=int),
-        node_mass: wp.array(dtype=real), node_com: wp.array(dtype=vec), node_quadrupole: wp.array(dtype=mat),
-        node_lower: wp.array(dtype=vec), node_upper: wp.array(dtype=vec), node_offset: wp.array(dtype=real), box_size: real,
-        theta: real, softening: real,
+        group_node: wp.array(dtype=int), node_lengths: wp.array(dtype=int), softened_lengths: wp.array(dtype=int),
+        particle_lengths: wp.array(dtype=int), leaf_lengths: wp.array(dtype=int), node_lists: wp.array2d(dtype=real),
+        source_lists: wp.array2d(dtype=real), source_index: wp.array(dtype=int), leaf_lists: wp.array2d(dtype=int),
+        position: wp.array(dtype=vec), mass: wp.array(dtype=real), node_start: wp.array(dtype=int),
+        node_count: wp.array(dtype=int), node_depth: wp.array(dtype=int), node_first_child: wp.array(dtype=int),
+        node_next: wp.array(dtype=int), node_mass: wp.array(dtype=real), node_com: wp.array(dtype=vec),
+        node_quadrupole: wp.array(dtype=mat), node_trace: wp.array(dtype=real), node_lower: wp.array(dtype=vec),
+        node_upper: wp.array(dtype=vec), node_offset: wp.array(dtype=real), box_size: real, theta: real,
+        softening: real,
     ):  # fmt: skip
         g = wp.tid()
         lengths = walk(
-            group_node[g], False, 0, 0, 0, node_lists, source_lists, source_index, leaf_lists, position, mass,
+            group_node[g], False, 0, 0, 0, 0, node_lists, source_lists, source_index, leaf_lists, position, mass,
             node_start, node_count, node_depth, node_first_child, node_next, node_mass, node_com, node_quadrupole,
-            node_lower, node_upper, node_offset, box_size, theta, real(SOFTENING_SUPPORT) * softening,
+            node_trace, node_lower, node_upper, node_offset, box_size, theta, real(SOFTENING_SUPPORT) * softening,
         )  # fmt: skip
         node_lengths[g] = lengths[0]
-        particle_lengths[g] = lengths[1]
-        leaf_lengths[g] = lengths[2]
+        softened_lengths[g] = lengths[1]
+        particle_lengths[g] = lengths[2]
+        leaf_lengths[g] = lengths[3]
 
     @wp.kernel(module="unique")
     def fill_lists(
-        group_node: wp.array(dtype=int), node_offsets: wp.array(dtype=wp.int64),
+        group_node: wp.array(dtype=int), node_offsets: wp.array(dtype=wp.int64), softened_lengths: wp.array(dtype=int),
         particle_offsets: wp.array(dtype=wp.int64), leaf_offsets: wp.array(dtype=wp.int64), first_group: int,
         node_lists: wp.array2d(dtype=real), source_lists: wp.array2d(dtype=real), source_index: wp.array(dtype=int),
         leaf_lists: wp.array2d(dtype=int), position: wp.array(dtype=vec), mass: wp.array(dtype=real),
         node_start: wp.array(dtype=int), node_count: wp.array(dtype=int), node_depth: wp.array(dtype=int),
         node_first_child: wp.array(dtype=int), node_next: wp.array(dtype=int), node_mass: wp.array(dtype=real),
-        node_com: wp.array(dtype=vec), node_quadrupole: wp.array(dtype=mat), node_lower: wp.array(dtype=vec),
-        node_upper: wp.array(dtype=vec), node_offset: wp.array(dtype=real), box_size: real, theta: real, softening: real,
+        node_com: wp.array(dtype=vec), node_quadrupole: wp.array(dtype=mat), node_trace: wp.array(dtype=real),
+        node_lower: wp.array(dtype=vec), node_upper: wp.array(dtype=vec), node_offset: wp.array(dtype=real),
+        box_size: real, theta: real, softening: real,
     ):  # fmt: skip
         g = first_group + wp.tid()
         walk(
             group_node[g], True, int(node_offsets[g] - node_offsets[first_group]),
+            int(node_offsets[g + 1] - node_offsets[first_group]),
             int(particle_offsets[g] - particle_offsets[first_group]), int(leaf_offsets[g] - leaf_offsets[first_group]),
             node_lists, source_lists, source_index, leaf_lists, position, mass, node_start, node_count, node_depth,
-            node_first_child, node_next, node_mass, node_com, node_quadrupole, node_lower, node_upper, node_offset,
-            box_size, theta, real(SOFTENING_SUPPORT) * softening,
+            node_first_child, node_next, node_mass, node_com, node_quadrupole, node_trace, node_lower, node_upper,
+            node_offset, box_size, theta, real(SOFTENING_SUPPORT) * softening,
         )  # fmt: skip
+
+    @wp.func
+    def quadrupole_dot(lists: wp.array2d(dtype=real), k: int, d: vec):
+        return vec(
+            lists[4, k] * d[0] + lists[5, k] * d[1] + lists[6, k] * d[2],
+            lists[5, k] * d[0] + lists[7, k] * d[1] + lists[8, k] * d[2],
+            lists[6, k] * d[0] + lists[8, k] * d[1] + lists[9, k] * d[2],
+        )
 
     @wp.func
     def multipole_sum(x: vec, begin: int, end: int, lists: wp.array2d(dtype=real)):
@@ -176,16 +230,44 @@ def kernels(real, use_quadrupole: bool):
             f = m * inv_r * inv_r2
             p = -m * inv_r
             if wp.static(use_quadrupole):
-                qx = lists[4, k] * dx + lists[5, k] * dy + lists[6, k] * dz
-                qy = lists[5, k] * dx + lists[7, k] * dy + lists[8, k] * dz
-                qz = lists[6, k] * dx + lists[8, k] * dy + lists[9, k] * dz
+                q = quadrupole_dot(lists, k, vec(dx, dy, dz))
                 inv_r5 = inv_r2 * inv_r2 * inv_r
-                dqd = dx * qx + dy * qy + dz * qz
+                dqd = dx * q[0] + dy * q[1] + dz * q[2]
                 f += real(2.5) * dqd * inv_r2 * inv_r5
-                ax -= qx * inv_r5
-                ay -= qy * inv_r5
-                az -= qz * inv_r5
+                ax -= q[0] * inv_r5
+                ay -= q[1] * inv_r5
+                az -= q[2] * inv_r5
                 p -= real(0.5) * dqd * inv_r5
+            ax += f * dx
+            ay += f * dy
+            az += f * dz
+            phi += p
+        return vec4(ax, ay, az, phi)
+
+    @wp.func
+    def softened_multipole_sum(x: vec, begin: int, end: int, lists: wp.array2d(dtype=real), softening_support: real):
+        ax = real(0.0)
+        ay = real(0.0)
+        az = real(0.0)
+        phi = real(0.0)
+        for k in range(begin, end):
+            dx = lists[0, k] - x[0]
+            dy = lists[1, k] - x[1]
+            dz = lists[2, k] - x[2]
+            r2 = dx * dx + dy * dy + dz * dz
+            fm, pm = softened_pair(vec(dx, dy, dz), r2, lists[3, k], softening_support)
+            higher = softened_derivatives(wp.sqrt(r2), softening_support)
+            trace = lists[10, k]
+            f = fm + trace * higher[3] / real(6.0)
+            p = pm + trace * higher[2] / real(6.0)
+            if wp.static(use_quadrupole):
+                q = quadrupole_dot(lists, k, vec(dx, dy, dz))
+                dqd = dx * q[0] + dy * q[1] + dz * q[2]
+                f += higher[1] * dqd / real(6.0)
+                p += higher[0] * dqd / real(6.0)
+                ax += higher[0] * q[0] / real(3.0)
+                ay += higher[0] * q[1] / real(3.0)
+                az += higher[0] * q[2] / real(3.0)
             ax += f * dx
             ay += f * dy
             az += f * dz
@@ -216,22 +298,25 @@ def kernels(real, use_quadrupole: bool):
     @wp.kernel(module="unique")
     def evaluate_lists(
         subgroup_size: int, group_node: wp.array(dtype=int), node_offsets: wp.array(dtype=wp.int64),
-        particle_offsets: wp.array(dtype=wp.int64), leaf_offsets: wp.array(dtype=wp.int64), first_group: int,
-        node_lists: wp.array2d(dtype=real), source_lists: wp.array2d(dtype=real), source_index: wp.array(dtype=int),
-        leaf_lists: wp.array2d(dtype=int), leaf_multipoles: wp.array2d(dtype=real), kept_lists: wp.array2d(dtype=real),
-        kept_index: wp.array(dtype=int), position: wp.array(dtype=vec), node_start: wp.array(dtype=int),
-        node_count: wp.array(dtype=int), node_depth: wp.array(dtype=int), node_first_child: wp.array(dtype=int),
-        node_next: wp.array(dtype=int), node_mass: wp.array(dtype=real), node_com: wp.array(dtype=vec),
-        node_quadrupole: wp.array(dtype=mat), node_lower: wp.array(dtype=vec), node_upper: wp.array(dtype=vec),
+        softened_lengths: wp.array(dtype=int), particle_offsets: wp.array(dtype=wp.int64),
+        leaf_offsets: wp.array(dtype=wp.int64), first_group: int, node_lists: wp.array2d(dtype=real),
+        source_lists: wp.array2d(dtype=real), source_index: wp.array(dtype=int), leaf_lists: wp.array2d(dtype=int),
+        leaf_multipoles: wp.array2d(dtype=real), kept_lists: wp.array2d(dtype=real), kept_index: wp.array(dtype=int),
+        position: wp.array(dtype=vec), node_start: wp.array(dtype=int), node_count: wp.array(dtype=int),
+        node_depth: wp.array(dtype=int), node_first_child: wp.array(dtype=int), node_next: wp.array(dtype=int),
+        node_mass: wp.array(dtype=real), node_com: wp.array(dtype=vec), node_quadrupole: wp.array(dtype=mat),
+        node_trace: wp.array(dtype=real), node_lower: wp.array(dtype=vec), node_upper: wp.array(dtype=vec),
         node_offset: wp.array(dtype=real), acceleration: wp.array(dtype=vec), potential: wp.array(dtype=real),
         interactions: wp.array(dtype=int), constant: real, box_size: real, theta: real, softening: real,
     ):  # fmt: skip
-        """As kernels/taichi/gravity.py evaluate_lists: subgroups re-test the group's leaves."""
+        """As kernels/taichi/gravity.py evaluate_lists: subgroups re-test the group's leaves,
+        and the sums are taken in the same order."""
         g = first_group + wp.tid()
         softening_support = real(SOFTENING_SUPPORT) * softening
         group = group_node[g]
         node_begin = int(node_offsets[g] - node_offsets[first_group])
         node_end = int(node_offsets[g + 1] - node_offsets[first_group])
+        softened_begin = node_end - softened_lengths[g]
         source_begin = int(particle_offsets[g] - particle_offsets[first_group])
         source_end = int(particle_offsets[g + 1] - particle_offsets[first_group])
         leaf_begin = int(leaf_offsets[g] - leaf_offsets[first_group])
@@ -241,17 +326,24 @@ def kernels(real, use_quadrupole: bool):
             if node_count[sub] > subgroup_size and node_first_child[sub] >= 0:
                 sub = node_first_child[sub]
             else:
-                leaf_stop = leaf_begin
+                newtonian_stop = leaf_begin
+                softened_start = leaf_end
                 kept_stop = source_begin
                 if sub != group:
                     lower = node_lower[sub]
                     upper = node_upper[sub]
                     for l in range(leaf_begin, leaf_end):
                         leaf = leaf_lists[0, l]
-                        if accepts(leaf, lower, upper, node_com, node_lower, node_upper, node_depth, node_offset,
-                                   box_size, theta, softening_support):  # fmt: skip
-                            copy_multipole(leaf, leaf_stop, node_mass, node_com, node_quadrupole, leaf_multipoles)
-                            leaf_stop += 1
+                        kind = accepts(leaf, lower, upper, node_com, node_lower, node_upper, node_depth, node_offset,
+                                       box_size, theta, softening_support)  # fmt: skip
+                        if kind == NEWTONIAN:
+                            copy_multipole(leaf, newtonian_stop, node_mass, node_com, node_quadrupole, node_trace,
+                                           leaf_multipoles)  # fmt: skip
+                            newtonian_stop += 1
+                        elif kind == SOFTENED:
+                            softened_start -= 1
+                            copy_multipole(leaf, softened_start, node_mass, node_com, node_quadrupole, node_trace,
+                                           leaf_multipoles)  # fmt: skip
                         else:
                             first = leaf_lists[1, l]
                             for k in range(first, first + node_count[leaf]):
@@ -263,16 +355,20 @@ def kernels(real, use_quadrupole: bool):
                                 kept_stop += 1
                 for i in range(node_start[sub], node_start[sub] + node_count[sub]):
                     x = position[i]
-                    total = multipole_sum(x, node_begin, node_end, node_lists)
+                    total = multipole_sum(x, node_begin, softened_begin, node_lists)
+                    total += softened_multipole_sum(x, softened_begin, node_end, node_lists, softening_support)
                     sources = int(0)
                     if sub == group:
                         total += particle_sum(i, x, source_begin, source_end, source_lists, source_index,
                                               softening_support)  # fmt: skip
                         sources = source_end - source_begin
                     else:
-                        total += multipole_sum(x, leaf_begin, leaf_stop, leaf_multipoles)
+                        total += multipole_sum(x, leaf_begin, newtonian_stop, leaf_multipoles)
+                        total += softened_multipole_sum(x, softened_start, leaf_end, leaf_multipoles, softening_support)
                         total += particle_sum(i, x, source_begin, kept_stop, kept_lists, kept_index, softening_support)
-                        sources = (leaf_stop - leaf_begin) + (kept_stop - source_begin)
+                        sources = (
+                            (newtonian_stop - leaf_begin) + (leaf_end - softened_start) + (kept_stop - source_begin)
+                        )
                     acceleration[i] = constant * vec(total[0], total[1], total[2])
                     potential[i] = constant * total[3]
                     interactions[i] = (node_end - node_begin) + sources - 1

@@ -134,13 +134,14 @@ def moment_kernel(real):
         position: wp.array(dtype=vec), mass: wp.array(dtype=real), node_start: wp.array(dtype=int),
         node_count: wp.array(dtype=int), node_child_count: wp.array(dtype=int), node_first_child: wp.array(dtype=int),
         node_mass: wp.array(dtype=real), node_com: wp.array(dtype=vec), node_quadrupole: wp.array(dtype=mat),
-        node_lower: wp.array(dtype=vec), node_upper: wp.array(dtype=vec), node_offset: wp.array(dtype=real),
-        keys: wp.array(dtype=wp.uint64), node_depth: wp.array(dtype=int), origin: wp.vec3d, scale: wp.float64, begin: int,
+        node_trace: wp.array(dtype=real), node_lower: wp.array(dtype=vec), node_upper: wp.array(dtype=vec),
+        node_offset: wp.array(dtype=real), keys: wp.array(dtype=wp.uint64), node_depth: wp.array(dtype=int), origin: wp.vec3d, scale: wp.float64, begin: int,
     ):  # fmt: skip
         n = begin + wp.tid()
         total = real(0.0)
         weighted = vec(real(0.0))
         quad = mat(real(0.0))
+        trace = real(0.0)
         lower = vec(real(wp.inf))
         upper = vec(real(-wp.inf))
         com = vec(real(0.0))
@@ -154,7 +155,9 @@ def moment_kernel(real):
                 upper = wp.max(upper, position[j])
             com = weighted / total
             for j in range(start, stop):
-                quad += quadrupole_of_point(mass[j], position[j] - com)
+                d = position[j] - com
+                quad += quadrupole_of_point(mass[j], d)
+                trace += mass[j] * wp.dot(d, d)
         else:
             first = node_first_child[n]
             for c in range(first, first + node_child_count[n]):
@@ -164,10 +167,13 @@ def moment_kernel(real):
                 upper = wp.max(upper, node_upper[c])
             com = weighted / total
             for c in range(first, first + node_child_count[n]):
-                quad += node_quadrupole[c] + quadrupole_of_point(node_mass[c], node_com[c] - com)
+                d = node_com[c] - com
+                quad += node_quadrupole[c] + quadrupole_of_point(node_mass[c], d)
+                trace += node_trace[c] + node_mass[c] * wp.dot(d, d)
         node_com[n] = com
         node_mass[n] = total
         node_quadrupole[n] = quad
+        node_trace[n] = trace
         node_lower[n] = lower
         node_upper[n] = upper
         free_bits = DEPTH_MAX - node_depth[n]
