@@ -22,11 +22,13 @@ and second-moment trace T = sum m |x - com|^2, seen at d = com - x, gives
     potential    = m Phi + g2 (d.Q.d) / 6 + T L / 6
     acceleration = (m g1 + g3 (d.Q.d) / 6 + T (L'/r) / 6) d + g2 Q.d / 3.
 Beyond the support these reduce to the Newtonian terms (L = 0), which the far multipoles
-use without the branches.  Before, such nodes were always opened: at 2e5 particles (impact
-initial conditions) 533 of 1108 interactions per particle were particle pairs, 324 of 918
-with softened multipoles, at RMS force error 9.4e-4 against 8.6e-4 (1.7e-3 without the
-trace term).  A group's list holds its Newtonian multipoles from the front and its
-softened ones from the back, so one buffer serves both.
+use without the branches.  Monopole-only runs keep the trace term: it is second order like
+Q, but a softened potential does not cancel it.  Before, such nodes were always opened: at
+2e5 particles (impact initial conditions, benchmarks/gravity_vs_pytreegrav.py) 533 of 1110
+interactions per particle were particle pairs, and 326 of 922 are now, at RMS force error
+8.9e-4 against 8.2e-4 (1.7e-3 without the trace term, in a prototype).  A group's list holds
+its Newtonian multipoles from the front and its softened ones from the back, so one buffer
+serves both.
 """
 
 import taichi as ti
