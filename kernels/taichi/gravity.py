@@ -292,9 +292,11 @@ def quadrupole_dot(multipoles: ti.template(), k, dx, dy, dz):
 
 
 @ti.func
-def multipole_sum(use_quadrupole: ti.template(), x, begin, end, multipoles: ti.template()):
-    """Acceleration (G = 1) and potential at x of the Newtonian multipoles [begin, end) of
-    a list: contiguous loads and no branch, so the loop vectorises."""
+def multipole_sum(softened: ti.template(), use_quadrupole: ti.template(), x, begin, end, multipoles: ti.template(),
+                  softening_support):  # fmt: skip
+    """Acceleration (G = 1) and potential at x of the multipoles [begin, end) of a list,
+    Newtonian or softened (the formulas of the module docstring).  Contiguous loads, and
+    the Newtonian loop has no branch, so it vectorises."""
     ax = 0.0
     ay = 0.0
     az = 0.0
@@ -304,54 +306,37 @@ def multipole_sum(use_quadrupole: ti.template(), x, begin, end, multipoles: ti.t
         dy = multipoles[1][k] - x[1]
         dz = multipoles[2][k] - x[2]
         r2 = dx * dx + dy * dy + dz * dz
-        inv_r = 1.0 / ti.sqrt(r2)
-        inv_r2 = inv_r * inv_r
-        m = multipoles[3][k]
-        f = m * inv_r * inv_r2
-        p = -m * inv_r
-        if ti.static(use_quadrupole):
-            q = quadrupole_dot(multipoles, k, dx, dy, dz)
-            inv_r5 = inv_r2 * inv_r2 * inv_r
-            dqd = dx * q[0] + dy * q[1] + dz * q[2]
-            f += 2.5 * dqd * inv_r2 * inv_r5
-            ax -= q[0] * inv_r5
-            ay -= q[1] * inv_r5
-            az -= q[2] * inv_r5
-            p -= 0.5 * dqd * inv_r5
-        ax += f * dx
-        ay += f * dy
-        az += f * dz
-        phi += p
-    return ti.math.vec4(ax, ay, az, phi)
-
-
-@ti.func
-def softened_multipole_sum(use_quadrupole: ti.template(), x, begin, end, multipoles: ti.template(),
-                           softening_support):  # fmt: skip
-    """Acceleration (G = 1) and potential at x of the softened multipoles [begin, end) of
-    a list (the formulas of the module docstring)."""
-    ax = 0.0
-    ay = 0.0
-    az = 0.0
-    phi = 0.0
-    for k in range(begin, end):
-        dx = multipoles[0][k] - x[0]
-        dy = multipoles[1][k] - x[1]
-        dz = multipoles[2][k] - x[2]
-        r2 = dx * dx + dy * dy + dz * dz
-        monopole = softened_pair(ti.math.vec3(dx, dy, dz), r2, multipoles[3][k], softening_support)
-        higher = softened_derivatives(ti.sqrt(r2), softening_support)
-        trace = multipoles[10][k]
-        f = monopole[0] + trace * higher[3] / 6.0
-        p = monopole[1] + trace * higher[2] / 6.0
-        if ti.static(use_quadrupole):
-            q = quadrupole_dot(multipoles, k, dx, dy, dz)
-            dqd = dx * q[0] + dy * q[1] + dz * q[2]
-            f += higher[1] * dqd / 6.0
-            p += higher[0] * dqd / 6.0
-            ax += higher[0] * q[0] / 3.0
-            ay += higher[0] * q[1] / 3.0
-            az += higher[0] * q[2] / 3.0
+        f = 0.0
+        p = 0.0
+        if ti.static(softened):
+            monopole = softened_pair(ti.math.vec3(dx, dy, dz), r2, multipoles[3][k], softening_support)
+            higher = softened_derivatives(ti.sqrt(r2), softening_support)
+            trace = multipoles[10][k]
+            f = monopole[0] + trace * higher[3] / 6.0
+            p = monopole[1] + trace * higher[2] / 6.0
+            if ti.static(use_quadrupole):
+                q = quadrupole_dot(multipoles, k, dx, dy, dz)
+                dqd = dx * q[0] + dy * q[1] + dz * q[2]
+                f += higher[1] * dqd / 6.0
+                p += higher[0] * dqd / 6.0
+                ax += higher[0] * q[0] / 3.0
+                ay += higher[0] * q[1] / 3.0
+                az += higher[0] * q[2] / 3.0
+        else:
+            inv_r = 1.0 / ti.sqrt(r2)
+            inv_r2 = inv_r * inv_r
+            m = multipoles[3][k]
+            f = m * inv_r * inv_r2
+            p = -m * inv_r
+            if ti.static(use_quadrupole):
+                q = quadrupole_dot(multipoles, k, dx, dy, dz)
+                inv_r5 = inv_r2 * inv_r2 * inv_r
+                dqd = dx * q[0] + dy * q[1] + dz * q[2]
+                f += 2.5 * dqd * inv_r2 * inv_r5
+                ax -= q[0] * inv_r5
+                ay -= q[1] * inv_r5
+                az -= q[2] * inv_r5
+                p -= 0.5 * dqd * inv_r5
         ax += f * dx
         ay += f * dy
         az += f * dz
@@ -475,12 +460,12 @@ def evaluate_lists(
                             kept_stop += 1
                 for i in range(node_start[sub], node_start[sub] + node_count[sub]):
                     x = position[i]
-                    total = multipole_sum(use_quadrupole, x, node_begin, softened_begin, nodes)
-                    total += softened_multipole_sum(use_quadrupole, x, softened_begin, node_end, nodes,
-                                                    softening_support)  # fmt: skip
-                    total += multipole_sum(use_quadrupole, x, leaf_begin, newtonian_stop, leaves)
-                    total += softened_multipole_sum(use_quadrupole, x, softened_start, leaf_end, leaves,
-                                                    softening_support)  # fmt: skip
+                    total = multipole_sum(False, use_quadrupole, x, node_begin, softened_begin, nodes,
+                                          softening_support)  # fmt: skip
+                    total += multipole_sum(True, use_quadrupole, x, softened_begin, node_end, nodes, softening_support)
+                    total += multipole_sum(False, use_quadrupole, x, leaf_begin, newtonian_stop, leaves,
+                                           softening_support)  # fmt: skip
+                    total += multipole_sum(True, use_quadrupole, x, softened_start, leaf_end, leaves, softening_support)
                     total += particle_sum(i, x, source_begin, kept_stop, kept_x, kept_y, kept_z, kept_m, kept_index,
                                           softening_support)  # fmt: skip
                     sources = (newtonian_stop - leaf_begin) + (leaf_end - softened_start) + (kept_stop - source_begin)

@@ -214,7 +214,9 @@ def kernels(real, use_quadrupole: bool):
         )
 
     @wp.func
-    def multipole_sum(x: vec, begin: int, end: int, lists: wp.array2d(dtype=real)):
+    def multipole_sum(
+        x: vec, begin: int, end: int, lists: wp.array2d(dtype=real), softened: bool, softening_support: real
+    ):  # fmt: skip
         ax = real(0.0)
         ay = real(0.0)
         az = real(0.0)
@@ -224,50 +226,37 @@ def kernels(real, use_quadrupole: bool):
             dy = lists[1, k] - x[1]
             dz = lists[2, k] - x[2]
             r2 = dx * dx + dy * dy + dz * dz
-            inv_r = real(1.0) / wp.sqrt(r2)
-            inv_r2 = inv_r * inv_r
-            m = lists[3, k]
-            f = m * inv_r * inv_r2
-            p = -m * inv_r
-            if wp.static(use_quadrupole):
-                q = quadrupole_dot(lists, k, vec(dx, dy, dz))
-                inv_r5 = inv_r2 * inv_r2 * inv_r
-                dqd = dx * q[0] + dy * q[1] + dz * q[2]
-                f += real(2.5) * dqd * inv_r2 * inv_r5
-                ax -= q[0] * inv_r5
-                ay -= q[1] * inv_r5
-                az -= q[2] * inv_r5
-                p -= real(0.5) * dqd * inv_r5
-            ax += f * dx
-            ay += f * dy
-            az += f * dz
-            phi += p
-        return vec4(ax, ay, az, phi)
-
-    @wp.func
-    def softened_multipole_sum(x: vec, begin: int, end: int, lists: wp.array2d(dtype=real), softening_support: real):
-        ax = real(0.0)
-        ay = real(0.0)
-        az = real(0.0)
-        phi = real(0.0)
-        for k in range(begin, end):
-            dx = lists[0, k] - x[0]
-            dy = lists[1, k] - x[1]
-            dz = lists[2, k] - x[2]
-            r2 = dx * dx + dy * dy + dz * dz
-            fm, pm = softened_pair(vec(dx, dy, dz), r2, lists[3, k], softening_support)
-            higher = softened_derivatives(wp.sqrt(r2), softening_support)
-            trace = lists[10, k]
-            f = fm + trace * higher[3] / real(6.0)
-            p = pm + trace * higher[2] / real(6.0)
-            if wp.static(use_quadrupole):
-                q = quadrupole_dot(lists, k, vec(dx, dy, dz))
-                dqd = dx * q[0] + dy * q[1] + dz * q[2]
-                f += higher[1] * dqd / real(6.0)
-                p += higher[0] * dqd / real(6.0)
-                ax += higher[0] * q[0] / real(3.0)
-                ay += higher[0] * q[1] / real(3.0)
-                az += higher[0] * q[2] / real(3.0)
+            f = real(0.0)
+            p = real(0.0)
+            if softened:
+                fm, pm = softened_pair(vec(dx, dy, dz), r2, lists[3, k], softening_support)
+                higher = softened_derivatives(wp.sqrt(r2), softening_support)
+                trace = lists[10, k]
+                f = fm + trace * higher[3] / real(6.0)
+                p = pm + trace * higher[2] / real(6.0)
+                if wp.static(use_quadrupole):
+                    q = quadrupole_dot(lists, k, vec(dx, dy, dz))
+                    dqd = dx * q[0] + dy * q[1] + dz * q[2]
+                    f += higher[1] * dqd / real(6.0)
+                    p += higher[0] * dqd / real(6.0)
+                    ax += higher[0] * q[0] / real(3.0)
+                    ay += higher[0] * q[1] / real(3.0)
+                    az += higher[0] * q[2] / real(3.0)
+            else:
+                inv_r = real(1.0) / wp.sqrt(r2)
+                inv_r2 = inv_r * inv_r
+                m = lists[3, k]
+                f = m * inv_r * inv_r2
+                p = -m * inv_r
+                if wp.static(use_quadrupole):
+                    q = quadrupole_dot(lists, k, vec(dx, dy, dz))
+                    inv_r5 = inv_r2 * inv_r2 * inv_r
+                    dqd = dx * q[0] + dy * q[1] + dz * q[2]
+                    f += real(2.5) * dqd * inv_r2 * inv_r5
+                    ax -= q[0] * inv_r5
+                    ay -= q[1] * inv_r5
+                    az -= q[2] * inv_r5
+                    p -= real(0.5) * dqd * inv_r5
             ax += f * dx
             ay += f * dy
             az += f * dz
@@ -355,16 +344,16 @@ def kernels(real, use_quadrupole: bool):
                                 kept_stop += 1
                 for i in range(node_start[sub], node_start[sub] + node_count[sub]):
                     x = position[i]
-                    total = multipole_sum(x, node_begin, softened_begin, node_lists)
-                    total += softened_multipole_sum(x, softened_begin, node_end, node_lists, softening_support)
+                    total = multipole_sum(x, node_begin, softened_begin, node_lists, False, softening_support)
+                    total += multipole_sum(x, softened_begin, node_end, node_lists, True, softening_support)
                     sources = int(0)
                     if sub == group:
                         total += particle_sum(i, x, source_begin, source_end, source_lists, source_index,
                                               softening_support)  # fmt: skip
                         sources = source_end - source_begin
                     else:
-                        total += multipole_sum(x, leaf_begin, newtonian_stop, leaf_multipoles)
-                        total += softened_multipole_sum(x, softened_start, leaf_end, leaf_multipoles, softening_support)
+                        total += multipole_sum(x, leaf_begin, newtonian_stop, leaf_multipoles, False, softening_support)
+                        total += multipole_sum(x, softened_start, leaf_end, leaf_multipoles, True, softening_support)
                         total += particle_sum(i, x, source_begin, kept_stop, kept_lists, kept_index, softening_support)
                         sources = (
                             (newtonian_stop - leaf_begin) + (leaf_end - softened_start) + (kept_stop - source_begin)
