@@ -1,6 +1,7 @@
 """The groups of the tree walk, shared by every backend: which nodes are walked once for
 all their particles, and how their interaction lists are cut into batches that fit the
-list buffer.  Host-side numpy on the node arrays; the walks themselves are kernels."""
+list buffer (the Warp backend's; the Taichi walk evaluates each group's lists as it makes
+them).  Host-side numpy on the node arrays; the walks themselves are kernels."""
 
 from __future__ import annotations
 

@@ -216,3 +216,41 @@ def test_multipole_error_falls_with_the_node_size_at_the_order_of_the_expansion(
             errors.append(np.linalg.norm(got["tree"] - got["direct"]) / np.linalg.norm(got["direct"]))
         ratio = errors[0] / errors[1]
         assert 0.8 * order < ratio < 1.25 * order, (quadrupole, errors, ratio)
+
+
+def test_the_walks_scratch_lists_grow_to_what_a_group_needs(plummer, monkeypatch):
+    """The Taichi walk evaluates each group's lists in scratch lists of a fixed capacity,
+    one set per CPU thread; a group that does not fit makes them grow and the walk run
+    again.  Starting from lists far too small, the forces are the same, bit for bit, and
+    so they are with one set per group, in launches of a few groups (the GPU's way, here
+    with scratch for 7 groups at a time)."""
+    import kernels.taichi.runtime
+    import kernels.taichi.tree
+
+    position, mass, _ = plummer
+    params = GravityParams(theta=0.7, softening=SOFTENING, quadrupole=True, group_size=64)
+    tiny = {"multipoles": 8, "leaves": 2, "particles": 16}
+    results = []
+    for capacity, per_group in ((None, False), (tiny, False), (None, True)):
+        b = create_backend("taichi", N, precision="f64")
+        b.set_arrays(position=position, mass=mass, id=np.arange(N))
+        b.sort()
+        b.build_tree(params)
+        if capacity is not None:
+            b._tree.scratch_capacity = dict(capacity)
+        if per_group:
+            c = b._tree.scratch_capacity
+            slot_bytes = 8 * (11 * c["multipoles"] + 12 * c["leaves"] + 5 * c["particles"])
+            monkeypatch.setattr(kernels.taichi.runtime, "cpu_threads", lambda: None)
+            monkeypatch.setattr(kernels.taichi.tree, "SCRATCH_BYTES", 7 * slot_bytes)
+        b.gravity(params)
+        if per_group:  # several launches (fewer slots if the lists grew)
+            assert 1 < b._tree.scratch_slots() <= 7 < b._tree.n_groups
+        results.append(b.get_arrays("acceleration_gravity", "potential"))
+        if capacity is not None:
+            grown = b._tree.scratch_capacity
+            assert all(grown[key] > capacity[key] for key in capacity), grown
+        monkeypatch.undo()
+    for result in results[1:]:
+        for name in ("acceleration_gravity", "potential"):
+            assert np.array_equal(results[0][name], result[name]), name

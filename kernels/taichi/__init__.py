@@ -12,7 +12,6 @@ os.environ.setdefault("ENABLE_TAICHI_HEADER_PRINT", "0")  # the run log names th
 import numpy as np  # noqa: E402
 import taichi as ti  # noqa: E402
 
-from ..groups import batches, list_offsets
 from ..interface import (
     INTEGER_ARRAYS,
     PERSISTENT_ARRAYS,
@@ -292,32 +291,25 @@ class TaichiBackend(Backend):
         tree.walk_groups(gravity.group_size)
         nodes = (tree.start, tree.count, tree.depth, tree.first_child, tree.next, tree.mass, tree.com, tree.quadrupole,
                  tree.trace, tree.lower, tree.upper, tree.offset)  # fmt: skip
-        walk_args = (self.key_box.size, gravity.theta, gravity.softening)
-        gravity_kernels.count_lists(
-            tree.group_node, tree.node_list_length, tree.softened_list_length, tree.particle_list_length,
-            tree.leaf_list_length, tree.n_groups, *nodes, *walk_args,
-        )  # fmt: skip
-        offsets = []
-        for lengths, device_offsets in ((tree.node_list_length, tree.node_list_offset),
-                                        (tree.particle_list_length, tree.particle_list_offset),
-                                        (tree.leaf_list_length, tree.leaf_list_offset)):  # fmt: skip
-            offsets.append(list_offsets(lengths.to_numpy()[: tree.n_groups]))
-            device_offsets.from_numpy(np.resize(offsets[-1], device_offsets.shape[0]))
-        device = (tree.group_node, tree.node_list_offset, tree.softened_list_length, tree.particle_list_offset,
-                  tree.leaf_list_offset)  # fmt: skip
-        for first_group, end_group in batches(*offsets):
-            node_lists, leaf_lists, leaf_multipoles, kept = tree.lists(
-                *(int(o[end_group] - o[first_group]) for o in offsets)
-            )
-            gravity_kernels.fill_lists(
-                tree.group_node, tree.node_list_offset, tree.leaf_list_offset, first_group, end_group, *node_lists,
-                *leaf_lists, *nodes, *walk_args,
-            )  # fmt: skip
-            gravity_kernels.evaluate_lists(
-                gravity.quadrupole, gravity.subgroup_size, *device, first_group, end_group, *node_lists, *leaf_lists,
-                *leaf_multipoles, *kept, a["position"], a["mass"], *nodes, a["acceleration_gravity"], a["potential"], self._interactions, gravity.constant, self.key_box.size,
-                gravity.theta, gravity.softening,
-            )  # fmt: skip
+        threads = runtime.cpu_threads()  # scratch lists per CPU thread; on a GPU, per group of a launch
+        while True:  # again with larger scratch lists if a group's did not fit (once per run, if at all)
+            slots = threads or tree.scratch_slots()
+            node_lists, leaf_node, leaf_multipoles, kept = tree.scratch(slots)
+            c = tree.scratch_capacity
+            tree.scratch_needed.fill(0)
+            for first_group in range(0, tree.n_groups, tree.n_groups if threads else slots):
+                end_group = min(tree.n_groups, first_group + (tree.n_groups if threads else slots))
+                gravity_kernels.walk_and_evaluate(
+                    gravity.quadrupole, bool(threads), gravity.subgroup_size, tree.group_node, first_group, end_group,
+                    c["multipoles"], c["leaves"], c["particles"], tree.scratch_needed, *node_lists, leaf_node,
+                    *leaf_multipoles, *kept, a["position"], a["mass"], *nodes, a["acceleration_gravity"],
+                    a["potential"], self._interactions, gravity.constant, self.key_box.size, gravity.theta,
+                    gravity.softening,
+                )  # fmt: skip
+            needed = tree.scratch_needed.to_numpy()
+            if not needed.any():
+                break
+            tree.grow_scratch(needed)
         return StageStats({"interactions_mean": float(self._interactions.to_numpy().mean())})
 
     def external(self, external: ExternalParams) -> None:

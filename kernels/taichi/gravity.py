@@ -12,7 +12,12 @@ force of GADGET-2.  The group's near field is evaluated per subgroup of up to
 ``subgroup_size`` particles, which re-tests the group's opened leaves against its own box:
 at 1e6 particles (impact scene, f32) groups of 128 and subgroups of 32 need 1347
 interactions per particle, against 1900 for the groups evaluated whole, and gravity is 1.2x
-faster (benchmarks/side_by_side.py).
+faster (benchmarks/side_by_side.py).  Each group is walked and evaluated in one pass
+(walk_and_evaluate): its lists are made in the scratch lists of the CPU thread that runs it
+and summed at once, while they are in the cache.  Before, a counting walk sized every
+group's lists, a second walk filled them into buffers of 2^22 entries for a batch of
+groups, and the evaluation read them back from memory: 1.20 s against 0.98 s side by side
+at 1e6 (1.22x), with the same numbers bit for bit.
 
 Multipoles whose centre of mass lies within the softening support (2.8 epsilon) of the
 group's box are expanded in the softened potential, as SWIFT does, instead of the
@@ -34,7 +39,7 @@ serves both.
 import taichi as ti
 
 from ..interface import SOFTENING_SUPPORT
-from .types import Ints, Matrices, Offsets, Reals, Vectors
+from .types import Ints, Matrices, Reals, Vectors
 
 
 @ti.func
@@ -126,13 +131,12 @@ def accepts(node, group_lower, group_upper, node_com: ti.template(), node_lower:
 @ti.func
 def walk(
     group,
-    fill: ti.template(),
     node_base,
-    node_end,
+    node_capacity,
     leaf_base,
+    leaf_capacity,
     leaf_node: ti.template(),
     multipoles: ti.template(),
-    node_start: ti.template(),
     node_count: ti.template(),
     node_depth: ti.template(),
     node_first_child: ti.template(),
@@ -148,16 +152,16 @@ def walk(
     theta,
     softening_support,
 ):
-    """Walk the tree for one group; return the lengths of its interaction lists (nodes
-    used as multipoles, of which softened, particles of opened leaves, opened leaves) and,
-    if fill, copy the multipoles into the list [node_base, node_end), Newtonian ones from
-    the front and softened ones from the back, so that evaluating them reads memory in
-    order, and the opened leaves' nodes into the leaf list at leaf_base (their particles
-    are copied per subgroup, by evaluate_lists).  A node is accepted for the whole group
-    when the criterion holds at the distance from its centre of mass to the group's
-    bounding box, the nearest any group particle can be (so each particle is treated at
-    least as accurately as by a walk of its own), and its particle box does not overlap
-    the group's."""
+    """Walk the tree for one group: copy the multipoles it accepts into the list
+    [node_base, node_base + node_capacity), Newtonian ones from the front and softened ones
+    from the back, so that evaluating them reads memory in order, and the opened leaves'
+    nodes into the leaf list at leaf_base (their particles are copied per subgroup, by
+    evaluate_group).  Return the lengths (multipoles, of which softened, particles of opened
+    leaves, opened leaves); entries beyond a capacity are counted, not written.  A node is
+    accepted for the whole group when the criterion holds at the distance from its centre
+    of mass to the group's bounding box, the nearest any group particle can be (so each
+    particle is treated at least as accurately as by a walk of its own), and its particle
+    box does not overlap the group's."""
     group_lower = node_lower[group]
     group_upper = node_upper[group]
     nodes = 0
@@ -169,16 +173,16 @@ def walk(
         kind = accepts(node, group_lower, group_upper, node_com, node_lower, node_upper, node_depth, node_offset,
                        box_size, theta, softening_support)  # fmt: skip
         if kind != OPEN:
-            if ti.static(fill):
+            if nodes < node_capacity:
                 slot = node_base + nodes - softened
                 if kind == SOFTENED:
-                    slot = node_end - 1 - softened
+                    slot = node_base + node_capacity - 1 - softened
                 copy_multipole(node, slot, node_mass, node_com, node_quadrupole, node_trace, multipoles)
             nodes += 1
             softened += ti.select(kind == SOFTENED, 1, 0)
             node = node_next[node]
         elif node_first_child[node] < 0:
-            if ti.static(fill):
+            if leaves < leaf_capacity:
                 leaf_node[leaf_base + leaves] = node
             particles += node_count[node]
             leaves += 1
@@ -205,81 +209,6 @@ def copy_multipole(node, k, node_mass: ti.template(), node_com: ti.template(), n
     multipoles[8][k] = q[1, 2]
     multipoles[9][k] = q[2, 2]
     multipoles[10][k] = node_trace[node]
-
-
-@ti.kernel
-def count_lists(
-    group_node: Ints,
-    node_lengths: Ints,
-    softened_lengths: Ints,
-    particle_lengths: Ints,
-    leaf_lengths: Ints,
-    n_groups: ti.i32,
-    node_start: Ints,
-    node_count: Ints,
-    node_depth: Ints,
-    node_first_child: Ints,
-    node_next: Ints,
-    node_mass: Reals,
-    node_com: Vectors,
-    node_quadrupole: Matrices,
-    node_trace: Reals,
-    node_lower: Vectors,
-    node_upper: Vectors,
-    node_offset: Reals,
-    box_size: float,
-    theta: float,
-    softening: float,
-):
-    for g in range(n_groups):
-        # counting writes no list: any arrays stand in for them
-        lengths = walk(
-            group_node[g], False, 0, 0, 0, node_count, (node_offset,), node_start, node_count, node_depth,
-            node_first_child, node_next, node_mass, node_com, node_quadrupole, node_trace, node_lower, node_upper,
-            node_offset, box_size, theta, SOFTENING_SUPPORT * softening,
-        )  # fmt: skip
-        node_lengths[g] = lengths[0]
-        softened_lengths[g] = lengths[1]
-        particle_lengths[g] = lengths[2]
-        leaf_lengths[g] = lengths[3]
-
-
-@ti.kernel
-def fill_lists(
-    group_node: Ints,
-    node_offsets: Offsets,
-    leaf_offsets: Offsets,
-    first_group: ti.i32,
-    end_group: ti.i32,
-    node_x: Reals, node_y: Reals, node_z: Reals, node_m: Reals,
-    node_qxx: Reals, node_qxy: Reals, node_qxz: Reals, node_qyy: Reals, node_qyz: Reals, node_qzz: Reals,
-    node_tr: Reals,
-    leaf_node: Ints,
-    node_start: Ints,
-    node_count: Ints,
-    node_depth: Ints,
-    node_first_child: Ints,
-    node_next: Ints,
-    node_mass: Reals,
-    node_com: Vectors,
-    node_quadrupole: Matrices,
-    node_trace: Reals,
-    node_lower: Vectors,
-    node_upper: Vectors,
-    node_offset: Reals,
-    box_size: float,
-    theta: float,
-    softening: float,
-):  # fmt: skip
-    for g in range(first_group, end_group):
-        walk(
-            group_node[g], True, ti.cast(node_offsets[g] - node_offsets[first_group], ti.i32),
-            ti.cast(node_offsets[g + 1] - node_offsets[first_group], ti.i32),
-            ti.cast(leaf_offsets[g] - leaf_offsets[first_group], ti.i32), leaf_node,
-            (node_x, node_y, node_z, node_m, node_qxx, node_qxy, node_qxz, node_qyy, node_qyz, node_qzz, node_tr),
-            node_start, node_count, node_depth, node_first_child, node_next, node_mass, node_com, node_quadrupole,
-            node_trace, node_lower, node_upper, node_offset, box_size, theta, SOFTENING_SUPPORT * softening,
-        )  # fmt: skip
 
 
 @ti.func
@@ -366,17 +295,112 @@ def particle_sum(i, x, begin, end, source_x: ti.template(), source_y: ti.templat
     return ti.math.vec4(ax, ay, az, phi)
 
 
-@ti.kernel
-def evaluate_lists(
+@ti.func
+def evaluate_group(
     use_quadrupole: ti.template(),
+    subgroup_size,
+    group,
+    node_base,
+    node_capacity,
+    newtonian,
+    softened,
+    leaf_base,
+    leaf_count,
+    kept_base,
+    nodes: ti.template(),
+    leaf_node: ti.template(),
+    leaves: ti.template(),
+    kept_x: ti.template(), kept_y: ti.template(), kept_z: ti.template(), kept_m: ti.template(),
+    kept_index: ti.template(),
+    position: ti.template(),
+    mass: ti.template(),
+    node_start: ti.template(),
+    node_count: ti.template(),
+    node_depth: ti.template(),
+    node_first_child: ti.template(),
+    node_next: ti.template(),
+    node_mass: ti.template(),
+    node_com: ti.template(),
+    node_quadrupole: ti.template(),
+    node_trace: ti.template(),
+    node_lower: ti.template(),
+    node_upper: ti.template(),
+    node_offset: ti.template(),
+    acceleration: ti.template(),
+    potential: ti.template(),
+    interactions: ti.template(),
+    constant,
+    box_size,
+    theta,
+    softening_support,
+):  # fmt: skip
+    """Each particle of the group sums the group's lists in order (a gather: no atomics).
+    A group larger than subgroup_size is evaluated by the nodes of at most subgroup_size
+    particles below it (subgroups): each re-tests the group's opened leaves against its own,
+    smaller box, uses those that pass as multipoles (the leaves list: Newtonian from the
+    front, softened from the back) and keeps the particles of the others (kept_*), so the
+    near field costs what a walk per subgroup would give, without the walks."""
+    node_end = node_base + node_capacity
+    leaf_end = leaf_base + leaf_count
+    sub = group
+    while sub != node_next[group]:
+        if node_count[sub] > subgroup_size and node_first_child[sub] >= 0:
+            sub = node_first_child[sub]
+        else:
+            newtonian_stop = leaf_base
+            softened_start = leaf_end
+            kept_stop = kept_base
+            lower = node_lower[sub]
+            upper = node_upper[sub]
+            for l in range(leaf_base, leaf_end):
+                leaf = leaf_node[l]
+                kind = OPEN  # the group's own box failed the test in the walk
+                if sub != group:
+                    kind = accepts(leaf, lower, upper, node_com, node_lower, node_upper, node_depth, node_offset,
+                                   box_size, theta, softening_support)  # fmt: skip
+                if kind == NEWTONIAN:
+                    copy_multipole(leaf, newtonian_stop, node_mass, node_com, node_quadrupole, node_trace, leaves)
+                    newtonian_stop += 1
+                elif kind == SOFTENED:
+                    softened_start -= 1
+                    copy_multipole(leaf, softened_start, node_mass, node_com, node_quadrupole, node_trace, leaves)
+                else:  # straight from the sorted particles: a leaf is a contiguous range
+                    for j in range(node_start[leaf], node_start[leaf] + node_count[leaf]):
+                        xj = position[j]
+                        kept_x[kept_stop] = xj[0]
+                        kept_y[kept_stop] = xj[1]
+                        kept_z[kept_stop] = xj[2]
+                        kept_m[kept_stop] = mass[j]
+                        kept_index[kept_stop] = j
+                        kept_stop += 1
+            for i in range(node_start[sub], node_start[sub] + node_count[sub]):
+                x = position[i]
+                total = multipole_sum(False, use_quadrupole, x, node_base, node_base + newtonian, nodes,
+                                      softening_support)  # fmt: skip
+                total += multipole_sum(True, use_quadrupole, x, node_end - softened, node_end, nodes, softening_support)
+                total += multipole_sum(False, use_quadrupole, x, leaf_base, newtonian_stop, leaves, softening_support)
+                total += multipole_sum(True, use_quadrupole, x, softened_start, leaf_end, leaves, softening_support)
+                total += particle_sum(i, x, kept_base, kept_stop, kept_x, kept_y, kept_z, kept_m, kept_index,
+                                      softening_support)  # fmt: skip
+                sources = (newtonian_stop - leaf_base) + (leaf_end - softened_start) + (kept_stop - kept_base)
+                acceleration[i] = constant * ti.math.vec3(total[0], total[1], total[2])
+                potential[i] = constant * total[3]
+                interactions[i] = newtonian + softened + sources - 1
+            sub = node_next[sub]
+
+
+@ti.kernel
+def walk_and_evaluate(
+    use_quadrupole: ti.template(),
+    per_thread: ti.template(),
     subgroup_size: ti.i32,
     group_node: Ints,
-    node_offsets: Offsets,
-    softened_lengths: Ints,
-    particle_offsets: Offsets,
-    leaf_offsets: Offsets,
     first_group: ti.i32,
     end_group: ti.i32,
+    node_capacity: ti.i32,
+    leaf_capacity: ti.i32,
+    kept_capacity: ti.i32,
+    needed: Ints,
     node_x: Reals, node_y: Reals, node_z: Reals, node_m: Reals,
     node_qxx: Reals, node_qxy: Reals, node_qxz: Reals, node_qyy: Reals, node_qyz: Reals, node_qzz: Reals,
     node_tr: Reals,
@@ -407,12 +431,14 @@ def evaluate_lists(
     theta: float,
     softening: float,
 ):  # fmt: skip
-    """Each particle of a group sums its group's lists in order (a gather: no atomics).
-    A group larger than subgroup_size is evaluated by the nodes of at most subgroup_size
-    particles below it (subgroups): each re-tests the group's opened leaves against its own,
-    smaller box, uses those that pass as multipoles (leaf_* lists: Newtonian from the front,
-    softened from the back) and keeps the particles of the others (kept_* lists), so the
-    near field costs what a walk per subgroup would give, without the walks."""
+    """Walk and evaluate the groups [first_group, end_group).  Each group's lists are made
+    in scratch lists (node_capacity multipoles, leaf_capacity opened leaves, kept_capacity
+    particles) and evaluated at once, while they are in the cache, so no walk is needed to
+    size them first.  The scratch lists are those of the CPU thread that runs the group
+    (per_thread) or, on a GPU, the group's own (slot g - first_group).  A group whose lists
+    do not fit is skipped and its lengths raise needed[0:3] (an integer maximum: the same
+    whatever the schedule); the caller grows the scratch and runs again.  Which scratch a
+    group uses changes no number."""
     softening_support = SOFTENING_SUPPORT * softening
     # the lists as tuples (a kernel's arguments are single arrays; its functions may take groups of them)
     nodes = ti.static((node_x, node_y, node_z, node_m, node_qxx, node_qxy, node_qxz, node_qyy, node_qyz, node_qzz,
@@ -420,59 +446,30 @@ def evaluate_lists(
     leaves = ti.static((leaf_x, leaf_y, leaf_z, leaf_m, leaf_qxx, leaf_qxy, leaf_qxz, leaf_qyy, leaf_qyz, leaf_qzz,
                         leaf_tr))  # fmt: skip
     for g in range(first_group, end_group):
+        slot = g - first_group
+        if ti.static(per_thread):
+            slot = ti.global_thread_idx()
+        node_base = slot * node_capacity
+        leaf_base = slot * leaf_capacity
+        kept_base = slot * kept_capacity
         group = group_node[g]
-        node_begin = ti.cast(node_offsets[g] - node_offsets[first_group], ti.i32)
-        node_end = ti.cast(node_offsets[g + 1] - node_offsets[first_group], ti.i32)
-        softened_begin = node_end - softened_lengths[g]
-        source_begin = ti.cast(particle_offsets[g] - particle_offsets[first_group], ti.i32)
-        leaf_begin = ti.cast(leaf_offsets[g] - leaf_offsets[first_group], ti.i32)
-        leaf_end = ti.cast(leaf_offsets[g + 1] - leaf_offsets[first_group], ti.i32)
-        sub = group
-        while sub != node_next[group]:
-            if node_count[sub] > subgroup_size and node_first_child[sub] >= 0:
-                sub = node_first_child[sub]
-            else:
-                newtonian_stop = leaf_begin
-                softened_start = leaf_end
-                kept_stop = source_begin
-                lower = node_lower[sub]
-                upper = node_upper[sub]
-                for l in range(leaf_begin, leaf_end):
-                    leaf = leaf_node[l]
-                    kind = OPEN  # the group's own box failed the test in the walk
-                    if sub != group:
-                        kind = accepts(leaf, lower, upper, node_com, node_lower, node_upper, node_depth, node_offset,
-                                       box_size, theta, softening_support)  # fmt: skip
-                    if kind == NEWTONIAN:
-                        copy_multipole(leaf, newtonian_stop, node_mass, node_com, node_quadrupole, node_trace, leaves)
-                        newtonian_stop += 1
-                    elif kind == SOFTENED:
-                        softened_start -= 1
-                        copy_multipole(leaf, softened_start, node_mass, node_com, node_quadrupole, node_trace, leaves)
-                    else:  # straight from the sorted particles: a leaf is a contiguous range
-                        for j in range(node_start[leaf], node_start[leaf] + node_count[leaf]):
-                            xj = position[j]
-                            kept_x[kept_stop] = xj[0]
-                            kept_y[kept_stop] = xj[1]
-                            kept_z[kept_stop] = xj[2]
-                            kept_m[kept_stop] = mass[j]
-                            kept_index[kept_stop] = j
-                            kept_stop += 1
-                for i in range(node_start[sub], node_start[sub] + node_count[sub]):
-                    x = position[i]
-                    total = multipole_sum(False, use_quadrupole, x, node_begin, softened_begin, nodes,
-                                          softening_support)  # fmt: skip
-                    total += multipole_sum(True, use_quadrupole, x, softened_begin, node_end, nodes, softening_support)
-                    total += multipole_sum(False, use_quadrupole, x, leaf_begin, newtonian_stop, leaves,
-                                           softening_support)  # fmt: skip
-                    total += multipole_sum(True, use_quadrupole, x, softened_start, leaf_end, leaves, softening_support)
-                    total += particle_sum(i, x, source_begin, kept_stop, kept_x, kept_y, kept_z, kept_m, kept_index,
-                                          softening_support)  # fmt: skip
-                    sources = (newtonian_stop - leaf_begin) + (leaf_end - softened_start) + (kept_stop - source_begin)
-                    acceleration[i] = constant * ti.math.vec3(total[0], total[1], total[2])
-                    potential[i] = constant * total[3]
-                    interactions[i] = (node_end - node_begin) + sources - 1
-                sub = node_next[sub]
+        lengths = walk(
+            group, node_base, node_capacity, leaf_base, leaf_capacity, leaf_node, nodes, node_count, node_depth,
+            node_first_child, node_next, node_mass, node_com, node_quadrupole, node_trace, node_lower, node_upper,
+            node_offset, box_size, theta, softening_support,
+        )  # fmt: skip
+        if lengths[0] > node_capacity or lengths[2] > kept_capacity or lengths[3] > leaf_capacity:
+            ti.atomic_max(needed[0], lengths[0])
+            ti.atomic_max(needed[1], lengths[3])
+            ti.atomic_max(needed[2], lengths[2])
+        else:
+            evaluate_group(
+                use_quadrupole, subgroup_size, group, node_base, node_capacity, lengths[0] - lengths[1], lengths[1],
+                leaf_base, lengths[3], kept_base, nodes, leaf_node, leaves, kept_x, kept_y, kept_z, kept_m,
+                kept_index, position, mass, node_start, node_count, node_depth, node_first_child, node_next,
+                node_mass, node_com, node_quadrupole, node_trace, node_lower, node_upper, node_offset, acceleration,
+                potential, interactions, constant, box_size, theta, softening_support,
+            )  # fmt: skip
 
 
 @ti.kernel

@@ -66,11 +66,23 @@ def init(device: str, precision: str, threads: int) -> int:
         log_level=ti.WARN,
     )
     if device == "cpu":
-        options["cpu_max_num_threads"] = threads if threads > 0 else (os.cpu_count() or 1)
+        options["cpu_max_num_threads"] = _thread_count(threads)
     ti.init(**options)
     _config = config
     _generation += 1
     return _generation
+
+
+def cpu_threads() -> int | None:
+    """The CPU threads kernels run on (ti.global_thread_idx() lies in [0, this)), or None
+    when the runtime is on a GPU."""
+    device, _, threads = _config
+    return _thread_count(threads) if device == "cpu" else None
+
+
+def _thread_count(threads: int) -> int:
+    """threads, or all cores for 0."""
+    return threads if threads > 0 else (os.cpu_count() or 1)
 
 
 def check_generation(generation: int) -> None:

@@ -18,6 +18,13 @@ from ..keys import BITS_PER_AXIS
 from .grid import unmorton
 from .types import Doubles, Ints, Keys, Matrices, Reals, Vectors
 
+# The walk's scratch lists (gravity.walk_and_evaluate) hold one group at a time: their
+# first capacities, grown to what a group needs (at 1e6 particles, impact scene, the largest
+# group needs 907 multipoles, 220 opened leaves and 1131 of their particles: about 100 KB in
+# f32); one set per CPU thread, or on a GPU one per group of a launch, up to SCRATCH_BYTES.
+SCRATCH_CAPACITY = {"multipoles": 1024, "leaves": 256, "particles": 2048}
+SCRATCH_BYTES = 1 << 31
+
 
 @ti.func
 def digit(key, depth):
@@ -226,19 +233,13 @@ class Octree:
         self.n_particles = n_particles
         self._next_free = ti.ndarray(ti.i32, 1)
         self.levels: list[tuple[int, int]] = []
-        # the walk's groups (kernels.groups) and their interaction lists
+        # the walk's groups (kernels.groups), and the scratch lists of gravity.walk_and_evaluate
         self.group_node = ti.ndarray(ti.i32, n_particles)
-        self.node_list_length = ti.ndarray(ti.i32, n_particles)
-        self.softened_list_length = ti.ndarray(ti.i32, n_particles)  # of the node lists: softened (gravity.py)
-        self.particle_list_length = ti.ndarray(ti.i32, n_particles)
-        self.node_list_offset = ti.ndarray(ti.i64, n_particles + 1)
-        self.particle_list_offset = ti.ndarray(ti.i64, n_particles + 1)
-        self.leaf_list_length = ti.ndarray(ti.i32, n_particles)
-        self.leaf_list_offset = ti.ndarray(ti.i64, n_particles + 1)
         self.n_groups = 0
-        self._node_lists = None
-        self._kept_lists = None
-        self._leaf_lists = None
+        self.scratch_capacity = dict(SCRATCH_CAPACITY)
+        self.scratch_needed = ti.ndarray(ti.i32, 3)  # multipoles, leaves, particles
+        self._scratch = None
+        self._scratch_shape = None
 
     def _allocate(self, capacity: int) -> None:
         """Node arrays for capacity nodes, keeping the first self.capacity nodes' values."""
@@ -267,23 +268,38 @@ class Octree:
         self.n_groups = len(nodes)
         self.group_node.from_numpy(np.resize(nodes, self.group_node.shape[0]))
 
-    def lists(self, nodes: int, particles: int, leaves: int) -> tuple:
-        """The interaction-list buffers, one array per component (contiguous loads): node
-        x, y, z, mass, Qxx, Qxy, Qxz, Qyy, Qyz, Qzz, trace; the opened leaves' nodes; and a
-        subgroup's lists (gravity.evaluate_lists): the leaves it uses as multipoles (as the
-        nodes) and the particles it keeps (x, y, z, mass, index).  Each kind grows to hold
-        at least the given length and is never shrunk."""
-        if self._node_lists is None or self._node_lists[0].shape[0] < nodes:
-            self._node_lists = tuple(ti.ndarray(self._real, max(nodes, 1)) for _ in range(MULTIPOLE_COMPONENTS))
-        if self._kept_lists is None or self._kept_lists[0].shape[0] < particles:
-            size = max(particles, 1)
-            self._kept_lists = tuple(ti.ndarray(self._real, size) for _ in range(4)) + (ti.ndarray(ti.i32, size),)
-        if self._leaf_lists is None or self._leaf_lists[0].shape[0] < leaves:
-            size = max(leaves, 1)
-            self._leaf_lists = (ti.ndarray(ti.i32, size),) + tuple(
-                ti.ndarray(self._real, size) for _ in range(MULTIPOLE_COMPONENTS)
-            )
-        return self._node_lists, self._leaf_lists[:1], self._leaf_lists[1:], self._kept_lists
+    def scratch_slots(self) -> int:
+        """Groups evaluated at once on a GPU: all of them, or as many as SCRATCH_BYTES holds."""
+        c = self.scratch_capacity
+        slot_bytes = 8 * (MULTIPOLE_COMPONENTS * c["multipoles"] + (MULTIPOLE_COMPONENTS + 1) * c["leaves"]
+                          + 5 * c["particles"])  # fmt: skip
+        return max(1, min(self.n_groups, SCRATCH_BYTES // slot_bytes))
+
+    def scratch(self, slots: int) -> tuple:
+        """The scratch lists of gravity.walk_and_evaluate for slots groups at a time, one
+        array per component (contiguous loads): per slot, scratch_capacity["multipoles"] entries of x,
+        y, z, mass, Qxx, Qxy, Qxz, Qyy, Qyz, Qzz, trace; the opened leaves' nodes and, as
+        many, the leaves a subgroup uses as multipoles (the same 11 components); and the
+        particles a subgroup keeps (x, y, z, mass, index).  Reallocated only when the slots
+        or the capacities change."""
+        c = self.scratch_capacity
+        shape = (slots, c["multipoles"], c["leaves"], c["particles"])
+        if self._scratch_shape != shape:
+            real = self._real
+            nodes = tuple(ti.ndarray(real, slots * c["multipoles"]) for _ in range(MULTIPOLE_COMPONENTS))
+            leaf_node = ti.ndarray(ti.i32, slots * c["leaves"])
+            leaves = tuple(ti.ndarray(real, slots * c["leaves"]) for _ in range(MULTIPOLE_COMPONENTS))
+            kept = tuple(ti.ndarray(real, slots * c["particles"]) for _ in range(4))
+            kept += (ti.ndarray(ti.i32, slots * c["particles"]),)
+            self._scratch, self._scratch_shape = (nodes, leaf_node, leaves, kept), shape
+        return self._scratch
+
+    def grow_scratch(self, needed) -> None:
+        """Capacities for at least the needed lengths (multipoles, leaves, particles), with
+        a quarter to spare."""
+        for key, length in zip(("multipoles", "leaves", "particles"), needed):
+            if length > self.scratch_capacity[key]:
+                self.scratch_capacity[key] = int(length) + int(length) // 4
 
     @property
     def node_count(self) -> int:
