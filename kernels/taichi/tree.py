@@ -277,11 +277,12 @@ class Octree:
 
     def scratch(self, slots: int) -> tuple:
         """The scratch lists of gravity.walk_and_evaluate for slots groups at a time, one
-        array per component (contiguous loads): per slot, scratch_capacity["multipoles"] entries of x,
-        y, z, mass, Qxx, Qxy, Qxz, Qyy, Qyz, Qzz, trace; the opened leaves' nodes and, as
-        many, the leaves a subgroup uses as multipoles (the same 11 components); and the
-        particles a subgroup keeps (x, y, z, mass, index).  Reallocated only when the slots
-        or the capacities change."""
+        array per component (contiguous loads).  Per slot: scratch_capacity["multipoles"]
+        entries of x, y, z, mass, Qxx, Qxy, Qxz, Qyy, Qyz, Qzz, trace; as many entries as
+        there are "leaves" for the opened leaves' nodes and for the leaves a subgroup uses
+        as multipoles (the same 11 components); and "particles" entries for the particles a
+        subgroup keeps (x, y, z, mass, index).  Reallocated only when the slots or the
+        capacities change."""
         c = self.scratch_capacity
         shape = (slots, c["multipoles"], c["leaves"], c["particles"])
         if self._scratch_shape != shape:

@@ -254,8 +254,9 @@ class WarpBackend(Backend):
     def _allocate_nodes(self, capacity: int) -> None:
         """Octree arrays for capacity nodes, keeping the values of the nodes there are."""
         old = self._nodes or {}
-        kinds = {"mass": self._wp_real, "trace": self._wp_real, "offset": self._wp_real, "com": self._vec, "lower": self._vec,
-                 "upper": self._vec, "quadrupole": wp.types.matrix((3, 3), self._wp_real)}  # fmt: skip
+        kinds = {"mass": self._wp_real, "trace": self._wp_real, "offset": self._wp_real, "com": self._vec,
+                 "lower": self._vec, "upper": self._vec,
+                 "quadrupole": wp.types.matrix((3, 3), self._wp_real)}  # fmt: skip
         names = ("start", "count", "parent_count", "depth", "child_count", "first_child", "next", *kinds)
         self._nodes = {}
         for name in names:
