@@ -301,15 +301,17 @@ class TaichiBackend(Backend):
                 end_group = min(tree.n_groups, first_group + (tree.n_groups if threads else slots))
                 gravity_kernels.walk_and_evaluate(
                     gravity.quadrupole, bool(threads), gravity.subgroup_size, tree.group_node, first_group, end_group,
-                    c["multipoles"], c["leaves"], c["particles"], tree.scratch_needed, *node_lists, leaf_node,
+                    slots, c["multipoles"], c["leaves"], c["particles"], tree.scratch_needed, *node_lists, leaf_node,
                     *leaf_multipoles, *kept, a["position"], a["mass"], *nodes, a["acceleration_gravity"],
                     a["potential"], self._interactions, gravity.constant, self.key_box.size, gravity.theta,
                     gravity.softening,
                 )  # fmt: skip
             needed = tree.scratch_needed.to_numpy()
+            if needed[3]:
+                raise RuntimeError(f"a gravity group ran on a CPU thread id beyond the {slots} configured threads")
             if not needed.any():
                 break
-            tree.grow_scratch(needed)
+            tree.grow_scratch(needed[:3])
         return StageStats({"interactions_mean": float(self._interactions.to_numpy().mean())})
 
     def external(self, external: ExternalParams) -> None:

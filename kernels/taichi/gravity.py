@@ -397,6 +397,7 @@ def walk_and_evaluate(
     group_node: Ints,
     first_group: ti.i32,
     end_group: ti.i32,
+    slots: ti.i32,
     node_capacity: ti.i32,
     leaf_capacity: ti.i32,
     kept_capacity: ti.i32,
@@ -438,7 +439,8 @@ def walk_and_evaluate(
     (per_thread) or, on a GPU, the group's own (slot g - first_group).  A group whose lists
     do not fit is skipped and its lengths raise needed[0:3] (an integer maximum: the same
     whatever the schedule); the caller grows the scratch and runs again.  Which scratch a
-    group uses changes no number."""
+    group uses changes no number.  A thread id at or beyond slots (which Taichi does not
+    give on the CPU) would touch no scratch: it sets needed[3], and the caller raises."""
     softening_support = SOFTENING_SUPPORT * softening
     # the lists as tuples (a kernel's arguments are single arrays; its functions may take groups of them)
     nodes = ti.static((node_x, node_y, node_z, node_m, node_qxx, node_qxy, node_qxz, node_qyy, node_qyz, node_qzz,
@@ -453,23 +455,26 @@ def walk_and_evaluate(
         leaf_base = slot * leaf_capacity
         kept_base = slot * kept_capacity
         group = group_node[g]
-        lengths = walk(
-            group, node_base, node_capacity, leaf_base, leaf_capacity, leaf_node, nodes, node_count, node_depth,
-            node_first_child, node_next, node_mass, node_com, node_quadrupole, node_trace, node_lower, node_upper,
-            node_offset, box_size, theta, softening_support,
-        )  # fmt: skip
-        if lengths[0] > node_capacity or lengths[2] > kept_capacity or lengths[3] > leaf_capacity:
-            ti.atomic_max(needed[0], lengths[0])
-            ti.atomic_max(needed[1], lengths[3])
-            ti.atomic_max(needed[2], lengths[2])
+        if slot >= slots:
+            needed[3] = 1
         else:
-            evaluate_group(
-                use_quadrupole, subgroup_size, group, node_base, node_capacity, lengths[0] - lengths[1], lengths[1],
-                leaf_base, lengths[3], kept_base, nodes, leaf_node, leaves, kept_x, kept_y, kept_z, kept_m,
-                kept_index, position, mass, node_start, node_count, node_depth, node_first_child, node_next,
-                node_mass, node_com, node_quadrupole, node_trace, node_lower, node_upper, node_offset, acceleration,
-                potential, interactions, constant, box_size, theta, softening_support,
+            lengths = walk(
+                group, node_base, node_capacity, leaf_base, leaf_capacity, leaf_node, nodes, node_count, node_depth,
+                node_first_child, node_next, node_mass, node_com, node_quadrupole, node_trace, node_lower, node_upper,
+                node_offset, box_size, theta, softening_support,
             )  # fmt: skip
+            if lengths[0] > node_capacity or lengths[2] > kept_capacity or lengths[3] > leaf_capacity:
+                ti.atomic_max(needed[0], lengths[0])
+                ti.atomic_max(needed[1], lengths[3])
+                ti.atomic_max(needed[2], lengths[2])
+            else:
+                evaluate_group(
+                    use_quadrupole, subgroup_size, group, node_base, node_capacity, lengths[0] - lengths[1],
+                    lengths[1], leaf_base, lengths[3], kept_base, nodes, leaf_node, leaves, kept_x, kept_y, kept_z,
+                    kept_m, kept_index, position, mass, node_start, node_count, node_depth, node_first_child,
+                    node_next, node_mass, node_com, node_quadrupole, node_trace, node_lower, node_upper, node_offset,
+                    acceleration, potential, interactions, constant, box_size, theta, softening_support,
+                )  # fmt: skip
 
 
 @ti.kernel

@@ -237,7 +237,7 @@ class Octree:
         self.group_node = ti.ndarray(ti.i32, n_particles)
         self.n_groups = 0
         self.scratch_capacity = dict(SCRATCH_CAPACITY)
-        self.scratch_needed = ti.ndarray(ti.i32, 3)  # multipoles, leaves, particles
+        self.scratch_needed = ti.ndarray(ti.i32, 4)  # multipoles, leaves, particles; a thread id out of range
         self._scratch = None
         self._scratch_shape = None
 
