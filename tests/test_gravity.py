@@ -239,10 +239,8 @@ def test_the_walks_scratch_lists_grow_to_what_a_group_needs(plummer, monkeypatch
         if capacity is not None:
             b._tree.scratch_capacity = dict(capacity)
         if per_group:
-            c = b._tree.scratch_capacity
-            slot_bytes = 8 * (11 * c["multipoles"] + 12 * c["leaves"] + 5 * c["particles"])
             monkeypatch.setattr(kernels.taichi.runtime, "cpu_threads", lambda: None)
-            monkeypatch.setattr(kernels.taichi.tree, "SCRATCH_BYTES", 7 * slot_bytes)
+            monkeypatch.setattr(kernels.taichi.tree, "SCRATCH_BYTES", 7 * b._tree.scratch_slot_bytes())
         b.gravity(params)
         if per_group:  # several launches (fewer slots if the lists grew)
             assert 1 < b._tree.scratch_slots() <= 7 < b._tree.n_groups

@@ -297,8 +297,9 @@ class TaichiBackend(Backend):
             node_lists, leaf_node, leaf_multipoles, kept = tree.scratch(slots)
             c = tree.scratch_capacity
             tree.scratch_needed.fill(0)
-            for first_group in range(0, tree.n_groups, tree.n_groups if threads else slots):
-                end_group = min(tree.n_groups, first_group + (tree.n_groups if threads else slots))
+            per_launch = tree.n_groups if threads else slots
+            for first_group in range(0, tree.n_groups, per_launch):
+                end_group = min(tree.n_groups, first_group + per_launch)
                 gravity_kernels.walk_and_evaluate(
                     gravity.quadrupole, bool(threads), gravity.subgroup_size, tree.group_node, first_group, end_group,
                     slots, c["multipoles"], c["leaves"], c["particles"], tree.scratch_needed, *node_lists, leaf_node,

@@ -268,12 +268,15 @@ class Octree:
         self.n_groups = len(nodes)
         self.group_node.from_numpy(np.resize(nodes, self.group_node.shape[0]))
 
+    def scratch_slot_bytes(self) -> int:
+        """Bytes of one set of scratch lists at the current capacities (8 per entry: f64)."""
+        c = self.scratch_capacity
+        return 8 * (MULTIPOLE_COMPONENTS * c["multipoles"] + (MULTIPOLE_COMPONENTS + 1) * c["leaves"]
+                    + 5 * c["particles"])  # fmt: skip
+
     def scratch_slots(self) -> int:
         """Groups evaluated at once on a GPU: all of them, or as many as SCRATCH_BYTES holds."""
-        c = self.scratch_capacity
-        slot_bytes = 8 * (MULTIPOLE_COMPONENTS * c["multipoles"] + (MULTIPOLE_COMPONENTS + 1) * c["leaves"]
-                          + 5 * c["particles"])  # fmt: skip
-        return max(1, min(self.n_groups, SCRATCH_BYTES // slot_bytes))
+        return max(1, min(self.n_groups, SCRATCH_BYTES // self.scratch_slot_bytes()))
 
     def scratch(self, slots: int) -> tuple:
         """The scratch lists of gravity.walk_and_evaluate for slots groups at a time, one

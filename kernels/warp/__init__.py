@@ -321,8 +321,7 @@ class WarpBackend(Backend):
             self._launch(
                 moments, end - begin, a["position"], a["mass"], t["start"], t["count"], t["child_count"], t["first_child"],
                 t["mass"], t["com"], t["quadrupole"], t["trace"], t["lower"], t["upper"], t["offset"], keys, t["depth"],
-                self._origin,
-                self._scale, begin,
+                self._origin, self._scale, begin,
             )  # fmt: skip
         for begin, end in self._tree_levels:
             self._launch(tree_kernels.link_next, end - begin, t["child_count"], t["first_child"], t["next"], begin)
@@ -366,7 +365,8 @@ class WarpBackend(Backend):
         node_offsets, particle_offsets, leaf_offsets = (
             wp.array(o, dtype=wp.int64, device=device) for o in offsets_host
         )
-        offsets = (group_node, node_offsets, lengths[1], particle_offsets, leaf_offsets)
+        fill_offsets = (group_node, node_offsets, particle_offsets, leaf_offsets)
+        evaluate_offsets = (group_node, node_offsets, lengths[1], particle_offsets, leaf_offsets)
         for first_group, end_group in batches(*offsets_host):
             n_nodes, n_sources, n_leaves = (max(int(o[end_group] - o[first_group]), 1) for o in offsets_host)
             lists = (wp.empty((MULTIPOLE_COMPONENTS, n_nodes), dtype=real, device=device),
@@ -376,9 +376,9 @@ class WarpBackend(Backend):
                               wp.empty((4, n_sources), dtype=real, device=device),
                               wp.empty(n_sources, dtype=int, device=device))  # fmt: skip
             count = end_group - first_group
-            self._launch(fill_lists, count, *offsets, first_group, *lists, *tree, *walk_args)
+            self._launch(fill_lists, count, *fill_offsets, first_group, *lists, *tree, *walk_args)
             self._launch(
-                evaluate_lists, count, gravity.subgroup_size, *offsets, first_group, *lists, *subgroup_lists,
+                evaluate_lists, count, gravity.subgroup_size, *evaluate_offsets, first_group, *lists, *subgroup_lists,
                 a["position"], t["start"], t["count"], t["depth"], t["first_child"], t["next"], t["mass"], t["com"],
                 t["quadrupole"], t["trace"], t["lower"], t["upper"], t["offset"], a["acceleration_gravity"],
                 a["potential"], self._interactions, real(gravity.constant), *walk_args,

@@ -185,7 +185,7 @@ def kernels(real, use_quadrupole: bool):
 
     @wp.kernel(module="unique")
     def fill_lists(
-        group_node: wp.array(dtype=int), node_offsets: wp.array(dtype=wp.int64), softened_lengths: wp.array(dtype=int),
+        group_node: wp.array(dtype=int), node_offsets: wp.array(dtype=wp.int64),
         particle_offsets: wp.array(dtype=wp.int64), leaf_offsets: wp.array(dtype=wp.int64), first_group: int,
         node_lists: wp.array2d(dtype=real), source_lists: wp.array2d(dtype=real), source_index: wp.array(dtype=int),
         leaf_lists: wp.array2d(dtype=int), position: wp.array(dtype=vec), mass: wp.array(dtype=real),
