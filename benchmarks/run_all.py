@@ -33,6 +33,8 @@ SECTIONS = {
              ["scaling.py", "work", "--n", "3000", "10000", "30000", "--steps", "1"], True),
     "gravity": ("Tree gravity against pytreegrav", ["gravity_vs_pytreegrav.py", "--n", "1000000"],
                 ["gravity_vs_pytreegrav.py", "--n", "10000", "--repeats", "1", "--sample", "300"], True),
+    "roofline": ("Tree gravity against its terms summed directly", ["roofline.py"],
+                 ["roofline.py", "--n", "20000", "--direct", "2000", "--repeats", "1"], True),
     "seed": ("Seed-paper configuration against the default", ["seed_mode.py"],
              ["seed_mode.py", "--n", "10000", "--steps", "1"], True),
     "compile": ("Kernel compile time and time to first step", ["compile_time.py"],
