@@ -7,10 +7,11 @@ one process, Taichi on the CPU threads.
 
 The direct sums use the tree's own loops (kernels/taichi/gravity.py): ``particle_sum``, the
 spline-softened particle pair, and ``multipole_sum``, the Newtonian quadrupole multipole, for
---direct targets against --direct sources.  For the tree (Morton sort, build and gravity, best of --repeats), with
-its walk groups and with groups of one leaf: the time, the terms per particle, and the time
-those terms take at the faster of the two direct rates, as if walking and list-making were
-free.  That is a lower bound on any tree walk with these terms on this machine.
+--direct targets against --direct sources.  For the tree (Morton sort, build and gravity, best
+of --repeats), with its walk groups and with groups of one leaf: the time, the terms per
+particle, and the time those terms take at the faster of the two direct rates, as if walking
+and list-making were free.  That is a lower bound on any tree walk with these terms on this
+machine.
 """
 
 import argparse
