@@ -53,7 +53,8 @@ def direct_pairs(targets: Vectors, x: Reals, y: Reals, z: Reals, m: Reals, index
         out[i] = ti.math.vec3(total[0], total[1], total[2])
 
 
-def f32_array(values: np.ndarray):
+def device_array(values: np.ndarray):
+    """A Taichi copy of a numpy array: i32 for integers, else f32 (vec3 for an (n, 3) array)."""
     dtype = ti.i32 if values.dtype.kind == "i" else ti.f32
     array = ti.ndarray(dtype, values.shape[0]) if values.ndim == 1 else ti.Vector.ndarray(3, dtype, values.shape[0])
     array.from_numpy(np.ascontiguousarray(values, dtype=np.int32 if dtype == ti.i32 else np.float32))
@@ -62,8 +63,8 @@ def f32_array(values: np.ndarray):
 
 def rate(kernel, sources: list[np.ndarray], targets: np.ndarray, repeats: int, *extra) -> float:
     """Terms per second of kernel(targets, *sources, out, *extra): every target against every source."""
-    arrays = [f32_array(column) for column in sources]
-    target_array = f32_array(targets)
+    arrays = [device_array(column) for column in sources]
+    target_array = device_array(targets)
     out = ti.Vector.ndarray(3, ti.f32, len(targets))
 
     def run():
