@@ -7,7 +7,9 @@ float64 direct sum on a random subset of particles.
 
 Both codes use the GADGET-2 spline softening, Newtonian beyond 2.8 epsilon (pytreegrav's
 softening argument is that support radius, so it gets 2.8 epsilon), theta = 0.7 and
-quadrupoles.  Printed: time of one evaluation once compiled (best of --repeats; planetsim's
+quadrupoles.  planetsim runs with its default criterion, s/(d - delta) < theta with delta the centre
+of mass's offset from the cell centre (pytreegrav's too), and with the paper's s/d < theta
+(gravity.offset_guard = false).  Printed: time of one evaluation once compiled (best of --repeats; planetsim's
 includes the Morton sort and the tree build, as pytreegrav's includes its tree build), the
 first call (planetsim: kernels compiled or loaded from Taichi's cache; pytreegrav: numba's
 JIT, on a small problem first), and the RMS and largest relative force error on the subset.
@@ -59,11 +61,13 @@ def errors(acc: np.ndarray, exact: np.ndarray) -> tuple[float, float]:
     return float(np.sqrt(np.mean(e * e))), float(e.max())
 
 
-def planetsim(args, precision: str, position, mass, G, softening):
+def planetsim(args, precision: str, offset_guard: bool, position, mass, G, softening):
     n = len(mass)
     b = create_backend(args.backend, n, precision=precision, threads=args.threads)
     b.set_arrays(position=position, mass=mass, id=np.arange(n))
-    params = GravityParams(constant=G, theta=args.theta, softening=softening, quadrupole=True)
+    params = GravityParams(
+        constant=G, theta=args.theta, softening=softening, quadrupole=True, offset_guard=offset_guard
+    )
 
     def evaluate():
         b.sort()
@@ -116,18 +120,21 @@ def main() -> None:
     exact = direct_sum(subset, position, mass, G, softening)
     log(f"direct sum on {len(subset)} particles: {time.perf_counter() - start:.1f} s")
     rows = []
-    for precision in args.precision:
-        acc, seconds, first, interactions = planetsim(args, precision, position, mass, G, softening)
-        rows.append([f"planetsim {args.backend}", precision, seconds, first, *errors(acc[subset], exact), interactions])
-        log(f"planetsim {precision}: {seconds:.3f} s")
+    for offset_guard in (True, False):
+        criterion = "s/(d - delta)" if offset_guard else "s/d"
+        for precision in args.precision:
+            acc, seconds, first, interactions = planetsim(args, precision, offset_guard, position, mass, G, softening)
+            errs = errors(acc[subset], exact)
+            rows.append([f"planetsim {args.backend}", criterion, precision, seconds, first, *errs, interactions])
+            log(f"planetsim {criterion} {precision}: {seconds:.3f} s")
     try:
         acc, seconds, jit = pytreegrav_accel(args, position, mass, G, softening)
-        rows.append(["pytreegrav", "f64", seconds, jit, *errors(acc[subset], exact), None])
+        rows.append(["pytreegrav", "s/(d - delta)", "f64", seconds, jit, *errors(acc[subset], exact), None])
         log(f"pytreegrav: {seconds:.3f} s (JIT {jit:.1f} s)")
     except ImportError:
         log("pytreegrav is not installed (pip install pytreegrav): its row is left out")
     print_table(
-        ["code", "precision", "time [s]", "first call [s]", "RMS relative error", "max relative error",
+        ["code", "node used when ... < theta", "precision", "time [s]", "first call [s]", "RMS relative error", "max relative error",
          "interactions per particle"],
         rows,
         f"Tree gravity, {args.ic} initial conditions, N = {n}, theta = {args.theta}, quadrupoles, softening "

@@ -121,7 +121,10 @@ class GravityParams:
     spline-softened force is Newtonian beyond SOFTENING_SUPPORT epsilon (GADGET-2)."""
 
     constant: float = 1.0  # G in code units
-    theta: float = 0.7  # opening angle: a node is used when s/d < theta
+    theta: float = 0.7  # opening angle: a node is used when s/(d - delta) < theta
+    offset_guard: bool = (
+        True  # delta = the centre of mass's offset from the cell centre; False: delta = 0 (the paper's s/d)
+    )
     softening: float = 0.0
     quadrupole: bool = True
     leaf_size: int = 16  # nodes with at most this many particles are not split

@@ -4,8 +4,9 @@
 Every accuracy knob is swept and its error is put against the wall time it costs, on this
 machine, in one run:
 
-- gravity: opening angle x {monopole, quadrupole} against direct summation, with
-  pytreegrav at the same opening angle where it is installed;
+- gravity: opening angle x {monopole, quadrupole, quadrupole with the paper's s/d < theta
+  (gravity.offset_guard = false)} against direct summation, with pytreegrav at the same
+  opening angle where it is installed;
 - SPH: kernel x resolution eta on a static n = 1 polytrope, against its Lane-Emden density
   and the hydrostatic acceleration G M(r) / r^2 that the pressure force must supply;
 - time integration: CFL and acceleration factors against energy drift (Evrard collapse);
@@ -90,9 +91,10 @@ def gravity_sweep(n: int, backend: str, precision: str, log) -> list[Row]:
         e = np.linalg.norm(acc - exact, axis=1) / norm
         return float(np.sqrt(np.mean(e * e))), float(np.percentile(e, 99)), float(e.max())
 
-    for quadrupole in (False, True):
+    # the offset guard's cost: the paper's s/d < theta with quadrupoles, beside the default
+    for quadrupole, offset_guard in ((False, True), (True, True), (True, False)):
         for theta in (1.0, 0.7, 0.5, 0.3):
-            params = GravityParams(theta=theta, softening=softening, quadrupole=quadrupole)
+            params = GravityParams(theta=theta, softening=softening, quadrupole=quadrupole, offset_guard=offset_guard)
 
             def evaluate():
                 b.build_tree(params)
@@ -103,7 +105,8 @@ def gravity_sweep(n: int, backend: str, precision: str, log) -> list[Row]:
             acc = np.empty((n, 3))
             acc[ids] = b.get_arrays("acceleration_gravity")["acceleration_gravity"]
             rms, p99, worst = errors(acc)
-            name = f"planetsim theta={theta} {'quadrupole' if quadrupole else 'monopole'}"
+            criterion = "" if offset_guard else " s/d"
+            name = f"planetsim{criterion} theta={theta} {'quadrupole' if quadrupole else 'monopole'}"
             rows.append(
                 Row(
                     "gravity",

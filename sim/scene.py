@@ -131,6 +131,11 @@ GENERAL = {
         "enabled": Key("bool", True, "self-gravity (the octree is built only when on)"),
         "method": Key("str", "tree", "tree: Barnes-Hut octree; direct: O(N^2) sum", choices=("tree", "direct")),
         "theta": Key("float", 0.7, "opening angle: a node is used when s/(d - delta) < theta [1]", positive),
+        "offset_guard": Key(
+            "bool",
+            True,
+            "delta in the opening criterion is the offset of the node's centre of mass from its cell centre (a guard against a centre of mass near a corner); false: delta = 0, the paper's s/d < theta, fewer interactions at a larger error (benchmarks/RESULTS.md)",
+        ),
         "quadrupole": Key("bool", True, "add quadrupole moments to the multipole expansion"),
         "softening": Key(
             "float",

@@ -170,6 +170,7 @@ class Simulation:
         return GravityParams(
             constant=G,
             theta=s.theta,
+            offset_guard=s.offset_guard,
             softening=softening_length(self.scene, ic.smoothing_length),
             quadrupole=s.quadrupole,
             leaf_size=s.leaf_size,

@@ -274,7 +274,9 @@ class TaichiBackend(Backend):
         if self._tree is None:
             self._tree = Octree(self.n, self._ti_real)
         a = self._arrays
-        self._tree.build(self._keys, a["position"], a["mass"], gravity.leaf_size, self._grid.grid_meta)
+        self._tree.build(
+            self._keys, a["position"], a["mass"], gravity.leaf_size, self._grid.grid_meta, gravity.offset_guard
+        )
         return StageStats({"tree_nodes": self._tree.node_count, "tree_levels": len(self._tree.levels)})
 
     def gravity(self, gravity: GravityParams) -> StageStats:

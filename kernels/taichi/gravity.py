@@ -3,8 +3,9 @@
 A node is used as a multipole (monopole, plus quadrupole if enabled) when its cell side s
 and the distance d to its centre of mass satisfy s / (d - delta) < theta, where delta is the
 distance of the centre of mass from the cell's centre (the usual guard against a centre of
-mass near a cell corner; delta = 0 recovers the paper's s/d < theta), and the particles lie
-outside the node's particle bounding box.  The walk is shared by a group of up to
+mass near a cell corner; delta = 0, gravity.offset_guard = false, is the paper's s/d <
+theta, set in the tree's node offsets), and the particles lie outside the node's particle
+bounding box.  The walk is shared by a group of up to
 ``group_size`` particles (a tree node, Barnes 1990), with d the distance to the group's
 bounding box: the tree is walked N / group_size times instead of N.  Otherwise the node is
 opened; leaves that are opened are summed particle by particle with the spline-softened

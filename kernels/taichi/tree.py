@@ -148,13 +148,15 @@ def node_moments(
     keys: Keys,
     node_depth: Ints,
     grid_meta: Doubles,
+    offset_guard: ti.i32,
     begin: ti.i32,
     end: ti.i32,
 ):
     """Mass, centre of mass, traceless quadrupole about it and the trace of the second
     moment (sum m |x - com|^2, which softened multipoles need: see gravity.py), particle
-    bounding box and the offset of the centre of mass from the cell's geometric centre,
-    for the nodes of one level (their children are done first)."""
+    bounding box and the offset of the centre of mass from the cell's geometric centre
+    (zero unless offset_guard: the walk then tests the paper's s/d < theta), for the nodes
+    of one level (their children are done first)."""
     for n in range(begin, end):
         total = 0.0
         weighted = ti.math.vec3(0.0)
@@ -198,7 +200,8 @@ def node_moments(
         cell_lattice = ti.cast(1 << free_bits, ti.f64)
         origin = ti.Vector([grid_meta[0], grid_meta[1], grid_meta[2]], dt=ti.f64)
         centre = origin + (ti.cast(corner, ti.f64) + 0.5 * cell_lattice) / grid_meta[3]
-        node_offset[n] = ti.cast((ti.cast(node_com[n], ti.f64) - centre).norm(), float)
+        offset = ti.cast((ti.cast(node_com[n], ti.f64) - centre).norm(), float)
+        node_offset[n] = ti.select(offset_guard != 0, offset, 0.0)
         node_lower[n] = lower
         node_upper[n] = upper
 
@@ -309,7 +312,7 @@ class Octree:
     def node_count(self) -> int:
         return self.levels[-1][1] if self.levels else 0
 
-    def build(self, keys, position, mass, leaf_size: int, grid_meta) -> None:
+    def build(self, keys, position, mass, leaf_size: int, grid_meta, offset_guard: bool = True) -> None:
         set_root(self.start, self.count, self.parent_count, self.depth, self.next, self.n_particles)
         self.levels = []
         begin, end = 0, 1
@@ -328,7 +331,7 @@ class Octree:
             node_moments(
                 position, mass, self.start, self.count, self.child_count, self.first_child,
                 self.mass, self.com, self.quadrupole, self.trace, self.lower, self.upper, self.offset, keys,
-                self.depth, grid_meta, begin, end,
+                self.depth, grid_meta, int(offset_guard), begin, end,
             )  # fmt: skip
         for begin, end in self.levels:
             link_next(self.child_count, self.first_child, self.next, begin, end)

@@ -321,7 +321,7 @@ class WarpBackend(Backend):
             self._launch(
                 moments, end - begin, a["position"], a["mass"], t["start"], t["count"], t["child_count"], t["first_child"],
                 t["mass"], t["com"], t["quadrupole"], t["trace"], t["lower"], t["upper"], t["offset"], keys, t["depth"],
-                self._origin, self._scale, begin,
+                self._origin, self._scale, int(gravity.offset_guard), begin,
             )  # fmt: skip
         for begin, end in self._tree_levels:
             self._launch(tree_kernels.link_next, end - begin, t["child_count"], t["first_child"], t["next"], begin)

@@ -135,7 +135,8 @@ def moment_kernel(real):
         node_count: wp.array(dtype=int), node_child_count: wp.array(dtype=int), node_first_child: wp.array(dtype=int),
         node_mass: wp.array(dtype=real), node_com: wp.array(dtype=vec), node_quadrupole: wp.array(dtype=mat),
         node_trace: wp.array(dtype=real), node_lower: wp.array(dtype=vec), node_upper: wp.array(dtype=vec),
-        node_offset: wp.array(dtype=real), keys: wp.array(dtype=wp.uint64), node_depth: wp.array(dtype=int), origin: wp.vec3d, scale: wp.float64, begin: int,
+        node_offset: wp.array(dtype=real), keys: wp.array(dtype=wp.uint64), node_depth: wp.array(dtype=int), origin: wp.vec3d, scale: wp.float64, offset_guard: int,
+        begin: int,
     ):  # fmt: skip
         n = begin + wp.tid()
         total = real(0.0)
@@ -183,6 +184,10 @@ def moment_kernel(real):
             origin
             + wp.vec3d(wp.float64(corner[0]) + half, wp.float64(corner[1]) + half, wp.float64(corner[2]) + half) / scale
         )
-        node_offset[n] = real(wp.length(wp.vec3d(wp.float64(com[0]), wp.float64(com[1]), wp.float64(com[2])) - centre))
+        node_offset[n] = real(0.0)
+        if offset_guard != 0:  # else the walk tests the paper's s/d < theta
+            node_offset[n] = real(
+                wp.length(wp.vec3d(wp.float64(com[0]), wp.float64(com[1]), wp.float64(com[2])) - centre)
+            )
 
     return node_moments
