@@ -37,6 +37,8 @@ its Newtonian multipoles from the front and its softened ones from the back, so 
 serves both.
 """
 
+import collections
+
 import taichi as ti
 
 from ..interface import SOFTENING_SUPPORT
@@ -112,19 +114,22 @@ def softened_derivatives(r, softening_support):
 
 OPEN, NEWTONIAN, SOFTENED = 0, 1, 2  # what the walk does with a node (accepts)
 
+# The octree's node arrays (tree.Octree), as one compile-time argument of the walk's functions.
+TreeNodes = collections.namedtuple(
+    "TreeNodes", "start count depth first_child next mass com quadrupole trace lower upper offset"
+)
+
 
 @ti.func
-def accepts(node, group_lower, group_upper, node_com: ti.template(), node_lower: ti.template(),
-            node_upper: ti.template(), node_depth: ti.template(), node_offset: ti.template(), box_size, theta,
-            softening_support):  # fmt: skip
+def accepts(node, group_lower, group_upper, tree: ti.template(), box_size, theta, softening_support):
     """Whether node may be used as a multipole for every particle in the box [group_lower,
     group_upper], and which kind (see the module docstring): OPEN, NEWTONIAN or SOFTENED."""
-    com = node_com[node]
+    com = tree.com[node]
     nearest = ti.max(group_lower - com, 0.0, com - group_upper).norm()
-    side = box_size / ti.cast(1 << node_depth[node], float)
-    apart = any(node_lower[node] > group_upper) or any(node_upper[node] < group_lower)
+    side = box_size / ti.cast(1 << tree.depth[node], float)
+    apart = any(tree.lower[node] > group_upper) or any(tree.upper[node] < group_lower)
     kind = OPEN
-    if apart and side < theta * (nearest - node_offset[node]):
+    if apart and side < theta * (nearest - tree.offset[node]):
         kind = ti.select(nearest >= softening_support, NEWTONIAN, SOFTENED)
     return kind
 
@@ -138,17 +143,7 @@ def walk(
     leaf_capacity,
     leaf_node: ti.template(),
     multipoles: ti.template(),
-    node_count: ti.template(),
-    node_depth: ti.template(),
-    node_first_child: ti.template(),
-    node_next: ti.template(),
-    node_mass: ti.template(),
-    node_com: ti.template(),
-    node_quadrupole: ti.template(),
-    node_trace: ti.template(),
-    node_lower: ti.template(),
-    node_upper: ti.template(),
-    node_offset: ti.template(),
+    tree: ti.template(),
     box_size,
     theta,
     softening_support,
@@ -163,53 +158,51 @@ def walk(
     of mass to the group's bounding box, the nearest any group particle can be (so each
     particle is treated at least as accurately as by a walk of its own), and its particle
     box does not overlap the group's."""
-    group_lower = node_lower[group]
-    group_upper = node_upper[group]
+    group_lower = tree.lower[group]
+    group_upper = tree.upper[group]
     nodes = 0
     softened = 0
     particles = 0
     leaves = 0
     node = 0
     while node >= 0:
-        kind = accepts(node, group_lower, group_upper, node_com, node_lower, node_upper, node_depth, node_offset,
-                       box_size, theta, softening_support)  # fmt: skip
+        kind = accepts(node, group_lower, group_upper, tree, box_size, theta, softening_support)
         if kind != OPEN:
             if nodes < node_capacity:
                 slot = node_base + nodes - softened
                 if kind == SOFTENED:
                     slot = node_base + node_capacity - 1 - softened
-                copy_multipole(node, slot, node_mass, node_com, node_quadrupole, node_trace, multipoles)
+                copy_multipole(node, slot, tree, multipoles)
             nodes += 1
             softened += ti.select(kind == SOFTENED, 1, 0)
-            node = node_next[node]
-        elif node_first_child[node] < 0:
+            node = tree.next[node]
+        elif tree.first_child[node] < 0:
             if leaves < leaf_capacity:
                 leaf_node[leaf_base + leaves] = node
-            particles += node_count[node]
+            particles += tree.count[node]
             leaves += 1
-            node = node_next[node]
+            node = tree.next[node]
         else:
-            node = node_first_child[node]
+            node = tree.first_child[node]
     return ti.math.ivec4(nodes, softened, particles, leaves)
 
 
 @ti.func
-def copy_multipole(node, k, node_mass: ti.template(), node_com: ti.template(), node_quadrupole: ti.template(),
-                   node_trace: ti.template(), multipoles: ti.template()):  # fmt: skip
+def copy_multipole(node, k, tree: ti.template(), multipoles: ti.template()):
     """Entry k of a multipole list (the arrays of Octree.lists, in their order)."""
-    com = node_com[node]
-    q = node_quadrupole[node]
+    com = tree.com[node]
+    q = tree.quadrupole[node]
     multipoles[0][k] = com[0]
     multipoles[1][k] = com[1]
     multipoles[2][k] = com[2]
-    multipoles[3][k] = node_mass[node]
+    multipoles[3][k] = tree.mass[node]
     multipoles[4][k] = q[0, 0]
     multipoles[5][k] = q[0, 1]
     multipoles[6][k] = q[0, 2]
     multipoles[7][k] = q[1, 1]
     multipoles[8][k] = q[1, 2]
     multipoles[9][k] = q[2, 2]
-    multipoles[10][k] = node_trace[node]
+    multipoles[10][k] = tree.trace[node]
 
 
 @ti.func
@@ -315,18 +308,7 @@ def evaluate_group(
     kept_index: ti.template(),
     position: ti.template(),
     mass: ti.template(),
-    node_start: ti.template(),
-    node_count: ti.template(),
-    node_depth: ti.template(),
-    node_first_child: ti.template(),
-    node_next: ti.template(),
-    node_mass: ti.template(),
-    node_com: ti.template(),
-    node_quadrupole: ti.template(),
-    node_trace: ti.template(),
-    node_lower: ti.template(),
-    node_upper: ti.template(),
-    node_offset: ti.template(),
+    tree: ti.template(),
     acceleration: ti.template(),
     potential: ti.template(),
     interactions: ti.template(),
@@ -344,29 +326,28 @@ def evaluate_group(
     node_end = node_base + node_capacity
     leaf_end = leaf_base + leaf_count
     sub = group
-    while sub != node_next[group]:
-        if node_count[sub] > subgroup_size and node_first_child[sub] >= 0:
-            sub = node_first_child[sub]
+    while sub != tree.next[group]:
+        if tree.count[sub] > subgroup_size and tree.first_child[sub] >= 0:
+            sub = tree.first_child[sub]
         else:
             newtonian_stop = leaf_base
             softened_start = leaf_end
             kept_stop = kept_base
-            lower = node_lower[sub]
-            upper = node_upper[sub]
+            lower = tree.lower[sub]
+            upper = tree.upper[sub]
             for l in range(leaf_base, leaf_end):
                 leaf = leaf_node[l]
                 kind = OPEN  # the group's own box failed the test in the walk
                 if sub != group:
-                    kind = accepts(leaf, lower, upper, node_com, node_lower, node_upper, node_depth, node_offset,
-                                   box_size, theta, softening_support)  # fmt: skip
+                    kind = accepts(leaf, lower, upper, tree, box_size, theta, softening_support)
                 if kind == NEWTONIAN:
-                    copy_multipole(leaf, newtonian_stop, node_mass, node_com, node_quadrupole, node_trace, leaves)
+                    copy_multipole(leaf, newtonian_stop, tree, leaves)
                     newtonian_stop += 1
                 elif kind == SOFTENED:
                     softened_start -= 1
-                    copy_multipole(leaf, softened_start, node_mass, node_com, node_quadrupole, node_trace, leaves)
+                    copy_multipole(leaf, softened_start, tree, leaves)
                 else:  # straight from the sorted particles: a leaf is a contiguous range
-                    for j in range(node_start[leaf], node_start[leaf] + node_count[leaf]):
+                    for j in range(tree.start[leaf], tree.start[leaf] + tree.count[leaf]):
                         xj = position[j]
                         kept_x[kept_stop] = xj[0]
                         kept_y[kept_stop] = xj[1]
@@ -374,7 +355,7 @@ def evaluate_group(
                         kept_m[kept_stop] = mass[j]
                         kept_index[kept_stop] = j
                         kept_stop += 1
-            for i in range(node_start[sub], node_start[sub] + node_count[sub]):
+            for i in range(tree.start[sub], tree.start[sub] + tree.count[sub]):
                 x = position[i]
                 total = multipole_sum(False, use_quadrupole, x, node_base, node_base + newtonian, nodes,
                                       softening_support)  # fmt: skip
@@ -387,7 +368,7 @@ def evaluate_group(
                 acceleration[i] = constant * ti.math.vec3(total[0], total[1], total[2])
                 potential[i] = constant * total[3]
                 interactions[i] = newtonian + softened + sources - 1
-            sub = node_next[sub]
+            sub = tree.next[sub]
 
 
 @ti.kernel
@@ -448,6 +429,8 @@ def walk_and_evaluate(
                        node_tr))  # fmt: skip
     leaves = ti.static((leaf_x, leaf_y, leaf_z, leaf_m, leaf_qxx, leaf_qxy, leaf_qxz, leaf_qyy, leaf_qyz, leaf_qzz,
                         leaf_tr))  # fmt: skip
+    tree = ti.static(TreeNodes(node_start, node_count, node_depth, node_first_child, node_next, node_mass, node_com,
+                               node_quadrupole, node_trace, node_lower, node_upper, node_offset))  # fmt: skip
     for g in range(first_group, end_group):
         slot = g - first_group
         if ti.static(per_thread):
@@ -459,11 +442,8 @@ def walk_and_evaluate(
         if slot >= slots:
             needed[3] = 1
         else:
-            lengths = walk(
-                group, node_base, node_capacity, leaf_base, leaf_capacity, leaf_node, nodes, node_count, node_depth,
-                node_first_child, node_next, node_mass, node_com, node_quadrupole, node_trace, node_lower, node_upper,
-                node_offset, box_size, theta, softening_support,
-            )  # fmt: skip
+            lengths = walk(group, node_base, node_capacity, leaf_base, leaf_capacity, leaf_node, nodes, tree, box_size,
+                           theta, softening_support)  # fmt: skip
             if lengths[0] > node_capacity or lengths[2] > kept_capacity or lengths[3] > leaf_capacity:
                 ti.atomic_max(needed[0], lengths[0])
                 ti.atomic_max(needed[1], lengths[3])
@@ -472,9 +452,8 @@ def walk_and_evaluate(
                 evaluate_group(
                     use_quadrupole, subgroup_size, group, node_base, node_capacity, lengths[0] - lengths[1],
                     lengths[1], leaf_base, lengths[3], kept_base, nodes, leaf_node, leaves, kept_x, kept_y, kept_z,
-                    kept_m, kept_index, position, mass, node_start, node_count, node_depth, node_first_child,
-                    node_next, node_mass, node_com, node_quadrupole, node_trace, node_lower, node_upper, node_offset,
-                    acceleration, potential, interactions, constant, box_size, theta, softening_support,
+                    kept_m, kept_index, position, mass, tree, acceleration, potential, interactions, constant, box_size,
+                    theta, softening_support,
                 )  # fmt: skip
 
 
