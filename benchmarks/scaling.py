@@ -8,7 +8,8 @@ in a fresh process (Taichi fixes its thread count at start-up; peak RSS is per p
     python benchmarks/scaling.py work --n 3000 10000     # explicit sizes
 
 strong prints seconds per step of each stage at each thread count and the speedup over the
-first thread count.  work prints time per step against N, the fitted slope of log t
+first thread count.  work prints time per step against N, the seconds of each stage at
+each N (the issue's per-stage breakdown at 1e7 comes from here), the fitted slope of log t
 against log N beside that of N log N over the same range, the slope of each stage, peak
 RSS and bytes per particle at each N (and the per-particle slope of peak RSS against N),
 and writes a log-log plot (default benchmarks/results/work_scaling.png).
@@ -71,6 +72,12 @@ def work(args) -> None:
         f"Work scaling: {args.backend} {args.precision}, {head['threads']} threads, {args.steps} timed steps per N, "
         f"each N in its own process; {head['machine']}, commit {head['commit']}",
     )
+    stages = list(head["stage_s"])
+    print_table(
+        ["N", *(f"{stage} [s]" for stage in stages), "step [s]"],
+        [[r["particles"], *(r["stage_s"][stage] for stage in stages), r["step_s"]] for r in results],
+        "Seconds per step by stage, the same runs",
+    )
     if len(n) < 2:
         log("one size only: no slope fitted and no plot written")
         return
@@ -81,7 +88,7 @@ def work(args) -> None:
         f"{int(n[-1])} (1 would be linear).\nPeak RSS against N: {marginal:.0f} bytes per particle + "
         f"{fixed / 2**20:.0f} MiB fixed.\n"
     )
-    rows = [[s, slope(n, [max(r["stage_s"][s], 1e-9) for r in results])] for s in head["stage_s"]]
+    rows = [[s, slope(n, [max(r["stage_s"][s], 1e-9) for r in results])] for s in stages]
     print_table(["stage", "slope of log t against log N"], rows)
     title = f"{args.backend} {args.precision}, {head['threads']} threads, commit {commit()}"
     plot(n, t, fitted, nlogn, Path(args.plot), title)
