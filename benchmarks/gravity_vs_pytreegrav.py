@@ -4,16 +4,18 @@ float64 direct sum on a random subset of particles.
     python benchmarks/gravity_vs_pytreegrav.py                  # impact initial conditions, 1e5 particles
     python benchmarks/gravity_vs_pytreegrav.py --n 1000000
     python benchmarks/gravity_vs_pytreegrav.py --ic plummer --softening 1e-3
+    python benchmarks/gravity_vs_pytreegrav.py --n 1000000 --theta 0.7 0.8 --precision f32
 
 Both codes use the GADGET-2 spline softening, Newtonian beyond 2.8 epsilon (pytreegrav's
-softening argument is that support radius, so it gets 2.8 epsilon), theta = 0.7 and
-quadrupoles.  planetsim runs with its default criterion, s/(d - delta) < theta with delta the centre
-of mass's offset from the cell centre (pytreegrav's too), and with the paper's s/d < theta
-(gravity.offset_guard = false).  Printed: time of one evaluation once compiled (best of --repeats; planetsim's
-includes the Morton sort and the tree build, as pytreegrav's includes its tree build), the
-first call (planetsim: kernels compiled or loaded from Taichi's cache; pytreegrav: numba's
-JIT, on a small problem first), and the RMS and largest relative force error on the subset.
-Softening: the simulator's default for the impact scene (the mean initial h), or --softening.
+softening argument is that support radius, so it gets 2.8 epsilon), quadrupoles, and each
+--theta (default 0.7).  planetsim runs with its default criterion, s/(d - delta) < theta with
+delta the centre of mass's offset from the cell centre (pytreegrav's too), and with the
+paper's s/d < theta (gravity.offset_guard = false).  Printed: time of one evaluation once
+compiled (best of --repeats; planetsim's includes the Morton sort and the tree build, as
+pytreegrav's includes its tree build), the first call (planetsim: kernels compiled or
+loaded from Taichi's cache; pytreegrav: numba's JIT, on a small problem first), and the RMS
+and largest relative force error on the subset.  Softening: the simulator's default for the
+impact scene (the mean initial h), or --softening.
 """
 
 from __future__ import annotations
@@ -61,13 +63,11 @@ def errors(acc: np.ndarray, exact: np.ndarray) -> tuple[float, float]:
     return float(np.sqrt(np.mean(e * e))), float(e.max())
 
 
-def planetsim(args, precision: str, offset_guard: bool, position, mass, G, softening):
+def planetsim(args, precision: str, theta: float, offset_guard: bool, position, mass, G, softening):
     n = len(mass)
     b = create_backend(args.backend, n, precision=precision, threads=args.threads)
     b.set_arrays(position=position, mass=mass, id=np.arange(n))
-    params = GravityParams(
-        constant=G, theta=args.theta, softening=softening, quadrupole=True, offset_guard=offset_guard
-    )
+    params = GravityParams(constant=G, theta=theta, softening=softening, quadrupole=True, offset_guard=offset_guard)
 
     def evaluate():
         b.sort()
@@ -82,7 +82,7 @@ def planetsim(args, precision: str, offset_guard: bool, position, mass, G, softe
     return acc, seconds, first, stats["interactions_mean"]
 
 
-def pytreegrav_accel(args, position, mass, G, softening):
+def pytreegrav_accel(args, theta: float, position, mass, G, softening):
     import numba
     import pytreegrav
 
@@ -92,7 +92,7 @@ def pytreegrav_accel(args, position, mass, G, softening):
 
     def evaluate(k=None):
         s = slice(None, k)
-        return pytreegrav.Accel(position[s], mass[s], support[s], G=G, theta=args.theta, quadrupole=True,
+        return pytreegrav.Accel(position[s], mass[s], support[s], G=G, theta=theta, quadrupole=True,
                                 parallel=True, method="tree")  # fmt: skip
 
     _, jit = timed(lambda: evaluate(min(len(mass), 2000)))  # numba compiles on the first call
@@ -105,7 +105,7 @@ def main() -> None:
     parser.add_argument("--n", type=int, default=100_000)
     parser.add_argument("--ic", default="impact", choices=["impact", "plummer"], help="positions")
     parser.add_argument("--softening", type=float, help="epsilon (default: impact: mean initial h; plummer: 1e-3)")
-    parser.add_argument("--theta", type=float, default=0.7)
+    parser.add_argument("--theta", type=float, nargs="+", default=[0.7], help="opening angles, each a set of rows")
     parser.add_argument("--precision", nargs="+", default=["f32", "f64"], choices=["f32", "f64"])
     parser.add_argument("--sample", type=int, default=1000, help="particles checked against the direct sum")
     parser.add_argument("--repeats", type=int, default=3, help="timed evaluations (best is shown)")
@@ -120,24 +120,31 @@ def main() -> None:
     exact = direct_sum(subset, position, mass, G, softening)
     log(f"direct sum on {len(subset)} particles: {time.perf_counter() - start:.1f} s")
     rows = []
-    for offset_guard in (True, False):
-        criterion = "s/(d - delta)" if offset_guard else "s/d"
-        for precision in args.precision:
-            acc, seconds, first, interactions = planetsim(args, precision, offset_guard, position, mass, G, softening)
-            errs = errors(acc[subset], exact)
-            rows.append([f"planetsim {args.backend}", criterion, precision, seconds, first, *errs, interactions])
-            log(f"planetsim {criterion} {precision}: {seconds:.3f} s")
-    try:
-        acc, seconds, jit = pytreegrav_accel(args, position, mass, G, softening)
-        rows.append(["pytreegrav", "s/(d - delta)", "f64", seconds, jit, *errors(acc[subset], exact), None])
-        log(f"pytreegrav: {seconds:.3f} s (JIT {jit:.1f} s)")
-    except ImportError:
-        log("pytreegrav is not installed (pip install pytreegrav): its row is left out")
+    have_pytreegrav = True
+    for theta in args.theta:
+        for offset_guard in (True, False):
+            criterion = "s/(d - delta)" if offset_guard else "s/d"
+            for precision in args.precision:
+                acc, seconds, first, terms = planetsim(
+                    args, precision, theta, offset_guard, position, mass, G, softening
+                )
+                errs = errors(acc[subset], exact)
+                rows.append([f"planetsim {args.backend}", theta, criterion, precision, seconds, first, *errs, terms])
+                log(f"planetsim theta {theta} {criterion} {precision}: {seconds:.3f} s")
+        if not have_pytreegrav:
+            continue
+        try:
+            acc, seconds, jit = pytreegrav_accel(args, theta, position, mass, G, softening)
+            rows.append(["pytreegrav", theta, "s/(d - delta)", "f64", seconds, jit, *errors(acc[subset], exact), None])
+            log(f"pytreegrav theta {theta}: {seconds:.3f} s (JIT {jit:.1f} s)")
+        except ImportError:
+            have_pytreegrav = False
+            log("pytreegrav is not installed (pip install pytreegrav): its rows are left out")
     print_table(
-        ["code", "node used when ... < theta", "precision", "time [s]", "first call [s]", "RMS relative error", "max relative error",
+        ["code", "theta", "node used when ... < theta", "precision", "time [s]", "first call [s]", "RMS relative error", "max relative error",
          "interactions per particle"],
         rows,
-        f"Tree gravity, {args.ic} initial conditions, N = {n}, theta = {args.theta}, quadrupoles, softening "
+        f"Tree gravity, {args.ic} initial conditions, N = {n}, quadrupoles, softening "
         f"{softening:.4g} (spline support {SOFTENING_SUPPORT * softening:.4g}); errors against a float64 direct sum on "
         f"{len(subset)} random particles; {machine()}, commit {commit()}",
     )  # fmt: skip
