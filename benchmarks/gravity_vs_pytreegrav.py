@@ -21,6 +21,7 @@ impact scene (the mean initial h), or --softening.
 from __future__ import annotations
 
 import argparse
+import importlib.util
 import sys
 import time
 
@@ -120,7 +121,9 @@ def main() -> None:
     exact = direct_sum(subset, position, mass, G, softening)
     log(f"direct sum on {len(subset)} particles: {time.perf_counter() - start:.1f} s")
     rows = []
-    have_pytreegrav = True
+    have_pytreegrav = importlib.util.find_spec("pytreegrav") is not None
+    if not have_pytreegrav:
+        log("pytreegrav is not installed (pip install pytreegrav): its rows are left out")
     for theta in args.theta:
         for offset_guard in (True, False):
             criterion = "s/(d - delta)" if offset_guard else "s/d"
@@ -131,18 +134,13 @@ def main() -> None:
                 errs = errors(acc[subset], exact)
                 rows.append([f"planetsim {args.backend}", theta, criterion, precision, seconds, first, *errs, terms])
                 log(f"planetsim theta {theta} {criterion} {precision}: {seconds:.3f} s")
-        if not have_pytreegrav:
-            continue
-        try:
+        if have_pytreegrav:
             acc, seconds, jit = pytreegrav_accel(args, theta, position, mass, G, softening)
             rows.append(["pytreegrav", theta, "s/(d - delta)", "f64", seconds, jit, *errors(acc[subset], exact), None])
             log(f"pytreegrav theta {theta}: {seconds:.3f} s (JIT {jit:.1f} s)")
-        except ImportError:
-            have_pytreegrav = False
-            log("pytreegrav is not installed (pip install pytreegrav): its rows are left out")
     print_table(
-        ["code", "theta", "node used when ... < theta", "precision", "time [s]", "first call [s]", "RMS relative error", "max relative error",
-         "interactions per particle"],
+        ["code", "theta", "node used when ... < theta", "precision", "time [s]", "first call [s]",
+         "RMS relative error", "max relative error", "interactions per particle"],
         rows,
         f"Tree gravity, {args.ic} initial conditions, N = {n}, quadrupoles, softening "
         f"{softening:.4g} (spline support {SOFTENING_SUPPORT * softening:.4g}); errors against a float64 direct sum on "

@@ -122,9 +122,8 @@ class GravityParams:
 
     constant: float = 1.0  # G in code units
     theta: float = 0.7  # opening angle: a node is used when s/(d - delta) < theta
-    offset_guard: bool = (
-        True  # delta = the centre of mass's offset from the cell centre; False: delta = 0 (the paper's s/d)
-    )
+    # delta: the centre of mass's offset from the cell centre; False: delta = 0, the paper's s/d < theta
+    offset_guard: bool = True
     softening: float = 0.0
     quadrupole: bool = True
     leaf_size: int = 16  # nodes with at most this many particles are not split

@@ -79,8 +79,8 @@ def test_tree_error_decreases_with_theta(backend, plummer):
 def test_the_papers_criterion_does_fewer_interactions_within_the_bound(backend, plummer):
     """gravity.offset_guard = false tests the paper's s/d < theta, which accepts every node
     that s/(d - delta) < theta accepts and more: fewer interactions at a larger error, still
-    within the bound at theta 0.7 (measured: 1013 interactions
-    per particle at RMS 1.18e-3, against 1354 at 9.0e-4; both backends alike)."""
+    within the bound at theta 0.7 (measured: 1013 interactions per particle at RMS 1.18e-3,
+    against 1354 at 9.0e-4; both backends alike)."""
     guarded = tree_errors(backend, plummer, [0.7], quadrupole=True)[0.7]
     plain = tree_errors(backend, plummer, [0.7], quadrupole=True, offset_guard=False)[0.7]
     assert plain[1] < guarded[1], (plain, guarded)

@@ -312,7 +312,7 @@ class Octree:
     def node_count(self) -> int:
         return self.levels[-1][1] if self.levels else 0
 
-    def build(self, keys, position, mass, leaf_size: int, grid_meta, offset_guard: bool = True) -> None:
+    def build(self, keys, position, mass, leaf_size: int, grid_meta, offset_guard: bool) -> None:
         set_root(self.start, self.count, self.parent_count, self.depth, self.next, self.n_particles)
         self.levels = []
         begin, end = 0, 1
