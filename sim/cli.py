@@ -157,6 +157,26 @@ def _check_counts(args, names=("steps", "every", "snapshot_every", "serve")) -> 
         raise SceneError(f"--t-end = {args.t_end}: must be > 0")
 
 
+def _check_out(out: Path) -> None:
+    """--out must be a folder or a path that can become one (no file on the way)."""
+    for path in (out, *out.parents):
+        if path.exists():
+            if not path.is_dir():
+                where = "exists and is not a directory" if path == out else f"{path} is a file, not a directory"
+                raise SceneError(f"--out {out}: {where}")
+            return
+
+
+def _check_live(args) -> None:
+    """--serve and --connect checked before anything is written (ValueError: one line)."""
+    from viewer import check_connect_url, check_serve_port
+
+    if args.serve is not None:
+        check_serve_port(args.serve)
+    if args.connect is not None:
+        check_connect_url(args.connect)
+
+
 def run_command(args) -> int:
     overrides = list(args.set)
     if args.backend:
@@ -169,8 +189,8 @@ def run_command(args) -> int:
         checkpointing = Checkpointing.parse(args.checkpoint_every)
         scene = load_scene(args.scene, overrides)
         out = Path(args.out)
-        if out.exists() and not out.is_dir():
-            raise SceneError(f"--out {out}: exists and is not a directory")
+        _check_out(out)
+        _check_live(args)
         simulation = Simulation(scene, log=log)
     except SceneError as error:
         return fail(str(error), 2)
@@ -195,10 +215,17 @@ def _execute(simulation, out: Path, args, recording_path, run_options: dict, res
     recording = None
     if recording_path is not None or args.serve or args.connect:
         units = simulation.units
+        t_end = run_options["t_end"] if run_options["t_end"] is not None else simulation.scene.run.t_end
         recording = Recording(
-            recording_path, serve_port=args.serve, connect_url=args.connect, recording_name=simulation.scene.scene.name,
-            time_unit_s=units.time_s, density_label=f"density [{units.mass_kg:.4g} kg / ({units.length_m:.4g} m)^3]",
-        )  # fmt: skip
+            recording_path,
+            serve_port=args.serve,
+            connect_url=args.connect,
+            recording_name=simulation.scene.scene.name,
+            time_unit_s=units.time_s,
+            duration=None if run_options["steps"] is not None else t_end,
+            density_label="density [kg/m^3]",
+            density_scale=units.density_si,
+        )
         if recording.server_uri:
             print(
                 f"planetsim: live recording at {recording.server_uri}  (open with: rerun {recording.server_uri})",
@@ -241,6 +268,7 @@ def resume_command(args) -> int:
                     " on resume; the particles and the physics come from the checkpoint"
                 )
         scene = validate(apply_overrides(state["scene"], args.set), str(out / CHECKPOINT))
+        _check_live(args)
         simulation = Simulation(scene, log=log, checkpoint=state)
     except SceneError as error:
         return fail(str(error), 2)

@@ -97,6 +97,16 @@ class Checkpointing:
         raise SceneError(f"--checkpoint-every = {text}: must be a positive step count N or wall minutes Nm")
 
 
+def log_frame(recording, simulation: Simulation, step: int) -> None:
+    """The particles to the recording: positions, density, masses and, with hydrodynamics,
+    the smoothing lengths (the points' sizes and the cross-sections' thickness)."""
+    names = ("position", "density", "mass") + (("smoothing_length",) if simulation.hydro else ())
+    p = simulation.particles(*names)
+    recording.log_particles(
+        step, simulation.time, p["position"], p["density"], mass=p["mass"], smoothing_length=p.get("smoothing_length")
+    )
+
+
 def run(
     simulation: Simulation,
     out_dir: Path,
@@ -164,8 +174,7 @@ def run(
                 step = simulation.step_count
                 recording.log_statistics(step, simulation.time, {**values, "dt": dt})
                 if step % record_every == 0 or done() or (resumed and step == first_step):
-                    p = simulation.particles("position", "density")
-                    recording.log_particles(step, simulation.time, p["position"], p["density"])
+                    log_frame(recording, simulation, step)
 
         def done() -> bool:
             if steps is not None:
@@ -178,8 +187,7 @@ def run(
             recording.log_materials(ids, {int(i): material_name(i) for i in np.unique(ids)})
         if resumed:
             if recording is not None:  # the first frame of the new recording: where it resumed
-                p = simulation.particles("position", "density")
-                recording.log_particles(first_step, simulation.time, p["position"], p["density"])
+                log_frame(recording, simulation, first_step)
         else:
             record(0.0, 0.0)
         total = steps if steps is not None else t_end

@@ -13,11 +13,13 @@ from __future__ import annotations
 import hashlib
 import json
 import os
+import sys
 import time
 from pathlib import Path
 
 import h5py
 import numpy as np
+from tqdm import tqdm
 
 from kernels.interface import ExternalParams
 
@@ -62,8 +64,19 @@ def settle_body(scene, role: str, body, radius: float, crossings: float):
     crossing_time = radius / float(np.average(c["sound_speed"], weights=c["mass"]))
     simulation.external = ExternalParams(linear_force=0.0, damping=DAMPING / crossing_time)
     end = crossings * crossing_time
-    while simulation.time < end:
-        simulation.step(min(simulation.dt, end - simulation.time))
+    # a progress bar on a terminal only (disable=None): settling takes minutes, then is cached
+    bar_format = "{desc}: {percentage:3.0f}%|{bar}| {n:.3g}/{total:.3g} [time] [{elapsed}<{remaining}]"
+    with tqdm(
+        total=end,
+        desc=f"settling the {role} (once; then cached)",
+        file=sys.stderr,
+        disable=None,
+        mininterval=0.5,
+        bar_format=bar_format,
+    ) as bar:
+        while simulation.time < end:
+            report = simulation.step(min(simulation.dt, end - simulation.time))
+            bar.update(report.dt)
     p = simulation.particles(*ARRAYS)
     weights = p["mass"] / p["mass"].sum()
     v_rms = float(np.sqrt(weights @ np.sum(p["velocity"] ** 2, axis=1)))

@@ -53,7 +53,7 @@ def test_recording_has_expected_steps_counts_and_values(recording_path: Path) ->
     summary = read_recording(recording_path)
     assert summary.steps["particles"] == PARTICLE_STEPS
     assert summary.point_counts == {step: N_POINTS for step in PARTICLE_STEPS}
-    for i, (key, (entity, _name)) in enumerate(STAT_SERIES.items()):
+    for i, (key, (entity, _name, _rgb)) in enumerate(STAT_SERIES.items()):
         assert summary.steps[entity] == STAT_STEPS, key
         assert summary.series[entity] == {s: 100.0 * i + s + 0.25 for s in STAT_STEPS}, key
     assert summary.series["stats/other/n_neighbours"] == {s: 50.0 - s for s in STAT_STEPS}
@@ -117,7 +117,7 @@ def test_serving_gives_uri_and_listens() -> None:
         assert uri is not None and uri.startswith("rerun+http://127.0.0.1:") and uri.endswith("/proxy")
         port = int(uri.removeprefix("rerun+http://127.0.0.1:").removesuffix("/proxy"))
         assert port > 0
-        with pytest.raises(OSError, match="cannot serve"):
+        with pytest.raises(ValueError, match=r"--serve \d+: cannot serve on 127.0.0.1"):
             Recording(None, serve_port=port)
         # A second recording in the same process streams into the first one's server.
         with Recording(None, connect_url=uri) as client:

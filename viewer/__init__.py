@@ -2,6 +2,14 @@
 
 from viewer.colormap import density_colors
 from viewer.inspect import RecordingSummary, read_recording
-from viewer.recording import ClassRecording, Recording
+from viewer.recording import ClassRecording, Recording, check_connect_url, check_serve_port
 
-__all__ = ["ClassRecording", "Recording", "RecordingSummary", "density_colors", "read_recording"]
+__all__ = [
+    "ClassRecording",
+    "Recording",
+    "RecordingSummary",
+    "check_connect_url",
+    "check_serve_port",
+    "density_colors",
+    "read_recording",
+]

@@ -9,7 +9,7 @@ import numpy as np
 import pyarrow.compute as pc
 from rerun.chunk import RrdReader
 
-from viewer.recording import COLORBAR, PARTICLES, SCALE_TEXT
+from viewer.layout import COLORBAR, PARTICLES, SCALE_TEXT
 
 _POSITIONS = "Points3D:positions"
 _CLASS_IDS = "Points3D:class_ids"

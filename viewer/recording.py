@@ -1,17 +1,18 @@
-"""Rerun recording of a planetsim run: the only module in the project that talks to Rerun.
+"""Rerun recordings of planetsim runs (viewer/ is the only package that talks to Rerun).
 
-A recording holds particle snapshots (positions coloured by density) and conserved-quantity
-time series, on two timelines: ``step`` (integer step number) and ``time`` (simulated time as
-a duration in seconds). Rerun serialises and writes on its own background threads, so a
-``log_*`` call costs only the conversion of the arrays; ``flush()`` waits for the writers.
+A recording holds particle snapshots and conserved-quantity time series, on two timelines:
+``step`` (integer step number) and ``time`` (simulated time as a duration in seconds). Each
+snapshot is logged twice: all particles in 3-D, and the particles of two slabs through the
+centre of mass (``section/xy``, ``section/xz``) in the slab's plane, the cross-sections
+impact papers show. Colours are log density (a fixed scale with a colour bar and its ticks in
+physical units) or material: each particle's SWIFT/WoMa material id is its class id, named
+and coloured by an AnnotationContext (``viewer.layout`` has the views and their colours).
 
-Each particle also carries its material as a class id (the SWIFT/WoMa material id, logged
-once: materials do not change), and an AnnotationContext names each material and gives it a
-colour. The default layout opens on the density view; its second tab shows the same points
-coloured by material (the colours taken from the annotation context through a component
-mapping of the view), with a legend naming the materials. ``ClassRecording`` writes
-particles coloured by any classification (``planetsim analyse``: remnant, disk, ejecta) on
-the same timelines.
+Rerun serialises and writes on its own background threads, so a ``log_*`` call costs only
+the conversion of the arrays; rows are batched into large chunks (few seconds of latency
+when streaming live, long batches for a file), so a recording is written compacted.
+``ClassRecording`` writes particles coloured by any classification (``planetsim analyse``:
+remnant, disk, ejecta) on the same timelines.
 """
 
 from __future__ import annotations
@@ -19,95 +20,61 @@ from __future__ import annotations
 import socket
 import uuid
 from collections.abc import Mapping
+from datetime import timedelta
 from pathlib import Path
 from types import TracebackType
+from urllib.parse import urlsplit
 
 import numpy as np
 import rerun as rr
-import rerun.blueprint as rrb
-from rerun.blueprint.encodings import ComponentSourceKind, VisualizerComponentMapping
 
 from viewer.colormap import INVALID_RGB, N_COLORS, density_colors, material_rgb, viridis_rgb
+from viewer.layout import (
+    CENTRE,
+    CLASS_KEY,
+    CLASS_LEGEND,
+    COLORBAR,
+    MATERIAL_KEY,
+    MATERIAL_LEGEND,
+    OTHER_SERIES_RGB,
+    OTHER_STATS,
+    PARTICLES,
+    SCALE_TEXT,
+    SECTION,
+    SECTION_PLANES,
+    STAT_SERIES,
+    Frame,
+    centre_of_mass,
+    class_blueprint,
+    log_ticks,
+    run_blueprint,
+    tick_label,
+)
 
-PARTICLES = "particles"
-COLORBAR = "legend/density_colorbar"
-SCALE_TEXT = "legend/density_scale"
-MATERIAL_LEGEND = "legend/materials"
-MATERIAL_KEY = "legend/material_key"
-CLASS_LEGEND = "legend/classes"
-CLASS_KEY = "legend/class_key"
 MAX_CLASS_ID = 65535  # Rerun's ClassId is a uint16
 
-# Statistics key -> (entity path, series name shown in the plot legend).
-STAT_SERIES: dict[str, tuple[str, str]] = {
-    "E_kin": ("stats/energy/kinetic", "kinetic E_kin"),
-    "E_int": ("stats/energy/internal", "internal E_int"),
-    "E_pot": ("stats/energy/potential", "potential E_pot"),
-    "E_tot": ("stats/energy/total", "total E_tot"),
-    "p_x": ("stats/momentum/x", "p_x"),
-    "p_y": ("stats/momentum/y", "p_y"),
-    "p_z": ("stats/momentum/z", "p_z"),
-    "L_x": ("stats/angular_momentum/x", "L_x"),
-    "L_y": ("stats/angular_momentum/y", "L_y"),
-    "L_z": ("stats/angular_momentum/z", "L_z"),
-    "dt": ("stats/dt", "time step dt"),
-}
-OTHER_STATS = "stats/other"
-
 RADIUS_PER_SPACING = 0.3
-"""Default point radius as a fraction of the estimated mean interparticle spacing."""
+"""Point radius, without smoothing lengths, as a fraction of the estimated mean spacing."""
+
+POINT_RADIUS_H = 0.25
+"""3-D point radius in smoothing lengths: small beside the spacing (h ~ 1.2 spacings), so
+the points of the low-density outside stay apart and the inside shows between them."""
+
+SECTION_RADIUS_H = 0.5
+"""Cross-section point radius in smoothing lengths: the discs of a slab about touch."""
+
+SECTION_THICKNESS_H = 3.0
+"""Full thickness of a cross-section's slab, in median smoothing lengths."""
 
 FALLBACK_RADIUS_UI_POINTS = 2.0
 """Screen-size radius used when the first frame has no spatial extent (e.g. one particle)."""
 
-
-def annotation_colored_view(origin: str, name: str) -> rrb.Spatial3DView:
-    """A 3-D view of the points at ``origin`` whose colours come from the annotation context
-    (the class of each point), whatever colours were logged with them."""
-    colors_from_classes = VisualizerComponentMapping(
-        target="Points3D:colors", source_kind=ComponentSourceKind.AnnotationContext
-    )
-    return rrb.Spatial3DView(
-        origin=origin, name=name,
-        overrides={f"/{origin}": rr.Points3D.from_fields().visualizer(mappings=[colors_from_classes])},
-    )  # fmt: skip
-
-
-def default_blueprint() -> rrb.Blueprint:
-    """Layout: 3-D particle views on the left (tabs: coloured by density, the default, and by
-    material); plots and the legends in a right column."""
-    plots = rrb.Vertical(
-        rrb.TimeSeriesView(origin="stats/energy", name="Energy"),
-        rrb.TimeSeriesView(origin="stats/momentum", name="Momentum"),
-        rrb.TimeSeriesView(origin="stats/angular_momentum", name="Angular momentum"),
-        rrb.Tabs(
-            rrb.TimeSeriesView(origin="stats/dt", name="Time step dt"),
-            rrb.TimeSeriesView(origin=OTHER_STATS, name="Other statistics"),
-        ),
-        rrb.Tabs(
-            rrb.TextDocumentView(origin=SCALE_TEXT, name="Density colour scale"),
-            rrb.TextDocumentView(origin=MATERIAL_LEGEND, name="Materials"),
-            key_view(MATERIAL_KEY, "Material colours"),
-        ),
-        rrb.Spatial2DView(origin=COLORBAR, name="Colour bar (low -> high)"),
-        row_shares=[3, 3, 3, 2, 2, 1],
-    )
-    particles = rrb.Tabs(
-        rrb.Spatial3DView(origin=PARTICLES, name="Particles (colour: log10 density)"),
-        annotation_colored_view(PARTICLES, "Particles (colour: material)"),
-        active_tab=0,
-    )
-    return rrb.Blueprint(
-        rrb.Horizontal(
-            particles,
-            plots,
-            column_shares=[3, 2],
-        ),
-        # Side panels folded away; the compact time panel keeps play/scrub and timeline choice.
-        rrb.BlueprintPanel(state="collapsed"),
-        rrb.SelectionPanel(state="collapsed"),
-        rrb.TimePanel(state="collapsed", timeline="time"),
-    )
+# Chunk batching: a file is written in few large chunks (what `rerun rrd optimize` would
+# make); a live stream flushes every second so a viewer is at most that far behind.
+FILE_BATCHING = rr.ChunkBatcherConfig(
+    flush_tick=timedelta(seconds=30), flush_num_bytes=32 << 20, flush_num_rows=1 << 20
+)
+LIVE_BATCHING = rr.ChunkBatcherConfig(flush_tick=timedelta(seconds=1), flush_num_bytes=4 << 20, flush_num_rows=1 << 20)
 
 
 def _annotation_context(classes: Mapping[int, tuple[str, tuple[int, int, int]]]) -> rr.AnnotationContext:
@@ -117,13 +84,6 @@ def _annotation_context(classes: Mapping[int, tuple[str, tuple[int, int, int]]])
             rr.ClassDescription(info=rr.AnnotationInfo(id=int(i), label=label, color=rgb))
             for i, (label, rgb) in classes.items()
         ]
-    )
-
-
-def key_view(origin: str, name: str) -> rrb.Spatial2DView:
-    """The view of a colour key (``_log_key``): the unit square it is drawn in."""
-    return rrb.Spatial2DView(
-        origin=origin, name=name, visual_bounds=rrb.VisualBounds2D(x_range=[0.0, 1.0], y_range=[0.0, 1.0])
     )
 
 
@@ -141,19 +101,42 @@ def _swatch(rgb: tuple[int, int, int]) -> str:
     return "#{:02x}{:02x}{:02x}".format(*rgb)
 
 
-def _check_port(port: int) -> int:
-    """Return ``port`` if 127.0.0.1:port is free, or a free port if ``port`` is 0.
+def check_serve_port(port: int) -> int:
+    """``port`` if 127.0.0.1:port is free, or a free port if ``port`` is 0; else ValueError.
 
     Rerun's server sink neither picks a port for 0 (its URI then says ":0") nor raises when
-    the port is taken (it only logs an error from its thread), so both are checked here.
+    the port is taken (it only logs an error from its thread), so both are checked here,
+    before anything is written.
     """
     with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
         s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)  # as servers do
         try:
             s.bind(("127.0.0.1", port))
         except OSError as exc:
-            raise OSError(f"cannot serve the recording on 127.0.0.1:{port}: {exc.strerror}") from exc
+            raise ValueError(f"--serve {port}: cannot serve on 127.0.0.1:{port}: {exc.strerror}") from None
         return s.getsockname()[1]
+
+
+def check_connect_url(url: str, timeout_s: float = 3.0) -> str:
+    """``url`` if it is a Rerun gRPC address (``rerun+http://HOST:PORT/proxy``) on which
+    something listens; else ValueError. Rerun accepts any string and, with nothing listening,
+    fails only when the run ends, so both are checked before the run starts."""
+    parts = urlsplit(url)
+    if parts.scheme not in ("rerun", "rerun+http", "rerun+https") or not parts.hostname:
+        raise ValueError(f"--connect {url}: not a Rerun address such as rerun+http://127.0.0.1:9876/proxy")
+    try:
+        port = parts.port or (443 if parts.scheme == "rerun+https" else 9876)
+    except ValueError:
+        raise ValueError(f"--connect {url}: the port is not a number from 0 to 65535") from None
+    try:
+        socket.create_connection((parts.hostname, port), timeout=timeout_s).close()
+    except OSError as exc:
+        reason = exc.strerror or type(exc).__name__
+        raise ValueError(
+            f"--connect {url}: nothing answers at {parts.hostname}:{port} ({reason}); start a viewer there first"
+            " (`rerun`, or `rerun --serve-web`)"
+        ) from None
+    return url
 
 
 def _log10_range(density: np.ndarray) -> tuple[float, float] | None:
@@ -171,17 +154,12 @@ def _log10_range(density: np.ndarray) -> tuple[float, float] | None:
     return float(lo), float(hi)
 
 
-def _spacing_radius(positions: np.ndarray) -> float:
-    """0.3 x mean interparticle spacing, estimated as (largest extent) / N^(1/3), in position units.
-
-    Returns a negative value (Rerun's convention for screen-size radii in UI points) when the
-    points have no finite extent (a single point, or NaN positions).
-    """
-    extent = positions.max(axis=0) - positions.min(axis=0)
+def _spacing(positions: np.ndarray) -> float:
+    """The mean interparticle spacing, estimated as (largest extent) / N^(1/3), in position
+    units; NaN when the points have no finite extent (a single point, or NaN positions)."""
+    extent = np.nanmax(positions, axis=0) - np.nanmin(positions, axis=0)
     spacing = float(np.max(extent)) / len(positions) ** (1.0 / 3.0)
-    if not (np.isfinite(spacing) and spacing > 0):
-        return -FALLBACK_RADIUS_UI_POINTS
-    return RADIUS_PER_SPACING * spacing
+    return spacing if np.isfinite(spacing) and spacing > 0 else float("nan")
 
 
 def _colorbar_image(height: int = 16) -> np.ndarray:
@@ -189,7 +167,135 @@ def _colorbar_image(height: int = 16) -> np.ndarray:
     return np.broadcast_to(viridis_rgb(N_COLORS)[None, :, :], (height, N_COLORS, 3)).copy()
 
 
-class Recording:
+def _sinks(path, serve_port, connect_url) -> list:
+    sinks: list[rr.FileSink | rr.GrpcServerSink | rr.GrpcSink] = []
+    if path is not None:
+        if not path.parent.is_dir():
+            raise FileNotFoundError(f"directory for the recording does not exist: {path.parent}")
+        if path.is_dir():
+            raise IsADirectoryError(f"recording path is a directory: {path}")
+        sinks.append(rr.FileSink(path))
+    if serve_port is not None:
+        sinks.append(
+            rr.GrpcServerSink(bind_ip="127.0.0.1", port=check_serve_port(serve_port), server_memory_limit="1GiB")
+        )
+    if connect_url is not None:
+        sinks.append(rr.GrpcSink(connect_url))
+    return sinks
+
+
+class _Stream:
+    """What both recordings share: one explicit RecordingStream (not the global one, so
+    several recordings can coexist), its timelines, named series and the slab geometry."""
+
+    def __init__(self, application_id: str, sinks: list, recording_name: str, time_unit_s: float) -> None:
+        live = any(not isinstance(sink, rr.FileSink) for sink in sinks)
+        self._stream = rr.RecordingStream(
+            application_id, recording_id=uuid.uuid4(), batcher_config=LIVE_BATCHING if live else FILE_BATCHING
+        )
+        self._stream.set_sinks(*sinks)
+        self._stream.send_recording_name(recording_name)
+        self.time_unit_s = float(time_unit_s)
+        self._named_series: dict[str, int] = {}  # entity -> its index among the other series
+        self._closed = False
+
+    def _check_open(self) -> None:
+        if self._closed:
+            raise RuntimeError("the recording is closed")
+
+    def _set_time(self, step: int, time: float) -> None:
+        self._stream.set_time("step", sequence=int(step))
+        self._stream.set_time("time", duration=float(time) * self.time_unit_s)
+
+    def _name_series(self, entity: str, name: str, rgb: tuple[int, int, int] | None = None) -> None:
+        """Name a series and give it a colour of its own, once (static)."""
+        if entity in self._named_series:
+            return
+        if rgb is None:
+            rgb = OTHER_SERIES_RGB[
+                sum(1 for e in self._named_series if e.startswith(OTHER_STATS)) % len(OTHER_SERIES_RGB)
+            ]
+        self._named_series[entity] = len(self._named_series)
+        self._stream.log(entity, rr.SeriesLines(names=name, colors=[rgb]), static=True)
+
+    def _log_sections(
+        self, positions: np.ndarray, centre: np.ndarray, h: np.ndarray | None, spacing: float, **colouring
+    ) -> None:
+        """The particles of a slab through ``centre`` for each plane of SECTION_PLANES, as
+        2-D points relative to the centre (up is up: the viewer's 2-D y axis points down).
+        ``colouring``: per-particle arrays (colors, class_ids) cut to the slab."""
+        if h is not None:
+            half = 0.5 * SECTION_THICKNESS_H * float(np.nanmedian(h))
+            radii = SECTION_RADIUS_H * np.asarray(h, dtype=np.float32)
+        else:
+            half = 0.5 * SECTION_THICKNESS_H * spacing
+            radii = np.full(len(positions), 0.5 * spacing, np.float32)
+        if not np.isfinite(half):
+            return
+        for plane, (right, up, normal) in SECTION_PLANES.items():
+            inside = np.abs(positions[:, normal] - centre[normal]) < half
+            # drawn far to near, so the particles nearest the plane lie on top
+            order = np.flatnonzero(inside)[np.argsort(-np.abs(positions[inside, normal] - centre[normal]))]
+            xy = np.stack([positions[order, right] - centre[right], centre[up] - positions[order, up]], axis=1)
+            cut = {key: value[order] for key, value in colouring.items() if value is not None}
+            self._stream.log(f"{SECTION}/{plane}", rr.Points2D(xy, radii=radii[order], **cut))
+
+    def _log_centre(self, centre: np.ndarray) -> None:
+        self._stream.log(CENTRE, rr.Points3D([centre], radii=-3.0, colors=[(255, 255, 255)]))
+
+    def close(self) -> None:
+        """Flush, finish the file and stop any server. Calling it again does nothing.
+
+        The sinks are closed even if the flush fails (e.g. ``connect_url`` unreachable: Rerun
+        raises RuntimeError after ~6 s), so the file is still complete; the error is re-raised.
+        """
+        if self._closed:
+            return
+        self._closed = True
+        try:
+            self._finish()
+            self._stream.flush()
+        finally:
+            self._stream.disconnect()
+
+    def _finish(self) -> None:
+        """What a recording writes last (its layout, if no frame sent it)."""
+
+    def __enter__(self):
+        return self
+
+    def __exit__(
+        self, exc_type: type[BaseException] | None, exc: BaseException | None, tb: TracebackType | None
+    ) -> None:
+        self.close()
+
+
+def _per_particle(values, n: int, name: str) -> np.ndarray | None:
+    if values is None:
+        return None
+    values = np.asarray(values)
+    if values.shape != (n,):
+        raise ValueError(f"{name} must have shape ({n},), got {values.shape}")
+    return values
+
+
+def _smoothing_lengths(values, n: int) -> np.ndarray | None:
+    """Smoothing lengths to size points by, or None where they cannot (none given, or a
+    non-positive median: a run without hydrodynamics)."""
+    h = _per_particle(values, n, "smoothing_length")
+    if h is None or not n or not np.nanmedian(h) > 0:
+        return None
+    return h
+
+
+def _positions(positions) -> np.ndarray:
+    positions = np.asarray(positions, dtype=np.float32)
+    if positions.ndim != 2 or positions.shape[1] != 3:
+        raise ValueError(f"positions must have shape (N, 3), got {positions.shape}")
+    return positions
+
+
+class Recording(_Stream):
     """A Rerun recording of one simulation run, written to a file and/or streamed live.
 
     Parameters
@@ -207,15 +313,21 @@ class Recording:
     time_unit_s:
         Seconds per code time unit: ``time`` arguments are multiplied by it for the ``time``
         timeline (a duration in ns, so up to ~292 years).
+    duration:
+        The run's length in code time, if known: the viewer then plays simulated time at a
+        speed that shows the whole run in about a minute (else it opens on ``step``).
     density_label:
-        Quantity and units of the density passed to ``log_particles`` (shown in the legend).
+        Quantity and units of the density shown (the density passed to ``log_particles``
+        times ``density_scale``), e.g. "density [kg/m^3]".
+    density_scale:
+        Factor from the density passed to ``log_particles`` to the one shown.
     density_range:
-        (low, high) density, in the units of ``density_label``, at the two ends of the colour
-        scale. Default: 1st..99th percentile of the first frame with a valid density. The scale
-        is fixed for the whole recording so colours are comparable between frames.
+        (low, high) shown density at the two ends of the colour scale. Default: 1st..99th
+        percentile of the first frame with a valid density. The scale is fixed for the whole
+        recording so colours are comparable between frames.
     point_radius:
-        Point radius in position units. Default: 0.3 x the mean interparticle spacing
-        estimated from the first non-empty frame.
+        3-D point radius in position units. Default: POINT_RADIUS_H smoothing lengths where
+        ``log_particles`` is given them, else 0.3 x the mean spacing of the first frame.
 
     At least one of ``path``, ``serve_port``, ``connect_url`` is required.
     """
@@ -228,7 +340,9 @@ class Recording:
         connect_url: str | None = None,
         recording_name: str = "planetsim",
         time_unit_s: float = 1.0,
+        duration: float | None = None,
         density_label: str = "density [code units]",
+        density_scale: float = 1.0,
         density_range: tuple[float, float] | None = None,
         point_radius: float | None = None,
     ) -> None:
@@ -236,87 +350,99 @@ class Recording:
             raise ValueError("Recording needs at least one of path, serve_port, connect_url")
         if density_range is not None and not 0 < density_range[0] < density_range[1]:
             raise ValueError(f"density_range must satisfy 0 < low < high, got {density_range}")
-        sinks: list[rr.FileSink | rr.GrpcServerSink | rr.GrpcSink] = []
-        if path is not None:
-            path = Path(path)
-            if not path.parent.is_dir():
-                raise FileNotFoundError(f"directory for the recording does not exist: {path.parent}")
-            if path.is_dir():
-                raise IsADirectoryError(f"recording path is a directory: {path}")
-            sinks.append(rr.FileSink(path))
-        self.server_uri: str | None = None
-        if serve_port is not None:
-            server = rr.GrpcServerSink(bind_ip="127.0.0.1", port=_check_port(serve_port), server_memory_limit="1GiB")
-            self.server_uri = server.uri
-            sinks.append(server)
-        if connect_url is not None:
-            sinks.append(rr.GrpcSink(connect_url))
-
+        if not (np.isfinite(density_scale) and density_scale > 0):
+            raise ValueError(f"density_scale must be finite and > 0, got {density_scale}")
+        path = None if path is None else Path(path)
+        sinks = _sinks(path, serve_port, connect_url)
+        self.server_uri: str | None = next((s.uri for s in sinks if isinstance(s, rr.GrpcServerSink)), None)
+        super().__init__("planetsim", sinks, recording_name, time_unit_s)
         self.path = path
-        self.time_unit_s = float(time_unit_s)
         self.density_label = density_label
+        self.density_scale = float(density_scale)
+        self.duration_s = None if duration is None else float(duration) * self.time_unit_s
         self._point_radius = point_radius
+        self._spacing = float("nan")
         self._log10_range: tuple[float, float] | None = None
-        self._named_series: set[str] = set()
-        self._closed = False
-
-        # An explicit stream (not the global one) so several recordings can coexist.
-        self._stream = rr.RecordingStream("planetsim", recording_id=uuid.uuid4())
-        self._stream.set_sinks(*sinks, default_blueprint=default_blueprint())
-        self._stream.send_recording_name(recording_name)
-
+        self._material_ids: np.ndarray | None = None
+        self._layout_sent = False
         if density_range is not None:
             lo, hi = np.log10(density_range)
             self._set_scale((float(lo), float(hi)), "given by the caller")
 
     # -- logging -------------------------------------------------------------------------
 
-    def log_particles(self, step: int, time: float, positions: np.ndarray, density: np.ndarray) -> None:
-        """Log one snapshot: (N, 3) positions (any float type, sent as float32) and (N,) density."""
+    def log_particles(
+        self,
+        step: int,
+        time: float,
+        positions: np.ndarray,
+        density: np.ndarray,
+        *,
+        smoothing_length: np.ndarray | None = None,
+        mass: np.ndarray | None = None,
+    ) -> None:
+        """Log one snapshot: (N, 3) positions (any float type, sent as float32), (N,)
+        density and optionally (N,) smoothing lengths (the points' radii, the slabs'
+        thickness) and masses (the centre of mass; equal masses if not given)."""
         self._check_open()
-        positions = np.asarray(positions, dtype=np.float32)
-        density = np.asarray(density)
-        if positions.ndim != 2 or positions.shape[1] != 3:
-            raise ValueError(f"positions must have shape (N, 3), got {positions.shape}")
-        if density.shape != (positions.shape[0],):
-            raise ValueError(f"density must have shape ({positions.shape[0]},), got {density.shape}")
+        positions = _positions(positions)
+        n = len(positions)
+        density = _per_particle(density, n, "density") * self.density_scale
+        h = _smoothing_lengths(smoothing_length, n)
+        mass = _per_particle(mass, n, "mass")
         if self._log10_range is None:
             log10_range = _log10_range(density)
             if log10_range is not None:
                 self._set_scale(log10_range, f"1st..99th percentile of the first frame (step {step})")
-        if self._point_radius is None and len(positions) > 0:
-            self._point_radius = _spacing_radius(positions)
+        if n and not np.isfinite(self._spacing):
+            self._spacing = _spacing(positions)
+        if not self._layout_sent:
+            self._send_layout(Frame.of(positions, mass))
+        centre = centre_of_mass(positions, mass)
 
         # Without a range no density is finite and positive, so any placeholder range gives
         # the same colours (grey for NaN/negative, the end colours for 0 and inf).
         colors = density_colors(density, self._log10_range or (0.0, 1.0))
-        radius = -FALLBACK_RADIUS_UI_POINTS if self._point_radius is None else self._point_radius
+        if self._point_radius is not None:
+            radii = self._point_radius
+        elif h is not None:
+            radii = POINT_RADIUS_H * h.astype(np.float32)
+        elif np.isfinite(self._spacing):
+            radii = RADIUS_PER_SPACING * self._spacing
+        else:
+            radii = -FALLBACK_RADIUS_UI_POINTS  # Rerun's convention for screen-size radii
         self._set_time(step, time)
-        self._stream.log(PARTICLES, rr.Points3D(positions, colors=colors, radii=radius))
+        self._stream.log(PARTICLES, rr.Points3D(positions, colors=colors, radii=radii))
+        if centre is not None:
+            self._log_centre(centre)
+            ids = self._material_ids if self._material_ids is not None and len(self._material_ids) == n else None
+            self._log_sections(positions, centre, h, self._spacing, colors=colors, class_ids=ids)
 
     def log_materials(self, material_ids: np.ndarray, names: Mapping[int, str]) -> None:
-        """Give every particle its material, for the material view: the ids (SWIFT/WoMa
+        """Give every particle its material, for the material views: the ids (SWIFT/WoMa
         numbering, in the order of the positions passed to ``log_particles``) become the
-        points' class ids, logged once and static (2 bytes a particle, not per step: a
-        particle's material does not change), and an AnnotationContext names each material
-        (``names``: id -> name) and gives it its colour (``viewer.colormap.material_rgb``).
-        A legend (``legend/materials``) lists them with their particle counts, and a key
-        (``legend/material_key``) shows each one's colour."""
+        points' class ids, logged once and static for the 3-D view (2 bytes a particle, not
+        per step: a particle's material does not change) and with each cross-section, and an
+        AnnotationContext names each material (``names``: id -> name) and gives it its colour
+        (``viewer.colormap.material_rgb``). A legend (``legend/materials``) lists them with
+        their particle counts, and a key (``legend/material_key``) shows each one's colour."""
         self._check_open()
         ids = np.asarray(material_ids)
         if ids.ndim != 1 or (ids.size and (ids.min() < 0 or ids.max() > MAX_CLASS_ID)):
             raise ValueError(f"material ids must be a 1-D array of integers in 0..{MAX_CLASS_ID}")
+        self._material_ids = ids.astype(np.uint16)
         present, counts = np.unique(ids, return_counts=True)
         classes = {int(i): (names.get(int(i), f"material {int(i)}"), material_rgb(int(i))) for i in present}
-        self._stream.log(PARTICLES, _annotation_context(classes), static=True)
-        self._stream.log(PARTICLES, rr.Points3D.from_fields(class_ids=ids.astype(np.uint16)), static=True)
+        for entity in (PARTICLES, SECTION):
+            self._stream.log(entity, _annotation_context(classes), static=True)
+        self._stream.log(PARTICLES, rr.Points3D.from_fields(class_ids=self._material_ids), static=True)
         _log_key(self._stream, MATERIAL_KEY, classes)
         rows = [
             f"| {_swatch(rgb)} | {i} | {label} | {count} |" for (i, (label, rgb)), count in zip(classes.items(), counts)
         ]
         text = (
             "## Particle colour: material\n\n"
-            "In the *Particles (colour: material)* tab each particle has its material's colour "
+            "In the *material* tabs each particle has its material's colour "
             "(SWIFT/WoMa material ids; hover a point to see its class).\n\n"
             "| colour | id | material | particles |\n|---|---|---|---|\n" + "\n".join(rows)
         )
@@ -330,56 +456,30 @@ class Recording:
         self._check_open()
         self._set_time(step, time)
         for key, value in values.items():
-            entity, name = STAT_SERIES.get(key, (f"{OTHER_STATS}/{key}", key))
-            if entity not in self._named_series:
-                self._stream.log(entity, rr.SeriesLines(names=name), static=True)
-                self._named_series.add(entity)
+            entity, name, rgb = STAT_SERIES.get(key, (f"{OTHER_STATS}/{key}", key, None))
+            self._name_series(entity, name, rgb)
             self._stream.log(entity, rr.Scalars(float(value)))
-
-    # -- lifetime ------------------------------------------------------------------------
 
     def flush(self) -> None:
         """Block until everything logged so far is written to the sinks (the file on disk)."""
         self._check_open()
         self._stream.flush()
 
-    def close(self) -> None:
-        """Flush, finish the file and stop the server. Calling it again does nothing.
-
-        The sinks are closed even if the flush fails (e.g. ``connect_url`` unreachable: Rerun
-        raises RuntimeError after ~6 s), so the file is still complete; the error is re-raised.
-        """
-        if self._closed:
-            return
-        self._closed = True
-        try:
-            self._stream.flush()
-        finally:
-            self._stream.disconnect()
-
-    def __enter__(self) -> Recording:
-        return self
-
-    def __exit__(
-        self,
-        exc_type: type[BaseException] | None,
-        exc: BaseException | None,
-        tb: TracebackType | None,
-    ) -> None:
-        self.close()
-
     # -- internals -----------------------------------------------------------------------
 
-    def _check_open(self) -> None:
-        if self._closed:
-            raise RuntimeError("the recording is closed")
+    def _send_layout(self, frame: Frame | None) -> None:
+        """The default layout, framed on the first snapshot (sent once)."""
+        self._layout_sent = True
+        unit = self.density_label.partition("[")[2].rstrip("]") or self.density_label
+        self._stream.send_blueprint(run_blueprint(frame, self.duration_s, unit), make_active=True, make_default=True)
 
-    def _set_time(self, step: int, time: float) -> None:
-        self._stream.set_time("step", sequence=int(step))
-        self._stream.set_time("time", duration=float(time) * self.time_unit_s)
+    def _finish(self) -> None:
+        if not self._layout_sent:
+            self._send_layout(None)
 
     def _set_scale(self, log10_range: tuple[float, float], source: str) -> None:
-        """Fix the colour scale and log the legend (static: it holds for the whole recording)."""
+        """Fix the colour scale and log the legend and the colour bar with its ticks (static:
+        they hold for the whole recording)."""
         self._log10_range = log10_range
         lo, hi = log10_range
         grey = "#{:02x}{:02x}{:02x}".format(*INVALID_RGB)
@@ -397,31 +497,20 @@ class Recording:
         )
         self._stream.log(SCALE_TEXT, rr.TextDocument(text, media_type=rr.MediaType.MARKDOWN), static=True)
         self._stream.log(COLORBAR, rr.Image(_colorbar_image()), static=True)
+        ticks = log_ticks(lo, hi)
+        x = [(np.log10(t) - lo) / (hi - lo) * N_COLORS for t in ticks]
+        marks = [[(xi, 16.0), (xi, 22.0)] for xi in x]
+        self._stream.log(f"{COLORBAR}/ticks", rr.LineStrips2D(marks, radii=0.6, colors=[(230, 230, 230)]), static=True)
+        labels = rr.Points2D(
+            [(xi, 27.0) for xi in x], labels=[tick_label(t) for t in ticks], show_labels=True, radii=0.01
+        )
+        self._stream.log(f"{COLORBAR}/tick_labels", labels, static=True)
 
 
-def class_blueprint(title: str, plots: Mapping[str, str]) -> rrb.Blueprint:
-    """Layout of a ClassRecording: the classified points; the key, the legend and one plot
-    per entry of ``plots`` (entity -> view name) in a right column."""
-    return rrb.Blueprint(
-        rrb.Horizontal(
-            annotation_colored_view(PARTICLES, title),
-            rrb.Vertical(
-                key_view(CLASS_KEY, "Colours"),
-                rrb.TextDocumentView(origin=CLASS_LEGEND, name="Legend"),
-                *(rrb.TimeSeriesView(origin=origin, name=name) for origin, name in plots.items()),
-                row_shares=[2, 2] + [2] * len(plots),
-            ),
-            column_shares=[3, 2],
-        ),
-        rrb.BlueprintPanel(state="collapsed"),
-        rrb.SelectionPanel(state="collapsed"),
-        rrb.TimePanel(state="collapsed", timeline="time"),
-    )
-
-
-class ClassRecording:
+class ClassRecording(_Stream):
     """A recording of particles coloured by class, e.g. what ``planetsim analyse`` found each
-    belongs to, on the ``step`` and ``time`` timelines of a run's recording.
+    belongs to, on the ``step`` and ``time`` timelines of a run's recording, in 3-D and in a
+    cross-section through the centre of mass (the orbital plane, xy).
 
     ``classes``: class id -> (label, (r, g, b)), named and coloured by an AnnotationContext
     and shown in a key; ``legend``: markdown shown beside the points; ``plots``: entity ->
@@ -442,39 +531,50 @@ class ClassRecording:
         application_id: str = "planetsim_analysis",
     ) -> None:
         path = Path(path)
-        if not path.parent.is_dir():
-            raise FileNotFoundError(f"directory for the recording does not exist: {path.parent}")
-        self.path = path
-        self.time_unit_s = float(time_unit_s)
-        self._point_radius: float | None = None
-        self._named_series: set[str] = set()
-        self._closed = False
         # An application id of its own: a viewer keeps one blueprint per application, and
         # this layout is not the run recording's.
-        self._stream = rr.RecordingStream(application_id, recording_id=uuid.uuid4())
+        super().__init__(application_id, _sinks(path, None, None), recording_name, time_unit_s)
+        self.path = path
+        self._spacing = float("nan")
         plots = {"series": "Against time"} if plots is None else plots
-        self._stream.set_sinks(rr.FileSink(path), default_blueprint=class_blueprint(title, plots))
-        self._stream.send_recording_name(recording_name)
-        self._stream.log(PARTICLES, _annotation_context(classes), static=True)
+        self._stream.send_blueprint(class_blueprint(title, dict(plots)), make_active=True, make_default=True)
+        for entity in (PARTICLES, SECTION):
+            self._stream.log(entity, _annotation_context(classes), static=True)
         _log_key(self._stream, CLASS_KEY, classes)
         rows = "\n".join(f"| {_swatch(rgb)} | {i} | {label} |" for i, (label, rgb) in classes.items())
         text = f"## {title}\n\n| colour | class | meaning |\n|---|---|---|\n{rows}\n\n{legend}"
         self._stream.log(CLASS_LEGEND, rr.TextDocument(text, media_type=rr.MediaType.MARKDOWN), static=True)
 
-    def log_frame(self, step: int, time: float, positions: np.ndarray, class_ids: np.ndarray) -> None:
-        """(N, 3) positions (sent as float32) and the (N,) class of each (sent as uint16)."""
+    def log_frame(
+        self,
+        step: int,
+        time: float,
+        positions: np.ndarray,
+        class_ids: np.ndarray,
+        *,
+        smoothing_length: np.ndarray | None = None,
+        mass: np.ndarray | None = None,
+    ) -> None:
+        """(N, 3) positions (sent as float32) and the (N,) class of each (sent as uint16);
+        optionally the smoothing lengths and masses, as for ``Recording.log_particles``."""
         self._check_open()
-        positions = np.asarray(positions, dtype=np.float32)
-        if positions.ndim != 2 or positions.shape[1] != 3:
-            raise ValueError(f"positions must have shape (N, 3), got {positions.shape}")
-        class_ids = np.asarray(class_ids)
-        if class_ids.shape != (len(positions),):
-            raise ValueError(f"class_ids must have shape ({len(positions)},), got {class_ids.shape}")
-        if self._point_radius is None and len(positions) > 0:
-            self._point_radius = _spacing_radius(positions)
+        positions = _positions(positions)
+        n = len(positions)
+        class_ids = _per_particle(class_ids, n, "class_ids").astype(np.uint16)
+        h = _smoothing_lengths(smoothing_length, n)
+        mass = _per_particle(mass, n, "mass")
+        if n and not np.isfinite(self._spacing):
+            self._spacing = _spacing(positions)
         self._set_time(step, time)
-        radius = -FALLBACK_RADIUS_UI_POINTS if self._point_radius is None else self._point_radius
-        self._stream.log(PARTICLES, rr.Points3D(positions, class_ids=class_ids.astype(np.uint16), radii=radius))
+        if h is not None:
+            radii = POINT_RADIUS_H * h.astype(np.float32)
+        else:
+            radii = RADIUS_PER_SPACING * self._spacing if np.isfinite(self._spacing) else -FALLBACK_RADIUS_UI_POINTS
+        self._stream.log(PARTICLES, rr.Points3D(positions, class_ids=class_ids, radii=radii))
+        centre = centre_of_mass(positions, mass)
+        if centre is not None:
+            self._log_centre(centre)
+            self._log_sections(positions, centre, h, self._spacing, class_ids=class_ids)
 
     def log_scalars(self, step: int, time: float, values: Mapping[str, float]) -> None:
         """Time series, one per key: an entity path such as ``mass/disk`` (under one of the
@@ -484,31 +584,6 @@ class ClassRecording:
         self._set_time(step, time)
         for key, value in values.items():
             entity = key.replace(" ", "_")  # entity paths take no spaces
-            if entity not in self._named_series:
-                self._stream.log(entity, rr.SeriesLines(names=key.split("/")[-1]), static=True)
-                self._named_series.add(entity)
+            index = self._named_series.get(entity, len(self._named_series))
+            self._name_series(entity, key.split("/")[-1], OTHER_SERIES_RGB[index % len(OTHER_SERIES_RGB)])
             self._stream.log(entity, rr.Scalars(float(value)))
-
-    def close(self) -> None:
-        """Flush and finish the file. Calling it again does nothing."""
-        if self._closed:
-            return
-        self._closed = True
-        try:
-            self._stream.flush()
-        finally:
-            self._stream.disconnect()
-
-    def __enter__(self) -> ClassRecording:
-        return self
-
-    def __exit__(self, exc_type, exc, tb) -> None:
-        self.close()
-
-    def _check_open(self) -> None:
-        if self._closed:
-            raise RuntimeError("the recording is closed")
-
-    def _set_time(self, step: int, time: float) -> None:
-        self._stream.set_time("step", sequence=int(step))
-        self._stream.set_time("time", duration=float(time) * self.time_unit_s)
