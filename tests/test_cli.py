@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import csv
 import shutil
+import socket
 import subprocess
 import sys
 from pathlib import Path
@@ -132,6 +133,45 @@ def test_bad_input_is_one_line_exit_2_nothing_written(tmp_path, capsys, argument
     assert code == 2
     assert len(error) == 1 and key in error[0] and detail in error[0], error
     assert not out.exists()
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+LIVE_MISTAKES = {
+    "out under a file": (lambda tmp, port: ["--out", str(tmp / "file" / "run")], "--out", "is a file"),
+    "out is a file": (lambda tmp, port: ["--out", str(tmp / "file")], "--out", "not a directory"),
+    "connect not a url": (lambda tmp, port: ["--connect", "notaurl"], "--connect notaurl", "rerun+http://"),
+    "connect nothing listening": (
+        lambda tmp, port: ["--connect", f"rerun+http://127.0.0.1:{_free_port()}/proxy"],
+        "--connect",
+        "nothing",
+    ),
+    "serve port in use": (lambda tmp, port: ["--serve", str(port)], f"--serve", "in use"),
+}
+
+
+@pytest.mark.parametrize("mistake", LIVE_MISTAKES)
+def test_output_and_live_mistakes_are_one_line_before_anything_is_written(tmp_path, capsys, mistake):
+    """--out where a file stands, --connect to no viewer, --serve on a taken port: one line
+    and exit 2 before the run starts, and no output folder."""
+    arguments, key, detail = LIVE_MISTAKES[mistake]
+    (tmp_path / "file").write_text("not a folder")
+    with socket.socket() as listener:
+        listener.bind(("127.0.0.1", 0))
+        listener.listen()
+        argv = arguments(tmp_path, listener.getsockname()[1])
+        if "--out" not in argv:
+            argv += ["--out", str(tmp_path / "out")]
+        code = main(["run", IMPACT, *argv, *TINY])
+    error = capsys.readouterr().err.strip().splitlines()
+    assert code == 2
+    assert len(error) == 1 and key in error[0] and detail in error[0], error
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["file"]
+    assert (tmp_path / "file").read_text() == "not a folder"
 
 
 @pytest.mark.parametrize("x, key", [("nan", "initial_conditions.positions"), ("inf", "initial_conditions.positions")])

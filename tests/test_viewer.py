@@ -157,3 +157,99 @@ def test_materials_read_back_with_names_and_class_ids(tmp_path: Path) -> None:
     assert len(set(colors)) == 3  # distinct colours
     with Recording(tmp_path / "bad.rrd") as bad, pytest.raises(ValueError, match="material ids"):
         bad.log_materials(np.array([70000]), {})
+
+
+def _chunks(path: Path) -> dict[str, list]:
+    """Record batches of a recording by entity path."""
+    batches: dict[str, list] = {}
+    for chunk in RrdReader(path).stream():
+        batches.setdefault(chunk.entity_path.lstrip("/"), []).append(chunk.to_record_batch())
+    return batches
+
+
+@pytest.fixture(scope="module")
+def two_bodies(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, np.ndarray, np.ndarray, np.ndarray]:
+    """A recording of two separated blobs (masses 2:1) with smoothing lengths, 20 frames."""
+    rng = np.random.default_rng(3)
+    positions = np.vstack([rng.normal(size=(600, 3)) * 0.3 + [-2.0, 0.0, 0.1], rng.normal(size=(300, 3)) * 0.2])
+    positions[600:] += [2.0, 0.0, -0.1]
+    mass = np.concatenate([np.full(600, 1.0), np.full(300, 1.0)])
+    h = rng.uniform(0.05, 0.15, len(positions))
+    path = tmp_path_factory.mktemp("sections") / "two.rrd"
+    with Recording(path, duration=10.0, time_unit_s=100.0, density_range=(0.01, 20.0)) as rec:
+        for step in range(20):
+            rec.log_particles(step, 0.5 * step, positions, np.ones(len(positions)), smoothing_length=h, mass=mass)
+            rec.log_statistics(step, 0.5 * step, _stats(step))
+    return path, positions, mass, h
+
+
+def test_cross_sections_hold_the_slab_through_the_centre_of_mass(two_bodies) -> None:
+    """Each section holds exactly the particles within 1.5 median h of the plane through the
+    centre of mass, placed relative to the centre with up drawn up; both bodies appear."""
+    from viewer.layout import CENTRE, SECTION, SECTION_PLANES
+
+    path, positions, mass, h = two_bodies
+    batches = _chunks(path)
+    centre = mass @ positions / mass.sum()
+    logged_centre = np.array(batches[CENTRE][0].column("Points3D:positions").to_pylist()[0][0])
+    np.testing.assert_allclose(logged_centre, centre, rtol=1e-6, atol=1e-6)
+    half = 1.5 * np.median(h)
+    for plane, (right, up, normal) in SECTION_PLANES.items():
+        (batch,) = batches[f"{SECTION}/{plane}"]
+        assert batch.num_rows == 20
+        xy = np.array(batch.column("Points2D:positions").to_pylist()[0])
+        inside = np.abs(positions[:, normal] - centre[normal]) < half
+        assert len(xy) == inside.sum() > 0
+        expected = np.stack([positions[inside, right] - centre[right], centre[up] - positions[inside, up]], axis=1)
+        order = np.lexsort(expected.T)
+        np.testing.assert_allclose(xy[np.lexsort(xy.T)], expected[order], atol=1e-5)
+        assert (xy[:, 0] < -1.0).sum() > 10 and (xy[:, 0] > 1.0).sum() > 10  # both bodies, either side
+        radii = np.array(batch.column("Points2D:radii").to_pylist()[0])
+        assert np.all((radii >= 0.5 * 0.05 - 1e-7) & (radii <= 0.5 * 0.15 + 1e-7))  # half a smoothing length
+
+
+def test_colour_bar_ticks_are_labelled_in_physical_units(tmp_path: Path) -> None:
+    from viewer.layout import COLORBAR, log_ticks
+
+    assert log_ticks(np.log10(0.05), np.log10(2.0)) == pytest.approx([0.05, 0.1, 0.2, 0.5, 1, 2])
+    # 1-2-5 would crowd 11 ticks into the bar: 1-3 instead
+    assert log_ticks(np.log10(0.01), np.log10(20.0)) == pytest.approx([0.01, 0.03, 0.1, 0.3, 1, 3, 10])
+    assert log_ticks(3.0, 3.5) == pytest.approx([1000, 2000])
+    path = tmp_path / "ticks.rrd"
+    with Recording(path, density_label="rho [kg/m^3]", density_range=(300.0, 14000.0)) as rec:
+        rec.log_particles(0, 0.0, np.zeros((3, 3)), np.array([300.0, 1000.0, 14000.0]))
+    labels = _chunks(path)[f"{COLORBAR}/tick_labels"][0].column("Points2D:labels").to_pylist()[0]
+    assert labels == ["500", "1000", "2000", "5000", "1e+04"]
+
+
+def test_series_in_one_plot_have_distinct_colours(recording_path: Path) -> None:
+    batches = _chunks(recording_path)
+    colours_by_plot: dict[str, list[int]] = {}
+    for key, (entity, name, _rgb) in STAT_SERIES.items():
+        style = [b for b in batches[entity] if "SeriesLines:colors" in b.schema.names]
+        assert len(style) == 1, key
+        assert style[0].column("SeriesLines:names").to_pylist()[0] == [name]
+        colours_by_plot.setdefault(entity.rsplit("/", 1)[0], []).append(
+            style[0].column("SeriesLines:colors").to_pylist()[0][0]
+        )
+    for plot, colours in colours_by_plot.items():
+        assert len(set(colours)) == len(colours), plot
+
+
+def test_recording_is_written_in_few_chunks(two_bodies) -> None:
+    """Rows are batched: each entity's 20 frames arrive in one chunk (the default batcher
+    would write one chunk per row, which `rerun rrd stats` flags)."""
+    path = two_bodies[0]
+    batches = _chunks(path)
+    assert sum(len(b) for b in batches.values()) <= 2 * len(batches)
+    assert all(b.num_rows == 20 for b in batches["particles"])
+
+
+def test_timeline_plays_a_run_in_about_a_minute() -> None:
+    from viewer.layout import PLAYBACK_SECONDS, time_panel
+
+    panel = time_panel(3600.0)  # an hour of simulated time
+    assert (panel.timeline, panel.playback_speed) == ("time", 3600.0 / PLAYBACK_SECONDS)
+    assert 30 <= PLAYBACK_SECONDS <= 120
+    for unknown in (None, float("nan"), 0.0):
+        assert time_panel(unknown).timeline == "step"

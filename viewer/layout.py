@@ -234,7 +234,7 @@ def log_ticks(lo: float, hi: float, most: int = 7) -> list[float]:
 
 
 def tick_label(value: float) -> str:
-    """A tick's value in at most three significant digits: 0.05, 300, 2e+04."""
-    if 1e-2 <= abs(value) < 1e5:
-        return f"{value:.3g}"
+    """A tick's value as written by hand: 0.05, 300, 5000, 2e+04."""
+    if 1e-2 <= abs(value) < 1e4:
+        return f"{value:.4g}"
     return f"{value:.2g}"
