@@ -150,7 +150,7 @@ LIVE_MISTAKES = {
         "--connect",
         "nothing",
     ),
-    "serve port in use": (lambda tmp, port: ["--serve", str(port)], f"--serve", "in use"),
+    "serve port in use": (lambda tmp, port: ["--serve", str(port)], "--serve", "in use"),
 }
 
 
