@@ -101,12 +101,17 @@ def centre_of_mass(positions: np.ndarray, mass: np.ndarray | None = None) -> np.
     return m @ positions[finite] / m.sum()
 
 
+CAMERA_DISTANCE_RADII = 3.3
+"""The 3-D camera's distance from the centre of mass, in frame radii: a sphere of the frame's
+radius fits a view as narrow as the default layout's (about 3:4) with the viewer's field of view."""
+
+
 def eye_controls(frame: Frame) -> rrb.EyeControls3D:
     """A camera looking at the centre of mass from above the orbital plane (xy), far enough
     that a sphere of the frame's radius fits the view, following the centre."""
     direction = np.array([0.0, -0.8, 0.6])
     return rrb.EyeControls3D(
-        position=frame.centre + 2.6 * frame.radius * direction,
+        position=frame.centre + CAMERA_DISTANCE_RADII * frame.radius * direction,
         look_target=frame.centre,
         eye_up=[0.0, 0.0, 1.0],
         tracking_entity=CENTRE,
@@ -116,7 +121,7 @@ def eye_controls(frame: Frame) -> rrb.EyeControls3D:
 def section_bounds(frame: Frame) -> rrb.VisualBounds2D:
     """The cross-section views' extent: the frame's radius around the centre (sections are
     logged relative to the centre of mass)."""
-    r = 1.1 * frame.radius
+    r = 1.2 * frame.radius
     return rrb.VisualBounds2D(x_range=[-r, r], y_range=[-r, r])
 
 
@@ -178,11 +183,15 @@ def run_blueprint(frame: Frame | None, duration_s: float | None, density_unit: s
         rrb.TextDocumentView(origin=MATERIAL_LEGEND, name="Materials"),
     )
     right = rrb.Vertical(
-        rrb.Spatial2DView(origin=COLORBAR, name=f"log density [{density_unit}]"),
+        rrb.Spatial2DView(
+            origin=COLORBAR,
+            name=f"log density [{density_unit}]",
+            visual_bounds=rrb.VisualBounds2D(x_range=[-12.0, 268.0], y_range=[-2.0, 34.0]),
+        ),
         key_view(MATERIAL_KEY, "Material colours"),
         plots,
         legends,
-        row_shares=[1, 2, 4, 3],
+        row_shares=[1.5, 1.5, 4, 3],
     )
     return rrb.Blueprint(
         rrb.Horizontal(

@@ -1,0 +1,104 @@
+"""The recording as a person sees it: the native viewer (run headless) and the web viewer (in
+headless Chromium, offline) render the default layout, and the cross-section at step 0 shows
+the two bodies apart.
+
+The native viewer needs a Vulkan adapter: on a machine without a GPU, Mesa's software
+rasteriser (Debian's ``mesa-vulkan-drivers``); the web viewer needs Chromium (Debian's
+``chromium``). .ci/run installs both. Where one is missing its tests are skipped with the
+reason, except under CI, where they fail.
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from sim.cli import main
+from viewer.screenshots import ViewerUnavailable, screenshots, web_screenshot
+
+SECTION_VIEW = "Cross-section xy: density"
+
+
+@pytest.fixture(scope="module")
+def recording(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """The impact scene's initial state (step 0 only, so the web viewer, which plays the
+    recording to its end, shows it too)."""
+    run = tmp_path_factory.mktemp("shots") / "impact"
+    assert main(["run", "scenes/impact.toml", "--out", str(run), "--steps", "0", "--set", "initial_conditions.particles=2000", "--quiet"]) == 0  # fmt: skip
+    return run / "recording.rrd"
+
+
+def _image(path: Path) -> np.ndarray:
+    from PIL import Image
+
+    return np.asarray(Image.open(path).convert("RGB"), dtype=np.int16)
+
+
+def _unavailable(why: ViewerUnavailable):
+    if os.environ.get("CI"):
+        raise why
+    pytest.skip(f"no viewer here: {why}")
+
+
+@pytest.fixture(scope="module")
+def shots(recording: Path) -> dict[tuple[str, int], np.ndarray]:
+    try:
+        paths = screenshots(recording, [0], recording.parent.parent, views=[SECTION_VIEW])
+    except ViewerUnavailable as why:
+        _unavailable(why)
+    return {key: _image(path) for key, path in paths.items()}
+
+
+def _ink(image: np.ndarray) -> np.ndarray:
+    """Pixels that are neither the dark background nor grey (text, grid): coloured points."""
+    spread = image.max(axis=2) - image.min(axis=2)
+    return (image.max(axis=2) > 60) & (spread > 40)
+
+
+def test_window_is_not_blank(shots) -> None:
+    window = shots["window", 0]
+    assert window.shape[:2] == (900, 1600)
+    assert window.std() > 10
+    assert _ink(window).mean() > 0.005  # the particles, the colour bar
+
+
+def _bodies_along_x(image: np.ndarray) -> list[tuple[int, int]]:
+    """The runs of columns of ``image`` holding coloured points, wider than 3% of it."""
+    columns = _ink(image).sum(axis=0) > 0
+    runs, start = [], None
+    for x, inked in enumerate(np.append(columns, False)):
+        if inked and start is None:
+            start = x
+        elif not inked and start is not None:
+            runs.append((start, x))
+            start = None
+    return [r for r in runs if r[1] - r[0] > 0.03 * len(columns)]
+
+
+def test_cross_section_shows_two_bodies_apart(shots) -> None:
+    """Along x, the coloured columns of the section form two runs (the bodies) separated by
+    an empty gap, both inside the view."""
+    section = shots[SECTION_VIEW, 0]
+    bodies = _bodies_along_x(section)
+    assert len(bodies) == 2, bodies
+    (a0, a1), (b0, b1) = bodies
+    assert b0 - a1 > 0.02 * section.shape[1]  # a gap between them
+    assert a0 > 0 and b1 < section.shape[1]  # neither is cut by the view's edge
+
+
+def test_web_viewer_shows_the_layout_and_two_bodies(recording: Path) -> None:
+    """The web viewer, served by the rerun executable and opened in headless Chromium with no
+    network beyond 127.0.0.1: the page is not blank, and the cross-section (the left third
+    of the window, below the tab bar and above the time panel) holds two bodies."""
+    try:
+        window = _image(web_screenshot(recording, recording.parent / "web.png"))
+    except ViewerUnavailable as why:
+        _unavailable(why)
+    assert window.shape[:2] == (900, 1600)
+    assert window.std() > 10
+    height, width = window.shape[:2]
+    section = window[int(0.1 * height) : int(0.85 * height), : int(0.33 * width)]
+    assert len(_bodies_along_x(section)) == 2

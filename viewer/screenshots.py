@@ -1,0 +1,211 @@
+"""Screenshots of a recording as a person sees it: in the native Rerun viewer run headless
+(no window, no display), or in the web viewer in headless Chromium, both offline on 127.0.0.1.
+
+    python -m viewer.screenshots out/rocky/recording.rrd --steps 0 300 1000 --out docs/
+    python -m viewer.screenshots out/rocky/recording.rrd --web --out docs/
+
+The native viewer (``rerun --headless``) renders offscreen with whatever Vulkan adapter it
+finds; on a machine without a GPU that is Mesa's software rasteriser (Debian:
+``mesa-vulkan-drivers``). The SDK's ViewerClient opens the recording in it, moves the time
+cursor and saves PNGs. The web viewer is the one the rerun executable hosts itself
+(``--serve-web``: its code comes from the executable, not the internet); Chromium renders it
+with its software WebGL (SwiftShader) and saves the page once the recording has played.
+"""
+
+from __future__ import annotations
+
+import argparse
+import shutil
+import socket
+import subprocess
+import sys
+import tempfile
+import time
+from collections.abc import Iterator, Sequence
+from contextlib import contextmanager
+from pathlib import Path
+
+WINDOW_SIZE = "1600x900"
+START_TIMEOUT_S = 60.0
+NOTICES_S = 6.0
+
+
+class ViewerUnavailable(RuntimeError):
+    """No headless viewer could start here (no rerun executable, or no graphics adapter)."""
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def rerun_executable() -> str:
+    """The rerun CLI beside this Python (a virtual environment's), else on PATH."""
+    beside = Path(sys.executable).parent / "rerun"
+    found = str(beside) if beside.exists() else shutil.which("rerun")
+    if found is None:
+        raise ViewerUnavailable("no rerun executable beside this Python or on PATH (pip install rerun-sdk)")
+    return found
+
+
+@contextmanager
+def headless_viewer(window_size: str = WINDOW_SIZE) -> Iterator:
+    """A headless native viewer bound to 127.0.0.1 on a free port, as a connected
+    rerun.experimental.ViewerClient; the viewer is stopped on exit."""
+    from rerun.experimental import ViewerClient
+
+    port = _free_port()
+    command = [rerun_executable(), "--headless", "--bind", "127.0.0.1", "--port", str(port)]
+    command += ["--window-size", window_size, "--hide-welcome-screen"]
+    with tempfile.TemporaryFile("w+") as log:
+        process = subprocess.Popen(command, stdout=log, stderr=subprocess.STDOUT)
+        try:
+            _wait_listening(process, port, log)
+            yield ViewerClient.connect(f"rerun+http://127.0.0.1:{port}/proxy")
+        finally:
+            _stop(process)
+
+
+def screenshots(
+    recording: Path, steps: Sequence[int], out_dir: Path, *, stem: str = "viewer", views: Sequence[str] = ()
+) -> dict[tuple[str, int], Path]:
+    """PNGs of ``recording`` at each step of ``steps``: the whole window
+    (``{stem}_step{N}.png``, key ("window", N)) and each view named in ``views``
+    (``{stem}_{view}_step{N}.png``, key (view name, N))."""
+    out_dir.mkdir(parents=True, exist_ok=True)
+    written = {}
+    with headless_viewer() as client:
+        client.open(str(Path(recording).resolve()))
+        ids = _wait_for_views(client)
+        time.sleep(NOTICES_S)  # the viewer's start-up notices cover the top right until they fade
+        missing = [name for name in views if name not in ids]
+        if missing:
+            raise ValueError(f"no view named {missing[0]!r} in {recording} (views: {', '.join(sorted(ids))})")
+        for step in steps:
+            client.set_time(timeline="step", sequence=int(step), play_state="paused")
+            time.sleep(0.5)  # let the viewer settle on the new time before it renders
+            path = out_dir / f"{stem}_step{step}.png"
+            client.save_screenshot(str(path))
+            written["window", step] = path
+            for name in views:
+                path = out_dir / f"{stem}_{_slug(name)}_step{step}.png"
+                client.save_screenshot(str(path), view_id=ids[name])
+                written[name, step] = path
+    return written
+
+
+def _wait_for_views(client, timeout_s: float = 60.0) -> dict[str, str]:
+    """The views once the recording has loaded and its blueprint is applied."""
+    deadline = time.monotonic() + timeout_s
+    while True:
+        state = client.get_state()
+        if state.views and not state.loading:
+            return {view.name: view.view_id for view in state.views}
+        if time.monotonic() > deadline:
+            raise ViewerUnavailable(f"the recording did not load within {timeout_s:g} s")
+        time.sleep(0.2)
+
+
+def _slug(name: str) -> str:
+    return "".join(c if c.isalnum() else "_" for c in name.lower()).strip("_")
+
+
+CHROMIUM_NAMES = ("chromium", "chromium-browser", "google-chrome")
+WEB_LOAD_BUDGET_MS = 40_000
+"""Chromium's virtual-time budget: how long the page may load and play before the screenshot."""
+
+
+def chromium_executable() -> str:
+    for name in CHROMIUM_NAMES:
+        found = shutil.which(name)
+        if found:
+            return found
+    raise ViewerUnavailable(
+        f"no Chromium on PATH (looked for {', '.join(CHROMIUM_NAMES)}; Debian: apt install chromium)"
+    )
+
+
+def web_screenshot(recording: Path, path: Path, window_size: str = WINDOW_SIZE) -> Path:
+    """A PNG of the web viewer showing ``recording`` (at its end: the page plays it), from
+    headless Chromium with no network beyond 127.0.0.1."""
+    from urllib.parse import quote
+
+    browser = chromium_executable()
+    web_port, grpc_port = _free_port(), _free_port()
+    serve = [rerun_executable(), "--serve-web", "--bind", "127.0.0.1", "--web-viewer-port", str(web_port)]
+    serve += ["--port", str(grpc_port), str(Path(recording).resolve())]
+    url = f"http://127.0.0.1:{web_port}/?url=" + quote(f"rerun+http://127.0.0.1:{grpc_port}/proxy", safe="")
+    width, _, height = window_size.partition("x")
+    path.parent.mkdir(parents=True, exist_ok=True)
+    with tempfile.TemporaryFile("w+") as log, tempfile.TemporaryDirectory() as profile:
+        server = subprocess.Popen(serve, stdout=log, stderr=subprocess.STDOUT)
+        try:
+            _wait_listening(server, web_port, log)
+            command = [browser, "--headless=new", "--no-sandbox", "--no-first-run", f"--user-data-dir={profile}"]
+            command += ["--use-angle=swiftshader", "--enable-unsafe-swiftshader", "--no-proxy-server"]
+            command += ["--disable-background-networking", "--disable-component-update"]
+            command += [f"--window-size={width},{height}", f"--virtual-time-budget={WEB_LOAD_BUDGET_MS}"]
+            command += [f"--screenshot={path.resolve()}", url]
+            result = subprocess.run(command, capture_output=True, text=True, check=False, timeout=WEB_LOAD_BUDGET_MS / 1000 + 120)
+            if result.returncode != 0 or not path.exists():
+                lines = [line for line in (result.stderr + result.stdout).splitlines() if line.strip()]
+                raise ViewerUnavailable(f"Chromium made no screenshot ({result.returncode}): {lines[-1:] or ''}")
+        finally:
+            _stop(server)
+    return path
+
+
+def _wait_listening(process: subprocess.Popen, port: int, log) -> None:
+    """Until ``process`` listens on 127.0.0.1:port; ViewerUnavailable if it exits or times out."""
+    deadline = time.monotonic() + START_TIMEOUT_S
+    while True:
+        if process.poll() is not None:
+            log.seek(0)
+            lines = [line for line in log.read().splitlines() if line.strip()]
+            raise ViewerUnavailable(
+                f"{Path(process.args[0]).name} {process.args[1]} exited ({process.returncode}): {lines[-1:] or ''}"
+            )
+        try:
+            socket.create_connection(("127.0.0.1", port), timeout=1.0).close()
+            return
+        except OSError:
+            if time.monotonic() > deadline:
+                raise ViewerUnavailable(f"{process.args[1]} did not listen within {START_TIMEOUT_S:g} s") from None
+            time.sleep(0.2)
+
+
+def _stop(process: subprocess.Popen) -> None:
+    process.terminate()
+    try:
+        process.wait(timeout=10)
+    except subprocess.TimeoutExpired:
+        process.kill()
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="python -m viewer.screenshots", description=__doc__.splitlines()[0])
+    parser.add_argument("recording", type=Path, help=".rrd file")
+    parser.add_argument("--steps", type=int, nargs="+", default=[0], help="steps to show (default 0)")
+    parser.add_argument("--out", type=Path, default=Path("."), help="folder for the PNGs")
+    parser.add_argument("--stem", default="viewer", help="file name prefix (default viewer)")
+    parser.add_argument("--view", action="append", default=[], help="also save this view alone (by name)")
+    parser.add_argument("--web", action="store_true", help="the web viewer in headless Chromium (the last step)")
+    args = parser.parse_args(argv)
+    if not args.recording.is_file():
+        print(f"screenshots: error: {args.recording}: no such recording", file=sys.stderr)
+        return 2
+    try:
+        if args.web:
+            print(web_screenshot(args.recording, args.out / f"{args.stem}_web.png"))
+            return 0
+        for path in screenshots(args.recording, args.steps, args.out, stem=args.stem, views=args.view).values():
+            print(path)
+    except (ViewerUnavailable, ValueError) as error:
+        print(f"screenshots: error: {error}", file=sys.stderr)
+        return 1
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
