@@ -70,10 +70,10 @@ FALLBACK_RADIUS_UI_POINTS = 2.0
 """Screen-size radius used when the first frame has no spatial extent (e.g. one particle)."""
 
 # Chunk batching: a file is written in few large chunks (what `rerun rrd optimize` would
-# make); a live stream flushes every second so a viewer is at most that far behind.
-FILE_BATCHING = rr.ChunkBatcherConfig(
-    flush_tick=timedelta(seconds=30), flush_num_bytes=32 << 20, flush_num_rows=1 << 20
-)
+# make): rows wait until 32 MiB have gathered (or the recording closes), whatever the time, so
+# the small time series share the particles' few flushes; at most that much is held in memory.
+# A live stream flushes every second so a viewer is at most that far behind.
+FILE_BATCHING = rr.ChunkBatcherConfig(flush_tick=timedelta(days=1), flush_num_bytes=32 << 20, flush_num_rows=1 << 24)
 LIVE_BATCHING = rr.ChunkBatcherConfig(flush_tick=timedelta(seconds=1), flush_num_bytes=4 << 20, flush_num_rows=1 << 20)
 
 
