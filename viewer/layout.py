@@ -108,13 +108,14 @@ radius fits a view as narrow as the default layout's (about 3:4) with the viewer
 
 def eye_controls(frame: Frame) -> rrb.EyeControls3D:
     """A camera looking at the centre of mass from above the orbital plane (xy), far enough
-    that a sphere of the frame's radius fits the view, following the centre."""
+    that a sphere of the frame's radius fits the view.  It stays put: the bodies are set up in
+    their centre-of-mass frame, which does not move.  (Tracking the centre entity instead
+    would follow a drifting one, but the web viewer then moves the camera close to it.)"""
     direction = np.array([0.0, -0.8, 0.6])
     return rrb.EyeControls3D(
         position=frame.centre + CAMERA_DISTANCE_RADII * frame.radius * direction,
         look_target=frame.centre,
         eye_up=[0.0, 0.0, 1.0],
-        tracking_entity=CENTRE,
     )
 
 

@@ -112,8 +112,10 @@ def _slug(name: str) -> str:
 
 
 CHROMIUM_NAMES = ("chromium", "chromium-browser", "google-chrome")
-WEB_LOAD_BUDGET_MS = 40_000
-"""Chromium's virtual-time budget: how long the page may load and play before the screenshot."""
+WEB_LOAD_BUDGETS_MS = (40_000, 90_000, 180_000)
+"""Chromium's virtual-time budgets, tried in turn: how long the page may load and play before
+the screenshot. The viewer's code is a large WebAssembly bundle, so on a busy machine the
+first budget can end on its loading screen; a longer one is tried then."""
 
 
 def chromium_executable() -> str:
@@ -126,9 +128,21 @@ def chromium_executable() -> str:
     )
 
 
+def still_loading(path: Path) -> bool:
+    """Whether a screenshot shows the web viewer's loading screen: one colour nearly everywhere
+    (the viewer itself has panels, text and points)."""
+    import numpy as np
+    from PIL import Image
+
+    pixels = np.asarray(Image.open(path).convert("RGB")).reshape(-1, 3)
+    _, counts = np.unique(pixels, axis=0, return_counts=True)
+    return counts.max() > 0.97 * len(pixels)
+
+
 def web_screenshot(recording: Path, path: Path, window_size: str = WINDOW_SIZE) -> Path:
     """A PNG of the web viewer showing ``recording`` (at its end: the page plays it), from
-    headless Chromium with no network beyond 127.0.0.1."""
+    headless Chromium with no network beyond 127.0.0.1. Needs Pillow (to tell a loading
+    screen from the viewer)."""
     from urllib.parse import quote
 
     browser = chromium_executable()
@@ -138,22 +152,34 @@ def web_screenshot(recording: Path, path: Path, window_size: str = WINDOW_SIZE) 
     url = f"http://127.0.0.1:{web_port}/?url=" + quote(f"rerun+http://127.0.0.1:{grpc_port}/proxy", safe="")
     width, _, height = window_size.partition("x")
     path.parent.mkdir(parents=True, exist_ok=True)
-    with tempfile.TemporaryFile("w+") as log, tempfile.TemporaryDirectory() as profile:
+    with tempfile.TemporaryFile("w+") as log:
         server = subprocess.Popen(serve, stdout=log, stderr=subprocess.STDOUT)
         try:
             _wait_listening(server, web_port, log)
-            command = [browser, "--headless=new", "--no-sandbox", "--no-first-run", f"--user-data-dir={profile}"]
-            command += ["--use-angle=swiftshader", "--enable-unsafe-swiftshader", "--no-proxy-server"]
-            command += ["--disable-background-networking", "--disable-component-update"]
-            command += [f"--window-size={width},{height}", f"--virtual-time-budget={WEB_LOAD_BUDGET_MS}"]
-            command += [f"--screenshot={path.resolve()}", url]
-            result = subprocess.run(command, capture_output=True, text=True, check=False, timeout=WEB_LOAD_BUDGET_MS / 1000 + 120)
-            if result.returncode != 0 or not path.exists():
-                lines = [line for line in (result.stderr + result.stdout).splitlines() if line.strip()]
-                raise ViewerUnavailable(f"Chromium made no screenshot ({result.returncode}): {lines[-1:] or ''}")
+            for budget_ms in WEB_LOAD_BUDGETS_MS:
+                path.unlink(missing_ok=True)
+                with tempfile.TemporaryDirectory() as profile:
+                    command = [
+                        browser,
+                        "--headless=new",
+                        "--no-sandbox",
+                        "--no-first-run",
+                        f"--user-data-dir={profile}",
+                    ]
+                    command += ["--use-angle=swiftshader", "--enable-unsafe-swiftshader", "--no-proxy-server"]
+                    command += ["--disable-background-networking", "--disable-component-update"]
+                    command += [f"--window-size={width},{height}", f"--virtual-time-budget={budget_ms}"]
+                    command += [f"--screenshot={path.resolve()}", url]
+                    timeout_s = budget_ms / 1000 + 120
+                    result = subprocess.run(command, capture_output=True, text=True, check=False, timeout=timeout_s)
+                if result.returncode != 0 or not path.exists():
+                    lines = [line for line in (result.stderr + result.stdout).splitlines() if line.strip()]
+                    raise ViewerUnavailable(f"Chromium made no screenshot ({result.returncode}): {lines[-1:] or ''}")
+                if not still_loading(path):
+                    return path
         finally:
             _stop(server)
-    return path
+    raise ViewerUnavailable(f"the web viewer was still loading after {WEB_LOAD_BUDGETS_MS[-1] / 1000:g} s")
 
 
 def _wait_listening(process: subprocess.Popen, port: int, log) -> None:
