@@ -15,7 +15,9 @@ with its software WebGL (SwiftShader) and saves the page once the recording has 
 from __future__ import annotations
 
 import argparse
+import os
 import shutil
+import signal
 import socket
 import subprocess
 import sys
@@ -59,7 +61,7 @@ def headless_viewer(window_size: str = WINDOW_SIZE) -> Iterator:
     command = [rerun_executable(), "--headless", "--bind", "127.0.0.1", "--port", str(port)]
     command += ["--window-size", window_size, "--hide-welcome-screen"]
     with tempfile.TemporaryFile("w+") as log:
-        process = subprocess.Popen(command, stdout=log, stderr=subprocess.STDOUT)
+        process = subprocess.Popen(command, stdout=log, stderr=subprocess.STDOUT, start_new_session=True)
         try:
             _wait_listening(process, port, log)
             yield ViewerClient.connect(f"rerun+http://127.0.0.1:{port}/proxy")
@@ -129,14 +131,14 @@ def chromium_executable() -> str:
 
 
 def still_loading(path: Path) -> bool:
-    """Whether a screenshot shows the web viewer's loading screen: one colour nearly everywhere
-    (the viewer itself has panels, text and points)."""
+    """Whether a screenshot shows the web viewer's loading screen: two colours (its bar and its
+    background) nearly everywhere; the viewer itself has panels, text and points."""
     import numpy as np
     from PIL import Image
 
     pixels = np.asarray(Image.open(path).convert("RGB")).reshape(-1, 3)
     _, counts = np.unique(pixels, axis=0, return_counts=True)
-    return counts.max() > 0.97 * len(pixels)
+    return np.sort(counts)[-2:].sum() > 0.97 * len(pixels)
 
 
 def web_screenshot(recording: Path, path: Path, window_size: str = WINDOW_SIZE) -> Path:
@@ -153,7 +155,7 @@ def web_screenshot(recording: Path, path: Path, window_size: str = WINDOW_SIZE) 
     width, _, height = window_size.partition("x")
     path.parent.mkdir(parents=True, exist_ok=True)
     with tempfile.TemporaryFile("w+") as log:
-        server = subprocess.Popen(serve, stdout=log, stderr=subprocess.STDOUT)
+        server = subprocess.Popen(serve, stdout=log, stderr=subprocess.STDOUT, start_new_session=True)
         try:
             _wait_listening(server, web_port, log)
             for budget_ms in WEB_LOAD_BUDGETS_MS:
@@ -202,11 +204,19 @@ def _wait_listening(process: subprocess.Popen, port: int, log) -> None:
 
 
 def _stop(process: subprocess.Popen) -> None:
-    process.terminate()
-    try:
-        process.wait(timeout=10)
-    except subprocess.TimeoutExpired:
-        process.kill()
+    """Stop ``process`` and its children: the ``rerun`` on PATH is a Python script that runs
+    the real executable as a child, which outlives a terminated parent. Each viewer is
+    started in a session of its own, so its process group is all of it."""
+    for sig, wait_s in ((signal.SIGTERM, 10), (signal.SIGKILL, 5)):
+        try:
+            os.killpg(process.pid, sig)
+        except ProcessLookupError:
+            return
+        try:
+            process.wait(timeout=wait_s)
+            return
+        except subprocess.TimeoutExpired:
+            continue
 
 
 def main(argv: list[str] | None = None) -> int:
