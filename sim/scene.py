@@ -558,6 +558,24 @@ def validate(raw: dict[str, Any], source: str = "<scene>") -> Scene:
     return Scene(values, source)
 
 
+def validate_change(scene: Scene, key: str, value: Any) -> Any:
+    """The value ``key`` ("section.key") would take in ``scene`` if changed to ``value``,
+    checked as a scene file is (type, limits, the rules between keys); the scene is left as
+    it is.  SceneError names an unknown key or a bad value.  Keys of initial_conditions are
+    returned unchecked: their schema depends on the type, and no run can change them."""
+    section, _, name = key.partition(".")
+    if section == "initial_conditions" and name:
+        return value
+    if section not in GENERAL:
+        raise _unknown(key, section, [*GENERAL, "initial_conditions"])
+    if name not in GENERAL[section]:
+        raise _unknown(key, name, GENERAL[section])
+    values = {s: dict(keys) for s, keys in scene.values.items()}
+    values[section] = _validate_section(section, GENERAL[section], {**values[section], name: value})
+    _check_consistency(values)
+    return values[section][name]
+
+
 def _check_consistency(values: dict[str, dict[str, Any]]) -> None:
     """Rules that involve more than one key."""
     hydro, gravity, external, ic = values["hydro"], values["gravity"], values["external"], values["initial_conditions"]

@@ -16,7 +16,7 @@ from __future__ import annotations
 import math
 import time
 from collections import defaultdict
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -29,7 +29,7 @@ from . import initial_conditions
 from .diagnostics import conserved_quantities
 from .eos.materials import material_name
 from .guards import GUARDED_ARRAYS, Failure, check_state, failing_particles, smoothing_length_range
-from .scene import AUTO, Scene, SceneError, validate
+from .scene import AUTO, Scene, SceneError, validate, validate_change
 from .units import Units
 
 
@@ -44,6 +44,41 @@ EOS_EVENTS = {
     "pressure_floor": "at the Tillotson pressure floor P_min",
     "sound_speed_floor": "at their material's sound-speed floor",
 }
+
+
+# Scene keys that may change between two steps of a running simulation (set_parameter), and
+# where each one takes effect.  Every backend takes these as plain kernel arguments on every
+# call, so a new value needs no recompilation and leaves the particles as they are.
+RUNTIME_PARAMETERS = {
+    "hydro.viscosity_alpha": "the Monaghan viscosity of the next force evaluation",
+    "hydro.viscosity_beta": "the Monaghan viscosity of the next force evaluation",
+    "gravity.theta": "the tree walk of the next force evaluation",
+    "external.damping": "the external force of the next force evaluation",
+    "timestep.cfl": "the time step, recomputed at once",
+    "timestep.acceleration_factor": "the time step, recomputed at once",
+    "timestep.dt_max": "the time step, recomputed at once",
+    "run.t_end": "where a driver of the run (sim.interactive.LiveRun) stops",
+    "run.max_steps": "where a driver of the run (sim.interactive.LiveRun) stops",
+}
+# Why the other keys are refused: the first matching prefix names the reason.
+FIXED_PARAMETER_REASONS = (
+    ("initial_conditions.", "it builds the initial conditions"),
+    ("units.", "the code units are fixed when the run starts"),
+    ("run.backend", "the backend holds the particles"),
+    ("run.device", "the backend holds the particles"),
+    ("run.precision", "the particle arrays and the compiled kernels have this precision"),
+    ("run.threads", "the backend's runtime is started with it"),
+    ("hydro.kernel", "the kernel is compiled into the backend's kernels"),
+    ("hydro.gaussian_cutoff", "the kernel is compiled into the backend's kernels"),
+    ("hydro.balsara", "the switch is compiled into the backend's kernels"),
+    ("gravity.quadrupole", "the multipole order is compiled into the tree walk"),
+    ("eos.", "the material table is packed when the run starts"),
+    ("hydro.enabled", "the stages of the pipeline are chosen when the run starts"),
+    ("gravity.enabled", "the stages of the pipeline are chosen when the run starts"),
+    ("gravity.method", "the stages of the pipeline are chosen when the run starts"),
+    ("gravity.softening", "the softening is fixed from the initial smoothing lengths"),
+    ("gravity.constant", "the code units are fixed when the run starts"),
+)
 
 
 class SimulationError(RuntimeError):
@@ -195,6 +230,48 @@ class Simulation:
             },
             "scene": self.scene.to_dict(),
         }
+
+    # -- parameters that change between steps --------------------------------------------
+    def check_parameter(self, key: str, value):
+        """The value that set_parameter(key, value) would set (converted as a scene file's
+        would be), or SceneError naming the key: unknown, refused by the schema, or one that
+        cannot change during a run (with the reason and the keys that can)."""
+        value = validate_change(self.scene, key, value)  # an unknown key or a bad value is named first
+        if key not in RUNTIME_PARAMETERS:
+            reason = next((why for prefix, why in FIXED_PARAMETER_REASONS if key.startswith(prefix)), None)
+            raise SceneError(
+                f"{key}: cannot change during a run ({reason or 'it is read only when the run starts'}); "
+                f"start a new run with it, or change one of: {', '.join(RUNTIME_PARAMETERS)}"
+            )
+        return value
+
+    def set_parameter(self, key: str, value) -> None:
+        """Change one scene parameter between two steps ("hydro.viscosity_alpha", 0.5).
+
+        Only the keys of RUNTIME_PARAMETERS can change: each is a plain argument of the
+        backends' kernels (or of the time-step controller), so the change needs no
+        recompilation and is exact: the next force evaluation, or the time step recomputed
+        at once, uses the new value, and the scene (hence checkpoints and snapshots) records
+        it.  The accelerations of the current state were computed with the old value, so the
+        first half kick of the next step still uses them.  Any other key raises SceneError
+        naming the key and why it is fixed (build a new Simulation with it instead); a value
+        the schema refuses raises SceneError as a scene file would (check_parameter)."""
+        value = self.check_parameter(key, value)
+        section, name = key.split(".")
+        self.scene.values[section][name] = value
+        setattr(getattr(self.scene, section), name, value)
+        if section == "hydro" and self.hydro is not None:
+            self.hydro = replace(self.hydro, **{name: value})
+        elif section == "gravity" and self.gravity is not None:
+            self.gravity = replace(self.gravity, **{name: value})
+        elif section == "external":
+            if self.external is None:  # no external stage yet: damping alone adds one
+                self.external = ExternalParams(linear_force=0.0, damping=value) if value else None
+            else:
+                self.external = replace(self.external, damping=value)
+        elif section == "timestep":
+            self.dt = self._next_timestep()
+        self.log(f"step {self.step_count}: {key} = {value:g} (takes effect in {RUNTIME_PARAMETERS[key]})")
 
     # -- set-up ------------------------------------------------------------------------
     def _hydro_params(self, ic) -> HydroParams:
