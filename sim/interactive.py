@@ -48,6 +48,7 @@ from pathlib import Path
 import numpy as np
 
 from .eos.materials import material_name
+from .runner import log_frame
 from .scene import Scene, apply_overrides, load_scene, validate
 from .simulation import RUNTIME_PARAMETERS, Simulation, StepReport
 
@@ -112,8 +113,15 @@ class LiveRun:
         if serve:
             from viewer import Recording
 
+            units = self.simulation.units
             self.recording = Recording(
-                None, serve_port=0, recording_name=self.scene.scene.name, time_unit_s=self.simulation.units.time_s
+                None,
+                serve_port=0,
+                recording_name=self.scene.scene.name,
+                time_unit_s=units.time_s,
+                duration=self.scene.run.t_end,
+                density_label="density [kg/m^3]",
+                density_scale=units.density_si,
             )
             self._log_initial_state()
         self.last_report: StepReport | None = None
@@ -300,7 +308,7 @@ class LiveRun:
         if self.recording is not None:
             self.recording.log_statistics(report.step, report.time, {**diagnostics, "dt": report.dt})
             if report.step % self.record_every == 0 or self._at_end():
-                self._log_particles()
+                log_frame(self.recording, simulation, report.step)
         info = StepInfo(report, diagnostics, simulation)
         for callback in callbacks:
             callback(info)
@@ -309,12 +317,8 @@ class LiveRun:
         simulation = self.simulation
         ids = simulation.particles("material_id")["material_id"]
         self.recording.log_materials(ids, {int(i): material_name(i) for i in np.unique(ids)})
-        self.recording.log_statistics(0, simulation.time, {**simulation.diagnostics(), "dt": 0.0})
-        self._log_particles()
-
-    def _log_particles(self) -> None:
-        p = self.simulation.particles("position", "density")
-        self.recording.log_particles(self.simulation.step_count, self.simulation.time, p["position"], p["density"])
+        self.recording.log_statistics(simulation.step_count, simulation.time, {**simulation.diagnostics(), "dt": 0.0})
+        log_frame(self.recording, simulation, simulation.step_count)
 
     def _check_open(self) -> None:
         if self._closed:

@@ -72,7 +72,13 @@ def timed(call, repeats: int = 1):
 
 
 # -- gravity -----------------------------------------------------------------------------
-def gravity_sweep(n: int, backend: str, precision: str, log) -> list[Row]:
+def gravity_sweep(
+    n: int, backend: str, precision: str, log, thetas=(1.0, 0.7, 0.5, 0.3), compare_pytreegrav: bool = True
+) -> list[Row]:
+    """Tree gravity on a Plummer sphere of n particles against direct summation, for each
+    opening angle in thetas and multipole setting: the RMS relative force error and the
+    best of three wall times (extra: the 99th percentile and largest error, interactions a
+    particle, and the direct sum's time); with compare_pytreegrav, pytreegrav's too."""
     rng = np.random.default_rng(7)
     position = plummer_positions(n, 1.0, 20.0, rng)
     mass = np.full(n, 1.0 / n)
@@ -81,7 +87,9 @@ def gravity_sweep(n: int, backend: str, precision: str, log) -> list[Row]:
     b.set_arrays(position=position, mass=mass, id=np.arange(n))
     b.sort()
     ids = b.get_arrays("id")["id"]
-    b.gravity(GravityParams(method="direct", softening=softening))
+    direct = GravityParams(method="direct", softening=softening)
+    b.gravity(direct)  # compile outside the timing
+    _, direct_seconds = timed(lambda: b.gravity(direct))
     exact = np.empty((n, 3))
     exact[ids] = b.get_arrays("acceleration_gravity")["acceleration_gravity"]
     norm = np.linalg.norm(exact, axis=1)
@@ -93,7 +101,7 @@ def gravity_sweep(n: int, backend: str, precision: str, log) -> list[Row]:
 
     # the offset guard's cost: the paper's s/d < theta with quadrupoles, beside the default
     for quadrupole, offset_guard in ((False, True), (True, True), (True, False)):
-        for theta in (1.0, 0.7, 0.5, 0.3):
+        for theta in thetas:
             params = GravityParams(theta=theta, softening=softening, quadrupole=quadrupole, offset_guard=offset_guard)
 
             def evaluate():
@@ -113,10 +121,12 @@ def gravity_sweep(n: int, backend: str, precision: str, log) -> list[Row]:
                     name,
                     rms,
                     seconds,
-                    {"p99": p99, "max": worst, "interactions": stats["interactions_mean"]},
+                    {"p99": p99, "max": worst, "interactions": stats["interactions_mean"], "direct_seconds": direct_seconds},
                 )
             )
             log(f"gravity: {name}: RMS {rms:.2e} in {seconds:.3f} s")
+    if not compare_pytreegrav:
+        return rows
     try:
         import pytreegrav
     except ImportError:
@@ -124,7 +134,7 @@ def gravity_sweep(n: int, backend: str, precision: str, log) -> list[Row]:
         return rows
     support = np.full(n, SOFTENING_SUPPORT * softening)  # pytreegrav's softening is the spline support
     for quadrupole in (False, True):
-        for theta in (1.0, 0.7, 0.5, 0.3):
+        for theta in thetas:
 
             def evaluate():
                 return pytreegrav.Accel(position, mass, support, theta=theta, quadrupole=quadrupole, parallel=True)
@@ -251,6 +261,29 @@ def integration_sweep(n: int, backend: str, precision: str, log) -> list[Row]:
     return rows
 
 
+# Sod's tube (scenes/verify/sod.toml): left and right (density, velocity, pressure), the
+# diaphragm and the window compared with the exact solution, clear of the periodic box's
+# second interface at x = 0 = 2 (code units: length, mass / length^3).
+SOD_LEFT, SOD_RIGHT, SOD_DIAPHRAGM, SOD_GAMMA = (1.0, 0.0, 1.0), (0.125, 0.0, 0.1), 1.0, 1.4
+SOD_WINDOW = (0.5, 1.5)
+
+
+def sod_exact(x: np.ndarray, t: float):
+    """The exact Riemann solution of Sod's tube at x, time t: (density, velocity, pressure)."""
+    return riemann_solution(x, t, SOD_DIAPHRAGM, SOD_LEFT, SOD_RIGHT, SOD_GAMMA)
+
+
+def sod_density_error(simulation: Simulation):
+    """A Sod run against the exact solution inside SOD_WINDOW: the particles' x and SPH
+    density there, the exact density at those x, and the L1 error mean |rho - rho_exact|."""
+    p = simulation.particles("position", "density")
+    x = p["position"][:, 0]
+    inside = (x > SOD_WINDOW[0]) & (x < SOD_WINDOW[1])
+    exact = sod_exact(x[inside], simulation.time)[0]
+    density = p["density"][inside]
+    return x[inside], density, exact, float(np.mean(np.abs(density - exact)))
+
+
 def verification_problems(quick: bool, backend: str, precision: str, plots: Path, plt, log) -> list[Row]:
     rows = []
     common = {"run.backend": backend, "run.precision": precision}
@@ -274,11 +307,7 @@ def verification_problems(quick: bool, backend: str, precision: str, plots: Path
             {**common, "initial_conditions.spacing": spacing, "initial_conditions.width": width},
             f"sod_{spacing}",
         )
-        p = simulation.particles("position", "density")
-        x = p["position"][:, 0]
-        sel = (x > 0.5) & (x < 1.5)
-        exact, _, _ = riemann_solution(x[sel], simulation.time, 1.0, (1.0, 0.0, 1.0), (0.125, 0.0, 0.1), 1.4)
-        l1 = float(np.mean(np.abs(p["density"][sel] - exact)))
+        x, density, _, l1 = sod_density_error(simulation)
         rows.append(
             Row(
                 "verify",
@@ -293,12 +322,12 @@ def verification_problems(quick: bool, backend: str, precision: str, plots: Path
             )
         )
         log(f"verify: Sod spacing {spacing}: L1 {l1:.4f} ({simulation.n} particles, {seconds:.1f} s)")
-    xs = np.linspace(0.5, 1.5, 400)
-    exact_curve = riemann_solution(xs, simulation.time, 1.0, (1.0, 0.0, 1.0), (0.125, 0.0, 0.1), 1.4)[0]
+    xs = np.linspace(*SOD_WINDOW, 400)
+    exact_curve = sod_exact(xs, simulation.time)[0]
     figure(
         "sod",
         lambda ax: (
-            ax.plot(x[sel], p["density"][sel], ".", ms=1, label=f"SPH, {simulation.n} particles"),
+            ax.plot(x, density, ".", ms=1, label=f"SPH, {simulation.n} particles"),
             ax.plot(xs, exact_curve, "k-", label="exact Riemann solution"),
         ),
         "x [length]",
@@ -526,11 +555,7 @@ def precision_rows(quick: bool, backend: str, log) -> list[Row]:
                 "run.precision": precision,
             },
         )
-        p = simulation.particles("position", "density")
-        x = p["position"][:, 0]
-        sel = (x > 0.5) & (x < 1.5)
-        exact, _, _ = riemann_solution(x[sel], simulation.time, 1.0, (1.0, 0.0, 1.0), (0.125, 0.0, 0.1), 1.4)
-        sod = float(np.mean(np.abs(p["density"][sel] - exact)))
+        sod = sod_density_error(simulation)[3]
         rows.append(Row("precision", f"{precision}: Sod L1 density", sod, seconds, {"steps": simulation.step_count}))
         log(f"precision {precision}: gravity {chosen.error:.2e}, Evrard {energy:.2e}, Sod {sod:.4f}")
     return rows

@@ -87,6 +87,19 @@ def _stepped(scene, changes, steps):
     return simulation.particles("position", "velocity", "internal_energy")
 
 
+def test_a_live_run_is_the_plain_simulation_bit_for_bit():
+    """Stepping in a thread, streaming every frame to the live server, changes nothing."""
+    run = live(paused=True, serve=True)
+    try:
+        run.step(5)
+        live_state = run.simulation.particles("position", "velocity", "internal_energy")
+    finally:
+        run.close()
+    plain = _stepped(TOY_STAR, [], 5)
+    for name, values in live_state.items():
+        np.testing.assert_array_equal(values, plain[name], err_msg=name)
+
+
 def test_a_queued_change_is_applied_before_the_next_step_and_shows_in_the_result():
     run = live(SOD, paused=True)
     try:
@@ -254,6 +267,8 @@ def test_damping_adds_the_external_stage_to_a_scene_without_one():
 
 
 OFFLINE_VIEWER_CHECK = r"""
+import socket
+import urllib.parse
 import urllib.request
 from pathlib import Path
 
@@ -263,11 +278,14 @@ viewer = notebook_viewer("rerun+http://127.0.0.1:9/proxy")  # no server needed t
 import rerun_notebook
 
 url = viewer._viewer._esm
-assert url.startswith("http://localhost:") and url.endswith("/widget.js"), url
+host = urllib.parse.urlsplit(url).hostname
+assert url.startswith("http://") and url.endswith("/widget.js"), url
+assert socket.gethostbyname(host) == "127.0.0.1", (url, socket.gethostbyname(host))
 direct = urllib.request.build_opener(urllib.request.ProxyHandler({}))  # never through a proxy
 with direct.open(url, timeout=10) as reply:
-    assert reply.headers["Content-Type"] == "text/javascript", reply.headers
-    assert reply.read() == Path(rerun_notebook.WIDGET_PATH).read_bytes()
+    assert reply.status == 200 and reply.headers["Content-Type"] == "text/javascript", reply.headers
+    code = reply.read()
+    assert code and code == Path(rerun_notebook.WIDGET_PATH).read_bytes()
 wasm = urllib.request.Request(url.replace("widget.js", "re_viewer_bg.wasm"), method="HEAD")
 with direct.open(wasm, timeout=10) as reply:  # the viewer's code, fetched beside the widget
     assert reply.status == 200 and reply.headers["Content-Type"] == "application/wasm", reply.headers
@@ -299,7 +317,7 @@ def test_the_notebook_viewer_serves_its_code_from_localhost():
     pytest.importorskip("rerun_notebook", reason="the [notebook] extra is not installed")
     result = _python(OFFLINE_VIEWER_CHECK)
     assert result.returncode == 0, result.stderr[-2000:]
-    assert "offline viewer ok http://localhost:" in result.stdout
+    assert "offline viewer ok http://" in result.stdout
 
 
 def test_the_local_viewer_setting_is_refused_after_rerun_notebook_was_imported():
