@@ -121,7 +121,12 @@ def gravity_sweep(
                     name,
                     rms,
                     seconds,
-                    {"p99": p99, "max": worst, "interactions": stats["interactions_mean"], "direct_seconds": direct_seconds},
+                    {
+                        "p99": p99,
+                        "max": worst,
+                        "interactions": stats["interactions_mean"],
+                        "direct_seconds": direct_seconds,
+                    },
                 )
             )
             log(f"gravity: {name}: RMS {rms:.2e} in {seconds:.3f} s")

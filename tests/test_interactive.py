@@ -5,6 +5,7 @@ Tiny scenes (a 300-particle toy star, a coarse shock tube) keep each test to sec
 
 from __future__ import annotations
 
+import itertools
 import os
 import subprocess
 import sys
@@ -190,7 +191,7 @@ def test_callbacks_are_called_once_per_step_in_order():
     assert first == list(range(1, total + 1))
     assert [s for s, _, _ in second] == first
     times = [t for _, t, _ in second]
-    assert all(b > a for a, b in zip(times, times[1:])), "simulated time increases step by step"
+    assert all(b > a for a, b in itertools.pairwise(times)), "simulated time increases step by step"
     assert all(np.isfinite(e) for _, _, e in second)
 
 
@@ -293,6 +294,7 @@ print("offline viewer ok", url)
 """
 
 LATE_SETTING_CHECK = r"""
+import itertools
 import os
 os.environ.pop("RERUN_NOTEBOOK_ASSET", None)
 import rerun_notebook  # reads the setting now: the widget would come from app.rerun.io
@@ -309,7 +311,13 @@ else:
 def _python(code: str) -> subprocess.CompletedProcess:
     environment = {k: v for k, v in os.environ.items() if k != "RERUN_NOTEBOOK_ASSET"}
     return subprocess.run(
-        [sys.executable, "-c", code], capture_output=True, text=True, timeout=120, env=environment, cwd=ROOT
+        [sys.executable, "-c", code],
+        check=False,
+        capture_output=True,
+        text=True,
+        timeout=120,
+        env=environment,
+        cwd=ROOT,
     )
 
 
