@@ -74,7 +74,8 @@ def screenshots(
 ) -> dict[tuple[str, int], Path]:
     """PNGs of ``recording`` at each step of ``steps``: the whole window
     (``{stem}_step{N}.png``, key ("window", N)) and each view named in ``views``
-    (``{stem}_{view}_step{N}.png``, key (view name, N))."""
+    (``{stem}_{view}_step{N}.png``, key (view name, N)); a view must be on screen (the
+    front tab of its panel)."""
     out_dir.mkdir(parents=True, exist_ok=True)
     written = {}
     with headless_viewer() as client:
@@ -92,7 +93,10 @@ def screenshots(
             written["window", step] = path
             for name in views:
                 path = out_dir / f"{stem}_{_slug(name)}_step{step}.png"
-                client.save_screenshot(str(path), view_id=ids[name])
+                try:
+                    client.save_screenshot(str(path), view_id=ids[name])
+                except ConnectionError:  # the viewer renders only the views on screen
+                    raise ValueError(f"view {name!r} is not on screen (a tab behind another?)") from None
                 written[name, step] = path
     return written
 
