@@ -37,3 +37,17 @@ def quiet_taichi():
 def settling_cache(tmp_path_factory):
     """Settled bodies go to a cache of the test session's own, not the user's."""
     os.environ["PLANETSIM_CACHE"] = str(tmp_path_factory.mktemp("planetsim-cache"))
+
+
+def pytest_sessionfinish(session, exitstatus):
+    """Under CI (CI=true) a skipped test fails the run: CI installs every extra and package
+    the tests use (.ci/run), so a skip there means something is missing, not optional."""
+    if os.environ.get("CI", "").lower() not in ("true", "1"):
+        return
+    reporter = session.config.pluginmanager.get_plugin("terminalreporter")
+    skipped = reporter.stats.get("skipped", []) if reporter else []
+    if skipped:
+        for report in skipped:
+            reason = report.longrepr[2] if isinstance(report.longrepr, tuple) else report.longrepr
+            reporter.write_line(f"CI: skipped, which CI does not allow: {report.nodeid}: {reason}", red=True)
+        session.exitstatus = pytest.ExitCode.TESTS_FAILED
