@@ -172,7 +172,8 @@ def web_screenshot(recording: Path, path: Path, window_size: str = WINDOW_SIZE) 
                         "--no-first-run",
                         f"--user-data-dir={profile}",
                     ]
-                    command += ["--use-angle=swiftshader", "--enable-unsafe-swiftshader", "--no-proxy-server"]
+                    # Anything but 127.0.0.1 (never proxied) goes to a dead loopback port: offline.
+                    command += ["--use-angle=swiftshader", "--enable-unsafe-swiftshader", "--proxy-server=127.0.0.1:9"]
                     command += ["--disable-background-networking", "--disable-component-update"]
                     command += [f"--window-size={width},{height}", f"--virtual-time-budget={budget_ms}"]
                     command += [f"--screenshot={path.resolve()}", url]
