@@ -179,14 +179,16 @@ def web_screenshot(recording: Path, path: Path, window_size: str = WINDOW_SIZE) 
                     command += [f"--screenshot={path.resolve()}", url]
                     timeout_s = budget_ms / 1000 + 120
                     result = subprocess.run(command, capture_output=True, text=True, check=False, timeout=timeout_s)
-                if result.returncode != 0 or not path.exists():
+                if result.returncode != 0 or not path.exists():  # tried again, as a slow load is
                     lines = [line for line in (result.stderr + result.stdout).splitlines() if line.strip()]
-                    raise ViewerUnavailable(f"Chromium made no screenshot ({result.returncode}): {lines[-1:] or ''}")
-                if not still_loading(path):
+                    failure = f"Chromium made no screenshot ({result.returncode}): {lines[-1:] or ''}"
+                elif still_loading(path):
+                    failure = f"the web viewer was still loading after {budget_ms / 1000:g} s"
+                else:
                     return path
         finally:
             _stop(server)
-    raise ViewerUnavailable(f"the web viewer was still loading after {WEB_LOAD_BUDGETS_MS[-1] / 1000:g} s")
+    raise ViewerUnavailable(failure)
 
 
 def _wait_listening(process: subprocess.Popen, port: int, log) -> None:
