@@ -57,6 +57,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .equation_of_state import MaterialTable
+from .keys import KeyBox
 
 VECTOR_ARRAYS = (
     "position",
@@ -265,6 +266,10 @@ class Backend(abc.ABC):
         self.precision = precision
         self.device = device
         self.threads = threads
+        self.key_box: KeyBox | None = None
+        """The box the Morton keys are computed over (None before the first sort; a backend
+        that does not sort keeps None).  It is kept from sort to sort, so the order changes
+        little, and it is part of a checkpoint: a resumed run sorts as the original did."""
         self.real = np.float32 if precision == "f32" else np.float64
         self.periodic_box = np.zeros(3) if periodic_box is None else np.asarray(periodic_box, dtype=np.float64)
 
@@ -298,7 +303,7 @@ class Backend(abc.ABC):
     def save_state(self):
         """Everything a step changes, to be given back to restore_state (a step that fails
         its checks is rolled back).  Backends may keep it on their device."""
-        return {"arrays": self.get_arrays(*ALL_ARRAYS), "key_box": getattr(self, "key_box", None)}
+        return {"arrays": self.get_arrays(*ALL_ARRAYS), "key_box": self.key_box}
 
     def restore_state(self, saved) -> None:
         self.set_arrays(**saved["arrays"])

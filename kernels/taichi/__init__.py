@@ -88,7 +88,6 @@ class TaichiBackend(Backend):
         self._neighbour_list = ti.ndarray(ti.i32, n * NEIGHBOUR_LIST_CAPACITY) if fits and not self.periodic else None
         self._listed = None  # the kernel gamma of the list, if it is that of the current particles and h
         self._tree: Octree | None = None  # built only when gravity uses it
-        self.key_box = None
         self._sample_order = None
         self._backup = None  # device copies for rolling a failed step back
         self._periodic_box = ti.math.vec3(*self.periodic_box)

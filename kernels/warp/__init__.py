@@ -75,7 +75,6 @@ class WarpBackend(Backend):
         self._levels = wp.zeros(LEVELS_METADATA_SIZE, dtype=int, device=self._device)
         self._nodes = None  # octree arrays, allocated when gravity uses the tree
         self._tree_levels: list[tuple[int, int]] = []
-        self.key_box = None
         self._backup = None  # device copies for rolling a failed step back
         self._periodic_box = self._vec(*self.periodic_box)
         self._materials = None  # the material table's device arrays (set_materials)
