@@ -11,10 +11,9 @@ MAX_LEVEL = BITS_PER_AXIS
 
 # A search of radius r uses the finest level whose cell side is at least
 # CELL_SIDE_FACTOR * r / cells_per_support: with one cell per support, cells of 0.8 to 1.6
-# radii.  Cells of 1 to 2 radii (a factor of 1) visited 9.2 candidates per neighbour in the
-# impact scene at 1e6 particles, these 5.7, for more cells per search: the density pass
-# is 1.19x and the force pass 1.04x faster side by side (0.75: 5.1 candidates per
-# neighbour, but no faster; cells_per_support = 2 is slower still).
+# radii.  Smaller cells hold fewer candidates that are not neighbours, at the cost of more
+# cells per search; 0.8 was the fastest side by side (benchmarks/RESULTS.md, "Design
+# choices measured").
 CELL_SIDE_FACTOR = 0.8
 LEVELS_METADATA_SIZE = 3 + 2 * (MAX_LEVEL + 1)
 

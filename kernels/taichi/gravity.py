@@ -10,15 +10,12 @@ bounding box.  The walk is shared by a group of up to
 bounding box: the tree is walked N / group_size times instead of N.  Otherwise the node is
 opened; leaves that are opened are summed particle by particle with the spline-softened
 force of GADGET-2.  The group's near field is evaluated per subgroup of up to
-``subgroup_size`` particles, which re-tests the group's opened leaves against its own box:
-at 1e6 particles (impact scene, f32) groups of 128 and subgroups of 32 need 1347
-interactions per particle, against 1900 for the groups evaluated whole, and gravity is 1.2x
-faster (benchmarks/side_by_side.py).  Each group is walked and evaluated in one pass
-(walk_and_evaluate): its lists are made in the scratch lists of the CPU thread that runs it
-and summed at once, while they are in the cache.  Before, a counting walk sized every
-group's lists, a second walk filled them into buffers of 2^22 entries for a batch of
-groups, and the evaluation read them back from memory: 1.20 s against 0.98 s side by side
-at 1e6 (1.22x), with the same numbers bit for bit.
+``subgroup_size`` particles, which re-tests the group's opened leaves against its own,
+smaller box, so fewer leaves are summed particle by particle.  Each group is walked and
+evaluated in one pass (walk_and_evaluate): its lists are made in the scratch lists of the
+CPU thread that runs it and summed at once, while they are in the cache, rather than
+written to memory by one walk and read back by another.  (The measurements behind these
+choices: benchmarks/RESULTS.md, "Design choices measured".)
 
 Multipoles whose centre of mass lies within the softening support (2.8 epsilon) of the
 group's box are expanded in the softened potential, as SWIFT does, instead of the
@@ -29,10 +26,8 @@ and second-moment trace T = sum m |x - com|^2, seen at d = com - x, gives
     acceleration = (m g1 + g3 (d.Q.d) / 6 + T (L'/r) / 6) d + g2 Q.d / 3.
 Beyond the support these reduce to the Newtonian terms (L = 0), which the far multipoles
 use without the branches.  Monopole-only runs keep the trace term: it is second order like
-Q, but a softened potential does not cancel it.  Before, such nodes were always opened: at
-2e5 particles (impact initial conditions, benchmarks/gravity_vs_pytreegrav.py) 533 of 1110
-interactions per particle were particle pairs, and 326 of 922 are now, at RMS force error
-8.9e-4 against 8.2e-4 (1.7e-3 without the trace term, in a prototype).  A group's list holds
+Q, but a softened potential does not cancel it.  Expanding these nodes, rather than opening
+each one, spares most of the particle pairs near the softening scale.  A group's list holds
 its Newtonian multipoles from the front and its softened ones from the back, so one buffer
 serves both.
 """

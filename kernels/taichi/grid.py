@@ -279,8 +279,7 @@ def _cell_range(level, cell, table_key: ti.template(), table_range: ti.template(
 class NeighbourGrid:
     """Host-side owner of the cell tables of one backend, and of a copy of the particle
     coordinates, one array per axis: the SPH scans load a candidate's x, y and z with one
-    index, where the vec3 array took three index computations (the scan of the density
-    pass was 1.14x faster at 1e6 particles)."""
+    index, where the vec3 array takes three index computations."""
 
     def __init__(self):
         self.coordinates = None  # x, y, z arrays, in the particles' (sorted) order
