@@ -5,21 +5,16 @@ h = eta (m / rho)^(1/3), with H = gamma h.  The left side never decreases with h
 Newton iteration kept inside a bracket (bisection when Newton leaves it) always
 converges; the evaluation at the accepted h gives rho, so no extra pass is needed.  Each
 evaluation also sums the velocity differences, so the accepted one gives div v and
-|curl v| (for the Balsara switch) without a pass of their own.  The neighbours found are
-summed in batches (grid.NEIGHBOUR_BATCH).
+|curl v| (for the Balsara switch) without a pass of their own.  The neighbours come from
+the shared loop (neighbours.search_grid) in batches; density_batch is what this pass adds.
 """
+
+import collections
 
 import taichi as ti
 
 from ..interface import AT_H_MAX, AT_H_MIN, CONVERGED, NOT_CONVERGED
-from .grid import (
-    NEIGHBOUR_BATCH,
-    cell_particles,
-    image_count,
-    image_offsets,
-    image_shift,
-    search_box,
-)
+from .neighbours import GridTables, search_grid
 from .types import Doubles, Ints, Keys, Ranges, Reals, Vectors
 
 WENDLAND_C2, CUBIC_SPLINE, GAUSSIAN = 0, 1, 2
@@ -90,69 +85,40 @@ def store_found(i, found: ti.template(), n_found, stored, neighbour_list: ti.tem
         neighbour_list[i * list_capacity + stored + k] = found[k]
 
 
+DensityPass = collections.namedtuple(
+    "DensityPass", "kind store position velocity mass norm alpha2 neighbour_list list_capacity"
+)
+"""What the density pass's batches read: the kernel, whether to list the neighbours, the
+particle arrays, the kernel's normalisation (and the Gaussian's alpha^2), the list."""
+
+
 @ti.func
-def density_sums(
-    kind: ti.template(),
-    i,
-    support,
-    position: ti.template(),
-    velocity: ti.template(),
-    mass: ti.template(),
-    coordinate_x: ti.template(),
-    coordinate_y: ti.template(),
-    coordinate_z: ti.template(),
-    table_key: ti.template(),
-    table_range: ti.template(),
-    levels: ti.template(),
-    grid_meta: ti.template(),
-    periodic_box,
-    norm,
-    alpha2,
-    store: ti.template(),
-    neighbour_list: ti.template(),
-    list_capacity,
-):
+def density_batch(sums, i, x_image, support, found: ti.template(), n_found, before, p: ti.template()):
+    """A batch's density and velocity-gradient terms added to sums (as neighbour_sums);
+    with p.store, the batch appended to i's neighbour list."""
+    sums += neighbour_sums(
+        p.kind, found, n_found, x_image, p.velocity[i], support, p.position, p.velocity, p.mass, p.norm, p.alpha2
+    )
+    if ti.static(p.store):
+        store_found(i, found, n_found, before, p.neighbour_list, p.list_capacity)
+    return sums
+
+
+@ti.func
+def density_sums(i, support, grid: ti.template(), p: ti.template()):
     """The density and velocity-gradient sums over the neighbours of i within support:
     sum_j m_j w(q), sum_j m_j q dw/dq, sum_j m_j (dw/dq / q) (v_i - v_j) . (x_i - x_j)
     (= -H^5 rho div v), the same with the cross product (= H^5 rho curl v), the number of
-    neighbours and of candidates.  If store, the first list_capacity neighbours found
-    (candidates in scan order) are written to neighbour_list from i * list_capacity."""
-    x = position[i]
-    v = velocity[i]
-    sums = ti.Vector([0.0] * 6)  # as neighbour_sums
-    counts = ti.math.ivec2(0)  # neighbours, candidates
-    offsets = image_offsets(x, support, periodic_box)
-    for image in range(image_count(periodic_box)):
-        shift, valid = image_shift(image, offsets)
-        if valid:
-            x_image = x + shift
-            box = search_box(x_image, support, grid_meta, levels)
-            found = ti.Vector([0] * NEIGHBOUR_BATCH, dt=ti.i32)
-            n_found = 0
-            for cz in range(box.n.z):
-                for cy in range(box.n.y):
-                    for cx in range(box.n.x):
-                        cell = cell_particles(box, ti.math.ivec3(cx, cy, cz), table_key, table_range, levels)
-                        counts[1] += cell[1] - cell[0]
-                        for j in range(cell[0], cell[1]):
-                            dx = x_image[0] - coordinate_x[j]
-                            dy = x_image[1] - coordinate_y[j]
-                            dz = x_image[2] - coordinate_z[j]
-                            found[n_found] = j  # kept only if inside: no branch in the scan
-                            n_found += ti.select(dx * dx + dy * dy + dz * dz < support * support, 1, 0)
-                            if n_found == NEIGHBOUR_BATCH:
-                                sums += neighbour_sums(
-                                    kind, found, n_found, x_image, v, support, position, velocity, mass, norm, alpha2
-                                )
-                                if ti.static(store):
-                                    store_found(i, found, n_found, counts[0], neighbour_list, list_capacity)
-                                counts[0] += n_found
-                                n_found = 0
-            sums += neighbour_sums(kind, found, n_found, x_image, v, support, position, velocity, mass, norm, alpha2)
-            if ti.static(store):
-                store_found(i, found, n_found, counts[0], neighbour_list, list_capacity)
-            counts[0] += n_found
-    return ti.math.vec2(sums[0], sums[1]), sums[2], ti.math.vec3(sums[3], sums[4], sums[5]), counts
+    neighbours and of candidates.  If p.store, the first list_capacity neighbours found
+    (candidates in scan order) are written to the neighbour list from i * list_capacity."""
+    zero = ti.Vector([0.0] * 6)
+    sums, neighbours, candidates = search_grid(i, p.position[i], support, grid, True, density_batch, zero, p)
+    return (
+        ti.math.vec2(sums[0], sums[1]),
+        sums[2],
+        ti.math.vec3(sums[3], sums[4], sums[5]),
+        ti.math.ivec2(neighbours, candidates),
+    )
 
 
 @ti.kernel
@@ -191,6 +157,10 @@ def solve_density(
     tolerance: float,
     max_iterations: ti.i32,
 ):
+    grid = ti.static(
+        GridTables(coordinate_x, coordinate_y, coordinate_z, table_key, table_range, levels, grid_meta, periodic_box)
+    )
+    p = ti.static(DensityPass(kind, store, position, velocity, mass, norm, alpha2, neighbour_list, list_capacity))
     for i in position:
         target = (gamma * eta) ** 3 * mass[i]
         h = ti.math.clamp(smoothing_length[i], h_min, h_max)
@@ -200,10 +170,7 @@ def solve_density(
         hi_evaluated = False
         last_step = ti.math.inf
         outcome = NOT_CONVERGED
-        sums, divergence_sum, rotation_sum, counts = density_sums(
-            kind, i, gamma * h, position, velocity, mass, coordinate_x, coordinate_y, coordinate_z, table_key,
-            table_range, levels, grid_meta, periodic_box, norm, alpha2, store, neighbour_list, list_capacity,
-        )  # fmt: skip
+        sums, divergence_sum, rotation_sum, counts = density_sums(i, gamma * h, grid, p)
         it = 1
         if ti.static(not adaptive):
             outcome = CONVERGED
@@ -244,11 +211,7 @@ def solve_density(
                             h_new = 0.5 * (lo + hi)
                         last_step = ti.abs(h_new - h)
                         h = h_new
-                        sums, divergence_sum, rotation_sum, counts = density_sums(
-                            kind, i, gamma * h, position, velocity, mass, coordinate_x, coordinate_y, coordinate_z,
-                            table_key, table_range, levels, grid_meta, periodic_box, norm, alpha2, store,
-                            neighbour_list, list_capacity,
-                        )  # fmt: skip
+                        sums, divergence_sum, rotation_sum, counts = density_sums(i, gamma * h, grid, p)
                         it += 1
         support = gamma * h
         smoothing_length[i] = h
