@@ -12,18 +12,13 @@ continuous equations.  Pi_ij = (-alpha c_ij mu_ij + beta mu_ij^2) / rho_ij for a
 pairs, times the mean Balsara factor (Balsara 1995), which switches viscosity off in shear.
 """
 
+import collections
+
 import taichi as ti
 
 from .density import kernel_w_dw
-from .grid import (
-    NEIGHBOUR_BATCH,
-    cell_particles,
-    image_count,
-    image_offsets,
-    image_shift,
-    minimum_image,
-    search_box,
-)
+from .grid import NEIGHBOUR_BATCH, minimum_image
+from .neighbours import GridTables, scan_list, search_grid
 from .types import Doubles, Ints, Keys, PairList, Ranges, Reals, Vectors
 
 
@@ -223,6 +218,29 @@ def batch_terms(
     return terms, v_sig
 
 
+ForcePass = collections.namedtuple(
+    "ForcePass",
+    "kind position velocity mass smoothing_length density pressure sound_speed grad_h_term balsara "
+    "partner_pairs pair_total incoming_count gamma norm alpha2 viscosity_alpha viscosity_beta",
+)
+"""What the force pass's batches read: the kernel, the particle arrays, the partner list it
+appends to, and the kernel's and the viscosity's parameters."""
+
+
+@ti.func
+def force_batch(sums, i, x_image, support, found: ti.template(), n_found, before, p: ti.template()):
+    """A batch's acceleration and du/dt added to sums[0:4], its largest signal speed taken
+    into sums[4]; its partner pairs appended (batch_terms)."""
+    terms, signal = batch_terms(
+        p.kind, i, x_image, found, n_found, support, p.position, p.velocity, p.mass, p.smoothing_length, p.density,
+        p.pressure, p.sound_speed, p.grad_h_term, p.balsara, p.partner_pairs, p.pair_total, p.incoming_count,
+        p.gamma, p.norm, p.alpha2, p.viscosity_alpha, p.viscosity_beta,
+    )  # fmt: skip
+    return ti.Vector(
+        [sums[0] + terms[0], sums[1] + terms[1], sums[2] + terms[2], sums[3] + terms[3], ti.max(sums[4], signal)]
+    )
+
+
 @ti.kernel
 def sph_forces(
     kind: ti.template(),
@@ -265,87 +283,35 @@ def sph_forces(
     search, so the pair (j, i) is appended to partner_pairs (while it has room: pair_total
     counts them all) and incoming_count[j] counts it (both zero on entry); partner_forces
     adds those terms.  The two tests use one r_ij, so every pair is taken exactly once from
-    each side.  The neighbours found are summed in batches (grid.NEIGHBOUR_BATCH).  With
+    each side.  The neighbours come from the shared loop (neighbours.py) in batches.  With
     use_list, a particle whose neighbours the density pass listed (all of them: at most
     list_capacity) takes them from the list, in the order of the search, instead of
     searching again."""
+    grid = ti.static(
+        GridTables(coordinate_x, coordinate_y, coordinate_z, table_key, table_range, levels, grid_meta, periodic_box)
+    )
+    p = ti.static(ForcePass(kind, position, velocity, mass, smoothing_length, density, pressure, sound_speed, grad_h_term,
+                            balsara, partner_pairs, pair_total, incoming_count, gamma, norm, alpha2, viscosity_alpha,
+                            viscosity_beta))  # fmt: skip
     for i in position:
         x = position[i]
         support_i = gamma * smoothing_length[i]
-        terms = ti.math.vec4(0.0)  # acceleration, du/dt
-        v_sig = 2.0 * sound_speed[i]
+        sums = ti.Vector([0.0, 0.0, 0.0, 0.0, 2.0 * sound_speed[i]])  # acceleration, du/dt, signal speed
         candidates = 0
         listed = False
         if ti.static(use_list):
             if neighbour_count[i] <= list_capacity:
                 listed = True
                 candidates = neighbour_count[i]
-                found = ti.Vector([0] * NEIGHBOUR_BATCH, dt=ti.i32)
-                n_found = 0
-                for k in range(i * list_capacity, i * list_capacity + neighbour_count[i]):
-                    j = neighbour_list[k]
-                    dx = x[0] - coordinate_x[j]
-                    dy = x[1] - coordinate_y[j]
-                    dz = x[2] - coordinate_z[j]
-                    r2 = dx * dx + dy * dy + dz * dz
-                    found[n_found] = j  # the particle itself is listed: kept only if r > 0
-                    n_found += ti.select(r2 < support_i * support_i and r2 > 0.0, 1, 0)
-                    if n_found == NEIGHBOUR_BATCH:
-                        batch, batch_signal = batch_terms(
-                            kind, i, x, found, n_found, support_i, position, velocity, mass, smoothing_length,
-                            density, pressure, sound_speed, grad_h_term, balsara, partner_pairs, pair_total,
-                            incoming_count, gamma, norm, alpha2, viscosity_alpha, viscosity_beta,
-                        )  # fmt: skip
-                        terms += batch
-                        v_sig = ti.max(v_sig, batch_signal)
-                        n_found = 0
-                batch, batch_signal = batch_terms(
-                    kind, i, x, found, n_found, support_i, position, velocity, mass, smoothing_length, density,
-                    pressure, sound_speed, grad_h_term, balsara, partner_pairs, pair_total, incoming_count, gamma, norm,
-                    alpha2, viscosity_alpha, viscosity_beta,
-                )  # fmt: skip
-                terms += batch
-                v_sig = ti.max(v_sig, batch_signal)
-        offsets = image_offsets(x, support_i, periodic_box)
-        for image in range(ti.select(listed, 0, image_count(periodic_box))):
-            shift, valid = image_shift(image, offsets)
-            if valid:
-                x_image = x + shift
-                box = search_box(x_image, support_i, grid_meta, levels)
-                found = ti.Vector([0] * NEIGHBOUR_BATCH, dt=ti.i32)
-                n_found = 0
-                for cz in range(box.n.z):
-                    for cy in range(box.n.y):
-                        for cx in range(box.n.x):
-                            cell = cell_particles(box, ti.math.ivec3(cx, cy, cz), table_key, table_range, levels)
-                            candidates += cell[1] - cell[0]
-                            for j in range(cell[0], cell[1]):
-                                dx = x_image[0] - coordinate_x[j]
-                                dy = x_image[1] - coordinate_y[j]
-                                dz = x_image[2] - coordinate_z[j]
-                                r2 = dx * dx + dy * dy + dz * dz
-                                found[n_found] = j  # kept only if inside: no branch in the scan
-                                n_found += ti.select(r2 < support_i * support_i and r2 > 0.0, 1, 0)
-                                if n_found == NEIGHBOUR_BATCH:
-                                    batch, batch_signal = batch_terms(
-                                        kind, i, x_image, found, n_found, support_i, position, velocity, mass,
-                                        smoothing_length, density, pressure, sound_speed, grad_h_term, balsara,
-                                        partner_pairs, pair_total, incoming_count, gamma, norm, alpha2,
-                                        viscosity_alpha, viscosity_beta,
-                                    )  # fmt: skip
-                                    terms += batch
-                                    v_sig = ti.max(v_sig, batch_signal)
-                                    n_found = 0
-                batch, batch_signal = batch_terms(
-                    kind, i, x_image, found, n_found, support_i, position, velocity, mass, smoothing_length, density,
-                    pressure, sound_speed, grad_h_term, balsara, partner_pairs, pair_total, incoming_count, gamma, norm,
-                    alpha2, viscosity_alpha, viscosity_beta,
-                )  # fmt: skip
-                terms += batch
-                v_sig = ti.max(v_sig, batch_signal)
-        acceleration[i] = terms.xyz
-        internal_energy_rate[i] = terms.w
-        signal_speed[i] = v_sig
+                start = i * list_capacity
+                sums, _ = scan_list(
+                    i, x, support_i, neighbour_list, start, candidates, grid, False, force_batch, sums, p
+                )
+        if not listed:
+            sums, _, candidates = search_grid(i, x, support_i, grid, False, force_batch, sums, p)
+        acceleration[i] = ti.math.vec3(sums[0], sums[1], sums[2])
+        internal_energy_rate[i] = sums[3]
+        signal_speed[i] = sums[4]
         candidate_count[i] = candidates
 
 
