@@ -10,7 +10,7 @@ import functools
 import warp as wp
 
 from ..interface import AT_H_MAX, AT_H_MIN, CONVERGED, NOT_CONVERGED
-from .grid import box_cell_count, cell_particles, periodic_functions, search_box
+from .neighbours import grid_tables, search_grid
 
 WENDLAND_C2, CUBIC_SPLINE, GAUSSIAN = 0, 1, 2
 KERNEL_IDS = {"wendland_c2": WENDLAND_C2, "cubic_spline": CUBIC_SPLINE, "gaussian": GAUSSIAN}
@@ -46,53 +46,82 @@ def smoothing_kernel(real, kind: int):
     return w_dw
 
 
-def to_f64(real):
+@functools.cache
+def pass_types(real):
+    """The structs of the density passes for one precision: what their pair functions read,
+    and what they sum."""
     vec = wp.types.vector(3, real)
 
-    @wp.func
-    def convert(x: vec) -> wp.vec3d:
-        return wp.vec3d(wp.float64(x[0]), wp.float64(x[1]), wp.float64(x[2]))
+    @wp.struct
+    class DensityContext:
+        mass: wp.array(dtype=real)
+        norm: real
+        alpha2: real
 
-    return convert
+    @wp.struct
+    class DensitySums:
+        w: real
+        q_dw: real
+        neighbours: int
+
+    @wp.struct
+    class GradientContext:
+        velocity: wp.array(dtype=vec)
+        mass: wp.array(dtype=real)
+        smoothing_length: wp.array(dtype=real)
+        incoming_count: wp.array(dtype=int)
+        own_velocity: vec
+        gamma: real
+        norm: real
+        alpha2: real
+
+    @wp.struct
+    class GradientSums:
+        divergence: real
+        rotation: vec
+
+    return DensityContext, DensitySums, GradientContext, GradientSums
 
 
 @functools.cache
 def kernels(real, kind: int, adaptive: bool):
     vec = wp.types.vector(3, real)
     w_dw = smoothing_kernel(real, kind)
-    as_f64 = to_f64(real)
-    image_offsets, image_count, image_shift, _ = periodic_functions(real)
+    tables = grid_tables(real)
+    DensityContext, DensitySums, GradientContext, GradientSums = pass_types(real)
 
     @wp.func
-    def density_sums(
-        i: int, support: real, position: wp.array(dtype=vec), mass: wp.array(dtype=real),
-        table_key: wp.array(dtype=wp.uint64), table_range: wp.array(dtype=wp.vec2i), levels: wp.array(dtype=int),
-        origin: wp.vec3d, scale: wp.float64, periodic_box: vec, norm: real, alpha2: real,
-    ):  # fmt: skip
-        x = position[i]
-        sum_w = real(0.0)
-        sum_q_dw = real(0.0)
-        neighbours = int(0)
-        candidates = int(0)
-        offsets = image_offsets(x, support, periodic_box)
-        for image in range(image_count(periodic_box)):
-            shift, valid = image_shift(image, offsets)
-            if valid:
-                x_image = x + shift
-                box = search_box(as_f64(x_image), wp.float64(support), origin, scale, levels)
-                for c in range(box_cell_count(box)):
-                    cell = cell_particles(box, c, table_key, table_range, levels)
-                    for j in range(cell[0], cell[1]):
-                        dx = x_image - position[j]
-                        r2 = wp.dot(dx, dx)
-                        candidates += 1
-                        if r2 < support * support:
-                            q = wp.sqrt(r2) / support
-                            w, dw = w_dw(q, norm, alpha2)
-                            sum_w += mass[j] * w
-                            sum_q_dw += mass[j] * q * dw
-                            neighbours += 1
-        return sum_w, sum_q_dw, neighbours, candidates
+    def density_pair(sums: DensitySums, i: int, j: int, dx: vec, r2: real, support: real, c: DensityContext):
+        out = sums
+        q = wp.sqrt(r2) / support
+        w, dw = w_dw(q, c.norm, c.alpha2)
+        out.w += c.mass[j] * w
+        out.q_dw += c.mass[j] * q * dw
+        out.neighbours += 1
+        return out
+
+    search_density = search_grid(real, density_pair, DensitySums, DensityContext, True)
+
+    @wp.func
+    def density_sums(i: int, support: real, grid: tables, c: DensityContext):
+        sums, candidates = search_density(i, grid.position[i], support, grid, DensitySums(), c)
+        return sums.w, sums.q_dw, sums.neighbours, candidates
+
+    @wp.func
+    def gradient_pair(sums: GradientSums, i: int, j: int, dx: vec, r2: real, support: real, c: GradientContext):
+        out = sums
+        r = wp.sqrt(r2)
+        w, dw = w_dw(r / support, c.norm, c.alpha2)
+        grad = (dw / (support * support * support * support) / r) * dx
+        dv = c.own_velocity - c.velocity[j]
+        out.divergence -= c.mass[j] * wp.dot(dv, grad)
+        out.rotation += c.mass[j] * wp.cross(dv, grad)
+        support_j = c.gamma * c.smoothing_length[j]
+        if r2 >= support_j * support_j:
+            wp.atomic_add(c.incoming_count, j, 1)
+        return out
+
+    search_gradients = search_grid(real, gradient_pair, GradientSums, GradientContext, False)
 
     @wp.kernel(module="unique")
     def solve_density(
@@ -104,6 +133,18 @@ def kernels(real, kind: int, adaptive: bool):
         h_max: real, tolerance: real, max_iterations: int,
     ):  # fmt: skip
         i = wp.tid()
+        grid = tables()
+        grid.position = position
+        grid.table_key = table_key
+        grid.table_range = table_range
+        grid.levels = levels
+        grid.origin = origin
+        grid.scale = scale
+        grid.periodic_box = periodic_box
+        c = DensityContext()
+        c.mass = mass
+        c.norm = norm
+        c.alpha2 = alpha2
         target = (gamma * eta) * (gamma * eta) * (gamma * eta) * mass[i]
         h = wp.clamp(smoothing_length[i], h_min, h_max)
         lo = real(h_min)
@@ -112,9 +153,7 @@ def kernels(real, kind: int, adaptive: bool):
         hi_evaluated = bool(False)
         last_step = real(wp.inf)
         outcome = int(NOT_CONVERGED)
-        sum_w, sum_q_dw, neighbours, candidates = density_sums(
-            i, gamma * h, position, mass, table_key, table_range, levels, origin, scale, periodic_box, norm, alpha2
-        )
+        sum_w, sum_q_dw, neighbours, candidates = density_sums(i, gamma * h, grid, c)
         it = int(1)
         if wp.static(not adaptive):
             outcome = CONVERGED
@@ -151,20 +190,7 @@ def kernels(real, kind: int, adaptive: bool):
                         h_new = real(0.5) * (lo + hi)
                     last_step = wp.abs(h_new - h)
                     h = h_new
-                    sum_w, sum_q_dw, neighbours, candidates = density_sums(
-                        i,
-                        gamma * h,
-                        position,
-                        mass,
-                        table_key,
-                        table_range,
-                        levels,
-                        origin,
-                        scale,
-                        periodic_box,
-                        norm,
-                        alpha2,
-                    )
+                    sum_w, sum_q_dw, neighbours, candidates = density_sums(i, gamma * h, grid, c)
                     it += 1
         support = gamma * h
         smoothing_length[i] = h
@@ -188,32 +214,27 @@ def kernels(real, kind: int, adaptive: bool):
         periodic_box: vec, gamma: real, norm: real, alpha2: real,
     ):  # fmt: skip
         i = wp.tid()
-        x = position[i]
-        v = velocity[i]
+        grid = tables()
+        grid.position = position
+        grid.table_key = table_key
+        grid.table_range = table_range
+        grid.levels = levels
+        grid.origin = origin
+        grid.scale = scale
+        grid.periodic_box = periodic_box
+        c = GradientContext()
+        c.velocity = velocity
+        c.mass = mass
+        c.smoothing_length = smoothing_length
+        c.incoming_count = incoming_count
+        c.own_velocity = velocity[i]
+        c.gamma = gamma
+        c.norm = norm
+        c.alpha2 = alpha2
         support = gamma * smoothing_length[i]
-        div = real(0.0)
-        rot = vec(real(0.0))
-        offsets = image_offsets(x, support, periodic_box)
-        for image in range(image_count(periodic_box)):
-            shift, valid = image_shift(image, offsets)
-            if valid:
-                x_image = x + shift
-                box = search_box(as_f64(x_image), wp.float64(support), origin, scale, levels)
-                for c in range(box_cell_count(box)):
-                    cell = cell_particles(box, c, table_key, table_range, levels)
-                    for j in range(cell[0], cell[1]):
-                        dx = x_image - position[j]
-                        r2 = wp.dot(dx, dx)
-                        if r2 < support * support and r2 > real(0.0):
-                            r = wp.sqrt(r2)
-                            w, dw = w_dw(r / support, norm, alpha2)
-                            grad = (dw / (support * support * support * support) / r) * dx
-                            dv = v - velocity[j]
-                            div -= mass[j] * wp.dot(dv, grad)
-                            rot += mass[j] * wp.cross(dv, grad)
-                            support_j = gamma * smoothing_length[j]
-                            if r2 >= support_j * support_j:
-                                wp.atomic_add(incoming_count, j, 1)
+        sums, _ = search_gradients(i, position[i], support, grid, GradientSums(), c)
+        div = sums.divergence
+        rot = sums.rotation
         divergence[i] = div / density[i]
         curl[i] = wp.length(rot) / density[i]
 

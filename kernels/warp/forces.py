@@ -5,8 +5,9 @@ import functools
 
 import warp as wp
 
-from .density import smoothing_kernel, to_f64
-from .grid import box_cell_count, cell_particles, periodic_functions, search_box
+from .density import smoothing_kernel
+from .grid import periodic_functions
+from .neighbours import grid_tables, search_grid
 
 
 @wp.kernel
@@ -38,11 +39,57 @@ def sort_partner_lists(
 
 
 @functools.cache
+def pass_types(real):
+    """The structs of the force passes for one precision: what their pair functions read,
+    and what they sum."""
+    vec = wp.types.vector(3, real)
+
+    @wp.struct
+    class PartnerContext:
+        smoothing_length: wp.array(dtype=real)
+        incoming_count: wp.array(dtype=int)
+        incoming_offset: wp.array(dtype=int)
+        incoming_fill: wp.array(dtype=int)
+        incoming: wp.array(dtype=int)
+        gamma: real
+
+    @wp.struct
+    class PartnerSums:
+        partners: int
+
+    @wp.struct
+    class ForceContext:
+        position: wp.array(dtype=vec)
+        velocity: wp.array(dtype=vec)
+        mass: wp.array(dtype=real)
+        smoothing_length: wp.array(dtype=real)
+        density: wp.array(dtype=real)
+        pressure: wp.array(dtype=real)
+        sound_speed: wp.array(dtype=real)
+        grad_h_term: wp.array(dtype=real)
+        balsara: wp.array(dtype=real)
+        gamma: real
+        norm: real
+        alpha2: real
+        viscosity_alpha: real
+        viscosity_beta: real
+
+    @wp.struct
+    class ForceSums:
+        acceleration: vec
+        du: real
+        signal: real
+
+    return PartnerContext, PartnerSums, ForceContext, ForceSums
+
+
+@functools.cache
 def kernels(real, kind: int, balsara_on: bool):
     vec = wp.types.vector(3, real)
     w_dw = smoothing_kernel(real, kind)
-    as_f64 = to_f64(real)
-    image_offsets, image_count, image_shift, minimum_image = periodic_functions(real)
+    _, _, _, minimum_image = periodic_functions(real)
+    tables = grid_tables(real)
+    PartnerContext, PartnerSums, ForceContext, ForceSums = pass_types(real)
 
     @wp.kernel(module="unique")
     def balsara_factor(
@@ -57,6 +104,20 @@ def kernels(real, kind: int, balsara_on: bool):
         else:
             factor[i] = real(1.0)
 
+    @wp.func
+    def partner_pair(sums: PartnerSums, i: int, j: int, dx: vec, r2: real, support: real, c: PartnerContext):
+        """i into the list of its neighbour j if j's support does not hold it."""
+        out = sums
+        support_j = c.gamma * c.smoothing_length[j]
+        if r2 >= support_j * support_j:
+            slot = wp.atomic_add(c.incoming_fill, j, 1)
+            if slot < c.incoming_count[j]:
+                c.incoming[c.incoming_offset[j] + slot] = i
+            out.partners += 1
+        return out
+
+    search_partners = search_grid(real, partner_pair, PartnerSums, PartnerContext, False)
+
     @wp.kernel(module="unique")
     def collect_incoming(
         position: wp.array(dtype=vec), smoothing_length: wp.array(dtype=real), incoming_count: wp.array(dtype=int),
@@ -65,24 +126,22 @@ def kernels(real, kind: int, balsara_on: bool):
         origin: wp.vec3d, scale: wp.float64, periodic_box: vec, gamma: real,
     ):  # fmt: skip
         i = wp.tid()
-        x = position[i]
-        support = gamma * smoothing_length[i]
-        offsets = image_offsets(x, support, periodic_box)
-        for image in range(image_count(periodic_box)):
-            shift, valid = image_shift(image, offsets)
-            if valid:
-                x_image = x + shift
-                box = search_box(as_f64(x_image), wp.float64(support), origin, scale, levels)
-                for c in range(box_cell_count(box)):
-                    cell = cell_particles(box, c, table_key, table_range, levels)
-                    for j in range(cell[0], cell[1]):
-                        dx = x_image - position[j]
-                        r2 = wp.dot(dx, dx)
-                        support_j = gamma * smoothing_length[j]
-                        if r2 < support * support and r2 > real(0.0) and r2 >= support_j * support_j:
-                            slot = wp.atomic_add(incoming_fill, j, 1)
-                            if slot < incoming_count[j]:
-                                incoming[incoming_offset[j] + slot] = i
+        grid = tables()
+        grid.position = position
+        grid.table_key = table_key
+        grid.table_range = table_range
+        grid.levels = levels
+        grid.origin = origin
+        grid.scale = scale
+        grid.periodic_box = periodic_box
+        c = PartnerContext()
+        c.smoothing_length = smoothing_length
+        c.incoming_count = incoming_count
+        c.incoming_offset = incoming_offset
+        c.incoming_fill = incoming_fill
+        c.incoming = incoming
+        c.gamma = gamma
+        search_partners(i, position[i], gamma * smoothing_length[i], grid, PartnerSums(), c)
 
     @wp.func
     def pair_terms(
@@ -123,6 +182,20 @@ def kernels(real, kind: int, balsara_on: bool):
             du += real(0.5) * m_j * visc * w * mean_dw
         return acc, du, c_i + c_j - real(3.0) * wp.min(w, real(0.0))
 
+    @wp.func
+    def force_pair(sums: ForceSums, i: int, j: int, dx: vec, r2: real, support: real, c: ForceContext):
+        a, d, s = pair_terms(
+            i, j, dx, support, c.position, c.velocity, c.mass, c.smoothing_length, c.density, c.pressure,
+            c.sound_speed, c.grad_h_term, c.balsara, c.gamma, c.norm, c.alpha2, c.viscosity_alpha, c.viscosity_beta,
+        )  # fmt: skip
+        out = sums
+        out.acceleration += a
+        out.du += d
+        out.signal = wp.max(out.signal, s)
+        return out
+
+    search_forces = search_grid(real, force_pair, ForceSums, ForceContext, False)
+
     @wp.kernel(module="unique")
     def sph_forces(
         position: wp.array(dtype=vec), velocity: wp.array(dtype=vec), mass: wp.array(dtype=real),
@@ -135,32 +208,37 @@ def kernels(real, kind: int, balsara_on: bool):
         alpha2: real, viscosity_alpha: real, viscosity_beta: real,
     ):  # fmt: skip
         i = wp.tid()
+        grid = tables()
+        grid.position = position
+        grid.table_key = table_key
+        grid.table_range = table_range
+        grid.levels = levels
+        grid.origin = origin
+        grid.scale = scale
+        grid.periodic_box = periodic_box
+        c = ForceContext()
+        c.position = position
+        c.velocity = velocity
+        c.mass = mass
+        c.smoothing_length = smoothing_length
+        c.density = density
+        c.pressure = pressure
+        c.sound_speed = sound_speed
+        c.grad_h_term = grad_h_term
+        c.balsara = balsara
+        c.gamma = gamma
+        c.norm = norm
+        c.alpha2 = alpha2
+        c.viscosity_alpha = viscosity_alpha
+        c.viscosity_beta = viscosity_beta
         x = position[i]
         support_i = gamma * smoothing_length[i]
-        acc = vec(real(0.0))
-        du = real(0.0)
-        v_sig = real(2.0) * sound_speed[i]
-        candidates = int(0)
-        offsets = image_offsets(x, support_i, periodic_box)
-        for image in range(image_count(periodic_box)):
-            shift, valid = image_shift(image, offsets)
-            if valid:
-                x_image = x + shift
-                box = search_box(as_f64(x_image), wp.float64(support_i), origin, scale, levels)
-                for c in range(box_cell_count(box)):
-                    cell = cell_particles(box, c, table_key, table_range, levels)
-                    for j in range(cell[0], cell[1]):
-                        dx = x_image - position[j]
-                        r2 = wp.dot(dx, dx)
-                        candidates += 1
-                        if r2 < support_i * support_i and r2 > real(0.0):
-                            a, d, s = pair_terms(
-                                i, j, dx, support_i, position, velocity, mass, smoothing_length, density, pressure, sound_speed,
-                                grad_h_term, balsara, gamma, norm, alpha2, viscosity_alpha, viscosity_beta,
-                            )  # fmt: skip
-                            acc += a
-                            du += d
-                            v_sig = wp.max(v_sig, s)
+        start_sums = ForceSums()
+        start_sums.signal = real(2.0) * sound_speed[i]
+        sums, candidates = search_forces(i, x, support_i, grid, start_sums, c)
+        acc = sums.acceleration
+        du = sums.du
+        v_sig = sums.signal
         start = incoming_offset[i]
         for k in range(start, start + incoming_fill[i]):
             partner = incoming[k]
