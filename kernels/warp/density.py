@@ -10,7 +10,7 @@ import functools
 import warp as wp
 
 from ..interface import AT_H_MAX, AT_H_MIN, CONVERGED, NOT_CONVERGED
-from .neighbours import grid_tables, search_grid
+from .neighbours import grid_builder, grid_tables, search_grid
 
 WENDLAND_C2, CUBIC_SPLINE, GAUSSIAN = 0, 1, 2
 KERNEL_IDS = {"wendland_c2": WENDLAND_C2, "cubic_spline": CUBIC_SPLINE, "gaussian": GAUSSIAN}
@@ -88,6 +88,7 @@ def kernels(real, kind: int, adaptive: bool):
     vec = wp.types.vector(3, real)
     w_dw = smoothing_kernel(real, kind)
     tables = grid_tables(real)
+    make_grid = grid_builder(real)
     DensityContext, DensitySums, GradientContext, GradientSums = pass_types(real)
 
     @wp.func
@@ -133,14 +134,7 @@ def kernels(real, kind: int, adaptive: bool):
         h_max: real, tolerance: real, max_iterations: int,
     ):  # fmt: skip
         i = wp.tid()
-        grid = tables()
-        grid.position = position
-        grid.table_key = table_key
-        grid.table_range = table_range
-        grid.levels = levels
-        grid.origin = origin
-        grid.scale = scale
-        grid.periodic_box = periodic_box
+        grid = make_grid(position, table_key, table_range, levels, origin, scale, periodic_box)
         c = DensityContext()
         c.mass = mass
         c.norm = norm
@@ -214,14 +208,7 @@ def kernels(real, kind: int, adaptive: bool):
         periodic_box: vec, gamma: real, norm: real, alpha2: real,
     ):  # fmt: skip
         i = wp.tid()
-        grid = tables()
-        grid.position = position
-        grid.table_key = table_key
-        grid.table_range = table_range
-        grid.levels = levels
-        grid.origin = origin
-        grid.scale = scale
-        grid.periodic_box = periodic_box
+        grid = make_grid(position, table_key, table_range, levels, origin, scale, periodic_box)
         c = GradientContext()
         c.velocity = velocity
         c.mass = mass

@@ -7,7 +7,7 @@ import warp as wp
 
 from .density import smoothing_kernel
 from .grid import periodic_functions
-from .neighbours import grid_tables, search_grid
+from .neighbours import grid_builder, search_grid
 
 
 @wp.kernel
@@ -88,7 +88,7 @@ def kernels(real, kind: int, balsara_on: bool):
     vec = wp.types.vector(3, real)
     w_dw = smoothing_kernel(real, kind)
     _, _, _, minimum_image = periodic_functions(real)
-    tables = grid_tables(real)
+    make_grid = grid_builder(real)
     PartnerContext, PartnerSums, ForceContext, ForceSums = pass_types(real)
 
     @wp.kernel(module="unique")
@@ -126,14 +126,7 @@ def kernels(real, kind: int, balsara_on: bool):
         origin: wp.vec3d, scale: wp.float64, periodic_box: vec, gamma: real,
     ):  # fmt: skip
         i = wp.tid()
-        grid = tables()
-        grid.position = position
-        grid.table_key = table_key
-        grid.table_range = table_range
-        grid.levels = levels
-        grid.origin = origin
-        grid.scale = scale
-        grid.periodic_box = periodic_box
+        grid = make_grid(position, table_key, table_range, levels, origin, scale, periodic_box)
         c = PartnerContext()
         c.smoothing_length = smoothing_length
         c.incoming_count = incoming_count
@@ -208,14 +201,7 @@ def kernels(real, kind: int, balsara_on: bool):
         alpha2: real, viscosity_alpha: real, viscosity_beta: real,
     ):  # fmt: skip
         i = wp.tid()
-        grid = tables()
-        grid.position = position
-        grid.table_key = table_key
-        grid.table_range = table_range
-        grid.levels = levels
-        grid.origin = origin
-        grid.scale = scale
-        grid.periodic_box = periodic_box
+        grid = make_grid(position, table_key, table_range, levels, origin, scale, periodic_box)
         c = ForceContext()
         c.position = position
         c.velocity = velocity

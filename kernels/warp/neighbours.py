@@ -37,6 +37,31 @@ def grid_tables(real):
 
 
 @functools.cache
+def grid_builder(real):
+    """grid(position, table_key, table_range, levels, origin, scale, periodic_box): the
+    GridTables of a kernel's arguments."""
+    vec = wp.types.vector(3, real)
+    tables = grid_tables(real)
+
+    @wp.func
+    def grid(
+        position: wp.array(dtype=vec), table_key: wp.array(dtype=wp.uint64), table_range: wp.array(dtype=wp.vec2i),
+        levels: wp.array(dtype=int), origin: wp.vec3d, scale: wp.float64, periodic_box: vec,
+    ) -> tables:  # fmt: skip
+        out = tables()
+        out.position = position
+        out.table_key = table_key
+        out.table_range = table_range
+        out.levels = levels
+        out.origin = origin
+        out.scale = scale
+        out.periodic_box = periodic_box
+        return out
+
+    return grid
+
+
+@functools.cache
 def as_f64(real):
     vec = wp.types.vector(3, real)
 
