@@ -25,6 +25,8 @@ from dataclasses import dataclass
 import numpy as np
 
 KERNEL_NAMES = ("wendland_c2", "cubic_spline", "gaussian")
+WENDLAND_C2, CUBIC_SPLINE, GAUSSIAN = range(len(KERNEL_NAMES))
+"""Each kernel's id: the compile-time constant by which the backends' kernels choose its w(q)."""
 
 
 @dataclass(frozen=True)
@@ -33,6 +35,11 @@ class SmoothingKernel:
     gamma: float  # support radius / h
     normalisation: float  # the constant factor of w(q)
     gaussian_alpha: float = 0.0  # only for the Gaussian
+
+    @property
+    def id(self) -> int:
+        """The kernel's id (WENDLAND_C2, CUBIC_SPLINE or GAUSSIAN), as the backends know it."""
+        return KERNEL_NAMES.index(self.name)
 
     def neighbour_number(self, eta: float) -> float:
         """Expected neighbours inside the support for resolution eta."""

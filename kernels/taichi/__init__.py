@@ -180,8 +180,7 @@ class TaichiBackend(Backend):
 
     def _kernel_constants(self, hydro: HydroParams):
         kernel = get_kernel(hydro.kernel, hydro.gaussian_cutoff)
-        kind = density_kernels.KERNEL_IDS[hydro.kernel]
-        return kernel, kind, (kernel.gamma, kernel.normalisation, kernel.gaussian_alpha**2)
+        return kernel, kernel.id, (kernel.gamma, kernel.normalisation, kernel.gaussian_alpha**2)
 
     def build_grid(self, hydro: HydroParams) -> StageStats:
         runtime.check_generation(self._generation)

@@ -15,67 +15,8 @@ import taichi as ti
 
 from ..interface import AT_H_MAX, AT_H_MIN, CONVERGED, NOT_CONVERGED
 from .neighbours import GridTables, search_grid
+from .sph import neighbour_sums
 from .types import Doubles, Ints, Keys, Ranges, Reals, Vectors
-
-WENDLAND_C2, CUBIC_SPLINE, GAUSSIAN = 0, 1, 2
-KERNEL_IDS = {"wendland_c2": WENDLAND_C2, "cubic_spline": CUBIC_SPLINE, "gaussian": GAUSSIAN}
-
-
-@ti.func
-def kernel_w_dw(kind: ti.template(), q, norm, alpha2):
-    """w(q) and dw/dq of the normalised kernel with support 1 (zero for q >= 1)."""
-    w = 0.0
-    dw = 0.0
-    if q < 1.0:
-        if ti.static(kind == WENDLAND_C2):
-            t = 1.0 - q
-            t3 = t * t * t
-            w = norm * t3 * t * (1.0 + 4.0 * q)
-            dw = -20.0 * norm * q * t3
-        elif ti.static(kind == CUBIC_SPLINE):
-            if q < 0.5:
-                w = norm * (1.0 - 6.0 * q * q + 6.0 * q * q * q)
-                dw = norm * (-12.0 * q + 18.0 * q * q)
-            else:
-                t = 1.0 - q
-                w = 2.0 * norm * t * t * t
-                dw = -6.0 * norm * t * t
-        else:
-            w = norm * ti.exp(-alpha2 * q * q)
-            dw = -2.0 * alpha2 * q * w
-    return ti.math.vec2(w, dw)
-
-
-@ti.func
-def neighbour_sums(
-    kind: ti.template(),
-    found: ti.template(),
-    n_found,
-    x,
-    v,
-    support,
-    position: ti.template(),
-    velocity: ti.template(),
-    mass: ti.template(),
-    norm,
-    alpha2,
-):
-    """density_sums' terms of the first n_found neighbours in found (the buffer of
-    grid.NEIGHBOUR_BATCH: branch-free, so that the loop vectorises), as one vector:
-    w, q dw/dq, the divergence sum, the rotation sum (3 components)."""
-    sums = ti.Vector([0.0] * 6)
-    for k in range(n_found):
-        j = found[k]
-        dx = x - position[j]
-        r2 = dx.dot(dx)
-        q = ti.sqrt(r2) / support
-        wd = kernel_w_dw(kind, q, norm, alpha2)
-        m_j = mass[j]
-        weight = ti.select(r2 > 0.0, m_j * wd[1] / q, 0.0)  # the particle itself adds no gradient
-        dv = v - velocity[j]
-        rotation = weight * dv.cross(dx)
-        sums += ti.Vector([m_j * wd[0], m_j * q * wd[1], weight * dv.dot(dx), rotation[0], rotation[1], rotation[2]])
-    return sums
 
 
 @ti.func

@@ -16,9 +16,9 @@ import collections
 
 import taichi as ti
 
-from .density import kernel_w_dw
 from .grid import NEIGHBOUR_BATCH, minimum_image
 from .neighbours import GridTables, scan_list, search_grid
+from .sph import pair_terms
 from .types import Doubles, Ints, Keys, PairList, Ranges, Reals, Vectors
 
 
@@ -76,60 +76,6 @@ def list_partners(
                 incoming[b + 1] = incoming[b]
                 b -= 1
             incoming[b + 1] = value
-
-
-@ti.func
-def pair_terms(
-    kind: ti.template(),
-    i,
-    j,
-    dx,
-    support_i,
-    position: ti.template(),
-    velocity: ti.template(),
-    mass: ti.template(),
-    smoothing_length: ti.template(),
-    density: ti.template(),
-    pressure: ti.template(),
-    sound_speed: ti.template(),
-    grad_h_term: ti.template(),
-    balsara: ti.template(),
-    gamma,
-    norm,
-    alpha2,
-    viscosity_alpha,
-    viscosity_beta,
-):
-    """Acceleration, du/dt and signal speed that j, at separation dx = x_i - x_j (of the
-    nearest image), contributes to i; each kernel gradient is zero outside its own support."""
-    r2 = dx.dot(dx)
-    r = ti.sqrt(r2)
-    h_i = smoothing_length[i]
-    h_j = smoothing_length[j]
-    support_j = gamma * h_j
-    dw_i = kernel_w_dw(kind, r / support_i, norm, alpha2)[1] / support_i**4
-    dw_j = kernel_w_dw(kind, r / support_j, norm, alpha2)[1] / support_j**4
-    unit = dx / r
-    rho_i = density[i]
-    rho_j = density[j]
-    a_i = pressure[i] / (grad_h_term[i] * rho_i * rho_i)
-    a_j = pressure[j] / (grad_h_term[j] * rho_j * rho_j)
-    w = (velocity[i] - velocity[j]).dot(unit)  # < 0 when approaching
-    m_j = mass[j]
-    c_i = sound_speed[i]
-    c_j = sound_speed[j]
-    acc = -m_j * (a_i * dw_i + a_j * dw_j) * unit
-    du = m_j * a_i * w * dw_i
-    # Viscosity only for approaching pairs: mu = 0 when w >= 0, so the term needs no branch
-    # (the first loop of batch_terms stays branch-free).
-    h_ij = 0.5 * (h_i + h_j)
-    mu = h_ij * ti.min(w, 0.0) * r / (r2 + 0.01 * h_ij * h_ij)
-    visc = (-viscosity_alpha * 0.5 * (c_i + c_j) * mu + viscosity_beta * mu * mu) / (0.5 * (rho_i + rho_j))
-    visc *= 0.5 * (balsara[i] + balsara[j])
-    mean_dw = 0.5 * (dw_i + dw_j)
-    acc -= m_j * visc * mean_dw * unit
-    du += 0.5 * m_j * visc * w * mean_dw
-    return acc, du, c_i + c_j - 3.0 * ti.min(w, 0.0)
 
 
 @ti.func

@@ -155,7 +155,7 @@ class WarpBackend(Backend):
         real = self._wp_real
         return (
             kernel,
-            density_kernels.KERNEL_IDS[hydro.kernel],
+            kernel.id,
             (real(kernel.gamma), real(kernel.normalisation), real(kernel.gaussian_alpha**2)),
         )
 

@@ -11,39 +11,7 @@ import warp as wp
 
 from ..interface import AT_H_MAX, AT_H_MIN, CONVERGED, NOT_CONVERGED
 from .neighbours import grid_builder, grid_tables, search_grid
-
-WENDLAND_C2, CUBIC_SPLINE, GAUSSIAN = 0, 1, 2
-KERNEL_IDS = {"wendland_c2": WENDLAND_C2, "cubic_spline": CUBIC_SPLINE, "gaussian": GAUSSIAN}
-
-
-@functools.cache
-def smoothing_kernel(real, kind: int):
-    """w(q), dw/dq of the normalised kernel with support 1, as a Warp function."""
-
-    @wp.func
-    def w_dw(q: real, norm: real, alpha2: real):
-        w = real(0.0)
-        dw = real(0.0)
-        if q < real(1.0):
-            if wp.static(kind == WENDLAND_C2):
-                t = real(1.0) - q
-                t3 = t * t * t
-                w = norm * t3 * t * (real(1.0) + real(4.0) * q)
-                dw = real(-20.0) * norm * q * t3
-            elif wp.static(kind == CUBIC_SPLINE):
-                if q < real(0.5):
-                    w = norm * (real(1.0) - real(6.0) * q * q + real(6.0) * q * q * q)
-                    dw = norm * (real(-12.0) * q + real(18.0) * q * q)
-                else:
-                    t = real(1.0) - q
-                    w = real(2.0) * norm * t * t * t
-                    dw = real(-6.0) * norm * t * t
-            else:
-                w = norm * wp.exp(-alpha2 * q * q)
-                dw = real(-2.0) * alpha2 * q * w
-        return w, dw
-
-    return w_dw
+from .sph import smoothing_kernel
 
 
 @functools.cache

@@ -5,9 +5,9 @@ import functools
 
 import warp as wp
 
-from .density import smoothing_kernel
 from .grid import periodic_functions
 from .neighbours import grid_builder, search_grid
+from .sph import pair_force_terms
 
 
 @wp.kernel
@@ -86,7 +86,7 @@ def pass_types(real):
 @functools.cache
 def kernels(real, kind: int, balsara_on: bool):
     vec = wp.types.vector(3, real)
-    w_dw = smoothing_kernel(real, kind)
+    pair_terms = pair_force_terms(real, kind)
     _, _, _, minimum_image = periodic_functions(real)
     make_grid = grid_builder(real)
     PartnerContext, PartnerSums, ForceContext, ForceSums = pass_types(real)
@@ -135,45 +135,6 @@ def kernels(real, kind: int, balsara_on: bool):
         c.incoming = incoming
         c.gamma = gamma
         search_partners(i, position[i], gamma * smoothing_length[i], grid, PartnerSums(), c)
-
-    @wp.func
-    def pair_terms(
-        i: int, j: int, dx: vec, support_i: real, position: wp.array(dtype=vec), velocity: wp.array(dtype=vec),
-        mass: wp.array(dtype=real), smoothing_length: wp.array(dtype=real), density: wp.array(dtype=real),
-        pressure: wp.array(dtype=real), sound_speed: wp.array(dtype=real), grad_h_term: wp.array(dtype=real),
-        balsara: wp.array(dtype=real), gamma: real, norm: real, alpha2: real, viscosity_alpha: real, viscosity_beta: real,
-    ):  # fmt: skip
-        r2 = wp.dot(dx, dx)
-        r = wp.sqrt(r2)
-        h_i = smoothing_length[i]
-        h_j = smoothing_length[j]
-        support_j = gamma * h_j
-        w_i, dw_i = w_dw(r / support_i, norm, alpha2)
-        w_j, dw_j = w_dw(r / support_j, norm, alpha2)
-        dw_i = dw_i / (support_i * support_i * support_i * support_i)
-        dw_j = dw_j / (support_j * support_j * support_j * support_j)
-        unit = dx / r
-        rho_i = density[i]
-        rho_j = density[j]
-        a_i = pressure[i] / (grad_h_term[i] * rho_i * rho_i)
-        a_j = pressure[j] / (grad_h_term[j] * rho_j * rho_j)
-        w = wp.dot(velocity[i] - velocity[j], unit)
-        m_j = mass[j]
-        c_i = sound_speed[i]
-        c_j = sound_speed[j]
-        acc = -m_j * (a_i * dw_i + a_j * dw_j) * unit
-        du = m_j * a_i * w * dw_i
-        if w < real(0.0):
-            h_ij = real(0.5) * (h_i + h_j)
-            mu = h_ij * w * r / (r2 + real(0.01) * h_ij * h_ij)
-            visc = (-viscosity_alpha * real(0.5) * (c_i + c_j) * mu + viscosity_beta * mu * mu) / (
-                real(0.5) * (rho_i + rho_j)
-            )
-            visc *= real(0.5) * (balsara[i] + balsara[j])
-            mean_dw = real(0.5) * (dw_i + dw_j)
-            acc -= m_j * visc * mean_dw * unit
-            du += real(0.5) * m_j * visc * w * mean_dw
-        return acc, du, c_i + c_j - real(3.0) * wp.min(w, real(0.0))
 
     @wp.func
     def force_pair(sums: ForceSums, i: int, j: int, dx: vec, r2: real, support: real, c: ForceContext):

@@ -1,0 +1,120 @@
+"""The SPH pair physics of the Taichi backend: the smoothing kernels' w(q) and dw/dq, the
+density pass's sums over a batch of neighbours, and the pressure and viscosity terms of a
+pair.  The loops that find the neighbours are in neighbours.py; density.py and forces.py
+put the two together.
+"""
+
+import taichi as ti
+
+from ..smoothing_kernels import CUBIC_SPLINE, WENDLAND_C2
+
+
+@ti.func
+def kernel_w_dw(kind: ti.template(), q, norm, alpha2):
+    """w(q) and dw/dq of the normalised kernel with support 1 (zero for q >= 1)."""
+    w = 0.0
+    dw = 0.0
+    if q < 1.0:
+        if ti.static(kind == WENDLAND_C2):
+            t = 1.0 - q
+            t3 = t * t * t
+            w = norm * t3 * t * (1.0 + 4.0 * q)
+            dw = -20.0 * norm * q * t3
+        elif ti.static(kind == CUBIC_SPLINE):
+            if q < 0.5:
+                w = norm * (1.0 - 6.0 * q * q + 6.0 * q * q * q)
+                dw = norm * (-12.0 * q + 18.0 * q * q)
+            else:
+                t = 1.0 - q
+                w = 2.0 * norm * t * t * t
+                dw = -6.0 * norm * t * t
+        else:
+            w = norm * ti.exp(-alpha2 * q * q)
+            dw = -2.0 * alpha2 * q * w
+    return ti.math.vec2(w, dw)
+
+
+@ti.func
+def neighbour_sums(
+    kind: ti.template(),
+    found: ti.template(),
+    n_found,
+    x,
+    v,
+    support,
+    position: ti.template(),
+    velocity: ti.template(),
+    mass: ti.template(),
+    norm,
+    alpha2,
+):
+    """density_sums' terms of the first n_found neighbours in found (the buffer of
+    grid.NEIGHBOUR_BATCH: branch-free, so that the loop vectorises), as one vector:
+    w, q dw/dq, the divergence sum, the rotation sum (3 components)."""
+    sums = ti.Vector([0.0] * 6)
+    for k in range(n_found):
+        j = found[k]
+        dx = x - position[j]
+        r2 = dx.dot(dx)
+        q = ti.sqrt(r2) / support
+        wd = kernel_w_dw(kind, q, norm, alpha2)
+        m_j = mass[j]
+        weight = ti.select(r2 > 0.0, m_j * wd[1] / q, 0.0)  # the particle itself adds no gradient
+        dv = v - velocity[j]
+        rotation = weight * dv.cross(dx)
+        sums += ti.Vector([m_j * wd[0], m_j * q * wd[1], weight * dv.dot(dx), rotation[0], rotation[1], rotation[2]])
+    return sums
+
+
+@ti.func
+def pair_terms(
+    kind: ti.template(),
+    i,
+    j,
+    dx,
+    support_i,
+    position: ti.template(),
+    velocity: ti.template(),
+    mass: ti.template(),
+    smoothing_length: ti.template(),
+    density: ti.template(),
+    pressure: ti.template(),
+    sound_speed: ti.template(),
+    grad_h_term: ti.template(),
+    balsara: ti.template(),
+    gamma,
+    norm,
+    alpha2,
+    viscosity_alpha,
+    viscosity_beta,
+):
+    """Acceleration, du/dt and signal speed that j, at separation dx = x_i - x_j (of the
+    nearest image), contributes to i; each kernel gradient is zero outside its own support."""
+    r2 = dx.dot(dx)
+    r = ti.sqrt(r2)
+    h_i = smoothing_length[i]
+    h_j = smoothing_length[j]
+    support_j = gamma * h_j
+    dw_i = kernel_w_dw(kind, r / support_i, norm, alpha2)[1] / support_i**4
+    dw_j = kernel_w_dw(kind, r / support_j, norm, alpha2)[1] / support_j**4
+    unit = dx / r
+    rho_i = density[i]
+    rho_j = density[j]
+    a_i = pressure[i] / (grad_h_term[i] * rho_i * rho_i)
+    a_j = pressure[j] / (grad_h_term[j] * rho_j * rho_j)
+    w = (velocity[i] - velocity[j]).dot(unit)  # < 0 when approaching
+    m_j = mass[j]
+    c_i = sound_speed[i]
+    c_j = sound_speed[j]
+    acc = -m_j * (a_i * dw_i + a_j * dw_j) * unit
+    du = m_j * a_i * w * dw_i
+    # Viscosity only for approaching pairs: mu = 0 when w >= 0, so the term needs no branch
+    # (the first loop of batch_terms stays branch-free).
+    h_ij = 0.5 * (h_i + h_j)
+    mu = h_ij * ti.min(w, 0.0) * r / (r2 + 0.01 * h_ij * h_ij)
+    visc = (-viscosity_alpha * 0.5 * (c_i + c_j) * mu + viscosity_beta * mu * mu) / (0.5 * (rho_i + rho_j))
+    visc *= 0.5 * (balsara[i] + balsara[j])
+    mean_dw = 0.5 * (dw_i + dw_j)
+    acc -= m_j * visc * mean_dw * unit
+    du += 0.5 * m_j * visc * w * mean_dw
+    return acc, du, c_i + c_j - 3.0 * ti.min(w, 0.0)
