@@ -91,8 +91,10 @@ def test_cross_section_shows_two_bodies_apart(shots) -> None:
 
 def test_web_viewer_shows_the_layout_and_two_bodies(recording: Path) -> None:
     """The web viewer, served by the rerun executable and opened in headless Chromium with no
-    network beyond 127.0.0.1: the page is not blank, and the cross-section (the left third
-    of the window, below the tab bar and above the time panel) holds two bodies."""
+    network beyond 127.0.0.1: the page is not blank, and the cross-section holds two bodies.
+    The section is the leftmost view; the band of rows through the bodies' centres, across
+    the left 36% of the window, holds it whether or not the viewer has opened its side panel
+    (the blueprint folds it away, but the page may be captured before that: measured both)."""
     try:
         window = _image(web_screenshot(recording, recording.parent / "web.png"))
     except ViewerUnavailable as why:
@@ -100,5 +102,5 @@ def test_web_viewer_shows_the_layout_and_two_bodies(recording: Path) -> None:
     assert window.shape[:2] == (900, 1600)
     assert window.std() > 10
     height, width = window.shape[:2]
-    section = window[int(0.1 * height) : int(0.85 * height), : int(0.33 * width)]
+    section = window[int(0.3 * height) : int(0.75 * height), : int(0.36 * width)]
     assert len(_bodies_along_x(section)) == 2
