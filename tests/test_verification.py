@@ -55,6 +55,16 @@ def test_sedov_similarity_solution(gamma, alpha):
     assert np.all(np.diff(solution.g) < 0)  # the density falls from the shock inwards
 
 
+def test_sedov_refined_peak():
+    """The peak between shells: a parabola sampled at shell centres gives its vertex back
+    (to rounding), wherever it lies in the shell; a maximum at the edge stays at its shell."""
+    centres = np.linspace(0.005, 0.495, 50)
+    for vertex in (0.3, 0.3012, 0.3049):
+        profile = 4.0 - (centres - vertex) ** 2
+        assert sedov.refined_peak(centres, profile) == pytest.approx(vertex, abs=1e-12)
+    assert sedov.refined_peak(centres, centres) == centres[-1]
+
+
 def test_sedov_blast_radius(backend):
     """Peak of the radial density profile at t = 0.05, 8000 particles: measured 0.33 against
     r_s = 0.347 (5% inside, the shock is two smoothing lengths wide); asserted within 10%.
@@ -68,7 +78,7 @@ def test_noh_implosion(backend):
     """17 000 particles at t = 0.4: mean density 19.6 in the shocked shell 0.1 < r < 0.15
     against 64, falling to 8.7 at the centre (wall heating).  At this resolution SPH
     compresses the gas three times too little, so the shock runs ahead (0.2 against
-    0.133).  Asserted: 15 < shell < 64, centre below the shell, the infall ahead of the
+    0.133; shock_front measures FRONT).  Asserted: 15 < shell < 64, the front at 1 to 1.8 r_s, centre below the shell, the infall ahead of the
     shock (0.3 < r < 0.5) within 10% of rho0 (1 + t/r)^2, |dE/E| < 1e-3 (measured 6e-5)."""
     simulation, _, _, energy = run(
         "scenes/verify/noh.toml", backend, {"initial_conditions.spacing": 0.0625, "run.t_end": 0.4}
@@ -76,6 +86,8 @@ def test_noh_implosion(backend):
     shell = noh.shell_density(simulation, 0.1, 0.15)
     centre = noh.central_density(simulation, 0.05)
     ratio = noh.infall_ratio(simulation, 0.3, 0.5)  # ahead of the shock and inside the sphere's edge (0.6)
+    front = noh.shock_front(simulation) / noh.shock_radius(simulation)
+    assert 1.0 < front < 1.8  # ahead of r_s, as the low compression requires, but not lost in the infall
     assert 15.0 < shell < 64.0
     assert centre < shell
     assert ratio == pytest.approx(1.0, abs=0.1)

@@ -91,6 +91,25 @@ def shock_radius(simulation) -> float:
     return 0.5 * (simulation.scene.eos.gamma - 1.0) * simulation.scene.initial_conditions.speed * simulation.time
 
 
+def shock_front(simulation, width: float = 0.005) -> float:
+    """Where the simulated shock is: the outermost shell (of the given width) whose mean
+    density is twice the exact infall's ahead of it, half way through the jump of 4, searched
+    inwards from 90% of the sphere's current edge; 0 if no shell is."""
+    ic = simulation.scene.initial_conditions
+    r, density = radial_density(simulation)
+    edge = 0.9 * (ic.radius - ic.speed * simulation.time)
+    edges = np.arange(0.0, edge + width, width)
+    which = np.digitize(r, edges)
+    for k in range(len(edges) - 1, 0, -1):
+        shell = which == k
+        if shell.any():
+            centre = 0.5 * (edges[k - 1] + edges[k])
+            ahead = ic.density * (1.0 + ic.speed * simulation.time / centre) ** 2  # the infall's, at this radius
+            if density[shell].mean() > 2.0 * ahead:
+                return float(centre)
+    return 0.0
+
+
 def shocked_density_error(simulation) -> tuple[float, float]:
     """|rho / rho_post - 1| of the mean density in the outer part of the shocked region,
     0.5 r_s < r < 0.9 r_s (away from the wall-heated centre, where SPH's density falls,
@@ -126,6 +145,7 @@ LADDER = Ladder(
     tuple({"initial_conditions.spacing": s, "run.t_end": 0.6} for s in (0.2, 0.1, 0.05)),
     lambda simulation: shocked_density_error(simulation)[0],
     "|rho / 64 - 1|, 0.5 r_s < r < 0.9 r_s, t = 0.6",
+    secondary=("shock front / r_s", lambda simulation: shock_front(simulation) / shock_radius(simulation)),
 )
 
 PROBLEM = Problem("noh", SCHEMA, build)

@@ -41,3 +41,5 @@ class Ladder:
     error: Callable[[Any], float]
     measure: str
     materials: int = 1  # more than one: the interface density is compared too
+    secondary: tuple[str, Callable[[Any], float]] | None = None
+    """A second figure of each finished run, shown beside the error: (what it measures, its function)."""

@@ -152,8 +152,21 @@ def blast_profile(simulation, shells: int) -> BlastProfile:
     gamma = simulation.scene.eos.gamma
     r_s = sedov_radius(ic.energy, ic.density, simulation.time, gamma)
     exact = sedov_density(r, simulation.time, ic.energy, ic.density, gamma)
-    peak = float(centres[np.nanargmax(profile)])
+    peak = refined_peak(centres, profile)
     return BlastProfile(r, p["density"], centres, profile, peak, r_s, exact, ic.density)
+
+
+def refined_peak(centres: np.ndarray, profile: np.ndarray) -> float:
+    """The radius of the profile's maximum, refined between shells by the parabola through
+    the densest shell and its two neighbours (a shell's width would otherwise limit the shock
+    position to about 1% of r_s at 50 shells)."""
+    k = int(np.nanargmax(profile))
+    if k == 0 or k == len(profile) - 1 or not np.all(np.isfinite(profile[k - 1 : k + 2])):
+        return float(centres[k])
+    below, top, above = profile[k - 1 : k + 2]
+    curvature = below - 2.0 * top + above
+    offset = 0.5 * (below - above) / curvature if curvature < 0.0 else 0.0
+    return float(centres[k] + offset * (centres[1] - centres[0]))
 
 
 def report(run: VerificationRun) -> None:
@@ -193,6 +206,7 @@ LADDER = Ladder(
     tuple({"initial_conditions.resolution": r} for r in (8, 16, 32)),
     lambda simulation: blast_profile(simulation, 25).profile_l1,
     "mean |rho - rho_exact| / rho0, r < 1.25 r_s, t = 0.05",
+    secondary=("|r_peak / r_s - 1|", lambda simulation: blast_profile(simulation, 50).error),
 )
 
 PROBLEM = Problem("sedov", SCHEMA, build, periodic=True)

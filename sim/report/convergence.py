@@ -33,6 +33,7 @@ class Point:
     seconds: float
     error: float
     energy: float
+    secondary: float = float("nan")  # the ladder's second figure, if it has one
 
 
 def slope(points: list[Point]) -> float:
@@ -70,7 +71,8 @@ def convergence_study(ladders: dict[str, Ladder], quick: bool, backend: str, log
             for overrides in levels:
                 settings = {**common, **overrides}
                 simulation, seconds, energy, _ = run_scene(SCENES / ladder.scene, settings)
-                point = Point(problem, scheme, simulation.n, seconds, ladder.error(simulation), energy)
+                secondary = ladder.secondary[1](simulation) if ladder.secondary else float("nan")
+                point = Point(problem, scheme, simulation.n, seconds, ladder.error(simulation), energy, secondary)
                 points.append(point)
                 log(f"convergence: {problem}, {scheme}, {point.particles} particles: error {point.error:.4g} "
                     f"in {seconds:.1f} s")  # fmt: skip
@@ -87,15 +89,16 @@ def rows(points: list[Point]) -> list[Row]:
 
 def slope_table(points: list[Point], ladders: dict[str, Ladder]) -> str:
     """Per problem and scheme: the error at each resolution and the fitted slope."""
-    lines = ["| problem | measure | scheme | particles | error | wall [s] | max \\|dE/E\\| | slope d log e / d log N | order in dx |",
-             "|---|---|---|---|---|---|---|---|---|"]  # fmt: skip
+    lines = ["| problem | measure | scheme | particles | error | wall [s] | max \\|dE/E\\| | slope d log e / d log N | order in dx | also |",
+             "|---|---|---|---|---|---|---|---|---|---|"]  # fmt: skip
     for problem, ladder in ladders.items():
         for scheme in dict.fromkeys(p.scheme for p in points if p.problem == problem):
             mine = [p for p in points if p.problem == problem and p.scheme == scheme]
+            also = f"{ladder.secondary[0]}: {' / '.join(f'{p.secondary:.3g}' for p in mine)}" if ladder.secondary else ""
             lines.append(
                 f"| {problem} | {ladder.measure} | {scheme} | {' / '.join(str(p.particles) for p in mine)} | "
                 f"{' / '.join(f'{p.error:.4g}' for p in mine)} | {' / '.join(f'{p.seconds:.1f}' for p in mine)} | "
-                f"{max(p.energy for p in mine):.1e} | {slope(mine):.2f} | {order(mine):.2f} |"
+                f"{max(p.energy for p in mine):.1e} | {slope(mine):.2f} | {order(mine):.2f} | {also} |"
             )
     return "\n".join(lines)
 
