@@ -77,9 +77,10 @@ def test_sedov_blast_radius(backend):
 def test_noh_implosion(backend):
     """17 000 particles at t = 0.4: mean density 19.6 in the shocked shell 0.1 < r < 0.15
     against 64, falling to 8.7 at the centre (wall heating).  At this resolution SPH
-    compresses the gas three times too little, so the shock runs ahead (0.2 against
-    0.133; shock_front measures FRONT).  Asserted: 15 < shell < 64, the front at 1 to 1.8 r_s, centre below the shell, the infall ahead of the
-    shock (0.3 < r < 0.5) within 10% of rho0 (1 + t/r)^2, |dE/E| < 1e-3 (measured 6e-5)."""
+    compresses the gas three times too little, so the shock runs ahead (shock_front: 0.2125,
+    1.59 r_s = 0.133).  Asserted: 15 < shell < 64, the front at 1 to 1.8 r_s, centre below
+    the shell, the infall ahead of the shock (0.3 < r < 0.5) within 10% of rho0 (1 + t/r)^2,
+    |dE/E| < 1e-3 (measured 6e-5)."""
     simulation, _, _, energy = run(
         "scenes/verify/noh.toml", backend, {"initial_conditions.spacing": 0.0625, "run.t_end": 0.4}
     )

@@ -94,7 +94,9 @@ def slope_table(points: list[Point], ladders: dict[str, Ladder]) -> str:
     for problem, ladder in ladders.items():
         for scheme in dict.fromkeys(p.scheme for p in points if p.problem == problem):
             mine = [p for p in points if p.problem == problem and p.scheme == scheme]
-            also = f"{ladder.secondary[0]}: {' / '.join(f'{p.secondary:.3g}' for p in mine)}" if ladder.secondary else ""
+            also = (
+                f"{ladder.secondary[0]}: {' / '.join(f'{p.secondary:.3g}' for p in mine)}" if ladder.secondary else ""
+            )
             lines.append(
                 f"| {problem} | {ladder.measure} | {scheme} | {' / '.join(str(p.particles) for p in mine)} | "
                 f"{' / '.join(f'{p.error:.4g}' for p in mine)} | {' / '.join(f'{p.seconds:.1f}' for p in mine)} | "
