@@ -31,3 +31,20 @@ def test_convergence_slope_is_the_fitted_order():
     assert abs(slope(points) + 1.0 / 3.0) < 1e-12
     assert abs(order(points) - 1.0) < 1e-12  # the spacing halves from point to point
     assert slope(points[:1]) != slope(points[:1])  # NaN: one point has no slope
+
+
+def test_convergence_table_keeps_its_columns():
+    """A measure written with |...| is escaped, so each row keeps the header's ten cells; the
+    ladder's second figure is listed beside the error."""
+    from sim.problems.problem import Ladder
+    from sim.report.convergence import Point, slope_table
+
+    ladder = Ladder("none.toml", ({},), ({},), lambda s: 0.0, "|rho / 64 - 1|", secondary=("|r / r_s - 1|", None))
+    points = [Point("p", "plain", n, 1.0, 1.0 / n, 0.0, 0.5 / n) for n in (1000, 8000)]
+    header, _, row = slope_table(points, {"p": ladder}).splitlines()
+
+    def cells(line):  # an escaped bar is inside a cell
+        return len(line.replace("\\|", "").split("|")) - 2
+
+    assert cells(row) == cells(header) == 10
+    assert "\\|r / r_s - 1\\|: 0.0005 / 6.25e-05" in row

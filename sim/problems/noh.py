@@ -94,7 +94,7 @@ def shock_radius(simulation) -> float:
 def shock_front(simulation, width: float = 0.005) -> float:
     """Where the simulated shock is: the outermost shell (of the given width) whose mean
     density is twice the exact infall's ahead of it, half way through the jump of 4, searched
-    inwards from 90% of the sphere's current edge; 0 if no shell is."""
+    inwards from 90% of the sphere's current edge; NaN if no shell is (the jump smeared below 2)."""
     ic = simulation.scene.initial_conditions
     r, density = radial_density(simulation)
     edge = 0.9 * (ic.radius - ic.speed * simulation.time)
@@ -107,7 +107,7 @@ def shock_front(simulation, width: float = 0.005) -> float:
             ahead = ic.density * (1.0 + ic.speed * simulation.time / centre) ** 2  # the infall's, at this radius
             if density[shell].mean() > 2.0 * ahead:
                 return float(centre)
-    return 0.0
+    return float("nan")
 
 
 def shocked_density_error(simulation) -> tuple[float, float]:

@@ -97,8 +97,9 @@ def slope_table(points: list[Point], ladders: dict[str, Ladder]) -> str:
             also = (
                 f"{ladder.secondary[0]}: {' / '.join(f'{p.secondary:.3g}' for p in mine)}" if ladder.secondary else ""
             )
+            also, measure = also.replace("|", "\\|"), ladder.measure.replace("|", "\\|")  # a | ends a cell
             lines.append(
-                f"| {problem} | {ladder.measure} | {scheme} | {' / '.join(str(p.particles) for p in mine)} | "
+                f"| {problem} | {measure} | {scheme} | {' / '.join(str(p.particles) for p in mine)} | "
                 f"{' / '.join(f'{p.error:.4g}' for p in mine)} | {' / '.join(f'{p.seconds:.1f}' for p in mine)} | "
                 f"{max(p.energy for p in mine):.1e} | {slope(mine):.2f} | {order(mine):.2f} | {also} |"
             )
