@@ -148,6 +148,10 @@ class Simulation:
         self.external = self._external_params()
         self._make_backend(ic.periodic_box)
         self._set_materials(ic.material_id)
+        if self.hydro and self.hydro.interface_density and len(self.materials.ids) < 2:
+            # one material has no interface: the treatment would search every particle to change none
+            self.hydro = replace(self.hydro, interface_density=False)
+            self.log("hydro.interface_density: one material, no interface to treat: left out")
         h = ic.smoothing_length
         if self.hydro and not self.hydro.adaptive and scene.hydro.smoothing_length != AUTO:
             h = np.full(self.n, scene.hydro.smoothing_length)

@@ -65,3 +65,20 @@ def test_interface_density_removes_most_of_the_pressure_error_at_an_interface(ba
 
     assert error(False) > 0.55
     assert error(True) < 0.45
+
+
+def test_a_run_of_one_material_leaves_the_interface_density_out():
+    """A scene of one material asks for the interface density: the run leaves it out (no
+    density stage statistic of it), says so in its log, and gives the plain run's numbers."""
+    overrides = {"initial_conditions.resolution": 8, "run.backend": "taichi", "run.t_end": 0.002}
+    lines = []
+    treated = sim.Simulation(
+        sim.load_scene("scenes/verify/sedov.toml", {**overrides, "hydro.interface_density": True}), lines.append
+    )
+    plain = sim.Simulation(sim.load_scene("scenes/verify/sedov.toml", overrides))
+    for run in (treated, plain):
+        run.step()
+    assert treated.hydro.interface_density is False
+    assert any("interface_density: one material" in line for line in lines)
+    assert "interface_particles" not in treated.stage_stats["density"]
+    assert np.array_equal(treated.particles("density")["density"], plain.particles("density")["density"])
