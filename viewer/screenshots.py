@@ -9,7 +9,8 @@ finds; on a machine without a GPU that is Mesa's software rasteriser (Debian:
 ``mesa-vulkan-drivers``). The SDK's ViewerClient opens the recording in it, moves the time
 cursor and saves PNGs. The web viewer is the one the rerun executable hosts itself
 (``--serve-web``: its code comes from the executable, not the internet); Chromium renders it
-with its software WebGL (SwiftShader) and saves the page once the recording has played.
+with its software WebGL (SwiftShader); the page is captured once the viewer has loaded and
+its frame has settled.
 """
 
 from __future__ import annotations
@@ -118,12 +119,14 @@ def _slug(name: str) -> str:
 
 
 CHROMIUM_NAMES = ("chromium", "chromium-browser", "google-chrome")
-WEB_LOAD_BUDGETS_MS = (40_000, 90_000) + (180_000,) * 8
-"""Chromium's virtual-time budgets, tried in turn: how long the page may load and play before
-the screenshot. The viewer's code is a large WebAssembly bundle whose compilation takes real
-time, which virtual time does not wait for, so any budget can end on the loading screen
-("Loading Application Bundle... 100%"): measured here, about half the tries do, whatever the
-budget, and such a try ends within 3 s. So the last budget is tried eight times."""
+WEB_LOAD_TIMEOUT_S = 420.0
+"""How long the web viewer may take to load, in real time. Its code is a large WebAssembly
+bundle that Chromium compiles before the first frame: seconds on an idle machine, minutes
+on two cores shared with a test run."""
+WEB_POLL_S = 2.0
+WEB_SETTLE_S = 20.0
+"""Once loaded, the page is captured when two polls in a row show the same frame, or after
+this long loaded if it keeps changing."""
 
 
 def chromium_executable() -> str:
@@ -136,21 +139,96 @@ def chromium_executable() -> str:
     )
 
 
-def still_loading(path: Path) -> bool:
-    """Whether a screenshot shows the web viewer's loading screen: two colours (its bar and its
-    background) nearly everywhere; the viewer itself has panels, text and points."""
+def still_loading(png: bytes) -> bool:
+    """Whether a screenshot shows the web viewer's loading screen (or a blank page): two
+    colours (its bar and its background) nearly everywhere; the viewer itself has panels,
+    text and points."""
+    import io
+
     import numpy as np
     from PIL import Image
 
-    pixels = np.asarray(Image.open(path).convert("RGB")).reshape(-1, 3)
+    pixels = np.asarray(Image.open(io.BytesIO(png)).convert("RGB")).reshape(-1, 3)
     _, counts = np.unique(pixels, axis=0, return_counts=True)
     return np.sort(counts)[-2:].sum() > 0.97 * len(pixels)
 
 
+_ON_FDS_3_AND_4 = """
+import fcntl, os, sys
+ends = [int(fd) for fd in sys.argv[1:3]]
+high = [fcntl.fcntl(fd, fcntl.F_DUPFD, 10) for fd in ends]
+for fd in ends:
+    os.close(fd)
+for target, fd in zip((3, 4), high):
+    os.dup2(fd, target)
+    os.close(fd)
+os.execvp(sys.argv[3], sys.argv[3:])
+"""
+
+
+class _DevTools:
+    """Chromium driven over its DevTools protocol on a pipe (``--remote-debugging-pipe``: it
+    reads commands on its fd 3 and answers on its fd 4, each message JSON ended by a NUL), so
+    the page can be watched in real time with nothing but the standard library."""
+
+    def __init__(self, browser: str, arguments: list[str]) -> None:
+        commands_read, self._commands = os.pipe()
+        self._answers, answers_write = os.pipe()
+        # A small Python puts the two pipe ends on fds 3 and 4 and execs Chromium (a shell's
+        # redirections clash when a pipe end is already 3 or 4; preexec_fn is unsafe with threads).
+        self.process = subprocess.Popen(
+            [sys.executable, "-c", _ON_FDS_3_AND_4, str(commands_read), str(answers_write)]
+            + [browser, "--remote-debugging-pipe", *arguments],
+            pass_fds=(commands_read, answers_write),
+            stdout=subprocess.DEVNULL,
+            stderr=subprocess.DEVNULL,
+            start_new_session=True,
+        )
+        os.close(commands_read)
+        os.close(answers_write)
+        self._next_id, self._buffer = 0, b""
+
+    def call(self, method: str, params: dict | None = None, session: str | None = None, timeout_s: float = 60.0):
+        """Send one command and return its result, skipping the events that arrive before it."""
+        import json
+        import select
+
+        self._next_id += 1
+        message = {"id": self._next_id, "method": method, "params": params or {}}
+        if session:
+            message["sessionId"] = session
+        os.write(self._commands, json.dumps(message).encode() + b"\0")
+        deadline = time.monotonic() + timeout_s
+        while True:
+            while b"\0" in self._buffer:
+                raw, self._buffer = self._buffer.split(b"\0", 1)
+                answer = json.loads(raw)
+                if answer.get("id") == self._next_id:
+                    if "error" in answer:
+                        raise ViewerUnavailable(f"Chromium: {method}: {answer['error'].get('message')}")
+                    return answer.get("result", {})
+            left = deadline - time.monotonic()
+            if left <= 0 or not select.select([self._answers], [], [], left)[0]:
+                raise ViewerUnavailable(f"Chromium did not answer {method} within {timeout_s:g} s")
+            chunk = os.read(self._answers, 1 << 20)
+            if not chunk:
+                raise ViewerUnavailable(f"Chromium exited ({self.process.poll()}) before answering {method}")
+            self._buffer += chunk
+
+    def close(self) -> None:
+        for fd in (self._commands, self._answers):
+            try:
+                os.close(fd)
+            except OSError:
+                pass
+        _stop(self.process)
+
+
 def web_screenshot(recording: Path, path: Path, window_size: str = WINDOW_SIZE) -> Path:
     """A PNG of the web viewer showing ``recording`` (at its end: the page plays it), from
-    headless Chromium with no network beyond 127.0.0.1. Needs Pillow (to tell a loading
-    screen from the viewer)."""
+    headless Chromium with no network beyond 127.0.0.1, captured once the viewer has loaded
+    and its frame has settled. Needs Pillow (to tell a loading screen from the viewer)."""
+    import base64
     from urllib.parse import quote
 
     browser = chromium_executable()
@@ -158,39 +236,44 @@ def web_screenshot(recording: Path, path: Path, window_size: str = WINDOW_SIZE) 
     serve = [rerun_executable(), "--serve-web", "--bind", "127.0.0.1", "--web-viewer-port", str(web_port)]
     serve += ["--port", str(grpc_port), str(Path(recording).resolve())]
     url = f"http://127.0.0.1:{web_port}/?url=" + quote(f"rerun+http://127.0.0.1:{grpc_port}/proxy", safe="")
-    width, _, height = window_size.partition("x")
+    width, height = (int(n) for n in window_size.split("x"))
     path.parent.mkdir(parents=True, exist_ok=True)
-    with tempfile.TemporaryFile("w+") as log:
+    with tempfile.TemporaryFile("w+") as log, tempfile.TemporaryDirectory() as profile:
         server = subprocess.Popen(serve, stdout=log, stderr=subprocess.STDOUT, start_new_session=True)
+        chromium = None
         try:
             _wait_listening(server, web_port, log)
-            with tempfile.TemporaryDirectory() as profile:
-                for budget_ms in WEB_LOAD_BUDGETS_MS:
-                    path.unlink(missing_ok=True)
-                    command = [
-                        browser,
-                        "--headless=new",
-                        "--no-sandbox",
-                        "--no-first-run",
-                        f"--user-data-dir={profile}",
-                    ]
-                    # Anything but 127.0.0.1 (never proxied) goes to a dead loopback port: offline.
-                    command += ["--use-angle=swiftshader", "--enable-unsafe-swiftshader", "--proxy-server=127.0.0.1:9"]
-                    command += ["--disable-background-networking", "--disable-component-update"]
-                    command += [f"--window-size={width},{height}", f"--virtual-time-budget={budget_ms}"]
-                    command += [f"--screenshot={path.resolve()}", url]
-                    timeout_s = budget_ms / 1000 + 120
-                    result = subprocess.run(command, capture_output=True, text=True, check=False, timeout=timeout_s)
-                    if result.returncode != 0 or not path.exists():  # tried again, as a slow load is
-                        lines = [line for line in (result.stderr + result.stdout).splitlines() if line.strip()]
-                        failure = f"Chromium made no screenshot ({result.returncode}): {lines[-1:] or ''}"
-                    elif still_loading(path):
-                        failure = f"the web viewer was still loading after {budget_ms / 1000:g} s"
-                    else:
+            arguments = ["--headless=new", "--no-sandbox", "--no-first-run", f"--user-data-dir={profile}"]
+            # Anything but 127.0.0.1 (never proxied) goes to a dead loopback port: offline.
+            arguments += ["--use-angle=swiftshader", "--enable-unsafe-swiftshader", "--proxy-server=127.0.0.1:9"]
+            arguments += ["--disable-background-networking", "--disable-component-update"]
+            arguments += [f"--window-size={width},{height}"]
+            chromium = _DevTools(browser, arguments)
+            target = chromium.call("Target.createTarget", {"url": url})
+            session = chromium.call("Target.attachToTarget", {"targetId": target["targetId"], "flatten": True})
+            session = session["sessionId"]
+            metrics = {"width": width, "height": height, "deviceScaleFactor": 1, "mobile": False}
+            chromium.call("Emulation.setDeviceMetricsOverride", metrics, session)
+            started = time.monotonic()
+            loaded_at, previous = None, None
+            while True:
+                png = base64.b64decode(chromium.call("Page.captureScreenshot", {"format": "png"}, session)["data"])
+                now = time.monotonic()
+                if still_loading(png):
+                    loaded_at, previous = None, None
+                    if now - started > WEB_LOAD_TIMEOUT_S:
+                        raise ViewerUnavailable(f"the web viewer was still loading after {WEB_LOAD_TIMEOUT_S:g} s")
+                else:
+                    loaded_at = loaded_at or now
+                    if png == previous or now - loaded_at > WEB_SETTLE_S:
+                        path.write_bytes(png)
                         return path
+                    previous = png
+                time.sleep(WEB_POLL_S)
         finally:
+            if chromium is not None:
+                chromium.close()
             _stop(server)
-    raise ViewerUnavailable(failure)
 
 
 def _wait_listening(process: subprocess.Popen, port: int, log) -> None:
