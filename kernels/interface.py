@@ -15,6 +15,8 @@ how a backend stores or computes anything:
     gravity(gravity)            tree walk (or direct sum): acceleration, potential
     external(external)          toy-star linear force and velocity damping
     max_timestep(...)           the global CFL / acceleration-criterion time step
+    neighbour_min(values)       per particle, the least of an integer over its neighbours
+                                (the individual time steps' limiter)
     kick(dt) / kick_drift(dt)   the two halves of the kick-drift-kick leapfrog
     summarise(h_lo, h_hi)       after a step: float64 sums for the conservation diagnostics
                                 and counts of particles failing the step checks
@@ -47,6 +49,9 @@ Particle arrays (name: shape, meaning):
     signal_speed (n,)                     max_j v_sig,ij
     potential (n,)                        gravitational potential per unit mass
     neighbour_count (n,) int              neighbours inside the support radius
+    active (n,) int                       1 for the particles whose individual time step ends now
+                                          (sim/timebins.py sets it after each sort); read only by
+                                          the stages a backend runs for the active particles alone
 
 The state of the switches (hydro.viscosity_switch, hydro.conduction; zero when off):
 
@@ -98,11 +103,32 @@ SCALAR_ARRAYS = (
     "internal_energy_laplacian",
     "alpha_viscosity_neighbour_max",
 )
-INTEGER_ARRAYS = ("id", "material_id", "body_id", "neighbour_count")
+INTEGER_ARRAYS = ("id", "material_id", "body_id", "neighbour_count", "active")
 ALL_ARRAYS = VECTOR_ARRAYS + SCALAR_ARRAYS + INTEGER_ARRAYS
 
-# The arrays that carry state from one step to the next; everything else is recomputed
-# by the force evaluation, so sort() only has to reorder these.
+ACTIVE_STAGE_OUTPUTS = {
+    "density": ("smoothing_length", "density", "grad_h_term", "velocity_divergence", "velocity_curl", "neighbour_count"),
+    "sph_forces": ("acceleration_hydro", "internal_energy_rate", "signal_speed"),
+    "gravity": ("acceleration_gravity", "potential"),
+    "external": ("acceleration_external",),
+}  # fmt: skip
+"""What each stage writes per particle, which a particle that is not active keeps from its
+last evaluation (its density and smoothing length as drifted since: sim/timebins.py)."""
+
+SWITCH_ARRAYS = (
+    "alpha_viscosity",
+    "velocity_divergence_previous",
+    "alpha_conduction",
+    "internal_energy_laplacian",
+    "alpha_viscosity_neighbour_max",
+)
+"""The state of the viscosity and conduction switches (update_switches), carried from one
+force evaluation to the next."""
+
+# The arrays that carry state from one step to the next, which sort() reorders: the
+# particles' state, the switches' and the stage outputs (with individual time steps a
+# particle that is not active keeps them across sub-steps, and so across sorts).  Pressure
+# and sound speed are recomputed for every particle at every evaluation.
 PERSISTENT_ARRAYS = (
     "position",
     "velocity",
@@ -114,15 +140,9 @@ PERSISTENT_ARRAYS = (
     "id",
     "material_id",
     "body_id",
-    "alpha_viscosity",
-    "velocity_divergence_previous",
-    "alpha_conduction",
-    "internal_energy_laplacian",
-    "alpha_viscosity_neighbour_max",
+    *SWITCH_ARRAYS,
+    *(name for outputs in ACTIVE_STAGE_OUTPUTS.values() for name in outputs if name != "smoothing_length"),
 )
-SWITCH_ARRAYS = PERSISTENT_ARRAYS[-5:]
-"""The state of the viscosity and conduction switches (update_switches), carried from one
-force evaluation to the next."""
 
 
 @dataclass(frozen=True)
@@ -284,11 +304,46 @@ def summarise_arrays(arrays: dict[str, np.ndarray], h_lo: float, h_hi: float) ->
     return StateSummary.from_rows(sums, counts)
 
 
+TIMESTEP_ARRAYS = (
+    "acceleration_hydro", "acceleration_gravity", "acceleration_external", "smoothing_length", "signal_speed",
+)  # fmt: skip
+
+
+def particle_timesteps(
+    arrays: dict[str, np.ndarray], *, cfl: float, acceleration_factor: float, hydro: bool, softening: float,
+    kernel_gamma: float = 1.0,
+) -> np.ndarray:  # fmt: skip
+    """Each particle's own time step from host arrays (TIMESTEP_ARRAYS): the smaller of the
+    CFL step 2 cfl H / v_sig (with hydro; H = kernel_gamma h) and acceleration_factor
+    sqrt(length / |a|), length = min(h, softening) (h without gravity or with zero softening,
+    softening without hydro); inf where neither applies.  Backend.max_timestep is its
+    minimum, which the device kernels reproduce."""
+    acceleration = arrays["acceleration_hydro"] + arrays["acceleration_gravity"] + arrays["acceleration_external"]
+    magnitude = np.linalg.norm(acceleration.astype(np.float64), axis=1)
+    h = arrays["smoothing_length"].astype(np.float64)
+    length = h if hydro else np.full(len(h), softening)
+    if hydro and softening > 0:
+        length = np.minimum(length, softening)
+    dt = np.full(len(h), np.inf)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        if hydro:
+            speed = arrays["signal_speed"].astype(np.float64)
+            fast = speed > 0
+            dt[fast] = 2.0 * cfl * kernel_gamma * h[fast] / speed[fast]
+        usable = (magnitude > 0) & (length > 0)
+        dt[usable] = np.minimum(dt[usable], acceleration_factor * np.sqrt(length[usable] / magnitude[usable]))
+    return dt
+
+
 class Backend(abc.ABC):
     """One compute backend.  Construct it with the particle count and settings, load the
     arrays with ``set_arrays``, then call the stages.  See the module docstring."""
 
     name: str = "abstract"
+    active_stages: frozenset[str] = frozenset()
+    """The stages of ACTIVE_STAGE_OUTPUTS this backend can run for the active particles alone
+    (called with active_only=True: the others keep their values); for the rest the
+    simulator keeps the inactive particles' values itself."""
 
     def __init__(self, n: int, *, precision: str = "f64", device: str = "cpu", threads: int = 0, periodic_box=None):
         """periodic_box: side of the box [0, L) along each axis that is periodic, 0 along open
@@ -420,6 +475,27 @@ class Backend(abc.ABC):
         """min over particles of 2 cfl H / v_sig (with hydro; H = kernel_gamma h) and
         acceleration_factor * sqrt(length / |a|), length = min(h, softening) (h without
         gravity or with zero softening, softening without hydro)."""
+
+    def neighbour_min(self, values: np.ndarray, kernel_gamma: float) -> np.ndarray:
+        """For each particle i, the least of values[j] over the particles j within its
+        support radius kernel_gamma h_i (i itself included), with the current positions and
+        smoothing lengths; values are integers in the backend's order.  This default compares
+        every pair on the host, in chunks (for small runs and cross-checks); a backend may do
+        it on its device."""
+        arrays = self.get_arrays("position", "smoothing_length")
+        x = arrays["position"].astype(np.float64)
+        support = kernel_gamma * arrays["smoothing_length"].astype(np.float64)
+        values = np.asarray(values)
+        least = np.empty_like(values)
+        rows = max(1, (1 << 22) // self.n)
+        for first in range(0, self.n, rows):
+            dx = x[first : first + rows, None, :] - x[None, :, :]
+            for d in np.flatnonzero(self.periodic_box > 0):
+                dx[..., d] -= self.periodic_box[d] * np.round(dx[..., d] / self.periodic_box[d])
+            inside = np.einsum("ijk,ijk->ij", dx, dx) < support[first : first + rows, None] ** 2
+            inside[np.arange(len(inside)), np.arange(first, first + len(inside))] = True
+            least[first : first + rows] = np.where(inside, values[None, :], np.iinfo(values.dtype).max).min(axis=1)
+        return least
 
     @abc.abstractmethod
     def kick(self, dt: float, evolve_internal_energy: bool) -> None:

@@ -62,7 +62,8 @@ def timesteps_header(simulation: Simulation) -> str:
         f"# planetsim per-step log (after SWIFT's timesteps file): {simulation.scene.scene.name}, "
         f"{simulation.n} particles, backend {simulation.scene.run.backend}\n"
         f"# Time and Time-step in code time units (1 = {units.time_s:.6g} s); Updates: particles updated "
-        "(all of them: one global step); Wall-clock time: the step's computation\n"
+        "(all of them in a global step; with individual time steps the active particles summed over the "
+        "step's sub-steps); Wall-clock time: the step's computation\n"
         f"# {'Step':>6} {'Time':>24} {'Time-step':>24} {'Updates':>12} {'Wall-clock time':>16} [ms]\n"
     )
 
@@ -156,7 +157,7 @@ def run(
         if steps_file.tell() == 0:
             steps_file.write(timesteps_header(simulation))
 
-        def record(dt: float, wall: float) -> None:
+        def record(dt: float, wall: float, updates: int) -> None:
             values = simulation.diagnostics()
             writer.writerow(
                 [
@@ -167,7 +168,7 @@ def run(
                     repr(wall),
                 ]
             )
-            steps_file.write(timesteps_line(simulation.step_count, simulation.time, dt, simulation.n, wall))
+            steps_file.write(timesteps_line(simulation.step_count, simulation.time, dt, updates, wall))
             stats_file.flush()
             steps_file.flush()
             if recording is not None:
@@ -189,7 +190,7 @@ def run(
             if recording is not None:  # the first frame of the new recording: where it resumed
                 log_frame(recording, simulation, first_step)
         else:
-            record(0.0, 0.0)
+            record(0.0, 0.0, simulation.n)
         total = steps if steps is not None else t_end
         bar = tqdm(
             total=total, initial=simulation.step_count if steps is not None else simulation.time, disable=not progress,
@@ -206,7 +207,7 @@ def run(
                     raise StepFailed(
                         f"{error}; checkpoint of step {simulation.step_count} written to {out_dir / CHECKPOINT}"
                     ) from None
-                record(dt, report.wall_s)
+                record(dt, report.wall_s, report.updates)
                 if snapshot_every and simulation.step_count % snapshot_every == 0 and not done():
                     snapshots.append(write_state_snapshot(simulation, out_dir))
                 if (checkpointing.steps and simulation.step_count % checkpointing.steps == 0) or (

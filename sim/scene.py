@@ -52,6 +52,10 @@ def non_negative(value):
     return None if value >= 0 else "must be >= 0"
 
 
+def power_of_two_or_zero(value):
+    return None if value == 0 or (value >= 2 and value & (value - 1) == 0) else "must be 0 or a power of two >= 2"
+
+
 def unit_interval_open(value):
     return None if 0 <= value < 1 else "must be in [0, 1)"
 
@@ -215,6 +219,18 @@ GENERAL = {
         "acceleration_factor": Key("float", 0.25, "dt <= factor sqrt(min(h, softening) / |a|) [1]", positive),
         "dt_max": Key("float", math.inf, "largest time step [time]", positive),
         "dt_min": Key("float", 0.0, "stop when the time step falls below this [time]", non_negative),
+        "individual": Key(
+            "bool", False, "individual (block) time steps: each particle on a power-of-two fraction of the big step"
+        ),
+        "bins": Key(
+            "int", 8, "individual steps: a big step is at most 2^(bins-1) times the shortest particle step [1]",
+            at_least(1),
+        ),
+        "limiter": Key(
+            "int", 4,
+            "individual steps: no step longer than this times the shortest in the support; 0: off [1]",
+            power_of_two_or_zero,
+        ),
     },
     "guards": {
         "retries": Key(
@@ -432,6 +448,13 @@ def _check_consistency(values: dict[str, dict[str, Any]]) -> None:
         raise SceneError('external.linear_force = "auto": only defined for initial_conditions.type = "toy_star"')
     if not hydro["enabled"] and not gravity["enabled"] and not math.isfinite(values["timestep"]["dt_max"]):
         raise SceneError("timestep.dt_max = inf: must be finite when both hydro and gravity are off")
+    if values["timestep"]["individual"] and hydro["enabled"]:
+        for switch in ("viscosity_switch", "conduction"):
+            if hydro[switch]:
+                raise SceneError(
+                    f"hydro.{switch} = true: not yet with timestep.individual = true "
+                    "(the switch advances with one time step for every particle); turn one of them off"
+                )
     problem = _problems().PROBLEMS[ic["type"]]
     if problem.periodic and gravity["enabled"]:
         raise SceneError(

@@ -32,6 +32,7 @@ from .guards import GUARDED_ARRAYS, Failure, check_state, failing_particles, smo
 from .params import external_params, from_record, gravity_params, hydro_params, hydro_record
 from .problems.toy_star import toy_star_linear_force
 from .scene import AUTO, Scene, SceneError, validate, validate_change
+from .timebins import BigStep, BlockSteps, big_step_span, keep_inactive
 from .units import Units
 
 # the equation of state's counts (kernels/equation_of_state.COUNTS): their floor_counts key and log text
@@ -99,6 +100,8 @@ class StepReport:
     dt: float
     wall_s: float  # wall-clock seconds of the step's computation
     stage_seconds: dict[str, float]
+    updates: int = 0  # particle updates: n for a global step, the active particles summed over sub-steps
+    substeps: int = 1  # force evaluations in the step (individual time steps: its sub-steps)
 
 
 class Simulation:
@@ -198,6 +201,9 @@ class Simulation:
 
     def _make_backend(self, periodic_box) -> None:
         run = self.scene.run
+        ts = self.scene.timestep
+        self._block_steps = BlockSteps(self, ts.limiter) if ts.individual else None
+        self._last_big_step: BigStep | None = None
         self.kernel_gamma = self.hydro.kernel.gamma if self.hydro else 1.0
         self.periodic_box = periodic_box
         self.backend = create_backend(
@@ -352,6 +358,10 @@ class Simulation:
             lines.append(
                 f"external: linear force lambda = {self.external.linear_force:.6g}, damping nu = {self.external.damping:g}"
             )
+        ts = self.scene.timestep
+        if ts.individual:
+            limiter = f"limiter {ts.limiter}x" if ts.limiter and self.hydro else "no limiter"
+            lines.append(f"time steps: individual, power-of-two bins (up to {ts.bins} at a big step's start), {limiter}")
         lines.append(
             f"units: length {self.units.length_m:g} m, mass {self.units.mass_kg:g} kg, time {self.units.time_s:.6g} s"
         )
@@ -366,25 +376,35 @@ class Simulation:
             self.stage_stats[stage] = result.values
         return result
 
-    def _evaluate_forces(self, dt: float = 0.0) -> None:
-        """Every force of the scene at the current state, dt after the previous evaluation."""
+    def _evaluate_forces(self, dt: float = 0.0, mark_active=None) -> None:
+        """Every force of the scene at the current state, dt after the previous evaluation.
+        mark_active (individual time steps): called once the particles are in their order
+        for this evaluation, it returns which are active (a boolean array in that order);
+        only those take new densities, forces and accelerations."""
         b = self.backend
         stages = self.stages
         if "sort" in stages:
             self._timed("sort", b.sort)
+        active = None if mark_active is None else mark_active()
+
+        def per_particle(stage: str, call, *args):
+            if active is None:
+                return self._timed(stage, call, *args)
+            return self._timed(stage, keep_inactive, b, stage, active, call, *args)
+
         if self.hydro:
             self._timed("grid", b.build_grid, self.hydro)
-            self._timed("density", b.density, self.hydro)
+            per_particle("density", b.density, self.hydro)
             self._timed("eos", self._equation_of_state)
             if "switches" in stages:
                 self._timed("switches", b.update_switches, self.hydro, dt)
-            self._timed("sph_forces", b.sph_forces, self.hydro)
+            per_particle("sph_forces", b.sph_forces, self.hydro)
         if self.gravity:
             if self.gravity.method == "tree":
                 self._timed("tree", b.build_tree, self.gravity)
-            self._timed("gravity", b.gravity, self.gravity)
+            per_particle("gravity", b.gravity, self.gravity)
         if self.external:
-            self._timed("external", b.external, self.external)
+            per_particle("external", b.external, self.external)
 
     def _equation_of_state(self) -> StageStats:
         stats = self.backend.equation_of_state(self.scene.hydro.density_floor)
@@ -403,11 +423,22 @@ class Simulation:
         return stats
 
     def _next_timestep(self) -> float:
+        """The next (global, or big) step: for a global step the least particle step, for
+        individual time steps the span of the next big step (timebins.big_step_span)."""
         ts = self.scene.timestep
-        dt = self.backend.max_timestep(
-            cfl=ts.cfl, acceleration_factor=ts.acceleration_factor, hydro=self.hydro is not None,
-            softening=self.gravity.softening if self.gravity else 0.0, kernel_gamma=self.kernel_gamma,
-        )  # fmt: skip
+        if self._block_steps is not None:
+            own = self._block_steps.own_timesteps()
+            if own.min() < ts.dt_min:
+                raise SimulationError(
+                    f"step {self.step_count}: a particle's time step collapsed to {own.min():.3e}, "
+                    f"below timestep.dt_min = {ts.dt_min:g}"
+                )
+            dt = big_step_span(own, ts.dt_max, ts.bins)
+        else:
+            dt = self.backend.max_timestep(
+                cfl=ts.cfl, acceleration_factor=ts.acceleration_factor, hydro=self.hydro is not None,
+                softening=self.gravity.softening if self.gravity else 0.0, kernel_gamma=self.kernel_gamma,
+            )  # fmt: skip
         dt = min(dt, ts.dt_max)
         if not (dt > 0.0 and math.isfinite(dt)):
             raise SimulationError(f"step {self.step_count}: no usable time step (dt = {dt}); set timestep.dt_max")
@@ -423,6 +454,9 @@ class Simulation:
 
     def _advance(self, dt: float) -> None:
         self._stepping = True
+        if self._block_steps is not None:
+            self._last_big_step = self._block_steps.run(dt)
+            return
         evolve_u = self.evolves_internal_energy
         self._timed("integration", self.backend.kick_drift, dt, evolve_u, bool(self.hydro and self.hydro.adaptive))
         self._evaluate_forces(dt)
@@ -464,7 +498,9 @@ class Simulation:
         self.dt = self._next_timestep()
         self._watch_energy()
         wall = time.perf_counter() - start
-        return StepReport(self.step_count, self.time, dt, wall, dict(self.stage_seconds))
+        big = self._last_big_step
+        updates, substeps = (big.updates, big.substeps) if big is not None else (self.n, 1)
+        return StepReport(self.step_count, self.time, dt, wall, dict(self.stage_seconds), updates, substeps)
 
     def _check(self, step: int):
         """One pass on the backend's device checks the state and sums the diagnostics, which

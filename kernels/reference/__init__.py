@@ -22,6 +22,7 @@ from ..interface import (
     GravityParams,
     HydroParams,
     StageStats,
+    particle_timesteps,
 )
 from ..interface_density import interface_densities
 from . import eos
@@ -305,21 +306,11 @@ class ReferenceBackend(Backend):
         )
 
     def max_timestep(self, *, cfl, acceleration_factor, hydro, softening, kernel_gamma=1.0) -> float:
-        a = self._a
-        acc = np.linalg.norm(a["acceleration_hydro"] + a["acceleration_gravity"] + a["acceleration_external"], axis=1)
-        length = a["smoothing_length"] if hydro else np.full(self.n, softening)
-        if hydro and softening > 0:
-            length = np.minimum(length, softening)
-        candidates = [np.inf]
-        with np.errstate(divide="ignore"):
-            if hydro:
-                fast = a["signal_speed"] > 0
-                candidates.append(
-                    np.min(2.0 * cfl * kernel_gamma * length[fast] / a["signal_speed"][fast], initial=np.inf)
-                )
-            usable = (acc > 0) & (length > 0)
-            candidates.append(np.min(acceleration_factor * np.sqrt(length[usable] / acc[usable]), initial=np.inf))
-        return float(min(candidates))
+        steps = particle_timesteps(
+            self._a, cfl=cfl, acceleration_factor=acceleration_factor, hydro=hydro, softening=softening,
+            kernel_gamma=kernel_gamma,
+        )  # fmt: skip
+        return float(steps.min())
 
     def _total_acceleration(self):
         a = self._a

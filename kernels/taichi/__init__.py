@@ -35,7 +35,7 @@ from . import density as density_kernels
 from . import eos as eos_kernels
 from . import forces as force_kernels
 from . import gravity as gravity_kernels
-from . import integrate, runtime
+from . import integrate, limiter, runtime
 from .blocks import block_count
 from .gravity import GravityOutput
 from .grid import NeighbourGrid, bounding_box, compute_keys, gather
@@ -89,6 +89,7 @@ class TaichiBackend(Backend):
         self._neighbour_list = ti.ndarray(ti.i32, n * NEIGHBOUR_LIST_CAPACITY) if fits and not self.periodic else None
         self._listed = None  # the kernel gamma of the list, if it is that of the current particles and h
         self._tree: Octree | None = None  # built only when gravity uses it
+        self._limiter_arrays = None  # neighbour_min's input and output, made when first needed
         self._sample_order = None
         self._backup = None  # device copies for rolling a failed step back
         self._periodic_box = ti.math.vec3(*self.periodic_box)
@@ -418,6 +419,20 @@ class TaichiBackend(Backend):
         particles = self._particles()
         integrate.max_timestep(hydro, particles, cfl, kernel_gamma, acceleration_factor, softening, self._dt)
         return float(self._dt.to_numpy().min())
+
+    def neighbour_min(self, values: np.ndarray, kernel_gamma: float) -> np.ndarray:
+        runtime.check_generation(self._generation)
+        if self._grid.table_key is None:
+            raise RuntimeError("build_grid() must run before neighbour_min()")
+        if self._limiter_arrays is None:
+            self._limiter_arrays = (ti.ndarray(ti.i32, self.n), ti.ndarray(ti.i32, self.n))
+        given, least = self._limiter_arrays
+        given.from_numpy(np.ascontiguousarray(values, dtype=np.int32))
+        a = self._arrays
+        limiter.neighbour_min(
+            a["position"], a["smoothing_length"], given, least, self._grid.tables(), self._periodic_box, kernel_gamma
+        )
+        return least.to_numpy()
 
     def summarise(self, h_lo: float, h_hi: float) -> StateSummary:
         runtime.check_generation(self._generation)
