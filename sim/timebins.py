@@ -42,6 +42,10 @@ DEPTH = 24
 TICKS = 1 << DEPTH
 """Ticks per big step: the shortest step a particle may take is span / TICKS."""
 
+ROUNDING_SLACK = 1e-9
+"""A step within this fraction above a power of two of ticks takes that power: the particle
+that sets the span takes the whole span, whichever backend's rounding computed the two."""
+
 KICK_ARRAYS = (
     "velocity", "velocity_predicted", "internal_energy", "internal_energy_predicted", "internal_energy_rate",
     "acceleration_hydro", "acceleration_gravity", "acceleration_external",
@@ -83,7 +87,7 @@ def aligned_lengths(wanted_ticks: np.ndarray, now: int, previous: np.ndarray | N
     """Step lengths in ticks starting at tick ``now``: the largest power of two within
     wanted_ticks, at most twice the previous length (None at a big step's start), that
     divides now (so that the step ends on the big step's end)."""
-    length = power_of_two_floor(np.minimum(wanted_ticks, TICKS))
+    length = power_of_two_floor(np.minimum(wanted_ticks * (1.0 + ROUNDING_SLACK), TICKS))
     if previous is not None:
         length = np.minimum(length, 2 * previous)
     if now:

@@ -66,6 +66,7 @@ class WarpBackend(Backend):
         self._corrected_density = None  # the interface density pass's work arrays, made when first needed
         self._incoming_count, self._incoming_offset, self._incoming_fill = (self._zeros("int") for _ in range(3))
         self._incoming = wp.zeros(1, dtype=int, device=self._device)
+        self._partners_counted = False  # whether incoming_count holds the current particles' partners
         self._small = {name: wp.zeros(1, dtype=int, device=self._device) for name in ("total", "dropped")}
         self._keys = wp.zeros(2 * n, dtype=wp.uint64, device=self._device)  # radix sort needs 2n
         self._order = wp.zeros(2 * n, dtype=int, device=self._device)
@@ -87,6 +88,8 @@ class WarpBackend(Backend):
         return wp.zeros(self.n if size is None else size, dtype=dtype, device=self._device)
 
     def set_arrays(self, **arrays: np.ndarray) -> None:
+        if {"position", "smoothing_length"} & set(arrays):
+            self._partners_counted = False  # the density pass's partner counts no longer hold
         for name, value in arrays.items():
             if name not in self._arrays:
                 raise KeyError(f"unknown particle array {name!r}")
@@ -110,6 +113,7 @@ class WarpBackend(Backend):
         return {"key_box": self.key_box}
 
     def restore_state(self, saved) -> None:
+        self._partners_counted = False
         for name, array in self._arrays.items():
             wp.copy(array, self._backup[name])
         self.key_box = saved["key_box"]
@@ -120,6 +124,7 @@ class WarpBackend(Backend):
 
     # -- stages ------------------------------------------------------------------------
     def sort(self) -> None:
+        self._partners_counted = False
         a = self._arrays
         position_kernels = grid.kernels(self._wp_real)
         bounds = wp.array(np.array([np.inf] * 3 + [-np.inf] * 3), dtype=wp.float64, device=self._device)
@@ -193,6 +198,7 @@ class WarpBackend(Backend):
         self._launch(passes.solve_density, self.n, bundle(structs.DensityContext, sources), tables)
         self._incoming_count.zero_()
         self._launch(passes.velocity_gradients, self.n, bundle(structs.GradientContext, sources), tables)
+        self._partners_counted = True
         a = self._arrays
         if self.periodic:
             self.check_support(kernel.gamma * float(a["smoothing_length"].numpy().max()))
@@ -247,6 +253,12 @@ class WarpBackend(Backend):
             a["smoothing_length"],
             self._balsara,
         )
+        if not self._partners_counted:
+            self._incoming_count.zero_()
+            counting = density_kernels.kernels(self._wp_real, kernel.id, hydro.adaptive).count_incoming
+            sources = self._sph_sources(hydro)
+            self._launch(counting, self.n, bundle(pass_structs(self._wp_real).GradientContext, sources), self._grid_tables())
+            self._partners_counted = True
         self._launch(force_kernels.exclusive_scan, 1, self._incoming_count, self._incoming_offset, self._small["total"])
         total = int(self._small["total"].numpy()[0])
         if total > self._incoming.shape[0]:

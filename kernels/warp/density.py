@@ -14,7 +14,9 @@ from ..interface import AT_H_MAX, AT_H_MIN, CONVERGED, NOT_CONVERGED
 from .neighbours import grid_tables, search_grid
 from .sph import pass_structs, smoothing_kernel
 
-DensityKernels = collections.namedtuple("DensityKernels", "solve_density velocity_gradients interface_density")
+DensityKernels = collections.namedtuple(
+    "DensityKernels", "solve_density velocity_gradients count_incoming interface_density"
+)
 
 
 @functools.cache
@@ -59,6 +61,15 @@ def kernels(real, kind: int, adaptive: bool) -> DensityKernels:
         return out
 
     search_gradients = search_grid(real, gradient_pair, GradientSums, GradientContext, False)
+
+    @wp.func
+    def incoming_pair(sums: GradientSums, i: int, j: int, dx: vec, r2: real, support: real, c: GradientContext):
+        support_j = c.gamma * c.smoothing_length[j]
+        if r2 >= support_j * support_j:
+            wp.atomic_add(c.incoming_count, j, 1)
+        return sums
+
+    search_incoming = search_grid(real, incoming_pair, GradientSums, GradientContext, False)
 
     @wp.kernel(module="unique")
     def solve_density(c: DensityContext, grid: tables):
@@ -135,6 +146,13 @@ def kernels(real, kind: int, adaptive: bool) -> DensityKernels:
         c.velocity_divergence[i] = sums.divergence / c.density[i]
         c.velocity_curl[i] = wp.length(sums.rotation) / c.density[i]
 
+    @wp.kernel(module="unique")
+    def count_incoming(c: GradientContext, grid: tables):
+        """The partner counts of velocity_gradients alone: again after the smoothing lengths
+        changed since (individual time steps give the inactive particles theirs back)."""
+        i = wp.tid()
+        search_incoming(i, grid.position[i], c.gamma * c.smoothing_length[i], grid, GradientSums(), c)
+
     @wp.func
     def interface_pair(sums: InterfaceSums, i: int, j: int, dx: vec, r2: real, support: real, c: InterfaceContext):
         out = sums
@@ -166,4 +184,4 @@ def kernels(real, kind: int, adaptive: bool) -> DensityKernels:
                 c.at_interface[i] = wp.where(sums.foreign > 0, 1, 0)
         c.corrected_density[i] = rho
 
-    return DensityKernels(solve_density, velocity_gradients, interface_density)
+    return DensityKernels(solve_density, velocity_gradients, count_incoming, interface_density)
