@@ -9,8 +9,11 @@ run of one step, so that the wall time is the run's).  A run that reaches its sc
 t_end reports the measured wall time; one stopped by --max-wall reports the time it
 reached and an estimate of the whole run, wall x t_end / t (the mean step so far, which
 the contact of an impact, where steps shrink, makes an underestimate; said in the table).
-Printed per run: particles, steps, simulated time reached, wall seconds, particle updates
-per wall second (every particle is updated every global step), max |dE/E| over the
+Each N runs with global and with individual time steps (--steps), one after the other.
+Printed per run: particles, time steps, steps (big steps with individual time steps),
+particle updates per particle (the active particles summed over sub-steps; every particle
+at every global step), simulated time reached, wall seconds, particle updates per wall
+second, max |dE/E| over the
 steps, |dp| / sum m|v| and |dL| / sum m|x x v| at the end.  Times are wall seconds on this
 machine; compare runs made side by side in one invocation.
 """
@@ -47,8 +50,9 @@ def run_to_end(scene_path: str, n: int, overrides: list[str], max_wall: float) -
     t_end = scene.run.t_end
     start = time.perf_counter()
     last_print = start
+    updates = 0
     while simulation.time < t_end and time.perf_counter() - start < max_wall:
-        simulation.step(min(simulation.dt, t_end - simulation.time))
+        updates += simulation.step(min(simulation.dt, t_end - simulation.time)).updates
         worst_energy = max(worst_energy, abs(simulation.diagnostics()["E_tot"] - e0) / abs(e0))
         if time.perf_counter() - last_print > 60:
             last_print = time.perf_counter()
@@ -61,11 +65,13 @@ def run_to_end(scene_path: str, n: int, overrides: list[str], max_wall: float) -
     finished = simulation.time >= t_end
     return {
         "particles": simulation.n,
+        "time steps": "individual" if scene.timestep.individual else "global",
         "steps": simulation.step_count,
+        "updates / n": f"{updates / simulation.n:.4g}",
         "t reached": f"{simulation.time:.4g} of {t_end:g}",
         "wall [s]": f"{wall:.1f}",
         "to t_end [s]": f"{wall:.1f}" if finished else f"~{wall * t_end / simulation.time:.3g} (estimate)",
-        "updates / s": f"{simulation.n * simulation.step_count / wall:.3g}",
+        "updates / s": f"{updates / wall:.3g}",
         "max \\|dE/E\\|": f"{worst_energy:.2e}",
         "\\|dp\\| / sum m\\|v\\|": f"{dp / momentum_scale:.2e}",
         "\\|dL\\| / sum m\\|x x v\\|": f"{dL / angular_scale:.2e}",
@@ -78,11 +84,17 @@ def main() -> None:
     parser.add_argument("--n", type=int, nargs="+", default=[100_000, 1_000_000], help="particle counts")
     parser.add_argument("--max-wall", type=float, default=600.0, help="stop a run after this many wall seconds")
     parser.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="a scene key for every run")
+    parser.add_argument(
+        "--steps", nargs="+", choices=("global", "individual"), default=["global", "individual"],
+        help="the time-step schemes to run, one after the other for each N (default both)",
+    )  # fmt: skip
     args = parser.parse_args()
     rows = []
     for n in args.n:
-        print(f"time to solution: {args.scene}, {n} particles", file=sys.stderr)
-        rows.append(run_to_end(args.scene, n, args.set, args.max_wall))
+        for scheme in args.steps:
+            print(f"time to solution: {args.scene}, {n} particles, {scheme} steps", file=sys.stderr)
+            settings = [*args.set, f"timestep.individual={'true' if scheme == 'individual' else 'false'}"]
+            rows.append(run_to_end(args.scene, n, settings, args.max_wall))
     print(f"Time to solution, {args.scene} {' '.join(args.set)}; {machine()}, commit {commit()}\n")
     print(markdown_table(list(rows[0]), [list(r.values()) for r in rows]))
 
