@@ -341,9 +341,9 @@ class Backend(abc.ABC):
 
     name: str = "abstract"
     active_stages: frozenset[str] = frozenset()
-    """The stages of ACTIVE_STAGE_OUTPUTS this backend can run for the active particles alone
-    (called with active_only=True: the others keep their values); for the rest the
-    simulator keeps the inactive particles' values itself."""
+    """The stages of ACTIVE_STAGE_OUTPUTS this backend can run for the active particles
+    (called with active_only=True it may skip the others, whose values the simulator gives
+    back in any case: sim.timebins.keep_inactive)."""
 
     def __init__(self, n: int, *, precision: str = "f64", device: str = "cpu", threads: int = 0, periodic_box=None):
         """periodic_box: side of the box [0, L) along each axis that is periodic, 0 along open

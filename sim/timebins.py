@@ -278,15 +278,15 @@ class BlockSteps:
 
 def keep_inactive(backend, stage: str, active: np.ndarray, call, *args):
     """Run a stage of ACTIVE_STAGE_OUTPUTS so that only the active particles take its new
-    values: on the backend, where it can (Backend.active_stages), else by restoring the
-    others' values after it has run for all."""
+    values: the others' values are restored after it has run.  A backend that names the
+    stage in Backend.active_stages runs it with active_only=True, skipping the work whose
+    results would be restored (what it then computes for a particle that is not active, or
+    leaves as it was, is given back all the same: the result does not depend on it)."""
     if active.all():
         return call(*args)
-    if stage in backend.active_stages:
-        return call(*args, active_only=True)
     names = ACTIVE_STAGE_OUTPUTS[stage]
     before = backend.get_arrays(*names)
-    result = call(*args)
+    result = call(*args, active_only=True) if stage in backend.active_stages else call(*args)
     after = backend.get_arrays(*names)
     backend.set_arrays(**{
         name: np.where(active[:, None] if after[name].ndim == 2 else active, after[name], before[name])

@@ -51,6 +51,7 @@ NEIGHBOUR_LIST_BYTES = 1 << 30
 
 class TaichiBackend(Backend):
     name = "taichi"
+    active_stages = frozenset({"gravity"})
 
     def __init__(self, n: int, *, precision: str = "f64", device: str = "cpu", threads: int = 0, periodic_box=None):
         super().__init__(n, precision=precision, device=device, threads=threads, periodic_box=periodic_box)
@@ -357,7 +358,9 @@ class TaichiBackend(Backend):
         )
         return StageStats({"tree_nodes": self._tree.node_count, "tree_levels": len(self._tree.levels)})
 
-    def gravity(self, gravity: GravityParams) -> StageStats:
+    def gravity(self, gravity: GravityParams, active_only: bool = False) -> StageStats:
+        """With active_only, the tree walk runs only for the groups that hold an active
+        particle (the others keep their values)."""
         runtime.check_generation(self._generation)
         a = self._arrays
         if gravity.method == "direct":
@@ -368,7 +371,9 @@ class TaichiBackend(Backend):
         tree = self._tree
         if tree is None or not tree.levels:
             raise RuntimeError("build_tree() must run before gravity()")
-        tree.walk_groups(gravity.group_size)
+        tree.walk_groups(gravity.group_size, a["active"].to_numpy() != 0 if active_only else None)
+        if tree.n_groups == 0:
+            return StageStats({"interactions_mean": 0.0})
         nodes = tree.nodes()
         output = GravityOutput(
             acceleration=a["acceleration_gravity"], potential=a["potential"], interactions=self._interactions

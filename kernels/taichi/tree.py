@@ -295,11 +295,16 @@ class Octree:
             setattr(self, name, array)
         self.capacity = capacity
 
-    def walk_groups(self, group_size: int) -> None:
-        """Choose the groups of the walk (kernels.groups.group_nodes) for this tree."""
+    def walk_groups(self, group_size: int, active: np.ndarray | None = None) -> None:
+        """Choose the groups of the walk (kernels.groups.group_nodes) for this tree; given
+        which particles are active (in the sorted order), only the groups holding one."""
         m = self.node_count
         arrays = [a.to_numpy()[:m] for a in (self.start, self.count, self.parent_count, self.child_count)]
         nodes = group_nodes(*arrays, group_size)
+        if active is not None:
+            before = np.concatenate([[0], np.cumsum(active, dtype=np.int64)])
+            start, count = arrays[0][nodes], arrays[1][nodes]
+            nodes = nodes[before[start + count] > before[start]]
         self.n_groups = len(nodes)
         self.group_node.from_numpy(np.resize(nodes, self.group_node.shape[0]))
 
