@@ -47,6 +47,11 @@ SECTIONS = {
              ["seed_mode.py", "--n", "10000", "--steps", "1"], True),
     "compile": ("Kernel compile time and time to first step", ["compile_time.py"],
                 ["compile_time.py", "--n", "10000"], True),
+    "bins": ("How much individual time steps can save: the spread of the particles' own steps", ["time_bins.py"],
+             ["time_bins.py", "--n", "2000", "--times", "0", "0.05"], True),
+    "solution": ("Time to solution, global against individual steps",
+                 ["time_to_solution.py", "--n", "100000", "--set", "run.t_end=1.5"],
+                 ["time_to_solution.py", "--n", "2000", "--set", "run.t_end=0.05"], True),
 }  # fmt: skip
 PACKAGES = ["taichi", "warp-lang", "numpy", "numba", "pytreegrav", "woma", "seagen"]
 
