@@ -476,12 +476,13 @@ class Backend(abc.ABC):
         acceleration_factor * sqrt(length / |a|), length = min(h, softening) (h without
         gravity or with zero softening, softening without hydro)."""
 
-    def neighbour_min(self, values: np.ndarray, kernel_gamma: float) -> np.ndarray:
+    def neighbour_min(self, values: np.ndarray, kernel_gamma: float, only_above: int = -1) -> np.ndarray:
         """For each particle i, the least of values[j] over the particles j within its
         support radius kernel_gamma h_i (i itself included), with the current positions and
-        smoothing lengths; values are integers in the backend's order.  This default compares
-        every pair on the host, in chunks (for small runs and cross-checks); a backend may do
-        it on its device."""
+        smoothing lengths; values are integers in the backend's order.  A particle whose own
+        value is at most only_above is not searched: it gets its own value.  This default
+        compares every pair on the host, in chunks (for small runs and cross-checks); a
+        backend may do it on its device."""
         arrays = self.get_arrays("position", "smoothing_length")
         x = arrays["position"].astype(np.float64)
         support = kernel_gamma * arrays["smoothing_length"].astype(np.float64)
@@ -495,7 +496,7 @@ class Backend(abc.ABC):
             inside = np.einsum("ijk,ijk->ij", dx, dx) < support[first : first + rows, None] ** 2
             inside[np.arange(len(inside)), np.arange(first, first + len(inside))] = True
             least[first : first + rows] = np.where(inside, values[None, :], np.iinfo(values.dtype).max).min(axis=1)
-        return least
+        return np.where(values <= only_above, values, least)
 
     @abc.abstractmethod
     def kick(self, dt: float, evolve_internal_energy: bool) -> None:

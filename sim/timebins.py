@@ -198,7 +198,10 @@ class BlockSteps:
         if not s.hydro or self.limiter <= 0:
             return length
         current = np.where(choosing, length, (self.end - self.begin)[ids])
-        allowed = self.limiter * s.backend.neighbour_min(current.astype(np.int32), s.kernel_gamma).astype(np.int64)
+        # a step at most limiter times the shortest of all cannot be cut: those are not searched
+        unlimited = self.limiter * int(current.min())
+        least = s.backend.neighbour_min(current.astype(np.int32), s.kernel_gamma, min(unlimited, TICKS))
+        allowed = self.limiter * least.astype(np.int64)
         length = np.where(choosing, np.minimum(length, power_of_two_floor(allowed)), length)
         sleeping = ~choosing & (current > allowed)
         woken = 0

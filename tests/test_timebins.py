@@ -60,6 +60,10 @@ def test_neighbour_min_matches_the_pairwise_definition(backend):
     expected = Backend.neighbour_min(b, values, simulation.kernel_gamma)
     assert np.array_equal(got, expected)
     assert np.all(got <= values) and np.any(got < values)
+    middle = int(np.median(values))  # the particles at most this are not searched
+    partial = b.neighbour_min(values, simulation.kernel_gamma, middle)
+    assert np.array_equal(partial, Backend.neighbour_min(b, values, simulation.kernel_gamma, middle))
+    assert np.array_equal(partial, np.where(values <= middle, values, got))
 
 
 def _sedov(overrides: dict) -> tuple:

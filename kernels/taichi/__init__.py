@@ -51,7 +51,7 @@ NEIGHBOUR_LIST_BYTES = 1 << 30
 
 class TaichiBackend(Backend):
     name = "taichi"
-    active_stages = frozenset({"gravity"})
+    active_stages = frozenset({"density", "sph_forces", "gravity"})
 
     def __init__(self, n: int, *, precision: str = "f64", device: str = "cpu", threads: int = 0, periodic_box=None):
         super().__init__(n, precision=precision, device=device, threads=threads, periodic_box=periodic_box)
@@ -214,7 +214,9 @@ class TaichiBackend(Backend):
         )
         return StageStats({"grid_levels": self._grid.level_range, "cells_per_level": self._grid.cells_per_level})
 
-    def density(self, hydro: HydroParams) -> StageStats:
+    def density(self, hydro: HydroParams, active_only: bool = False) -> StageStats:
+        """With active_only, only the active particles are solved (their neighbour lists
+        alone are fresh, so the force pass searches the grid)."""
         runtime.check_generation(self._generation)
         if self._grid.table_key is None:
             raise RuntimeError("build_grid() must run before density()")
@@ -225,6 +227,7 @@ class TaichiBackend(Backend):
             kind,
             hydro.adaptive,
             store,
+            active_only,
             self._sph_arrays(),
             self._grid.tables(),
             self._periodic_box,
@@ -236,7 +239,7 @@ class TaichiBackend(Backend):
             hydro.h_tolerance,
             hydro.h_max_iterations,
         )
-        self._listed = constants[0] if store else None
+        self._listed = constants[0] if store and not active_only else None
         if self.periodic:
             self.check_support(constants[0] * float(a["smoothing_length"].to_numpy().max()))
         stats = density_stats(
@@ -294,7 +297,9 @@ class TaichiBackend(Backend):
             hydro.conduction_alpha_max, hydro.conduction_alpha_min, hydro.conduction_beta,
         )  # fmt: skip
 
-    def sph_forces(self, hydro: HydroParams) -> StageStats:
+    def sph_forces(self, hydro: HydroParams, active_only: bool = False) -> StageStats:
+        """With active_only, only the active particles get forces; the others search only
+        for the partner pairs the active ones need from their side."""
         runtime.check_generation(self._generation)
         a = self._arrays
         _, kind, constants = self._kernel_constants(hydro)
@@ -316,6 +321,7 @@ class TaichiBackend(Backend):
                 use_list,
                 hydro.viscosity_switch,
                 hydro.conduction,
+                active_only,
                 self._sph_arrays(),
                 self._grid.tables(),
                 self._periodic_box,
@@ -339,8 +345,9 @@ class TaichiBackend(Backend):
             self._incoming,
         )
         force_kernels.partner_forces(
-            kind, hydro.viscosity_switch, hydro.conduction, self._sph_arrays(), self._periodic_box, *parameters
-        )
+            kind, hydro.viscosity_switch, hydro.conduction, active_only, self._sph_arrays(), self._periodic_box,
+            *parameters,
+        )  # fmt: skip
         return StageStats({
             "candidates_mean": float(self._candidates.to_numpy().mean()),
             "listed_partners_mean": total / self.n,
@@ -425,7 +432,7 @@ class TaichiBackend(Backend):
         integrate.max_timestep(hydro, particles, cfl, kernel_gamma, acceleration_factor, softening, self._dt)
         return float(self._dt.to_numpy().min())
 
-    def neighbour_min(self, values: np.ndarray, kernel_gamma: float) -> np.ndarray:
+    def neighbour_min(self, values: np.ndarray, kernel_gamma: float, only_above: int = -1) -> np.ndarray:
         runtime.check_generation(self._generation)
         if self._grid.table_key is None:
             raise RuntimeError("build_grid() must run before neighbour_min()")
@@ -435,8 +442,9 @@ class TaichiBackend(Backend):
         given.from_numpy(np.ascontiguousarray(values, dtype=np.int32))
         a = self._arrays
         limiter.neighbour_min(
-            a["position"], a["smoothing_length"], given, least, self._grid.tables(), self._periodic_box, kernel_gamma
-        )
+            a["position"], a["smoothing_length"], given, least, self._grid.tables(), self._periodic_box, kernel_gamma,
+            only_above,
+        )  # fmt: skip
         return least.to_numpy()
 
     def summarise(self, h_lo: float, h_hi: float) -> StateSummary:

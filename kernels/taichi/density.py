@@ -57,6 +57,7 @@ def solve_density(
     kind: ti.template(),
     adaptive: ti.template(),
     store: ti.template(),
+    active_only: ti.template(),
     arrays: SPHArrays,
     tables: GridTables,
     periodic_box: ti.math.vec3,
@@ -72,10 +73,18 @@ def solve_density(
 ):
     """Solve each particle's smoothing length (the bracketed Newton iteration above) and
     store its density, Omega, div v and |curl v|, with the neighbour and candidate counts,
-    the iterations and the outcome; with store, list its neighbours for the force pass."""
+    the iterations and the outcome; with store, list its neighbours for the force pass.
+    With active_only, a particle that is not active keeps everything (and counts no
+    iterations or candidates)."""
     grid = ti.static(Grid(tables, periodic_box))
     p = ti.static(DensityPass(kind, store, arrays, norm, alpha2, list_capacity))
     for i in arrays.position:
+        if ti.static(active_only):
+            if arrays.active[i] == 0:
+                arrays.iterations[i] = 0
+                arrays.candidate_count[i] = 0
+                arrays.h_status[i] = CONVERGED
+                continue
         target = (gamma * eta) ** 3 * arrays.mass[i]
         h = ti.math.clamp(arrays.smoothing_length[i], h_min, h_max)
         lo = h_min

@@ -190,12 +190,36 @@ def force_batch(sums, i, x_image, support, found: ti.template(), n_found, before
     ])  # fmt: skip
 
 
+@ti.func
+def active_partner_batch(sums, i, x_image, support, found: ti.template(), n_found, before, p: ti.template()):
+    """For a particle that is not active: only the partner pairs (j, i) of the active
+    neighbours j whose support does not hold i, which those need from i's side."""
+    capacity = p.arrays.partner_pairs.shape[0]
+    partners = ti.Vector([0] * NEIGHBOUR_BATCH, dt=ti.i32)
+    n_partners = 0
+    for k in range(n_found):
+        j = found[k]
+        dx = x_image - p.arrays.position[j]
+        support_j = p.gamma * p.arrays.smoothing_length[j]
+        partners[n_partners] = j  # kept only if an active partner: no branch
+        n_partners += ti.select(dx.dot(dx) >= support_j * support_j and p.arrays.active[j] != 0, 1, 0)
+    if n_partners > 0:
+        first = ti.atomic_add(p.arrays.pair_total[0], n_partners)
+        for k in range(n_partners):
+            j = partners[k]
+            ti.atomic_add(p.arrays.incoming_count[j], 1)
+            if first + k < capacity:
+                p.arrays.partner_pairs[first + k] = ti.math.ivec2(j, i)
+    return sums
+
+
 @ti.kernel
 def sph_forces(
     kind: ti.template(),
     use_list: ti.template(),
     switch: ti.template(),
     conduction: ti.template(),
+    active_only: ti.template(),
     arrays: SPHArrays,
     tables: GridTables,
     periodic_box: ti.math.vec3,
@@ -214,12 +238,17 @@ def sph_forces(
     each side.  The neighbours come from the shared loop (neighbours.py) in batches.  With
     use_list, a particle whose neighbours the density pass listed (all of them: at most
     list_capacity) takes them from the list, in the order of the search, instead of
-    searching again."""
+    searching again.  With active_only, a particle that is not active keeps its values and
+    only appends the pairs its active partners need (active_partner_batch)."""
     grid = ti.static(Grid(tables, periodic_box))
     p = ti.static(ForcePass(kind, switch, conduction, arrays, gamma, norm, alpha2, viscosity_alpha, viscosity_beta))
     for i in arrays.position:
         x = arrays.position[i]
         support_i = gamma * arrays.smoothing_length[i]
+        if ti.static(active_only):
+            if arrays.active[i] == 0:
+                search_grid(i, x, support_i, grid, False, active_partner_batch, ti.Vector([0.0]), p)
+                continue
         # acceleration, du/dt, signal speed; del^2 u and the neighbours' largest alpha_viscosity
         sums = ti.Vector([0.0, 0.0, 0.0, 0.0, 2.0 * arrays.sound_speed[i], 0.0, 0.0])
         candidates = 0
@@ -248,6 +277,7 @@ def partner_forces(
     kind: ti.template(),
     switch: ti.template(),
     conduction: ti.template(),
+    active_only: ti.template(),
     arrays: SPHArrays,
     periodic_box: ti.math.vec3,
     gamma: float,
@@ -257,9 +287,13 @@ def partner_forces(
     viscosity_beta: float,
 ):
     """Add to each particle the pair terms of its listed partners (list_partners), whose
-    larger support holds it, after those of its own neighbours."""
+    larger support holds it, after those of its own neighbours (with active_only, to the
+    active particles alone)."""
     p = ti.static(ForcePass(kind, switch, conduction, arrays, gamma, norm, alpha2, viscosity_alpha, viscosity_beta))
     for i in arrays.position:
+        if ti.static(active_only):
+            if arrays.active[i] == 0:
+                continue
         x = arrays.position[i]
         support_i = gamma * arrays.smoothing_length[i]
         acc = arrays.acceleration_hydro[i]

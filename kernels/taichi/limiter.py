@@ -27,11 +27,16 @@ def neighbour_min(
     tables: GridTables,
     periodic_box: ti.math.vec3,
     gamma: float,
+    only_above: ti.i32,
 ):
-    """least[i] = min of values[j] over the j within gamma h_i of particle i (i included)."""
+    """least[i] = min of values[j] over the j within gamma h_i of particle i (i included);
+    values[i] itself where that is at most only_above (no search)."""
     grid = ti.static(Grid(tables, periodic_box))
     context = ti.static(LeastContext(values))
     for i in position:
+        if values[i] <= only_above:
+            least[i] = values[i]
+            continue
         start = ti.Vector([values[i]], dt=ti.i32)
         found, _, _ = search_grid(i, position[i], gamma * smoothing_length[i], grid, True, least_batch, start, context)
         least[i] = found[0]

@@ -43,6 +43,7 @@ SPHArrays = ti.types.argpack(
     alpha_conduction=Reals,
     internal_energy_laplacian=Reals,
     alpha_viscosity_neighbour_max=Reals,
+    active=Ints,
 )
 """The particle and work arrays of the SPH passes, as their kernels take them (named as
 the backend's arrays; the neighbour list and the partner lists of kernels/taichi/forces.py
