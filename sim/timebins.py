@@ -73,14 +73,18 @@ def power_of_two_floor(x: np.ndarray) -> np.ndarray:
 
 
 def big_step_span(own_dt: np.ndarray, dt_max: float, bins: int) -> float:
-    """The length of the next big step: the longest particle step, but at most dt_max and
-    2**(bins - 1) times the shortest (so that outputs, which wait for synchronised times,
-    stay as frequent as the fastest particles allow).  Particles with no criterion
-    (inf) do not count; none left: dt_max."""
+    """The length of the next big step: the shortest particle step times the largest power
+    of two that keeps it within the longest, at most 2**(bins - 1) (so that outputs, which
+    wait for synchronised times, stay as frequent as the fastest particles allow), and at
+    most dt_max.  The shortest step is then a whole bin, not rounded down to one: the
+    sub-steps are as long as the global steps would be.  Particles with no criterion (inf)
+    do not count; none left: dt_max."""
     finite = own_dt[np.isfinite(own_dt)]
     if finite.size == 0:
         return dt_max
-    return float(min(dt_max, finite.max(), finite.min() * 2.0 ** (bins - 1)))
+    shortest = float(finite.min())
+    doublings = int(np.floor(np.log2(float(finite.max()) / shortest) * (1.0 + ROUNDING_SLACK)))
+    return float(min(dt_max, shortest * 2.0 ** min(bins - 1, doublings)))
 
 
 def aligned_lengths(wanted_ticks: np.ndarray, now: int, previous: np.ndarray | None) -> np.ndarray:

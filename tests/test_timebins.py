@@ -42,8 +42,9 @@ def test_lengths_are_aligned_capped_and_within_the_criterion():
 
 def test_big_step_span():
     own = np.array([1.0, 3.0, np.inf, 0.5])
-    assert big_step_span(own, dt_max=np.inf, bins=8) == 3.0  # the longest finite step
-    assert big_step_span(own, dt_max=np.inf, bins=2) == 1.0  # 2^(bins-1) times the shortest
+    assert big_step_span(own, dt_max=np.inf, bins=8) == 2.0  # the shortest times 4: within the longest
+    assert big_step_span(own, dt_max=np.inf, bins=2) == 1.0  # at most 2^(bins-1) times the shortest
+    assert big_step_span(np.array([0.5, 2.0]), dt_max=np.inf, bins=8) == 2.0  # exactly 4x: the whole span
     assert big_step_span(own, dt_max=0.7, bins=8) == 0.7
     assert big_step_span(np.array([np.inf]), dt_max=2.0, bins=8) == 2.0
 
