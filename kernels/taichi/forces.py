@@ -129,13 +129,26 @@ def list_partners(
 
 
 @ti.func
+def append_partners(i, partners: ti.template(), n_partners, p: ti.template()):
+    """Append (j, i) for the first n_partners entries j of partners (while partner_pairs has
+    room: pair_total counts them all) and count each in incoming_count[j]."""
+    capacity = p.arrays.partner_pairs.shape[0]
+    if n_partners > 0:
+        first = ti.atomic_add(p.arrays.pair_total[0], n_partners)
+        for k in range(n_partners):
+            j = partners[k]
+            ti.atomic_add(p.arrays.incoming_count[j], 1)
+            if first + k < capacity:
+                p.arrays.partner_pairs[first + k] = ti.math.ivec2(j, i)
+
+
+@ti.func
 def partner_pairs_and_signal(i, x_image, found: ti.template(), signal: ti.template(), n_found, p: ti.template()):
     """Append (j, i) for each of the first n_found neighbours j in found whose support
     does not hold i (see sph_forces), and return the largest of their signal speeds (in
     signal, as batch_terms' first loop left them).  The batch's pairs reserve their slots
     with one atomic on the shared pair counter: one per pair, from every thread on one
     cache line, took 7% of the force pass."""
-    capacity = p.arrays.partner_pairs.shape[0]
     v_sig = 0.0
     partners = ti.Vector([0] * NEIGHBOUR_BATCH, dt=ti.i32)
     n_partners = 0
@@ -146,13 +159,7 @@ def partner_pairs_and_signal(i, x_image, found: ti.template(), signal: ti.templa
         support_j = p.gamma * p.arrays.smoothing_length[j]
         partners[n_partners] = j  # kept only if a partner: no branch
         n_partners += ti.select(dx.dot(dx) >= support_j * support_j, 1, 0)
-    if n_partners > 0:
-        first = ti.atomic_add(p.arrays.pair_total[0], n_partners)
-        for k in range(n_partners):
-            j = partners[k]
-            ti.atomic_add(p.arrays.incoming_count[j], 1)
-            if first + k < capacity:
-                p.arrays.partner_pairs[first + k] = ti.math.ivec2(j, i)
+    append_partners(i, partners, n_partners, p)
     return v_sig
 
 
@@ -194,7 +201,6 @@ def force_batch(sums, i, x_image, support, found: ti.template(), n_found, before
 def active_partner_batch(sums, i, x_image, support, found: ti.template(), n_found, before, p: ti.template()):
     """For a particle that is not active: only the partner pairs (j, i) of the active
     neighbours j whose support does not hold i, which those need from i's side."""
-    capacity = p.arrays.partner_pairs.shape[0]
     partners = ti.Vector([0] * NEIGHBOUR_BATCH, dt=ti.i32)
     n_partners = 0
     for k in range(n_found):
@@ -203,13 +209,7 @@ def active_partner_batch(sums, i, x_image, support, found: ti.template(), n_foun
         support_j = p.gamma * p.arrays.smoothing_length[j]
         partners[n_partners] = j  # kept only if an active partner: no branch
         n_partners += ti.select(dx.dot(dx) >= support_j * support_j and p.arrays.active[j] != 0, 1, 0)
-    if n_partners > 0:
-        first = ti.atomic_add(p.arrays.pair_total[0], n_partners)
-        for k in range(n_partners):
-            j = partners[k]
-            ti.atomic_add(p.arrays.incoming_count[j], 1)
-            if first + k < capacity:
-                p.arrays.partner_pairs[first + k] = ti.math.ivec2(j, i)
+    append_partners(i, partners, n_partners, p)
     return sums
 
 
