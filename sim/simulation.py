@@ -428,11 +428,7 @@ class Simulation:
         ts = self.scene.timestep
         if self._block_steps is not None:
             own = self._block_steps.own_timesteps()
-            if own.min() < ts.dt_min:
-                raise SimulationError(
-                    f"step {self.step_count}: a particle's time step collapsed to {own.min():.3e}, "
-                    f"below timestep.dt_min = {ts.dt_min:g}"
-                )
+            self._block_steps._check_collapse(own, 0.0)
             dt = big_step_span(own, ts.dt_max, ts.bins)
         else:
             dt = self.backend.max_timestep(

@@ -131,14 +131,13 @@ class BlockSteps:
         tick = span / TICKS
         self.woken = 0
         if s.hydro:  # the limiter's neighbours: the grid of the particles as they are now
-            s.backend.sort()
-            s.backend.build_grid(s.hydro)
+            s._timed("sort", s.backend.sort)
+            s._timed("grid", s.backend.build_grid, s.hydro)
         ids = self._ids()
         own = self.own_timesteps()
         self._check_collapse(own, tick)
         length = aligned_lengths(own / tick, 0, None)
         self.begin[ids] = 0
-        self.end[ids] = length
         starting = np.ones(s.n, dtype=bool)
         length = self._limit(starting, length, 0, tick, ids)
         self.end[ids] = length
@@ -153,13 +152,12 @@ class BlockSteps:
 
             def mark_active():
                 state["ids"] = order = self._ids()
-                active = self.end[order] == now
+                state["active"] = active = self.end[order] == now
                 s.backend.set_arrays(active=active.astype(np.int32))
                 return active
 
             s._evaluate_forces(0.0, mark_active)
-            ids = state["ids"]
-            active = self.end[ids] == now
+            ids, active = state["ids"], state["active"]
             self._kick(ids, active, tick, opening=False)
             if s.scene.hydro.internal_energy_floor > 0 and s.hydro:
                 s._apply_internal_energy_floor()
@@ -173,12 +171,13 @@ class BlockSteps:
             wanted = np.zeros(s.n, dtype=np.int64)
             wanted[active] = aligned_lengths(own / tick, now, previous)
             self.begin[ids[active]] = now
-            self.end[ids[active]] = now + wanted[active]
             length = self._limit(active, wanted, now, tick, ids)
             self.end[ids[active]] = now + length[active]
             self._kick(ids, active, tick, opening=True)
 
     def _check_collapse(self, own: np.ndarray, tick: float) -> None:
+        """SimulationError if a particle's own step is below timestep.dt_min, or below one
+        tick (tick 0: the first check alone)."""
         from .simulation import SimulationError
 
         s = self.simulation
@@ -224,40 +223,33 @@ class BlockSteps:
         """Half kicks of the particles ``which`` (backend order) over half their step: the
         opening kick (a from the last evaluation) or the closing one (a just evaluated, and
         the predicted values set to the kicked ones)."""
+        self._add_kick(which, 0.5 * tick * (self.end - self.begin)[ids[which]], closing=not opening)
+
+    def _take_back(self, which: np.ndarray, ticks: np.ndarray, tick: float) -> None:
+        """Remove a half kick of ``ticks`` from the particles ``which`` (woken early)."""
+        self._add_kick(which, -0.5 * tick * ticks, closing=False)
+
+    def _add_kick(self, which: np.ndarray, duration: np.ndarray, closing: bool) -> None:
+        """v += a duration and u += du/dt duration for the particles ``which`` (backend
+        order); closing: their predicted v and u set to the kicked ones."""
         s = self.simulation
-        half = 0.5 * tick * (self.end - self.begin)[ids[which]]
         a = s.backend.get_arrays(*KICK_ARRAYS)
         acceleration = (a["acceleration_hydro"] + a["acceleration_gravity"] + a["acceleration_external"])[which]
         velocity = a["velocity"].astype(np.float64)
-        velocity[which] += half[:, None] * acceleration
+        velocity[which] += duration[:, None] * acceleration
         changed = {"velocity": velocity}
-        if not opening:
+        if closing:
             predicted = a["velocity_predicted"].astype(np.float64)
             predicted[which] = velocity[which]
             changed["velocity_predicted"] = predicted
         if s.evolves_internal_energy:
             u = a["internal_energy"].astype(np.float64)
-            u[which] += half * a["internal_energy_rate"][which]
+            u[which] += duration * a["internal_energy_rate"][which]
             changed["internal_energy"] = u
-            if not opening:
+            if closing:
                 u_predicted = a["internal_energy_predicted"].astype(np.float64)
                 u_predicted[which] = u[which]
                 changed["internal_energy_predicted"] = u_predicted
-        s.backend.set_arrays(**changed)
-
-    def _take_back(self, which: np.ndarray, ticks: np.ndarray, tick: float) -> None:
-        """Remove a half kick of ``ticks`` from the particles ``which`` (woken early)."""
-        s = self.simulation
-        a = s.backend.get_arrays(*KICK_ARRAYS)
-        back = 0.5 * tick * ticks
-        acceleration = (a["acceleration_hydro"] + a["acceleration_gravity"] + a["acceleration_external"])[which]
-        velocity = a["velocity"].astype(np.float64)
-        velocity[which] -= back[:, None] * acceleration
-        changed = {"velocity": velocity}
-        if s.evolves_internal_energy:
-            u = a["internal_energy"].astype(np.float64)
-            u[which] -= back * a["internal_energy_rate"][which]
-            changed["internal_energy"] = u
         s.backend.set_arrays(**changed)
 
     def _drift(self, ids: np.ndarray, now: int, following: int, tick: float) -> None:
