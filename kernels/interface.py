@@ -192,7 +192,7 @@ class GravityParams:
     leaf_size: int  # nodes with at most this many particles are not split
     group_size: int  # particles that share one tree walk (the largest nodes with at most this many)
     subgroup_size: int  # particles that share one evaluation of the near field (see gravity.evaluate_lists)
-    method: str  # tree | direct
+    method: str  # tree | fmm | direct (Backend.gravity_methods: what a backend has)
 
 
 @dataclass(frozen=True)
@@ -344,6 +344,8 @@ class Backend(abc.ABC):
     """The stages of ACTIVE_STAGE_OUTPUTS this backend can run for the active particles
     (called with active_only=True it may skip the others, whose values the simulator gives
     back in any case: sim.timebins.keep_inactive)."""
+    gravity_methods: frozenset[str] = frozenset({"tree", "direct"})
+    """The values of GravityParams.method this backend computes."""
 
     def __init__(self, n: int, *, precision: str = "f64", device: str = "cpu", threads: int = 0, periodic_box=None):
         """periodic_box: side of the box [0, L) along each axis that is periodic, 0 along open

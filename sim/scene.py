@@ -172,7 +172,12 @@ GENERAL = {
     },
     "gravity": {
         "enabled": Key("bool", True, "self-gravity (the octree is built only when on)"),
-        "method": Key("str", "tree", "tree: Barnes-Hut octree; direct: O(N^2) sum", choices=("tree", "direct")),
+        "method": Key(
+            "str",
+            "tree",
+            "tree: Barnes-Hut octree walk; fmm: fast multipole method, mutual cell-cell interactions that conserve momentum to rounding (taichi backend); direct: O(N^2) sum",
+            choices=("tree", "fmm", "direct"),
+        ),
         "theta": Key("float", 0.7, "opening angle: a node is used when s/(d - delta) < theta [1]", positive),
         "offset_guard": Key(
             "bool",

@@ -20,7 +20,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from kernels import create_backend
+from kernels import backend_class, create_backend
 from kernels.interface import ALL_ARRAYS, ExternalParams, GravityParams, HydroParams, StageStats
 from kernels.switches import initial_switches
 
@@ -206,6 +206,11 @@ class Simulation:
         self._last_big_step: BigStep | None = None
         self.kernel_gamma = self.hydro.kernel.gamma if self.hydro else 1.0
         self.periodic_box = periodic_box
+        methods = backend_class(run.backend).gravity_methods
+        if self.gravity and self.gravity.method not in methods:
+            raise SceneError(
+                f"gravity.method = {self.gravity.method!r}: the {run.backend} backend has {', '.join(sorted(methods))}"
+            )
         self.backend = create_backend(
             run.backend,
             self.n,
@@ -319,7 +324,8 @@ class Simulation:
     def stages(self) -> list[str]:
         """The stages this scene runs, in order."""
         stages = []
-        if self.hydro or (self.gravity and self.gravity.method == "tree"):
+        uses_tree = self.gravity and self.gravity.method != "direct"
+        if self.hydro or uses_tree:
             stages.append("sort")
         if self.hydro:
             stages += ["grid", "density", "eos"]
@@ -327,7 +333,7 @@ class Simulation:
                 stages.append("switches")
             stages.append("sph_forces")
         if self.gravity:
-            stages += ["tree", "gravity"] if self.gravity.method == "tree" else ["gravity"]
+            stages += ["tree", "gravity"] if uses_tree else ["gravity"]
         if self.external:
             stages.append("external")
         return stages + ["integration"]
@@ -347,12 +353,13 @@ class Simulation:
             lines.append("materials: " + ", ".join(f"{i} {material_name(i)}" for i in self.materials.ids))
         if self.gravity:
             g = self.gravity
-            method = (
-                f"tree (theta = {g.theta:g}, {'quadrupole' if g.quadrupole else 'monopole'}, leaf size {g.leaf_size}, "
-                f"walk groups of {g.group_size}, subgroups of {g.subgroup_size})"
-                if g.method == "tree"
-                else "direct sum"
-            )
+            method = {
+                "tree": f"tree (theta = {g.theta:g}, {'quadrupole' if g.quadrupole else 'monopole'}, leaf size "
+                f"{g.leaf_size}, walk groups of {g.group_size}, subgroups of {g.subgroup_size})",
+                "fmm": f"fast multipole (cell pairs used when (r_A + r_B)/d < theta = {g.theta:g}, expansion order "
+                f"{3 if g.quadrupole else 2}, leaf size {g.leaf_size})",
+                "direct": "direct sum",
+            }[g.method]
             lines.append(f"gravity: {method}, G = {g.constant:.6g}, softening = {g.softening:.4g}")
         if self.external:
             lines.append(
@@ -400,7 +407,7 @@ class Simulation:
                 self._timed("switches", b.update_switches, self.hydro, dt)
             per_particle("sph_forces", b.sph_forces, self.hydro)
         if self.gravity:
-            if self.gravity.method == "tree":
+            if "tree" in stages:
                 self._timed("tree", b.build_tree, self.gravity)
             per_particle("gravity", b.gravity, self.gravity)
         if self.external:

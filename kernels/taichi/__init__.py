@@ -18,6 +18,7 @@ from ..interface import (
     INTEGER_ARRAYS,
     PERSISTENT_ARRAYS,
     SCALAR_ARRAYS,
+    SOFTENING_SUPPORT,
     SUMMARY_COUNTS,
     SUMMARY_SUMS,
     VECTOR_ARRAYS,
@@ -37,6 +38,7 @@ from . import forces as force_kernels
 from . import gravity as gravity_kernels
 from . import integrate, limiter, runtime
 from .blocks import block_count
+from .fmm import FastMultipole
 from .gravity import GravityOutput
 from .grid import NeighbourGrid, bounding_box, compute_keys, gather
 from .sph import SPHArrays
@@ -52,6 +54,7 @@ NEIGHBOUR_LIST_BYTES = 1 << 30
 class TaichiBackend(Backend):
     name = "taichi"
     active_stages = frozenset({"density", "sph_forces", "gravity"})
+    gravity_methods = frozenset({"tree", "fmm", "direct"})
 
     def __init__(self, n: int, *, precision: str = "f64", device: str = "cpu", threads: int = 0, periodic_box=None):
         super().__init__(n, precision=precision, device=device, threads=threads, periodic_box=periodic_box)
@@ -90,6 +93,7 @@ class TaichiBackend(Backend):
         self._neighbour_list = ti.ndarray(ti.i32, n * NEIGHBOUR_LIST_CAPACITY) if fits and not self.periodic else None
         self._listed = None  # the kernel gamma of the list, if it is that of the current particles and h
         self._tree: Octree | None = None  # built only when gravity uses it
+        self._fmm: FastMultipole | None = None  # made only when gravity.method is fmm
         self._limiter_arrays = None  # neighbour_min's input and output, made when first needed
         self._sample_order = None
         self._backup = None  # device copies for rolling a failed step back
@@ -378,13 +382,15 @@ class TaichiBackend(Backend):
         tree = self._tree
         if tree is None or not tree.levels:
             raise RuntimeError("build_tree() must run before gravity()")
+        output = GravityOutput(
+            acceleration=a["acceleration_gravity"], potential=a["potential"], interactions=self._interactions
+        )
+        if gravity.method == "fmm":
+            return self._fast_multipole(gravity, output, active_only)
         tree.walk_groups(gravity.group_size, a["active"].to_numpy() != 0 if active_only else None)
         if tree.n_groups == 0:
             return StageStats({"interactions_mean": 0.0})
         nodes = tree.nodes()
-        output = GravityOutput(
-            acceleration=a["acceleration_gravity"], potential=a["potential"], interactions=self._interactions
-        )
         threads = runtime.cpu_threads()  # scratch lists per CPU thread; on a GPU, per group of a launch
         while True:  # again with larger scratch lists if a group's did not fit (once per run, if at all)
             slots = threads or tree.scratch_slots()
@@ -416,6 +422,26 @@ class TaichiBackend(Backend):
                 break
             tree.grow_scratch(needed[:3])
         return StageStats({"interactions_mean": float(self._interactions.to_numpy().mean())})
+
+    def _fast_multipole(self, gravity: GravityParams, output, active_only: bool) -> StageStats:
+        """Gravity by the fast multipole method (fmm.py); with active_only, evaluated only
+        at the active particles (the walk and the expansions are those of all)."""
+        if self._fmm is None:
+            self._fmm = FastMultipole(self._ti_real)
+        a, support = self._arrays, SOFTENING_SUPPORT * gravity.softening
+        self._fmm.walk(self._tree, a["position"], gravity.theta)
+        self._fmm.evaluate(
+            gravity.quadrupole, self._tree, a["position"], a["mass"], a["active"], active_only, output,
+            gravity.constant, support,
+        )  # fmt: skip
+        interactions = self._interactions.to_numpy()
+        if active_only:
+            interactions = interactions[a["active"].to_numpy() != 0]
+        return StageStats({
+            "interactions_mean": float(interactions.mean()) if interactions.size else 0.0,
+            "fmm_far_pairs": self._fmm.far_pairs,
+            "fmm_near_pairs": self._fmm.near_pairs,
+        })  # fmt: skip
 
     def external(self, external: ExternalParams) -> None:
         runtime.check_generation(self._generation)
