@@ -35,6 +35,10 @@ conditions, which sim.Simulation resolves and passes as a change; a caller witho
 (a test, a benchmark) gets these."""
 
 
+AUTO_THETA = {"tree": 0.7, "fmm": 0.5, "direct": 0.7}
+"""gravity.theta = "auto" for each gravity.method (the direct sum has none)."""
+
+
 def hydro_params(section: SimpleNamespace | dict[str, Any] | None = None, /, **changes: Any) -> HydroParams:
     """HydroParams of a hydro section (scene.hydro; None: the defaults) with changes."""
     return _params(HydroParams, "hydro", section, changes)
@@ -54,6 +58,8 @@ def _params(cls, name: str, section, changes: dict[str, Any]):
     """cls from the section's values with changes (scene keys), validated by the schema."""
     given = {} if section is None else dict(section if isinstance(section, dict) else vars(section))
     values = _validate_section(name, GENERAL[name], {**given, **changes})
+    if cls is GravityParams and values["theta"] == AUTO:
+        values["theta"] = AUTO_THETA[values["method"]]
     out = {}
     for field in fields(cls):
         key = FIELD_KEYS.get(field.name, field.name)

@@ -178,7 +178,13 @@ GENERAL = {
             "tree: Barnes-Hut octree walk; fmm: fast multipole method, mutual cell-cell interactions that conserve momentum to rounding (taichi backend); direct: O(N^2) sum",
             choices=("tree", "fmm", "direct"),
         ),
-        "theta": Key("float", 0.7, "opening angle: a node is used when s/(d - delta) < theta [1]", positive),
+        "theta": Key(
+            "float",
+            AUTO,
+            "opening angle: the tree uses a node when s/(d - delta) < theta, the fmm a cell pair when (r_A + r_B)/d < theta; auto: 0.7 for the tree, 0.5 for the fmm (each the cheapest at RMS force error <= 1e-3 on the impact at 1e6, benchmarks/RESULTS.md) [1]",
+            positive,
+            auto=True,
+        ),
         "offset_guard": Key(
             "bool",
             True,

@@ -29,7 +29,7 @@ from . import initial_conditions
 from .diagnostics import conserved_quantities
 from .eos.materials import material_name
 from .guards import GUARDED_ARRAYS, Failure, check_state, failing_particles, smoothing_length_range
-from .params import external_params, from_record, gravity_params, hydro_params, hydro_record
+from .params import AUTO_THETA, external_params, from_record, gravity_params, hydro_params, hydro_record
 from .problems.toy_star import toy_star_linear_force
 from .scene import AUTO, Scene, SceneError, validate, validate_change
 from .timebins import BigStep, BlockSteps, big_step_span, keep_inactive
@@ -54,7 +54,7 @@ EOS_EVENTS = {
 RUNTIME_PARAMETERS = {
     "hydro.viscosity_alpha": "the Monaghan viscosity of the next force evaluation",
     "hydro.viscosity_beta": "the Monaghan viscosity of the next force evaluation",
-    "gravity.theta": "the tree walk of the next force evaluation",
+    "gravity.theta": "the tree walk (or the fmm's) of the next force evaluation",
     "external.damping": "the external force of the next force evaluation",
     "timestep.cfl": "the time step, recomputed at once",
     "timestep.acceleration_factor": "the time step, recomputed at once",
@@ -284,7 +284,8 @@ class Simulation:
         if section == "hydro" and self.hydro is not None:
             self.hydro = replace(self.hydro, **{name: value})
         elif section == "gravity" and self.gravity is not None:
-            self.gravity = replace(self.gravity, **{name: value})
+            resolved = AUTO_THETA[self.gravity.method] if key == "gravity.theta" and value == AUTO else value
+            self.gravity = replace(self.gravity, **{name: resolved})
         elif section == "external":
             if self.external is None:  # no external stage yet: damping alone adds one
                 self.external = ExternalParams(linear_force=0.0, damping=value) if value else None
@@ -292,7 +293,8 @@ class Simulation:
                 self.external = replace(self.external, damping=value)
         elif section == "timestep":
             self.dt = self._next_timestep()
-        self.log(f"step {self.step_count}: {key} = {value:g} (takes effect in {RUNTIME_PARAMETERS[key]})")
+        shown = value if isinstance(value, str) else f"{value:g}"
+        self.log(f"step {self.step_count}: {key} = {shown} (takes effect in {RUNTIME_PARAMETERS[key]})")
 
     # -- set-up ------------------------------------------------------------------------
     def _hydro_params(self, ic) -> HydroParams:

@@ -21,12 +21,14 @@ from sim.params import hydro_params
 STEPS = 300
 
 
-def worst_errors(overrides):
+def worst_errors(overrides, steps=STEPS):
+    """The largest |dE|/|E| and |dp| / sum m|v| over steps steps (big steps with
+    individual time steps) of the impact at 3000 particles, which must pass contact."""
     scene = sim.load_scene("scenes/impact.toml", {"initial_conditions.particles": 3000, **overrides})
     simulation = sim.Simulation(scene)
     start = simulation.diagnostics()
     worst_energy = worst_momentum = 0.0
-    for _ in range(STEPS):
+    for _ in range(steps):
         simulation.step()
         now = simulation.diagnostics()
         scale = momentum_scale(simulation.backend.get_arrays("mass", "velocity"))

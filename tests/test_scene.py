@@ -7,6 +7,8 @@ from pathlib import Path
 
 import pytest
 
+from sim.params import gravity_params
+
 from sim.scene import SceneError, apply_overrides, keys_table, load_scene, parse_override, validate
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -27,7 +29,9 @@ def test_overrides_are_read_as_toml_values():
 
 def test_defaults_are_filled_and_types_kept():
     scene = validate({"initial_conditions": {"type": "plummer"}})
-    assert scene.gravity.theta == 0.7 and scene.hydro.kernel == "wendland_c2"
+    assert scene.gravity.theta == "auto" and scene.hydro.kernel == "wendland_c2"
+    assert gravity_params(scene.gravity).theta == 0.7
+    assert gravity_params(scene.gravity, method="fmm").theta == 0.5
     assert scene.initial_conditions.particles == 10000
 
 

@@ -368,8 +368,8 @@ class FastMultipole:
         parent = self._array("parent", n_nodes)
         radii_and_parents(position, nodes, radius, parent, n_nodes)
         capacity = self._capacity
-        capacity["far"] = max(capacity["far"], 16 * n_nodes)
-        capacity["near"] = max(capacity["near"], 8 * n_nodes)
+        capacity["far"] = capacity["far"] or 16 * n_nodes  # a first guess; then what the last walk needed
+        capacity["near"] = capacity["near"] or 8 * n_nodes
         while True:  # again with longer lists if one was too short (rarely after the first step)
             stack = self._array("stack", capacity["stack"], shape="pairs")
             far = self._array("far", capacity["far"], shape="pairs")

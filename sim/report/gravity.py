@@ -1,11 +1,12 @@
-"""The gravity sweep: tree gravity against direct summation for each opening angle and
-multipole setting, with pytreegrav beside it where it is installed."""
+"""The gravity sweep: tree gravity and the fast multipole method against direct summation
+for each opening angle and multipole setting, with pytreegrav beside it where it is
+installed."""
 
 from __future__ import annotations
 
 import numpy as np
 
-from kernels import create_backend
+from kernels import backend_class, create_backend
 from kernels.interface import SOFTENING_SUPPORT
 
 from ..params import gravity_params
@@ -17,8 +18,9 @@ from .tables import Row
 def gravity_sweep(
     n: int, backend: str, precision: str, log, thetas=(1.0, 0.7, 0.5, 0.3), compare_pytreegrav: bool = True
 ) -> list[Row]:
-    """Tree gravity on a Plummer sphere of n particles against direct summation, for each
-    opening angle in thetas and multipole setting: the RMS relative force error and the
+    """Tree gravity (and the fmm, on a backend that has it) on a Plummer sphere of n
+    particles against direct summation, for each opening angle in thetas and multipole
+    setting: the RMS relative force error and the
     best of three wall times (extra: the 99th percentile and largest error, interactions a
     particle, and the direct sum's time); with compare_pytreegrav, pytreegrav's too."""
     rng = np.random.default_rng(7)
@@ -41,10 +43,16 @@ def gravity_sweep(
         e = np.linalg.norm(acc - exact, axis=1) / norm
         return float(np.sqrt(np.mean(e * e))), float(np.percentile(e, 99)), float(e.max())
 
-    # the offset guard's cost: the paper's s/d < theta with quadrupoles, beside the default
-    for quadrupole, offset_guard in ((False, True), (True, True), (True, False)):
+    # the offset guard's cost: the paper's s/d < theta with quadrupoles, beside the default;
+    # and the fast multipole method (its theta bounds (r_A + r_B)/d) where the backend has it
+    settings = [("tree", quadrupole, offset_guard) for quadrupole, offset_guard in ((False, True), (True, True), (True, False))]
+    if "fmm" in backend_class(backend).gravity_methods:
+        settings.append(("fmm", True, True))
+    for method, quadrupole, offset_guard in settings:
         for theta in thetas:
-            params = gravity_params(theta=theta, softening=softening, quadrupole=quadrupole, offset_guard=offset_guard)
+            params = gravity_params(
+                theta=theta, softening=softening, quadrupole=quadrupole, offset_guard=offset_guard, method=method
+            )
 
             def evaluate():
                 b.build_tree(params)
@@ -55,7 +63,7 @@ def gravity_sweep(
             acc = np.empty((n, 3))
             acc[ids] = b.get_arrays("acceleration_gravity")["acceleration_gravity"]
             rms, p99, worst = errors(acc)
-            criterion = "" if offset_guard else " s/d"
+            criterion = " fmm" if method == "fmm" else "" if offset_guard else " s/d"
             name = f"planetsim{criterion} theta={theta} {'quadrupole' if quadrupole else 'monopole'}"
             rows.append(
                 Row(
