@@ -155,8 +155,8 @@ def main() -> None:
             planetsim_rows("tree", theta, criterion == "s/(d-delta)")
         if have_pytreegrav:
             acc, seconds, jit = pytreegrav_accel(args, theta, position, mass, G, softening)
-            errs = errors(acc[subset], exact)
-            rows.append(["pytreegrav", theta, "s/(d - delta)", "f64", seconds, jit, *errs, momentum_error(acc, mass), None])
+            errs = [*errors(acc[subset], exact), momentum_error(acc, mass)]
+            rows.append(["pytreegrav", theta, "s/(d - delta)", "f64", seconds, jit, *errs, None])
             log(f"pytreegrav theta {theta}: {seconds:.3f} s (JIT {jit:.1f} s)")
     for theta in args.fmm_theta:
         planetsim_rows("fmm", theta, True)

@@ -18,6 +18,8 @@ how a backend stores or computes anything:
     neighbour_min(values)       per particle, the least of an integer over its neighbours
                                 (the individual time steps' limiter)
     kick(dt) / kick_drift(dt)   the two halves of the kick-drift-kick leapfrog
+    kick_particles(...)         individual time steps: kicks of some particles, and the
+    drift_particles(...)        drift and prediction of every particle
     summarise(h_lo, h_hi)       after a step: float64 sums for the conservation diagnostics
                                 and counts of particles failing the step checks
 
@@ -173,6 +175,13 @@ class HydroParams:
     interface_density: bool  # the density at a material interface from each particle's own material
     interface_iterations: int  # fixed-point iterations of the interface density
 
+
+KICK_ARRAYS = (
+    "velocity", "velocity_predicted", "internal_energy", "internal_energy_predicted", "internal_energy_rate",
+    "acceleration_hydro", "acceleration_gravity", "acceleration_external",
+)  # fmt: skip
+DRIFT_ARRAYS = KICK_ARRAYS + ("position", "smoothing_length", "density", "velocity_divergence")
+"""What Backend.kick_particles and drift_particles read."""
 
 SOFTENING_SUPPORT = 2.8  # spline support / Plummer-equivalent softening (GADGET-2)
 
@@ -342,8 +351,9 @@ class Backend(abc.ABC):
     name: str = "abstract"
     active_stages: frozenset[str] = frozenset()
     """The stages of ACTIVE_STAGE_OUTPUTS this backend can run for the active particles
-    (called with active_only=True it may skip the others, whose values the simulator gives
-    back in any case: sim.timebins.keep_inactive)."""
+    alone: called with active_only=True, such a stage gives the active particles what a
+    call for all would give them and leaves the others' outputs as they were, so the
+    simulator need not give those back (sim.timebins.keep_inactive)."""
     gravity_methods: frozenset[str] = frozenset({"tree", "direct"})
     """The values of GravityParams.method this backend computes."""
 
@@ -499,6 +509,60 @@ class Backend(abc.ABC):
             inside[np.arange(len(inside)), np.arange(first, first + len(inside))] = True
             least[first : first + rows] = np.where(inside, values[None, :], np.iinfo(values.dtype).max).min(axis=1)
         return np.where(values <= only_above, values, least)
+
+    def kick_particles(
+        self, kicked: np.ndarray, duration: np.ndarray, closing: bool, evolve_internal_energy: bool
+    ) -> None:
+        """Individual time steps' kick of some particles: v += a duration and u += du/dt
+        duration where kicked is non-zero (backend order; duration per particle, in time
+        units, may be negative); closing: their predicted v and u are set to the kicked
+        values.  This default works on the host in float64; a backend may do it on its
+        device."""
+        a = self.get_arrays(*KICK_ARRAYS)
+        which = np.asarray(kicked) != 0
+        duration = np.asarray(duration, dtype=np.float64)[which]
+        acceleration = (a["acceleration_hydro"] + a["acceleration_gravity"] + a["acceleration_external"])[which]
+        velocity = a["velocity"].astype(np.float64)
+        velocity[which] += duration[:, None] * acceleration
+        changed = {"velocity": velocity}
+        if closing:
+            predicted = a["velocity_predicted"].astype(np.float64)
+            predicted[which] = velocity[which]
+            changed["velocity_predicted"] = predicted
+        if evolve_internal_energy:
+            u = a["internal_energy"].astype(np.float64)
+            u[which] += duration * a["internal_energy_rate"][which]
+            changed["internal_energy"] = u
+            if closing:
+                u_predicted = a["internal_energy_predicted"].astype(np.float64)
+                u_predicted[which] = u[which]
+                changed["internal_energy_predicted"] = u_predicted
+        self.set_arrays(**changed)
+
+    def drift_particles(
+        self, dt: float, offset: np.ndarray, evolve_internal_energy: bool, hydro: bool, predict_smoothing_length: bool
+    ) -> None:
+        """Individual time steps' drift of every particle by dt: x += v dt (wrapped into a
+        periodic box), and the predictions v + a offset and u + du/dt offset (offset per
+        particle: the time since the middle of its step, backend order); with hydro, rho
+        follows div v (rho exp(-div v dt)), and h too (h exp(div v dt / 3)) when
+        predict_smoothing_length.  This default works on the host in float64; a backend
+        may do it on its device."""
+        a = self.get_arrays(*DRIFT_ARRAYS)
+        offset = np.asarray(offset, dtype=np.float64)
+        x = a["position"].astype(np.float64) + dt * a["velocity"].astype(np.float64)
+        for d in np.flatnonzero(self.periodic_box > 0):
+            x[:, d] -= self.periodic_box[d] * np.floor(x[:, d] / self.periodic_box[d])
+        acceleration = a["acceleration_hydro"] + a["acceleration_gravity"] + a["acceleration_external"]
+        changed = {"position": x, "velocity_predicted": a["velocity"] + offset[:, None] * acceleration}
+        if evolve_internal_energy:
+            changed["internal_energy_predicted"] = a["internal_energy"] + offset * a["internal_energy_rate"]
+        if hydro:
+            divergence = a["velocity_divergence"].astype(np.float64)
+            if predict_smoothing_length:
+                changed["smoothing_length"] = a["smoothing_length"] * np.exp(divergence * dt / 3.0)
+            changed["density"] = a["density"] * np.exp(-divergence * dt)
+        self.set_arrays(**changed)
 
     @abc.abstractmethod
     def kick(self, dt: float, evolve_internal_energy: bool) -> None:

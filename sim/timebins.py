@@ -46,13 +46,6 @@ ROUNDING_SLACK = 1e-9
 """A step within this fraction above a power of two of ticks takes that power: the particle
 that sets the span takes the whole span, whichever backend's rounding computed the two."""
 
-KICK_ARRAYS = (
-    "velocity", "velocity_predicted", "internal_energy", "internal_energy_predicted", "internal_energy_rate",
-    "acceleration_hydro", "acceleration_gravity", "acceleration_external",
-)  # fmt: skip
-DRIFT_ARRAYS = KICK_ARRAYS + ("position", "smoothing_length", "density", "velocity_divergence")
-
-
 @dataclass(frozen=True)
 class BigStep:
     """What a big step did: the sub-steps it took and the particle updates (the active
@@ -233,59 +226,33 @@ class BlockSteps:
         """v += a duration and u += du/dt duration for the particles ``which`` (backend
         order); closing: their predicted v and u set to the kicked ones."""
         s = self.simulation
-        a = s.backend.get_arrays(*KICK_ARRAYS)
-        acceleration = (a["acceleration_hydro"] + a["acceleration_gravity"] + a["acceleration_external"])[which]
-        velocity = a["velocity"].astype(np.float64)
-        velocity[which] += duration[:, None] * acceleration
-        changed = {"velocity": velocity}
-        if closing:
-            predicted = a["velocity_predicted"].astype(np.float64)
-            predicted[which] = velocity[which]
-            changed["velocity_predicted"] = predicted
-        if s.evolves_internal_energy:
-            u = a["internal_energy"].astype(np.float64)
-            u[which] += duration * a["internal_energy_rate"][which]
-            changed["internal_energy"] = u
-            if closing:
-                u_predicted = a["internal_energy_predicted"].astype(np.float64)
-                u_predicted[which] = u[which]
-                changed["internal_energy_predicted"] = u_predicted
-        s.backend.set_arrays(**changed)
+        full = np.zeros(s.n)
+        full[which] = duration
+        s.backend.kick_particles(which.astype(np.int32), full, closing, s.evolves_internal_energy)
 
     def _drift(self, ids: np.ndarray, now: int, following: int, tick: float) -> None:
         """Every particle from tick now to tick following: positions drift on v, the
         velocity and internal energy are predicted to the new time, h and rho follow div v."""
         s = self.simulation
-        dt = (following - now) * tick
-        a = s.backend.get_arrays(*DRIFT_ARRAYS)
-        x = a["position"].astype(np.float64) + dt * a["velocity"].astype(np.float64)
-        box = s.backend.periodic_box
-        for d in np.flatnonzero(box > 0):
-            x[:, d] -= box[d] * np.floor(x[:, d] / box[d])
         offset = tick * (following - 0.5 * (self.begin + self.end)[ids])
-        acceleration = a["acceleration_hydro"] + a["acceleration_gravity"] + a["acceleration_external"]
-        changed = {"position": x, "velocity_predicted": a["velocity"] + offset[:, None] * acceleration}
-        if s.evolves_internal_energy:
-            changed["internal_energy_predicted"] = a["internal_energy"] + offset * a["internal_energy_rate"]
-        if s.hydro:
-            divergence = a["velocity_divergence"].astype(np.float64)
-            if s.hydro.adaptive:
-                changed["smoothing_length"] = a["smoothing_length"] * np.exp(divergence * dt / 3.0)
-            changed["density"] = a["density"] * np.exp(-divergence * dt)
-        s.backend.set_arrays(**changed)
+        adaptive = s.hydro is not None and s.hydro.adaptive
+        s.backend.drift_particles(
+            (following - now) * tick, offset, s.evolves_internal_energy, s.hydro is not None, adaptive
+        )
 
 
 def keep_inactive(backend, stage: str, active: np.ndarray, call, *args):
     """Run a stage of ACTIVE_STAGE_OUTPUTS so that only the active particles take its new
-    values: the others' values are restored after it has run.  A backend that names the
-    stage in Backend.active_stages runs it with active_only=True, skipping the work whose
-    results would be restored (what it then computes for a particle that is not active, or
-    leaves as it was, is given back all the same: the result does not depend on it)."""
+    values.  A backend that names the stage in Backend.active_stages runs it with
+    active_only=True and leaves the others' values as they were; otherwise the stage runs
+    for every particle and the others' values are restored after it."""
     if active.all():
         return call(*args)
+    if stage in backend.active_stages:
+        return call(*args, active_only=True)
     names = ACTIVE_STAGE_OUTPUTS[stage]
     before = backend.get_arrays(*names)
-    result = call(*args, active_only=True) if stage in backend.active_stages else call(*args)
+    result = call(*args)
     after = backend.get_arrays(*names)
     backend.set_arrays(**{
         name: np.where(active[:, None] if after[name].ndim == 2 else active, after[name], before[name])

@@ -8,7 +8,6 @@ from pathlib import Path
 import pytest
 
 from sim.params import gravity_params
-
 from sim.scene import SceneError, apply_overrides, keys_table, load_scene, parse_override, validate
 
 ROOT = Path(__file__).resolve().parents[1]

@@ -167,3 +167,43 @@ def test_steps_log_the_updates(tmp_path):
     lines = [line.split() for line in (out / "timesteps.txt").read_text().splitlines() if not line.startswith("#")]
     updates = [int(fields[3]) for fields in lines]
     assert updates[0] == 800 and all(u > 800 for u in updates[1:])  # a big step holds several sub-steps
+
+
+@pytest.mark.parametrize("method", ["tree", "fmm"])
+def test_active_stages_leave_the_inactive_particles_as_they_were(method):
+    """What Backend.active_stages promises, for taichi's density, SPH forces and gravity:
+    with active_only the active particles get what a call for all gives them (to the h
+    solve's rounding) and the others' outputs are untouched, bit for bit, so the
+    simulator gives nothing back."""
+    from kernels.interface import ACTIVE_STAGE_OUTPUTS
+
+    scene = sim.load_scene(
+        "scenes/impact.toml",
+        {"initial_conditions.particles": 3000, "run.precision": "f64", "gravity.method": method},
+    )
+    simulation = sim.Simulation(scene)
+    b = simulation.backend
+    assert {"density", "sph_forces", "gravity"} <= b.active_stages
+    simulation.step()  # a state whose outputs differ from those of a fresh evaluation
+    b.drift_particles(0.01, np.zeros(b.n), True, True, True)
+    b.sort()
+    b.build_grid(simulation.hydro)
+    b.build_tree(simulation.gravity)
+    active = np.random.default_rng(2).random(b.n) < 0.3
+    b.set_arrays(active=active.astype(np.int32))
+    for stage, call, params in (
+        ("density", b.density, simulation.hydro),
+        ("sph_forces", b.sph_forces, simulation.hydro),
+        ("gravity", b.gravity, simulation.gravity),
+    ):
+        names = ACTIVE_STAGE_OUTPUTS[stage]
+        saved = b.save_state()
+        call(params)
+        full = b.get_arrays(*names)
+        b.restore_state(saved)
+        before = b.get_arrays(*names)
+        call(params, active_only=True)
+        after = b.get_arrays(*names)
+        for name in names:
+            assert np.array_equal(after[name][~active], before[name][~active]), (stage, name)
+            assert np.allclose(after[name][active], full[name][active], rtol=1e-9, atol=0), (stage, name)

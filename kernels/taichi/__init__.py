@@ -95,6 +95,7 @@ class TaichiBackend(Backend):
         self._tree: Octree | None = None  # built only when gravity uses it
         self._fmm: FastMultipole | None = None  # made only when gravity.method is fmm
         self._limiter_arrays = None  # neighbour_min's input and output, made when first needed
+        self._host_inputs = None  # kick_particles' and drift_particles' inputs, made when first needed
         self._sample_order = None
         self._backup = None  # device copies for rolling a failed step back
         self._periodic_box = ti.math.vec3(*self.periodic_box)
@@ -414,6 +415,8 @@ class TaichiBackend(Backend):
                     self.key_box.size,
                     gravity.theta,
                     gravity.softening,
+                    active_only,
+                    a["active"],
                 )
             needed = tree.scratch_needed.to_numpy()
             if needed[3]:
@@ -486,6 +489,31 @@ class TaichiBackend(Backend):
     def kick(self, dt: float, evolve_internal_energy: bool) -> None:
         runtime.check_generation(self._generation)
         integrate.kick(evolve_internal_energy, self._particles(), dt)
+
+    def kick_particles(self, kicked, duration, closing: bool, evolve_internal_energy: bool) -> None:
+        runtime.check_generation(self._generation)
+        kicked_on_device, duration_on_device = self._per_particle_inputs()
+        kicked_on_device.from_numpy(np.ascontiguousarray(kicked, dtype=np.int32))
+        duration_on_device.from_numpy(np.ascontiguousarray(duration, dtype=self.real))
+        particles = self._particles()
+        integrate.kick_particles(evolve_internal_energy, closing, particles, kicked_on_device, duration_on_device)
+
+    def drift_particles(self, dt: float, offset, evolve_internal_energy: bool, hydro: bool,
+                        predict_smoothing_length: bool) -> None:  # fmt: skip
+        runtime.check_generation(self._generation)
+        self._listed = None
+        _, offset_on_device = self._per_particle_inputs()
+        offset_on_device.from_numpy(np.ascontiguousarray(offset, dtype=self.real))
+        integrate.drift_particles(
+            evolve_internal_energy, hydro, predict_smoothing_length, self._particles(), self._periodic_box, dt,
+            offset_on_device,
+        )  # fmt: skip
+
+    def _per_particle_inputs(self):
+        """A device integer and a real array of n, for the host's per-particle inputs."""
+        if self._host_inputs is None:
+            self._host_inputs = (ti.ndarray(ti.i32, self.n), ti.ndarray(self._ti_real, self.n))
+        return self._host_inputs
 
     def kick_drift(self, dt: float, evolve_internal_energy: bool, predict_smoothing_length: bool = False) -> None:
         runtime.check_generation(self._generation)

@@ -230,15 +230,15 @@ def far_field(
                 for i in ti.static(range(3)):
                     c[C1_AT + i] += ((g3 * r_q_r + trace * (g3 * r2 + 5.0 * g2)) * r[i] + 2.0 * g2 * q_r[i]) / 6.0
                 for k in ti.static(range(len(RANK_3))):
-                    i, j, l = ti.static(RANK_3[k])
+                    i, j, l3 = ti.static(RANK_3[k])
                     delta_terms = 0.0
-                    if ti.static(j == l):
+                    if ti.static(j == l3):
                         delta_terms += r[i]
-                    if ti.static(i == l):
+                    if ti.static(i == l3):
                         delta_terms += r[j]
                     if ti.static(i == j):
-                        delta_terms += r[l]
-                    c[C3_AT + k] += m * (g3 * r[i] * r[j] * r[l] + g2 * delta_terms)
+                        delta_terms += r[l3]
+                    c[C3_AT + k] += m * (g3 * r[i] * r[j] * r[l3] + g2 * delta_terms)
         for k in ti.static(range(LOCAL_COMPONENTS)):
             coefficients[n, k] = c[k]
 
@@ -260,20 +260,18 @@ def shifted(use_quadrupole: ti.template(), coefficients: ti.template(), n, y):
     if ti.static(use_quadrupole):
         for k in ti.static(range(len(RANK_2))):
             i, j = ti.static(RANK_2[k])
-            for l in ti.static(range(3)):
-                out[C2_AT + k] += c[INDEX_3[i][j][l]] * y[l]
+            for m in ti.static(range(3)):
+                out[C2_AT + k] += c[INDEX_3[i][j][m]] * y[m]
         for i in ti.static(range(3)):
             for j in ti.static(range(3)):
-                for l in ti.static(range(3)):
-                    out[C1_AT + i] += 0.5 * c[INDEX_3[i][j][l]] * y[j] * y[l]
-                    out[0] += c[INDEX_3[i][j][l]] * y[i] * y[j] * y[l] / 6.0
+                for m in ti.static(range(3)):
+                    out[C1_AT + i] += 0.5 * c[INDEX_3[i][j][m]] * y[j] * y[m]
+                    out[0] += c[INDEX_3[i][j][m]] * y[i] * y[j] * y[m] / 6.0
     return out
 
 
 @ti.kernel
-def shift_down(
-    use_quadrupole: ti.template(), tree: TreeNodes, coefficients: Coefficients, begin: ti.i32, end: ti.i32
-):
+def shift_down(use_quadrupole: ti.template(), tree: TreeNodes, coefficients: Coefficients, begin: ti.i32, end: ti.i32):
     """Add each node's expansion (of its pairs and its ancestors') to its children's, for
     the nodes of one level (the levels above first)."""
     for n in range(begin, end):

@@ -304,6 +304,8 @@ def evaluate_group(
     out: ti.template(),
     constant,
     settings: ti.template(),
+    active_only: ti.template(),
+    active: ti.template(),
 ):
     """Each particle of the group sums the group's lists in order (a gather: no atomics).
     A group larger than subgroup_size is evaluated by the nodes of at most subgroup_size
@@ -311,9 +313,9 @@ def evaluate_group(
     smaller box, uses those that pass as multipoles (the leaves list: Newtonian from the
     front, softened from the back) and keeps the particles of the others (kept_*), so the
     near field costs what a walk per subgroup would give, without the walks.  lists: the
-    walk's lists as MultipoleLists."""
+    walk's lists as MultipoleLists.  With active_only, only the active particles are
+    evaluated (the others keep their values), and subgroups without one are skipped."""
     softening_support = settings.softening_support
-    nodes = ti.static(lists.nodes)
     leaves = ti.static(lists.leaves)
     kept = ti.static(lists.kept)
     node_end = node_base + node_capacity
@@ -322,7 +324,7 @@ def evaluate_group(
     while sub != tree.node_next[group]:
         if tree.node_count[sub] > subgroup_size and tree.node_first_child[sub] >= 0:
             sub = tree.node_first_child[sub]
-        else:
+        elif any_active(active_only, active, tree.node_start[sub], tree.node_start[sub] + tree.node_count[sub]):
             newtonian_stop = leaf_base
             softened_start = leaf_end
             kept_stop = kept_base
@@ -349,19 +351,51 @@ def evaluate_group(
                         kept[4][kept_stop] = j
                         kept_stop += 1
             for i in range(tree.node_start[sub], tree.node_start[sub] + tree.node_count[sub]):
-                x = position[i]
-                total = multipole_sum(
-                    False, use_quadrupole, x, node_base, node_base + newtonian, nodes, softening_support
-                )
-                total += multipole_sum(True, use_quadrupole, x, node_end - softened, node_end, nodes, softening_support)
-                total += multipole_sum(False, use_quadrupole, x, leaf_base, newtonian_stop, leaves, softening_support)
-                total += multipole_sum(True, use_quadrupole, x, softened_start, leaf_end, leaves, softening_support)
-                total += particle_sum(i, x, kept_base, kept_stop, kept, softening_support)
-                sources = (newtonian_stop - leaf_base) + (leaf_end - softened_start) + (kept_stop - kept_base)
-                out.acceleration[i] = constant * ti.math.vec3(total[0], total[1], total[2])
-                out.potential[i] = constant * total[3]
-                out.interactions[i] = newtonian + softened + sources - 1
+                if any_active(active_only, active, i, i + 1):
+                    evaluate_particle(
+                        use_quadrupole, i, position, node_base, newtonian, node_end, softened, leaf_base,
+                        newtonian_stop, softened_start, leaf_end, kept_base, kept_stop, lists, out, constant,
+                        softening_support,
+                    )  # fmt: skip
             sub = tree.node_next[sub]
+        else:
+            sub = tree.node_next[sub]
+
+
+@ti.func
+def any_active(active_only: ti.template(), active: ti.template(), begin, end):
+    """Whether one of the particles [begin, end) is active (always, without active_only)."""
+    found = True
+    if ti.static(active_only):
+        found = False
+        for i in range(begin, end):
+            if active[i] != 0:
+                found = True
+    return found
+
+
+@ti.func
+def evaluate_particle(
+    use_quadrupole: ti.template(), i, position: ti.template(), node_base, newtonian, node_end, softened, leaf_base,
+    newtonian_stop, softened_start, leaf_end, kept_base, kept_stop, lists: ti.template(), out: ti.template(),
+    constant, softening_support,
+):  # fmt: skip
+    """Particle i's sums over its subgroup's lists (evaluate_group)."""
+    nodes = ti.static(lists.nodes)
+    leaves = ti.static(lists.leaves)
+    kept = ti.static(lists.kept)
+    x = position[i]
+    total = multipole_sum(
+        False, use_quadrupole, x, node_base, node_base + newtonian, nodes, softening_support
+    )
+    total += multipole_sum(True, use_quadrupole, x, node_end - softened, node_end, nodes, softening_support)
+    total += multipole_sum(False, use_quadrupole, x, leaf_base, newtonian_stop, leaves, softening_support)
+    total += multipole_sum(True, use_quadrupole, x, softened_start, leaf_end, leaves, softening_support)
+    total += particle_sum(i, x, kept_base, kept_stop, kept, softening_support)
+    sources = (newtonian_stop - leaf_base) + (leaf_end - softened_start) + (kept_stop - kept_base)
+    out.acceleration[i] = constant * ti.math.vec3(total[0], total[1], total[2])
+    out.potential[i] = constant * total[3]
+    out.interactions[i] = newtonian + softened + sources - 1
 
 
 MultipoleLists = collections.namedtuple("MultipoleLists", "nodes leaf_node leaves kept")
@@ -395,8 +429,11 @@ def walk_and_evaluate(
     box_size: float,
     theta: float,
     softening: float,
+    active_only: ti.template(),
+    active: Ints,
 ):
-    """Walk and evaluate the groups [first_group, end_group).  Each group's lists are made
+    """Walk and evaluate the groups [first_group, end_group) (with active_only, only their
+    active particles: evaluate_group).  Each group's lists are made
     in scratch lists (node_capacity multipoles, leaf_capacity opened leaves, kept_capacity
     particles) and evaluated at once, while they are in the cache, so no walk is needed to
     size them first.  The scratch lists are those of the CPU thread that runs the group
@@ -458,6 +495,8 @@ def walk_and_evaluate(
                     out,
                     constant,
                     settings,
+                    active_only,
+                    active,
                 )
 
 

@@ -3,7 +3,7 @@
 import taichi as ti
 
 from .blocks import BLOCK, block_count, block_end
-from .types import Reals, Vectors
+from .types import Ints, Reals, Vectors
 
 Particles = ti.types.argpack(
     position=Vectors,
@@ -66,6 +66,57 @@ def kick(
         if ti.static(evolve_u):
             particles.internal_energy[i] += 0.5 * dt * particles.internal_energy_rate[i]
             particles.internal_energy_predicted[i] = particles.internal_energy[i]
+
+
+@ti.kernel
+def kick_particles(
+    evolve_u: ti.template(),
+    closing: ti.template(),
+    particles: Particles,
+    kicked: Ints,
+    duration: Reals,
+):
+    """Individual time steps' kicks (Backend.kick_particles)."""
+    for i in particles.velocity:
+        if kicked[i] != 0:
+            a = particles.acceleration_hydro[i] + particles.acceleration_gravity[i] + particles.acceleration_external[i]
+            particles.velocity[i] += duration[i] * a
+            if ti.static(closing):
+                particles.velocity_predicted[i] = particles.velocity[i]
+            if ti.static(evolve_u):
+                particles.internal_energy[i] += duration[i] * particles.internal_energy_rate[i]
+                if ti.static(closing):
+                    particles.internal_energy_predicted[i] = particles.internal_energy[i]
+
+
+@ti.kernel
+def drift_particles(
+    evolve_u: ti.template(),
+    hydro: ti.template(),
+    predict_h: ti.template(),
+    particles: Particles,
+    periodic_box: ti.math.vec3,
+    dt: float,
+    offset: Reals,
+):
+    """Individual time steps' drift and prediction of every particle (Backend.drift_particles)."""
+    for i in particles.position:
+        x = particles.position[i] + dt * particles.velocity[i]
+        for d in ti.static(range(3)):
+            if periodic_box[d] > 0.0:
+                x[d] -= periodic_box[d] * ti.floor(x[d] / periodic_box[d])
+        particles.position[i] = x
+        a = particles.acceleration_hydro[i] + particles.acceleration_gravity[i] + particles.acceleration_external[i]
+        particles.velocity_predicted[i] = particles.velocity[i] + offset[i] * a
+        if ti.static(evolve_u):
+            particles.internal_energy_predicted[i] = (
+                particles.internal_energy[i] + offset[i] * particles.internal_energy_rate[i]
+            )
+        if ti.static(hydro):
+            divergence = particles.velocity_divergence[i]
+            if ti.static(predict_h):
+                particles.smoothing_length[i] *= ti.exp(divergence * dt / 3.0)
+            particles.density[i] *= ti.exp(-divergence * dt)
 
 
 @ti.kernel

@@ -45,7 +45,7 @@ def gravity_sweep(
 
     # the offset guard's cost: the paper's s/d < theta with quadrupoles, beside the default;
     # and the fast multipole method (its theta bounds (r_A + r_B)/d) where the backend has it
-    settings = [("tree", quadrupole, offset_guard) for quadrupole, offset_guard in ((False, True), (True, True), (True, False))]
+    settings = [("tree", False, True), ("tree", True, True), ("tree", True, False)]
     if "fmm" in backend_class(backend).gravity_methods:
         settings.append(("fmm", True, True))
     for method, quadrupole, offset_guard in settings:
