@@ -34,13 +34,26 @@ quadrupole terms are dropped: p = 2, symmetric again.  Each cell's expansion is 
 its children (exact for a cubic) and evaluated at each particle of the leaves.
 """
 
+import numpy as np
 import taichi as ti
 
-from .gravity import GravityOutput, softened_derivatives, softened_pair
+from . import runtime
+from .gravity import GravityOutput, particle_sum, softened_derivatives, softened_pair
 from .tree import TreeNodes
 from .types import Ints, PairList, Reals, Vectors
 
 Coefficients = ti.types.ndarray(ndim=2)  # (nodes, LOCAL_COMPONENTS)
+
+NearLists = ti.types.argpack(
+    near_x=Reals, near_y=Reals, near_z=Reals, near_m=Reals, near_index=Ints, near_capacity=ti.i32,
+    near_slots=ti.i32, near_needed=Ints,
+)  # fmt: skip
+"""The leaves' scratch lists of near particles (capacity per slot, slots of them), and
+needed: the most a leaf that did not fit asked for, and a thread id out of range (the
+prefix keeps the names apart from a kernel's locals)."""
+
+NEAR_CAPACITY = 4096  # near particles of one leaf: the first capacity (about 2500 at 1e6, theta 0.5)
+SCRATCH_BYTES = 1 << 31  # at most this much scratch per launch on a GPU
 
 # The independent components of a symmetric tensor of rank 2 and 3, and the position of
 # each index tuple among them: C = [C0, C1 (3), C2 (6), C3 (10)].
@@ -285,6 +298,11 @@ def shift_down(use_quadrupole: ti.template(), tree: TreeNodes, coefficients: Coe
 @ti.kernel
 def evaluate_leaves(
     use_quadrupole: ti.template(),
+    per_thread: ti.template(),
+    first_leaf: ti.i32,
+    end_leaf: ti.i32,
+    leaves: Ints,
+    kept: NearLists,
     position: Vectors,
     mass: Reals,
     active: Ints,
@@ -298,37 +316,54 @@ def evaluate_leaves(
     output: GravityOutput,
     constant: float,
     softening_support: float,
-    n_nodes: ti.i32,
 ):
     """Each particle's acceleration and potential: its leaf's expansion at its position,
-    plus its leaf's near pairs summed particle by particle (itself left out); interactions =
-    the particles summed plus the accepted pairs of its leaf and its ancestors'."""
-    for n in range(n_nodes):
-        if tree.node_child_count[n] == 0:
+    plus the particles of its leaf's near pairs (itself left out), summed as the tree walk
+    sums its kept particles (gravity.particle_sum) from scratch lists of one array per
+    component: those of the CPU thread that runs the leaf (per_thread) or, on a GPU, the
+    leaf's own (slot = leaf - first_leaf).  A leaf whose near particles do not fit is
+    skipped and raises kept.near_needed[0]; the caller grows the lists and runs again.
+    interactions = the particles summed plus the accepted pairs of the leaf and its
+    ancestors."""
+    sources = ti.static((kept.near_x, kept.near_y, kept.near_z, kept.near_m, kept.near_index))
+    for k in range(first_leaf, end_leaf):
+        n = leaves[k]
+        slot = k - first_leaf
+        if ti.static(per_thread):
+            slot = ti.global_thread_idx()
+        near_terms = 0
+        for e in range(start[n], start[n + 1]):
+            near_terms += tree.node_count[source[e]]
+        if slot >= kept.near_slots:
+            kept.near_needed[1] = 1
+        elif near_terms > kept.near_capacity:
+            ti.atomic_max(kept.near_needed[0], near_terms)
+        else:
+            base = slot * kept.near_capacity
+            stop = base
+            for e in range(start[n], start[n + 1]):
+                b = source[e]
+                for j in range(tree.node_start[b], tree.node_start[b] + tree.node_count[b]):
+                    xj = position[j]
+                    kept.near_x[stop] = xj[0]
+                    kept.near_y[stop] = xj[1]
+                    kept.near_z[stop] = xj[2]
+                    kept.near_m[stop] = mass[j]
+                    kept.near_index[stop] = j
+                    stop += 1
             far_terms = 0
             ancestor = n
             while ancestor >= 0:
                 far_terms += far_start[ancestor + 1] - far_start[ancestor]
                 ancestor = parent[ancestor]
-            near_terms = 0
-            for e in range(start[n], start[n + 1]):
-                near_terms += tree.node_count[source[e]]
             for i in range(tree.node_start[n], tree.node_start[n] + tree.node_count[n]):
                 if active_only == 0 or active[i] != 0:
                     x = position[i]
                     c = shifted(use_quadrupole, coefficients, n, x - tree.node_com[n])
-                    acc = ti.math.vec3(c[C1_AT], c[C1_AT + 1], c[C1_AT + 2])
-                    phi = -c[0]
-                    for e in range(start[n], start[n + 1]):
-                        b = source[e]
-                        for j in range(tree.node_start[b], tree.node_start[b] + tree.node_count[b]):
-                            if j != i:
-                                d = position[j] - x
-                                pair = softened_pair(d, d.dot(d), mass[j], softening_support)
-                                acc += pair[0] * d
-                                phi += pair[1]
+                    near = particle_sum(i, x, base, stop, sources, softening_support)
+                    acc = ti.math.vec3(c[C1_AT] + near[0], c[C1_AT + 1] + near[1], c[C1_AT + 2] + near[2])
                     output.acceleration[i] = constant * acc
-                    output.potential[i] = constant * phi
+                    output.potential[i] = constant * (near[3] - c[0])
                     output.interactions[i] = near_terms - 1 + far_terms
 
 
@@ -341,8 +376,13 @@ class FastMultipole:
         self._capacity = {"stack": 1 << 12, "far": 0, "near": 0}
         self._lists = {}
         self._nodes = 0
+        self.n_leaves = 0
         self.far_pairs = 0
         self.near_pairs = 0
+        self._near_capacity = NEAR_CAPACITY
+        self._near = None
+        self._near_shape = None
+        self._needed = ti.ndarray(ti.i32, 2)
 
     def _array(self, name: str, length: int, dtype=ti.i32, shape=None):
         """The array name with room for length entries (reallocated only to grow)."""
@@ -381,6 +421,9 @@ class FastMultipole:
                 break
             capacity["stack"] *= 1 if deepest <= stack.shape[0] else 2  # a cut-off walk knows only a lower bound
         self.far_pairs, self.near_pairs, self._nodes = n_far, n_near, n_nodes
+        leaves = np.flatnonzero(tree.child_count.to_numpy()[:n_nodes] == 0).astype(np.int32)
+        self.n_leaves = len(leaves)
+        self._array("leaves", self.n_leaves).from_numpy(np.resize(leaves, self._lists["leaves"].shape[0]))
         for name, pairs, n_pairs in (("far", far, n_far), ("near", near, n_near)):
             start = self._array(f"{name}_start", n_nodes + 1)
             source = self._array(f"{name}_source", 2 * n_pairs + 1)
@@ -397,8 +440,35 @@ class FastMultipole:
         )
         for begin, end in tree.levels:
             shift_down(use_quadrupole, nodes, coefficients, begin, end)
-        evaluate_leaves(
-            use_quadrupole, position, mass, active, int(active_only), nodes, lists["parent"], coefficients,
-            lists["near_start"], lists["near_source"], lists["far_start"], output, constant, softening_support,
-            n_nodes,
+        threads = runtime.cpu_threads()  # scratch lists per CPU thread; on a GPU, per leaf of a launch
+        while True:  # again with longer lists if a leaf's near particles did not fit (rarely after the first)
+            slots = threads or max(1, min(self.n_leaves, SCRATCH_BYTES // (20 * self._near_capacity)))
+            kept = self._near_lists(slots)
+            per_launch = self.n_leaves if threads else slots
+            for first in range(0, self.n_leaves, per_launch):
+                evaluate_leaves(
+                    use_quadrupole, bool(threads), first, min(self.n_leaves, first + per_launch), lists["leaves"],
+                    kept, position, mass, active, int(active_only), nodes, lists["parent"], coefficients,
+                    lists["near_start"], lists["near_source"], lists["far_start"], output, constant, softening_support,
+                )  # fmt: skip
+            needed = self._needed.to_numpy()
+            if needed[1]:
+                raise RuntimeError(f"an fmm leaf ran on a CPU thread id beyond the {slots} configured threads")
+            if not needed[0]:
+                break
+            self._near_capacity = int(needed[0]) + int(needed[0]) // 4
+
+    def _near_lists(self, slots: int):
+        """The NearLists argument pack for slots leaves at a time (reallocated only when
+        the slots or the capacity change)."""
+        shape = (slots, self._near_capacity)
+        if self._near_shape != shape:
+            length = slots * self._near_capacity
+            self._near = [ti.ndarray(self._real, length) for _ in range(4)] + [ti.ndarray(ti.i32, length)]
+            self._near_shape = shape
+        self._needed.fill(0)
+        x, y, z, m, index = self._near
+        return NearLists(
+            near_x=x, near_y=y, near_z=z, near_m=m, near_index=index, near_capacity=self._near_capacity,
+            near_slots=slots, near_needed=self._needed,
         )  # fmt: skip
