@@ -111,8 +111,25 @@ def test_the_lists_grow_past_their_first_capacities(two_clusters):
     before, _ = evaluate(b, method="fmm", theta=0.5)
     b._fmm = fmm.FastMultipole(b._ti_real)
     b._fmm._capacity.update(stack=4, far=10, near=10)
+    b._fmm._near_capacity = 8
     after, _ = evaluate(b, method="fmm", theta=0.5)
     assert np.array_equal(after["acceleration_gravity"], before["acceleration_gravity"])
+    assert b._fmm._near_capacity > 8
+
+
+def test_the_gpu_path_gives_the_cpu_paths_forces(two_clusters, monkeypatch):
+    """Without CPU threads (on a GPU) each leaf of a launch has its own scratch lists,
+    launches of as many leaves as SCRATCH_BYTES holds: run here on the CPU, with launches
+    of a few leaves, it gives the same forces bit for bit."""
+    from kernels.taichi import fmm, runtime
+
+    b, _ = two_clusters
+    before, _ = evaluate(b, method="fmm", theta=0.5)
+    monkeypatch.setattr(runtime, "cpu_threads", lambda: None)
+    monkeypatch.setattr(fmm, "SCRATCH_BYTES", 20 * fmm.NEAR_CAPACITY * 7)
+    after, _ = evaluate(b, method="fmm", theta=0.5)
+    assert np.array_equal(after["acceleration_gravity"], before["acceleration_gravity"])
+    assert np.array_equal(after["potential"], before["potential"])
 
 
 def test_f32_forces_are_mutual_to_its_rounding(two_clusters):
