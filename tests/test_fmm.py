@@ -55,8 +55,9 @@ def momentum_error(got):
 
 @pytest.mark.parametrize("quadrupole, order", [(True, 3), (False, 2)])
 def test_error_falls_at_the_order_of_the_expansion(two_clusters, quadrupole, order):
-    """Halving theta divides the error by about 2^(p + 1) (measured 24 and 12; a missing
-    or wrong term of the expansion would leave a lower order)."""
+    """Halving theta divides the error by about 2^(p + 1): measured 17.0 for p = 3 (RMS
+    3.8e-3 at theta 0.4) and 8.3 for p = 2 (1.5e-2).  A missing or wrong term of the
+    expansion would leave a lower order."""
     b, exact = two_clusters
     errors = {}
     for theta in (0.4, 0.2):
@@ -67,6 +68,7 @@ def test_error_falls_at_the_order_of_the_expansion(two_clusters, quadrupole, ord
 
 
 def test_potential_matches_the_direct_sum(two_clusters):
+    """Largest error 8.7e-4 of the largest |potential| at theta 0.4."""
     b, exact = two_clusters
     got, _ = evaluate(b, method="fmm", theta=0.4)
     potential = exact["potential"]
@@ -74,8 +76,8 @@ def test_potential_matches_the_direct_sum(two_clusters):
 
 
 def test_forces_are_mutual_where_the_trees_are_not(two_clusters):
-    """Sum m a is zero to rounding with the fmm (measured 2e-16 in f64, 3e-9 in f32); the
-    tree walk's forces leave a residual of its force error (measured 3e-5)."""
+    """Sum m a is zero to rounding with the fmm (measured 6e-16 of sum m |a| in f64); the
+    tree walk's forces leave a residual of its force error (measured 1.5e-5)."""
     b, _ = two_clusters
     got, _ = evaluate(b, method="fmm", theta=0.5)
     tree, _ = evaluate(b, method="tree", theta=0.7)
@@ -144,8 +146,9 @@ def test_f32_forces_are_mutual_to_its_rounding(two_clusters):
 
 
 def test_an_impact_with_the_fmm_conserves_momentum_to_rounding():
-    """Through contact (t = 0.87), f64: momentum to rounding (tree gravity: to its force
-    error, 2.8e-4), energy within the bound of tests/test_conservation.py.  (With
+    """Through contact (t = 0.87), f64: momentum to rounding (measured 4.0e-15; tree
+    gravity: to its force error, 2.8e-4), energy within the bound of
+    tests/test_conservation.py (measured 3.0e-4).  (With
     individual steps a particle is kicked by its partners at its own times, not theirs, so
     momentum would hold only to the steps' error, as in any code with block steps.)"""
     energy, momentum = worst_errors({"gravity.method": "fmm", "run.precision": "f64"})
