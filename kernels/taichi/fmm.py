@@ -2,20 +2,20 @@
 
 The method is Dehnen's (2002, J. Comput. Phys. 179, 27), the one of falcON, GADGET-4 and
 SWIFT.  The walk pairs cells, not particles with cells.  A pair (A, B) of cells with centres
-of mass z_A, z_B, d = |z_A - z_B| and radii r_A, r_B (the farthest corner of each cell's
-particles from its centre of mass) is accepted when
-
-    r_A + r_B < theta d   and   d - r_A - r_B >= the softening support,
-
-so that every particle pair behind it is Newtonian.  Otherwise the larger cell is split (a
-cell paired with itself: all pairs of its children); two leaves that fail are summed
-particle by particle with the spline-softened force.  The walk runs serially (it is a small
-part of the work) and its pair lists are then evaluated in parallel, each cell and each leaf
-gathering what its own pairs give it.
+of mass z_A, z_B, d = |z_A - z_B| and radii r_A, r_B (the largest distance of each cell's
+particles from its centre of mass) is accepted when r_A + r_B < theta d.  Otherwise the
+larger cell is split (a cell paired with itself: all pairs of its children); two leaves
+that fail are summed particle by particle with the spline-softened force.  The walk runs
+serially, its pairs are grouped by target serially (a fixed order for every sum), and
+the lists are then evaluated in parallel, each cell and each leaf gathering what its own
+pairs give it; a leaf's near particles are first copied into scratch lists of one array
+per component and summed as the tree walk sums its own (gravity.particle_sum).
 
 An accepted pair gives each cell a Taylor expansion of the other's potential about its own
-centre of mass: with R = z_A - z_B, D^n = grad^n (1 / |R|), M_B the mass and Q_B the
-traceless quadrupole of B (tree.quadrupole_of_point),
+centre of mass: with R = z_A - z_B, D^n = grad^n psi(|R|), psi = 1/r (minus the spline
+potential inside the softening support, as SWIFT does: then the trace T_B of B's second
+moment enters beside its quadrupole, radial_derivatives and far_field), M_B the mass and
+Q_B the traceless quadrupole of B (tree.quadrupole_of_point), Newtonian:
 
     C0 = M_B D^0 + Q_B : D^2 / 6      C1 = M_B D^1 + Q_B : D^3 / 6
     C2 = M_B D^2                      C3 = M_B D^3,
