@@ -39,6 +39,11 @@ AUTO_THETA = {"tree": 0.7, "fmm": 0.5, "direct": 0.7}
 """gravity.theta = "auto" for each gravity.method (the direct sum has none)."""
 
 
+def resolved_theta(theta, method: str) -> float:
+    """gravity.theta as the backends take it: "auto" made the value for the method."""
+    return AUTO_THETA[method] if theta == AUTO else theta
+
+
 def hydro_params(section: SimpleNamespace | dict[str, Any] | None = None, /, **changes: Any) -> HydroParams:
     """HydroParams of a hydro section (scene.hydro; None: the defaults) with changes."""
     return _params(HydroParams, "hydro", section, changes)
@@ -58,8 +63,8 @@ def _params(cls, name: str, section, changes: dict[str, Any]):
     """cls from the section's values with changes (scene keys), validated by the schema."""
     given = {} if section is None else dict(section if isinstance(section, dict) else vars(section))
     values = _validate_section(name, GENERAL[name], {**given, **changes})
-    if cls is GravityParams and values["theta"] == AUTO:
-        values["theta"] = AUTO_THETA[values["method"]]
+    if cls is GravityParams:
+        values["theta"] = resolved_theta(values["theta"], values["method"])
     out = {}
     for field in fields(cls):
         key = FIELD_KEYS.get(field.name, field.name)

@@ -29,7 +29,7 @@ from . import initial_conditions
 from .diagnostics import conserved_quantities
 from .eos.materials import material_name
 from .guards import GUARDED_ARRAYS, Failure, check_state, failing_particles, smoothing_length_range
-from .params import AUTO_THETA, external_params, from_record, gravity_params, hydro_params, hydro_record
+from .params import external_params, from_record, gravity_params, hydro_params, hydro_record, resolved_theta
 from .problems.toy_star import toy_star_linear_force
 from .scene import AUTO, Scene, SceneError, validate, validate_change
 from .timebins import BigStep, BlockSteps, big_step_span, keep_inactive
@@ -284,7 +284,7 @@ class Simulation:
         if section == "hydro" and self.hydro is not None:
             self.hydro = replace(self.hydro, **{name: value})
         elif section == "gravity" and self.gravity is not None:
-            resolved = AUTO_THETA[self.gravity.method] if key == "gravity.theta" and value == AUTO else value
+            resolved = resolved_theta(value, self.gravity.method) if key == "gravity.theta" else value
             self.gravity = replace(self.gravity, **{name: resolved})
         elif section == "external":
             if self.external is None:  # no external stage yet: damping alone adds one

@@ -46,6 +46,7 @@ ROUNDING_SLACK = 1e-9
 """A step within this fraction above a power of two of ticks takes that power: the particle
 that sets the span takes the whole span, whichever backend's rounding computed the two."""
 
+
 @dataclass(frozen=True)
 class BigStep:
     """What a big step did: the sub-steps it took and the particle updates (the active

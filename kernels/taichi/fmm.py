@@ -416,10 +416,10 @@ class FastMultipole:
             n_far, n_near, deepest = (int(v) for v in self._counts.to_numpy())
             fits = n_far <= far.shape[0] and n_near <= near.shape[0] and deepest <= stack.shape[0]
             capacity.update(far=max(n_far, capacity["far"]), near=max(n_near, capacity["near"]))
-            capacity["stack"] = max(deepest, capacity["stack"])
+            if deepest > stack.shape[0]:  # a walk cut off by its stack knows only a lower bound of its depth
+                capacity["stack"] = 2 * deepest
             if fits:
                 break
-            capacity["stack"] *= 1 if deepest <= stack.shape[0] else 2  # a cut-off walk knows only a lower bound
         self.far_pairs, self.near_pairs, self._nodes = n_far, n_near, n_nodes
         leaves = np.flatnonzero(tree.child_count.to_numpy()[:n_nodes] == 0).astype(np.int32)
         self.n_leaves = len(leaves)

@@ -324,41 +324,40 @@ def evaluate_group(
     while sub != tree.node_next[group]:
         if tree.node_count[sub] > subgroup_size and tree.node_first_child[sub] >= 0:
             sub = tree.node_first_child[sub]
-        elif any_active(active_only, active, tree.node_start[sub], tree.node_start[sub] + tree.node_count[sub]):
-            newtonian_stop = leaf_base
-            softened_start = leaf_end
-            kept_stop = kept_base
-            lower = tree.node_lower[sub]
-            upper = tree.node_upper[sub]
-            for l in range(leaf_base, leaf_end):
-                leaf = lists.leaf_node[l]
-                kind = OPEN  # the group's own box failed the test in the walk
-                if sub != group:
-                    kind = accepts(leaf, lower, upper, tree, settings)
-                if kind == NEWTONIAN:
-                    copy_multipole(leaf, newtonian_stop, tree, leaves)
-                    newtonian_stop += 1
-                elif kind == SOFTENED:
-                    softened_start -= 1
-                    copy_multipole(leaf, softened_start, tree, leaves)
-                else:  # straight from the sorted particles: a leaf is a contiguous range
-                    for j in range(tree.node_start[leaf], tree.node_start[leaf] + tree.node_count[leaf]):
-                        xj = position[j]
-                        kept[0][kept_stop] = xj[0]
-                        kept[1][kept_stop] = xj[1]
-                        kept[2][kept_stop] = xj[2]
-                        kept[3][kept_stop] = mass[j]
-                        kept[4][kept_stop] = j
-                        kept_stop += 1
-            for i in range(tree.node_start[sub], tree.node_start[sub] + tree.node_count[sub]):
-                if any_active(active_only, active, i, i + 1):
-                    evaluate_particle(
-                        use_quadrupole, i, position, node_base, newtonian, node_end, softened, leaf_base,
-                        newtonian_stop, softened_start, leaf_end, kept_base, kept_stop, lists, out, constant,
-                        softening_support,
-                    )  # fmt: skip
-            sub = tree.node_next[sub]
         else:
+            if any_active(active_only, active, tree.node_start[sub], tree.node_start[sub] + tree.node_count[sub]):
+                newtonian_stop = leaf_base
+                softened_start = leaf_end
+                kept_stop = kept_base
+                lower = tree.node_lower[sub]
+                upper = tree.node_upper[sub]
+                for l in range(leaf_base, leaf_end):
+                    leaf = lists.leaf_node[l]
+                    kind = OPEN  # the group's own box failed the test in the walk
+                    if sub != group:
+                        kind = accepts(leaf, lower, upper, tree, settings)
+                    if kind == NEWTONIAN:
+                        copy_multipole(leaf, newtonian_stop, tree, leaves)
+                        newtonian_stop += 1
+                    elif kind == SOFTENED:
+                        softened_start -= 1
+                        copy_multipole(leaf, softened_start, tree, leaves)
+                    else:  # straight from the sorted particles: a leaf is a contiguous range
+                        for j in range(tree.node_start[leaf], tree.node_start[leaf] + tree.node_count[leaf]):
+                            xj = position[j]
+                            kept[0][kept_stop] = xj[0]
+                            kept[1][kept_stop] = xj[1]
+                            kept[2][kept_stop] = xj[2]
+                            kept[3][kept_stop] = mass[j]
+                            kept[4][kept_stop] = j
+                            kept_stop += 1
+                for i in range(tree.node_start[sub], tree.node_start[sub] + tree.node_count[sub]):
+                    if any_active(active_only, active, i, i + 1):
+                        evaluate_particle(
+                            use_quadrupole, i, position, node_base, newtonian, node_end, softened, leaf_base,
+                            newtonian_stop, softened_start, leaf_end, kept_base, kept_stop, lists, out, constant,
+                            softening_support,
+                        )  # fmt: skip
             sub = tree.node_next[sub]
 
 
@@ -385,9 +384,7 @@ def evaluate_particle(
     leaves = ti.static(lists.leaves)
     kept = ti.static(lists.kept)
     x = position[i]
-    total = multipole_sum(
-        False, use_quadrupole, x, node_base, node_base + newtonian, nodes, softening_support
-    )
+    total = multipole_sum(False, use_quadrupole, x, node_base, node_base + newtonian, nodes, softening_support)
     total += multipole_sum(True, use_quadrupole, x, node_end - softened, node_end, nodes, softening_support)
     total += multipole_sum(False, use_quadrupole, x, leaf_base, newtonian_stop, leaves, softening_support)
     total += multipole_sum(True, use_quadrupole, x, softened_start, leaf_end, leaves, softening_support)
