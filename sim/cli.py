@@ -10,6 +10,7 @@ import argparse
 import sys
 from pathlib import Path
 
+from .parallel import abort_on_failure, world
 from .runner import Checkpointing
 from .scene import SceneError, keys_table, load_scene
 from .simulation import Simulation, SimulationError
@@ -142,8 +143,25 @@ def update_keys_table(path: Path) -> int:
 
 
 def fail(message: str, code: int) -> int:
-    print(f"planetsim: error: {message}", file=sys.stderr)
+    """Report an error and return its exit code; under MPI, rank 0 reports an error that
+    every rank meets (sim.parallel)."""
+    if world().is_root:
+        print(f"planetsim: error: {message}", file=sys.stderr)
     return code
+
+
+def _run_log(quiet: bool):
+    """The run log's printer: lines on stderr, from rank 0 alone under MPI."""
+    if quiet or not world().is_root:
+        return lambda line: None
+    return lambda line: print(f"planetsim: {line}", file=sys.stderr)
+
+
+def _local_failure(error: Exception) -> None:
+    """Under MPI, an error that one rank may meet alone is raised on (sim.parallel aborts
+    the job); in one process it becomes an exit code."""
+    if world().size > 1:
+        raise error
 
 
 def _check_counts(args, names=("steps", "every", "snapshot_every", "serve")) -> None:
@@ -183,7 +201,7 @@ def run_command(args) -> int:
         overrides.append(f"run.backend={args.backend}")
     if args.device:
         overrides.append(f"run.device={args.device}")
-    log = (lambda line: None) if args.quiet else (lambda line: print(f"planetsim: {line}", file=sys.stderr))
+    log = _run_log(args.quiet)
     try:
         _check_counts(args)
         checkpointing = Checkpointing.parse(args.checkpoint_every)
@@ -194,11 +212,15 @@ def run_command(args) -> int:
         simulation = Simulation(scene, log=log)
     except SceneError as error:
         return fail(str(error), 2)
+    except SimulationError as error:  # the initial state has no usable time step
+        return fail(str(error).splitlines()[0], 2)
     except (RuntimeError, ValueError) as error:  # backend or device not available, bad physics
+        _local_failure(error)
         return fail(str(error).splitlines()[0], 2)
 
     # Only from here on is anything written.
-    out.mkdir(parents=True, exist_ok=True)
+    if world().is_root:
+        out.mkdir(parents=True, exist_ok=True)
     every = args.every or scene.run.record_every
     snapshot_every = scene.run.snapshot_every if args.snapshot_every is None else args.snapshot_every
     path = None if args.no_recording else out / "recording.rrd"
@@ -213,7 +235,7 @@ def _execute(simulation, out: Path, args, recording_path, run_options: dict, res
     from .runner import run
 
     recording = None
-    if recording_path is not None or args.serve or args.connect:
+    if world().is_root and (recording_path is not None or args.serve or args.connect):
         units = simulation.units
         t_end = run_options["t_end"] if run_options["t_end"] is not None else simulation.scene.run.t_end
         recording = Recording(
@@ -233,12 +255,15 @@ def _execute(simulation, out: Path, args, recording_path, run_options: dict, res
             )
     try:
         summary = run(simulation, out, recording=recording, progress=not args.quiet, resumed=resumed, **run_options)
-    except (SimulationError, RuntimeError, FloatingPointError) as error:
+    except SimulationError as error:  # from the state every rank holds alike
+        return fail(str(error).splitlines()[0], 1)
+    except (RuntimeError, FloatingPointError) as error:
+        _local_failure(error)
         return fail(str(error).splitlines()[0], 1)
     finally:
         if recording is not None:
             recording.close()
-    if not args.quiet:
+    if not args.quiet and world().is_root:
         print(
             f"planetsim: done: {summary.steps} steps to t = {summary.time:.6g} in {summary.wall_s:.1f} s; wrote {out}",
             file=sys.stderr,
@@ -256,7 +281,7 @@ def resume_command(args) -> int:
     from .scene import apply_overrides, parse_override, validate
 
     out = Path(args.out)
-    log = (lambda line: None) if args.quiet else (lambda line: print(f"planetsim: {line}", file=sys.stderr))
+    log = _run_log(args.quiet)
     try:
         _check_counts(args, ("steps",))
         state = read_checkpoint(out / CHECKPOINT)
@@ -273,9 +298,10 @@ def resume_command(args) -> int:
     except SceneError as error:
         return fail(str(error), 2)
     except (RuntimeError, ValueError) as error:
+        _local_failure(error)
         return fail(str(error).splitlines()[0], 2)
     info = state["run"]
-    if (out / "statistics.csv").exists():
+    if (out / "statistics.csv").exists() and world().is_root:
         truncate_statistics(out / "statistics.csv", simulation.step_count)
     steps = args.steps if args.steps is not None else (info["steps"] if args.t_end is None else None)
     options = dict(
@@ -350,6 +376,11 @@ def analyse_command(args) -> int:
 
 
 def main(argv: list[str] | None = None) -> int:
+    """The command line; under MPI a failure of one rank aborts the job (sim.parallel)."""
+    return abort_on_failure(lambda: _main(argv))
+
+
+def _main(argv: list[str] | None) -> int:
     argv = sys.argv[1:] if argv is None else argv
     if argv[:1] == ["report"]:
         from .report import main as report_main

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import csv
 import json
+import os
 import sys
 import time
 from dataclasses import dataclass
@@ -21,6 +22,7 @@ from tqdm import tqdm
 from .checkpoint import CHECKPOINT, write_checkpoint
 from .diagnostics import STATISTICS_COLUMNS
 from .eos.materials import material_name
+from .parallel import world
 from .simulation import Simulation, StepFailed
 from .snapshot import FIELDS, snapshot_path, write_snapshot
 
@@ -123,8 +125,10 @@ def run(
 ) -> RunSummary:
     """Step until step ``steps`` is reached, or else until ``t_end`` (the last step is
     shortened to land on it), writing the run directory.  ``recording`` is a
-    viewer.Recording (or None).  A resumed run appends to statistics.csv."""
+    viewer.Recording (or None).  A resumed run appends to statistics.csv.  Under MPI every
+    rank steps and rank 0 alone writes (the others write their lines to the null device)."""
     out_dir = Path(out_dir)
+    writes = world().is_root
     scene_run = simulation.scene.run
     t_end = scene_run.t_end if t_end is None else t_end
     max_steps = steps if steps is not None else scene_run.max_steps
@@ -142,14 +146,16 @@ def run(
         steps_file.flush()
         if recording is not None:
             recording.flush()  # a killed run keeps every step logged so far
-        write_checkpoint(out_dir / CHECKPOINT, simulation.checkpoint_state(), run_info)
+        if writes:
+            write_checkpoint(out_dir / CHECKPOINT, simulation.checkpoint_state(), run_info)
         last_checkpoint = time.perf_counter()
 
-    if resumed and timesteps_path.exists():
+    if resumed and timesteps_path.exists() and writes:
         truncate_timesteps(timesteps_path, simulation.step_count)
+    appending = resumed and timesteps_path.exists()
     with (
-        open(statistics_path, "a" if resumed else "w", newline="") as stats_file,
-        open(timesteps_path, "a" if resumed and timesteps_path.exists() else "w") as steps_file,
+        open(statistics_path if writes else os.devnull, "a" if resumed else "w", newline="") as stats_file,
+        open(timesteps_path if writes else os.devnull, "a" if appending else "w") as steps_file,
     ):
         writer = csv.writer(stats_file)
         if not resumed:
@@ -193,7 +199,8 @@ def run(
             record(0.0, 0.0, simulation.n)
         total = steps if steps is not None else t_end
         bar = tqdm(
-            total=total, initial=simulation.step_count if steps is not None else simulation.time, disable=not progress,
+            total=total, initial=simulation.step_count if steps is not None else simulation.time,
+            disable=not (progress and writes),
             file=sys.stderr, unit="step" if steps is not None else "t", mininterval=0.5,
             bar_format="{l_bar}{bar}| {n:.4g}/{total:.4g} [{elapsed}<{remaining}{postfix}]",
         )  # fmt: skip
@@ -208,7 +215,7 @@ def run(
                         f"{error}; checkpoint of step {simulation.step_count} written to {out_dir / CHECKPOINT}"
                     ) from None
                 record(dt, report.wall_s, report.updates)
-                if snapshot_every and simulation.step_count % snapshot_every == 0 and not done():
+                if snapshot_every and simulation.step_count % snapshot_every == 0 and not done() and writes:
                     snapshots.append(write_state_snapshot(simulation, out_dir))
                 if (checkpointing.steps and simulation.step_count % checkpointing.steps == 0) or (
                     checkpointing.minutes and time.perf_counter() - last_checkpoint >= 60.0 * checkpointing.minutes
@@ -219,16 +226,11 @@ def run(
                     f"step {simulation.step_count}, t = {simulation.time:.4g}, dt = {dt:.3g}, {(simulation.step_count - first_step) / elapsed:.3g} steps/s"
                 )
                 bar.update(1 if steps is not None else dt)
-    snapshots.append(write_state_snapshot(simulation, out_dir))
     if recording is not None:
         recording.flush()
-    if steps is None and simulation.time < t_end * (1.0 - 1e-12):
-        print(
-            f"planetsim: stopped at run.max_steps = {max_steps} before t_end = {t_end:g} (t = {simulation.time:.6g})",
-            file=sys.stderr,
-        )
-    for name, count in simulation.floor_counts.items():
-        print(f"planetsim: {FLOOR_EVENTS[name]} {count} times (particles x steps)", file=sys.stderr)
+    if writes:
+        snapshots.append(write_state_snapshot(simulation, out_dir))
+        report_end(simulation, steps, t_end, max_steps)
     return RunSummary(
         simulation.step_count,
         simulation.time,
@@ -237,6 +239,17 @@ def run(
         getattr(recording, "path", None),
         statistics_path,
     )
+
+
+def report_end(simulation: Simulation, steps: int | None, t_end: float, max_steps: int) -> None:
+    """What the log says when a run ends: a stop before t_end, and the floors that acted."""
+    if steps is None and simulation.time < t_end * (1.0 - 1e-12):
+        print(
+            f"planetsim: stopped at run.max_steps = {max_steps} before t_end = {t_end:g} (t = {simulation.time:.6g})",
+            file=sys.stderr,
+        )
+    for name, count in simulation.floor_counts.items():
+        print(f"planetsim: {FLOOR_EVENTS[name]} {count} times (particles x steps)", file=sys.stderr)
 
 
 def truncate_statistics(path: Path, last_step: int) -> None:

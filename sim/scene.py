@@ -82,7 +82,16 @@ GENERAL = {
         "backend": Key("str", "taichi", "compute backend", choices=tuple(BACKENDS)),
         "device": Key("str", "cpu", "device of the backend", choices=("cpu", "cuda")),
         "precision": Key("str", "f64", "floating-point precision of the particle arrays", choices=("f32", "f64")),
-        "threads": Key("int", 0, "CPU threads for the kernels; 0: all cores", non_negative),
+        "threads": Key(
+            "int", 0, "CPU threads for the kernels (per MPI rank); 0: all cores, or under MPI the node's cores "
+            "divided among its ranks", non_negative,
+        ),
+        "decomposition": Key(
+            "str", "replicated", "how MPI ranks (mpiexec -n P) share the work: replicated, the seed paper's scheme "
+            "(every rank holds every particle and builds the whole grid and tree, and evaluates the densities, "
+            "forces and gravity of its own piece of the Morton order; the result is the one-process run, bit for "
+            "bit); not used in one process", choices=("replicated",),
+        ),
         "t_end": Key("float", 1.0, "simulated time at which the run stops [time]", positive),
         "max_steps": Key("int", 1_000_000, "the run stops after this many steps even before t_end", positive),
         "record_every": Key("int", 1, "log particles to the recording every K-th step", positive),

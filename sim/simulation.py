@@ -25,7 +25,7 @@ from kernels.interface import ALL_ARRAYS, ExternalParams, GravityParams, HydroPa
 from kernels.switches import initial_switches
 
 from . import eos as eos_module
-from . import initial_conditions
+from . import initial_conditions, parallel
 from .diagnostics import conserved_quantities
 from .eos.materials import material_name
 from .guards import GUARDED_ARRAYS, Failure, check_state, failing_particles, smoothing_length_range
@@ -144,6 +144,9 @@ class Simulation:
         else:
             ic = initial_conditions.with_defaults(self._initial, self.eos)
         _check_initial_state(ic, scene.initial_conditions.type, scene.run.precision)
+        parallel.check_same_on_every_rank(
+            "the initial conditions", ic.position, ic.velocity, ic.mass, ic.internal_energy, ic.material_id
+        )
         self.initial_conditions = ic  # as built, before the first force evaluation
         self.n = ic.n
         self.hydro = self._hydro_params(ic) if scene.hydro.enabled else None
@@ -211,14 +214,19 @@ class Simulation:
             raise SceneError(
                 f"gravity.method = {self.gravity.method!r}: the {run.backend} backend has {', '.join(sorted(methods))}"
             )
+        self.world = parallel.world()
         self.backend = create_backend(
             run.backend,
             self.n,
             precision=run.precision,
             device=run.device,
-            threads=run.threads,
+            threads=self.world.threads(run.threads),
             periodic_box=periodic_box,
         )
+        if self.world.size > 1:
+            from kernels.mpi import ReplicatedData
+
+            self.backend = ReplicatedData(self.backend, self.world.comm)
 
     def _set_materials(self, material_id: np.ndarray) -> None:
         """The packed table of the run's materials, on the backend (SceneError for an id
@@ -346,10 +354,17 @@ class Simulation:
             f"backend {run.backend} on {run.device}, {run.precision}, {self.n} particles",
             "stages: " + ", ".join(self.stages),
         ]
+        if self.world.size > 1:
+            threads = self.world.threads(run.threads)
+            lines.append(
+                f"MPI: {self.world.size} ranks ({self.world.ranks_on_node} on this node, {threads} threads each), "
+                f"run.decomposition = {run.decomposition}: every rank holds every particle and evaluates the "
+                "densities, forces and gravity of its share"
+            )
         if self.hydro:
             h = self.hydro
             lines.append(
-                f"hydro: {h.kernel} kernel, eta = {h.eta:g}, h {'adaptive' if h.adaptive else 'fixed'} in [{h.h_min:g}, {h.h_max:g}], "
+                f"hydro: {h.kernel.name} kernel, eta = {h.eta:g}, h {'adaptive' if h.adaptive else 'fixed'} in [{h.h_min:g}, {h.h_max:g}], "
                 f"viscosity alpha = {h.viscosity_alpha:g} beta = {h.viscosity_beta:g}, Balsara {'on' if h.balsara else 'off'}"
             )
             lines.append("materials: " + ", ".join(f"{i} {material_name(i)}" for i in self.materials.ids))

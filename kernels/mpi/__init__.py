@@ -1,0 +1,16 @@
+"""Several MPI ranks as one backend: each rank runs a local backend (taichi, warp, ...), and
+the classes here share the work between the ranks behind the interface of
+:class:`kernels.interface.Backend`, so that the simulator in ``sim/`` runs unchanged.
+
+    replicated.ReplicatedData   the seed paper's scheme: every rank holds every particle,
+                                builds the whole grid and tree, and evaluates the densities,
+                                forces and gravity of its own share of the particles, which
+                                the ranks then exchange (Allgatherv)
+
+The communicator is an mpi4py one (``sim.parallel`` finds it); nothing here imports mpi4py,
+so the package costs nothing in one process.
+"""
+
+from .replicated import ReplicatedData
+
+__all__ = ["ReplicatedData"]

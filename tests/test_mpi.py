@@ -1,0 +1,143 @@
+"""Runs under MPI (``mpiexec -n 2`` and ``-n 4``, the [mpi] extra's MPICH, oversubscribed on
+two cores): the replicated-data scheme (kernels/mpi/replicated.py) gives the one-process run
+bit for bit, a checkpoint written under MPI resumes bit for bit on another rank count, and a
+failure stops every rank with one line."""
+
+from __future__ import annotations
+
+import shutil
+import subprocess
+import sys
+import textwrap
+from pathlib import Path
+
+import h5py
+import numpy as np
+import pytest
+
+from kernels.mpi.replicated import share_bounds
+from sim.cli import main
+
+from .test_checkpoint import statistics_without_wall_time
+
+pytest.importorskip("mpi4py", reason='MPI needs the [mpi] extra: pip install -e ".[mpi]"')
+MPIEXEC = shutil.which("mpiexec", path=str(Path(sys.executable).parent)) or shutil.which("mpiexec")
+if MPIEXEC is None:
+    pytest.skip('no mpiexec: pip install -e ".[mpi]" puts MPICH\'s in the environment', allow_module_level=True)
+
+SCENE = "scenes/impact.toml"
+SETTINGS = ["--set", "initial_conditions.particles=2000", "--set", "run.precision=f64", "--no-recording", "--quiet"]
+LAUNCH_TIMEOUT = 300  # seconds: a hang fails the test instead of the CI job
+
+
+def mpirun(ranks: int, *arguments: str, timeout: float = LAUNCH_TIMEOUT) -> subprocess.CompletedProcess:
+    """``mpiexec -n ranks python -m sim ARGUMENTS`` from the repository root."""
+    return subprocess.run(
+        [MPIEXEC, "-n", str(ranks), sys.executable, "-m", "sim", *arguments],
+        capture_output=True, text=True, timeout=timeout, cwd=Path(__file__).parents[1],
+    )  # fmt: skip
+
+
+def snapshot_arrays(path: Path) -> dict[str, np.ndarray]:
+    with h5py.File(path) as f:
+        arrays = {name: f["PartType0"][name][()] for name in f["PartType0"]}
+        arrays["Time"] = np.array(f["Header"].attrs["Time"])
+    return arrays
+
+
+def assert_same_run(a: Path, b: Path, step: int) -> None:
+    """The two run directories hold the same snapshot at step and the same statistics."""
+    first, second = snapshot_arrays(a / f"snapshot_{step:04d}.hdf5"), snapshot_arrays(b / f"snapshot_{step:04d}.hdf5")
+    assert first.keys() == second.keys()
+    for name in first:
+        assert np.array_equal(first[name], second[name]), name
+    assert statistics_without_wall_time(a / "statistics.csv") == statistics_without_wall_time(b / "statistics.csv")
+
+
+@pytest.fixture(scope="module")
+def one_process(tmp_path_factory):
+    """The reference runs in this process: 10 global steps, and 3 big individual steps with
+    the fast multipole method."""
+    root = tmp_path_factory.mktemp("one-process")
+    assert main(["run", SCENE, "--out", str(root / "global"), "--steps", "10", *SETTINGS]) == 0
+    individual = ["--set", "timestep.individual=true", "--set", "gravity.method=fmm"]
+    assert main(["run", SCENE, "--out", str(root / "individual"), "--steps", "3", *SETTINGS, *individual]) == 0
+    return root
+
+
+@pytest.mark.parametrize("ranks", [2, 4])
+def test_replicated_data_is_the_one_process_run_bit_for_bit(one_process, tmp_path, ranks):
+    """Densities, forces and gravity shared out over the ranks; after 10 steps every
+    particle's state and every conserved sum equal those of one process, bit for bit."""
+    result = mpirun(ranks, "run", SCENE, "--out", str(tmp_path), "--steps", "10", *SETTINGS)
+    assert result.returncode == 0, result.stderr
+    assert_same_run(tmp_path, one_process / "global", 10)
+    assert sorted(p.name for p in tmp_path.iterdir()) == sorted(p.name for p in (one_process / "global").iterdir())
+
+
+def test_individual_steps_and_the_fmm_under_mpi(one_process, tmp_path):
+    """The active particles of each sub-step are shared out too (Backend.active_stages)."""
+    individual = ["--set", "timestep.individual=true", "--set", "gravity.method=fmm"]
+    result = mpirun(2, "run", SCENE, "--out", str(tmp_path), "--steps", "3", *SETTINGS, *individual)
+    assert result.returncode == 0, result.stderr
+    assert_same_run(tmp_path, one_process / "individual", 3)
+
+
+def test_checkpoint_under_mpi_resumes_bit_for_bit_on_other_ranks(one_process, tmp_path):
+    """A checkpoint written by 2 ranks, resumed by 4, ends where one process ends."""
+    first = mpirun(2, "run", SCENE, "--out", str(tmp_path), "--steps", "5", "--checkpoint-every", "5", *SETTINGS)
+    assert first.returncode == 0, first.stderr
+    resumed = mpirun(4, "resume", str(tmp_path), "--steps", "10", "--quiet")
+    assert resumed.returncode == 0, resumed.stderr
+    assert_same_run(tmp_path, one_process / "global", 10)
+
+
+def test_bad_input_under_mpi_is_one_line_and_writes_nothing(tmp_path):
+    out = tmp_path / "out"
+    result = mpirun(2, "run", SCENE, "--out", str(out), "--set", "hydro.eta=-1", "--quiet")
+    assert result.returncode == 2
+    errors = [line for line in result.stderr.splitlines() if "error" in line]
+    assert len(errors) == 1 and "hydro.eta" in errors[0], result.stderr
+    assert not out.exists()
+
+
+def test_a_rank_that_fails_stops_the_job_with_one_line(tmp_path):
+    """Rank 1's gravity raises at its third call; the job ends (no rank waits for it
+    forever), non-zero, with one line naming the rank and the reason."""
+    script = tmp_path / "fail_on_rank_1.py"
+    script.write_text(textwrap.dedent(f"""
+        import sys
+        from mpi4py import MPI
+        from kernels.taichi import TaichiBackend
+        from sim.cli import main
+
+        if MPI.COMM_WORLD.Get_rank() == 1:
+            calls = []
+            original = TaichiBackend.gravity
+
+            def failing(self, *args, **kwargs):
+                calls.append(1)
+                if len(calls) == 3:
+                    raise MemoryError("out of memory (injected by the test)")
+                return original(self, *args, **kwargs)
+
+            TaichiBackend.gravity = failing
+        sys.exit(main(["run", {SCENE!r}, "--out", {str(tmp_path / "out")!r}, "--steps", "10", *{SETTINGS!r}]))
+    """))
+    result = subprocess.run(
+        [MPIEXEC, "-n", "2", sys.executable, str(script)],
+        capture_output=True, text=True, timeout=LAUNCH_TIMEOUT, cwd=Path(__file__).parents[1],
+    )  # fmt: skip
+    assert result.returncode != 0
+    lines = [line for line in result.stderr.splitlines() if line.startswith("planetsim: error")]
+    assert lines == ["planetsim: error: rank 1 of 2 failed: MemoryError: out of memory (injected by the test)"]
+
+
+def test_share_bounds_cut_equal_weights():
+    assert share_bounds(np.ones(10), 4).tolist() == [0, 2, 5, 7, 10]
+    weights = np.zeros(12)
+    weights[[1, 2, 9, 10]] = 1  # the active particles of a sub-step: two on each side
+    bounds = share_bounds(weights, 2)
+    assert weights[: bounds[1]].sum() == weights[bounds[1] :].sum() == 2
+    assert share_bounds(np.zeros(6), 3).tolist() == [0, 2, 4, 6]
+    assert share_bounds(np.ones(2), 4).tolist()[-1] == 2 and np.all(np.diff(share_bounds(np.ones(2), 4)) >= 0)
