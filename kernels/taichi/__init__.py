@@ -92,6 +92,7 @@ class TaichiBackend(Backend):
         fits = n * NEIGHBOUR_LIST_CAPACITY * 4 <= NEIGHBOUR_LIST_BYTES
         self._neighbour_list = ti.ndarray(ti.i32, n * NEIGHBOUR_LIST_CAPACITY) if fits and not self.periodic else None
         self._listed = None  # the kernel gamma of the list, if it is that of the current particles and h
+        self._listed_active_only = False  # the list is fresh for the active particles alone
         self._tree: Octree | None = None  # built only when gravity uses it
         self._fmm: FastMultipole | None = None  # made only when gravity.method is fmm
         self._limiter_arrays = None  # neighbour_min's input and output, made when first needed
@@ -244,7 +245,8 @@ class TaichiBackend(Backend):
             hydro.h_tolerance,
             hydro.h_max_iterations,
         )
-        self._listed = constants[0] if store and not active_only else None
+        self._listed = constants[0] if store else None
+        self._listed_active_only = active_only
         if self.periodic:
             self.check_support(constants[0] * float(a["smoothing_length"].to_numpy().max()))
         stats = density_stats(
@@ -317,10 +319,12 @@ class TaichiBackend(Backend):
             self._balsara,
         )
         parameters = (*constants, hydro.viscosity_alpha, hydro.viscosity_beta)
+        # the lists of an active_only density pass are fresh for the same active particles
+        use_list = self._listed == constants[0] and (active_only or not self._listed_active_only)
+        active_box = self._active_box() if active_only else (np.full(3, -np.inf), np.full(3, np.inf))
         while True:  # once, unless the pair list was too short (then it is grown and the pass rerun)
             self._incoming_count.fill(0)
             self._pair_total.fill(0)
-            use_list = self._listed == constants[0]
             force_kernels.sph_forces(
                 kind,
                 use_list,
@@ -331,6 +335,7 @@ class TaichiBackend(Backend):
                 self._grid.tables(),
                 self._periodic_box,
                 NEIGHBOUR_LIST_CAPACITY,
+                *active_box,
                 *parameters,
             )
             total = int(self._pair_total.to_numpy()[0])
@@ -357,6 +362,16 @@ class TaichiBackend(Backend):
             "candidates_mean": float(self._candidates.to_numpy().mean()),
             "listed_partners_mean": total / self.n,
         })  # fmt: skip
+
+    def _active_box(self) -> tuple[np.ndarray, np.ndarray]:
+        """The bounding box of the active particles (unbounded with a periodic axis, where a
+        partner may lie across the box's faces): a particle that is not active and whose
+        support does not reach it has no active partner to search for."""
+        arrays = self.get_arrays("position", "active")
+        active = arrays["position"][arrays["active"] != 0].astype(np.float64)
+        if self.periodic or len(active) == 0:
+            return np.full(3, -np.inf), np.full(3, np.inf)
+        return active.min(axis=0), active.max(axis=0)
 
     def build_tree(self, gravity: GravityParams) -> StageStats:
         runtime.check_generation(self._generation)

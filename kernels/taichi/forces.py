@@ -224,6 +224,8 @@ def sph_forces(
     tables: GridTables,
     periodic_box: ti.math.vec3,
     list_capacity: ti.i32,
+    active_lo: ti.math.vec3,
+    active_hi: ti.math.vec3,
     gamma: float,
     norm: float,
     alpha2: float,
@@ -239,7 +241,8 @@ def sph_forces(
     use_list, a particle whose neighbours the density pass listed (all of them: at most
     list_capacity) takes them from the list, in the order of the search, instead of
     searching again.  With active_only, a particle that is not active keeps its values and
-    only appends the pairs its active partners need (active_partner_batch)."""
+    only appends the pairs its active partners need (active_partner_batch), and searches
+    only if its support reaches the box [active_lo, active_hi] that holds them all."""
     grid = ti.static(Grid(tables, periodic_box))
     p = ti.static(ForcePass(kind, switch, conduction, arrays, gamma, norm, alpha2, viscosity_alpha, viscosity_beta))
     for i in arrays.position:
@@ -247,7 +250,9 @@ def sph_forces(
         support_i = gamma * arrays.smoothing_length[i]
         if ti.static(active_only):
             if arrays.active[i] == 0:
-                search_grid(i, x, support_i, grid, False, active_partner_batch, ti.Vector([0.0]), p)
+                outside = ti.max(active_lo - x, 0.0) + ti.max(x - active_hi, 0.0)
+                if outside.dot(outside) < support_i * support_i:
+                    search_grid(i, x, support_i, grid, False, active_partner_batch, ti.Vector([0.0]), p)
                 continue
         # acceleration, du/dt, signal speed; del^2 u and the neighbours' largest alpha_viscosity
         sums = ti.Vector([0.0, 0.0, 0.0, 0.0, 2.0 * arrays.sound_speed[i], 0.0, 0.0])
