@@ -404,6 +404,13 @@ class Backend(abc.ABC):
     def set_arrays(self, **arrays: np.ndarray) -> None:
         """Copy the given arrays (names from ALL_ARRAYS) into the backend."""
 
+    def set_inactive_arrays(self, **arrays: np.ndarray) -> None:
+        """set_arrays with values that differ only for the particles that are not active (the
+        outputs of a stage that other MPI ranks computed for them): a backend may keep what
+        it derived for the active particles of its last active_only call (the density
+        pass's neighbour lists).  This default is set_arrays."""
+        self.set_arrays(**arrays)
+
     @abc.abstractmethod
     def get_arrays(self, *names: str) -> dict[str, np.ndarray]:
         """Return numpy copies of the named arrays, in the backend's current order."""

@@ -160,13 +160,13 @@ class ReplicatedData(Backend):
 
         def evaluate():
             self.local.set_arrays(active=mine)
-            try:
-                call(params, active_only=True)
-            finally:
-                self.local.set_arrays(active=wanted if active is None else active)
+            call(params, active_only=True)
 
-        self._agreed(evaluate)
-        self._exchange(ACTIVE_STAGE_OUTPUTS[stage], bounds)
+        try:
+            self._agreed(evaluate)
+            self._exchange(ACTIVE_STAGE_OUTPUTS[stage], bounds)
+        finally:
+            self.local.set_arrays(active=wanted if active is None else active)
         return StageStats({})
 
     @staticmethod
@@ -206,5 +206,5 @@ class ReplicatedData(Backend):
             arrays[name] = gathered
             self.received_bytes += (values.nbytes // self.n) * (self.n - (hi - lo))
             self.sent_bytes += send.nbytes * (self.ranks - 1)
-        self.local.set_arrays(**arrays)
+        self.local.set_inactive_arrays(**arrays)  # this rank's own piece comes back as it was
         self.seconds["exchange"] += time.perf_counter() - start

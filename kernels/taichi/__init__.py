@@ -48,6 +48,9 @@ from .tree import Octree
 # 56 in the impact scene) so that the force pass need not search the grid again, while the
 # list takes at most NEIGHBOUR_LIST_BYTES (64 per particle: up to 4.2e6 particles).
 NEIGHBOUR_LIST_CAPACITY = 64
+# With active_only, the force pass skips the particles whose support holds no cell of a grid
+# of this many cells a side over the active ones (it is built on the host: 1.1 MB).
+ACTIVE_CELLS = 64
 NEIGHBOUR_LIST_BYTES = 1 << 30
 
 
@@ -93,6 +96,7 @@ class TaichiBackend(Backend):
         self._neighbour_list = ti.ndarray(ti.i32, n * NEIGHBOUR_LIST_CAPACITY) if fits and not self.periodic else None
         self._listed = None  # the kernel gamma of the list, if it is that of the current particles and h
         self._listed_active_only = False  # the list is fresh for the active particles alone
+        self._active_table = None  # sph_forces' grid of the active particles (_active_cells)
         self._tree: Octree | None = None  # built only when gravity uses it
         self._fmm: FastMultipole | None = None  # made only when gravity.method is fmm
         self._limiter_arrays = None  # neighbour_min's input and output, made when first needed
@@ -148,6 +152,12 @@ class TaichiBackend(Backend):
             if value.shape != shape:
                 raise ValueError(f"array {name!r} has shape {value.shape}, expected {shape}")
             self._arrays[name].from_numpy(value)
+
+    def set_inactive_arrays(self, **arrays: np.ndarray) -> None:
+        """Lists of an active_only density pass stay fresh: they are the active particles'."""
+        listed = self._listed if self._listed_active_only else None
+        self.set_arrays(**arrays)
+        self._listed = listed
 
     def get_arrays(self, *names: str) -> dict[str, np.ndarray]:
         runtime.check_generation(self._generation)
@@ -321,7 +331,7 @@ class TaichiBackend(Backend):
         parameters = (*constants, hydro.viscosity_alpha, hydro.viscosity_beta)
         # the lists of an active_only density pass are fresh for the same active particles
         use_list = self._listed == constants[0] and (active_only or not self._listed_active_only)
-        active_box = self._active_box() if active_only else (np.full(3, -np.inf), np.full(3, np.inf))
+        active_cells = self._active_cells(active_only)
         while True:  # once, unless the pair list was too short (then it is grown and the pass rerun)
             self._incoming_count.fill(0)
             self._pair_total.fill(0)
@@ -335,7 +345,7 @@ class TaichiBackend(Backend):
                 self._grid.tables(),
                 self._periodic_box,
                 NEIGHBOUR_LIST_CAPACITY,
-                *active_box,
+                *active_cells,
                 *parameters,
             )
             total = int(self._pair_total.to_numpy()[0])
@@ -363,15 +373,29 @@ class TaichiBackend(Backend):
             "listed_partners_mean": total / self.n,
         })  # fmt: skip
 
-    def _active_box(self) -> tuple[np.ndarray, np.ndarray]:
-        """The bounding box of the active particles (unbounded with a periodic axis, where a
-        partner may lie across the box's faces): a particle that is not active and whose
-        support does not reach it has no active partner to search for."""
-        arrays = self.get_arrays("position", "active")
-        active = arrays["position"][arrays["active"] != 0].astype(np.float64)
-        if self.periodic or len(active) == 0:
-            return np.full(3, -np.inf), np.full(3, np.inf)
-        return active.min(axis=0), active.max(axis=0)
+    def _active_cells(self, active_only: bool) -> tuple:
+        """sph_forces' filter of the particles that are not active (forces.active_in_cube):
+        the summed-area table of the active particles on a grid of ACTIVE_CELLS^3 over
+        their bounding box, its origin and cell size.  Without active_only, or with a
+        periodic axis (a partner may lie across the box's faces), one cell that every
+        particle reaches."""
+        arrays = self.get_arrays("position", "active") if active_only else None
+        active = arrays["position"][arrays["active"] != 0].astype(np.float64) if active_only else None
+        if not active_only or self.periodic or len(active) == 0:
+            table, origin, size = np.zeros((2, 2, 2), np.int32), np.zeros(3), np.inf
+            table[1, 1, 1] = 1
+        else:
+            origin = active.min(axis=0)
+            size = max(float((active.max(axis=0) - origin).max()) / ACTIVE_CELLS, 1e-30) * (1 + 1e-6)
+            cell = np.minimum(((active - origin) / size).astype(np.int64), ACTIVE_CELLS - 1)
+            side = ACTIVE_CELLS + 1  # a zero plane below each axis, for the table's differences
+            flat = ((cell[:, 0] + 1) * side + cell[:, 1] + 1) * side + cell[:, 2] + 1
+            counts = np.bincount(flat, minlength=side**3).reshape(side, side, side)
+            table = counts.cumsum(0).cumsum(1).cumsum(2).astype(np.int32)
+        if self._active_table is None or self._active_table.shape != table.shape:
+            self._active_table = ti.ndarray(ti.i32, table.shape)
+        self._active_table.from_numpy(np.ascontiguousarray(table))
+        return self._active_table, origin, size
 
     def build_tree(self, gravity: GravityParams) -> StageStats:
         runtime.check_generation(self._generation)

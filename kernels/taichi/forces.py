@@ -213,6 +213,21 @@ def active_partner_batch(sums, i, x_image, support, found: ti.template(), n_foun
     return sums
 
 
+@ti.func
+def active_in_cube(counts: ti.template(), origin, cell_size, x, half_side):
+    """The active particles in the coarse cells that the cube of half side half_side around
+    x touches, from the summed-area table counts (counts[a, b, c]: those in the cells below
+    a, b, c along each axis)."""
+    cells = counts.shape[0] - 1
+    lo = ti.math.clamp(ti.floor((x - half_side - origin) / cell_size, ti.i32), 0, cells - 1)
+    hi = ti.math.clamp(ti.floor((x + half_side - origin) / cell_size, ti.i32), 0, cells - 1) + 1
+    return (
+        counts[hi[0], hi[1], hi[2]] - counts[lo[0], hi[1], hi[2]] - counts[hi[0], lo[1], hi[2]]
+        - counts[hi[0], hi[1], lo[2]] + counts[lo[0], lo[1], hi[2]] + counts[lo[0], hi[1], lo[2]]
+        + counts[hi[0], lo[1], lo[2]] - counts[lo[0], lo[1], lo[2]]
+    )  # fmt: skip
+
+
 @ti.kernel
 def sph_forces(
     kind: ti.template(),
@@ -224,8 +239,9 @@ def sph_forces(
     tables: GridTables,
     periodic_box: ti.math.vec3,
     list_capacity: ti.i32,
-    active_lo: ti.math.vec3,
-    active_hi: ti.math.vec3,
+    active_cells: ti.types.ndarray(dtype=ti.i32, ndim=3),
+    cells_origin: ti.math.vec3,
+    cell_size: float,
     gamma: float,
     norm: float,
     alpha2: float,
@@ -242,7 +258,9 @@ def sph_forces(
     list_capacity) takes them from the list, in the order of the search, instead of
     searching again.  With active_only, a particle that is not active keeps its values and
     only appends the pairs its active partners need (active_partner_batch), and searches
-    only if its support reaches the box [active_lo, active_hi] that holds them all."""
+    only if the cube around its support holds an active particle (active_cells: counts of
+    active particles on a coarse grid, summed over every corner box, as a summed-area
+    table; one cell holds every particle when the filter is off)."""
     grid = ti.static(Grid(tables, periodic_box))
     p = ti.static(ForcePass(kind, switch, conduction, arrays, gamma, norm, alpha2, viscosity_alpha, viscosity_beta))
     for i in arrays.position:
@@ -250,8 +268,7 @@ def sph_forces(
         support_i = gamma * arrays.smoothing_length[i]
         if ti.static(active_only):
             if arrays.active[i] == 0:
-                outside = ti.max(active_lo - x, 0.0) + ti.max(x - active_hi, 0.0)
-                if outside.dot(outside) < support_i * support_i:
+                if active_in_cube(active_cells, cells_origin, cell_size, x, support_i) > 0:
                     search_grid(i, x, support_i, grid, False, active_partner_batch, ti.Vector([0.0]), p)
                 continue
         # acceleration, du/dt, signal speed; del^2 u and the neighbours' largest alpha_viscosity
