@@ -386,7 +386,9 @@ class TaichiBackend(Backend):
             table[1, 1, 1] = 1
         else:
             origin = active.min(axis=0)
-            size = max(float((active.max(axis=0) - origin).max()) / ACTIVE_CELLS, 1e-30) * (1 + 1e-6)
+            extent = float((active.max(axis=0) - origin).max())
+            floor = 1e-6 * (1.0 + float(np.abs(origin).max()))  # cell indices of far particles fit in an i32
+            size = max(extent / ACTIVE_CELLS, floor) * (1 + 1e-6)
             cell = np.minimum(((active - origin) / size).astype(np.int64), ACTIVE_CELLS - 1)
             side = ACTIVE_CELLS + 1  # a zero plane below each axis, for the table's differences
             flat = ((cell[:, 0] + 1) * side + cell[:, 1] + 1) * side + cell[:, 2] + 1
