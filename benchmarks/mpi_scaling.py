@@ -3,6 +3,8 @@
     python benchmarks/mpi_scaling.py strong --n 1000000 --ranks 1 2     # same N, more ranks
     python benchmarks/mpi_scaling.py weak --per-rank 500000 --ranks 1 2  # N grows with the ranks
     python benchmarks/mpi_scaling.py volume --n 100000 --ranks 1 2 4 8   # bytes per rank per step
+    python benchmarks/mpi_scaling.py plan --n 100000 1000000 --ranks 2 4 8 16 64   # domain scheme's volumes
+    python benchmarks/mpi_scaling.py model                                # step time at 1e8, 1e9 on 64-1024 ranks
 
 Each configuration is one ``mpiexec -n P python benchmarks/mpi_scaling.py worker ...`` (the
 [mpi] extra's MPICH; P above the core count is oversubscribed, so only the volumes of those
@@ -14,6 +16,14 @@ stages (density, SPH forces, gravity) include their exchange; of that time, ``wa
 the wait for the slowest rank after a shared stage (load imbalance) and ``exchange`` the
 Allgatherv of its outputs.  ``held / (N/P)``: the particles a rank holds, against its share.
 Decomposition: run.decomposition (today: replicated, the seed paper's scheme).
+
+``plan`` needs no MPI: it cuts the impact's initial conditions into P domains with
+kernels/mpi/domains.py, the plan of the domain decomposition, and counts what each rank
+would import (SPH halo, locally essential tree) and the bytes that makes per step, beside
+the replicated scheme's.  ``model`` fits those volumes against particles per rank, takes the
+per-particle stage costs of a one-rank run, and predicts the step time and efficiency of both
+schemes at 1e8 and 1e9 particles on 64-1024 ranks over 100 Gb/s and 10 Gb/s networks
+(assumptions in model's docstring), plotted beside the seed paper's Figure 6.
 """
 
 from __future__ import annotations
@@ -26,6 +36,7 @@ import sys
 from collections import defaultdict
 from pathlib import Path
 
+import numpy as np
 from common import BENCHMARKS, ROOT, commit, log, machine, print_table
 
 STAGES = ("sort", "grid", "density", "eos", "sph_forces", "tree", "gravity", "integration")
@@ -123,6 +134,178 @@ def volume(args) -> None:
     )  # fmt: skip
 
 
+# Bytes per particle or node sent in each exchange of the domain scheme (f32 reals, i32 ids):
+HALO_DENSITY_BYTES = 36  # position, predicted velocity, mass, smoothing length, material
+HALO_FORCE_BYTES = 28  # h, density, pressure, sound speed, grad-h term, div v, |curl v|
+TREE_NODE_BYTES = 48  # mass, centre of mass, quadrupole (6), size and offset
+TREE_PARTICLE_BYTES = 16  # position, mass
+REPLICATED_BYTES = 60  # the shared stages' outputs (kernels/mpi/replicated.py)
+
+
+def plan_volumes(n: int, ranks: int) -> dict:
+    """The domain plan of the impact's initial conditions at n particles over ranks: per
+    rank (the largest) particles, halo, imported tree and bytes per step."""
+    from common import impact_initial_conditions
+
+    sys.path.insert(0, str(ROOT))
+    from kernels.mpi.domains import plan
+    from kernels.smoothing_kernels import get_kernel
+
+    ic, _, _ = impact_initial_conditions(n)
+    gamma = get_kernel("wendland_c2", 0.0).gamma  # the impact scene's kernel
+    p = plan(ic.position, ic.mass, gamma * ic.smoothing_length, ranks)
+    share = n / ranks
+    halo_bytes = p.halo_particles * (HALO_DENSITY_BYTES + HALO_FORCE_BYTES)
+    tree_bytes = p.tree_nodes * TREE_NODE_BYTES + p.tree_particles * TREE_PARTICLE_BYTES
+    top_bytes = p.top_cells * TREE_NODE_BYTES * (ranks - 1) / ranks
+    received = halo_bytes + tree_bytes + top_bytes
+    return {
+        "n": n, "ranks": ranks, "share": share, "imbalance": float(p.particles.max() / share),
+        "halo_fraction": float(p.halo_particles.max() / share),
+        "halo_fraction_mean": float(p.halo_particles.mean() / share),
+        "tree_nodes": int(p.tree_nodes.max()), "tree_particle_fraction": float(p.tree_particles.max() / share),
+        "top_cells": p.top_cells, "received_bytes": float(received.max()),
+        "replicated_bytes": REPLICATED_BYTES * n * (ranks - 1) / ranks,
+    }  # fmt: skip
+
+
+def plan_command(args) -> None:
+    rows = []
+    for n in args.n:
+        for ranks in args.ranks:
+            log(f"plan: N = {n}, P = {ranks}")
+            v = plan_volumes(n, ranks)
+            rows.append([n, ranks, v["share"], v["imbalance"], v["halo_fraction"], v["halo_fraction_mean"],
+                         v["tree_nodes"], v["tree_particle_fraction"], v["top_cells"], v["received_bytes"],
+                         v["replicated_bytes"], 1.0 * ranks])  # fmt: skip
+    print_table(
+        ["N", "P", "N/P", "largest / (N/P)", "halo / (N/P), largest", "halo / (N/P), mean", "tree nodes imported",
+         "tree particles / (N/P)", "top cells", "received per step [bytes], domains", "replicated [bytes]",
+         "held / (N/P), replicated"],
+        rows, f"Domain decomposition planned on the impact's initial conditions (kernels/mpi/domains.py, theta 0.7, "
+        f"leaf size 16); largest rank; commit {commit()}",
+    )  # fmt: skip
+
+
+NETWORKS = {"100 Gb/s": (100e9 / 8, 2e-6), "10 Gb/s": (10e9 / 8, 30e-6)}  # bytes/s, latency per message [s]
+BYTES_PER_PARTICLE = 600  # memory per particle held (benchmarks/RESULTS.md, work scaling at 1e7: 591)
+PAPER_FIGURE_6 = (4, 0.5)  # Kashi et al.: 50% efficiency at 4 nodes (2.5e6 particles, replicated data)
+
+
+def power_law(x: np.ndarray, y: np.ndarray) -> tuple[float, float]:
+    """(a, b) of y = a x^b, fitted in log-log."""
+    b, log_a = np.polyfit(np.log(x), np.log(y), 1)
+    return float(np.exp(log_a)), float(b)
+
+
+def model_command(args) -> None:
+    """Step time and efficiency of both schemes at N = 1e8 and 1e9 on 64-1024 ranks.
+
+    Assumptions:
+    - Compute per particle, from one-rank runs at 1e5 and 1e6 on this machine, one thread:
+      density and forces cost c_sph per particle; gravity costs a + b log10 N per particle
+      (the walk's interactions grow with the depth); the sort, grid, tree build, equation of
+      state and integration cost c_local per particle held.
+    - The domain scheme's volumes, from the plan of the impact's initial conditions
+      (kernels/mpi/domains.py) at 1e5 and 1e6 on 2-256 ranks: the halo, the imported tree's
+      particles and its nodes, each a power law in the particles per rank n = N/P, fitted
+      and extrapolated.  The top cells (32 per rank) are replicated.  The largest rank's
+      imbalance is the largest measured.
+    - Each rank evaluates its own particles (a fixed number of neighbours and interactions
+      per particle, as in one process); imported particles add to its local stages only.
+    - Messages: three exchanges per step (density halo, force halo, imported tree) with at
+      most 26 neighbouring domains each, plus an all-gather of the top cells (log2 P
+      messages); the replicated scheme's three Allgatherv, log2 P messages each.  Time per
+      message: latency + bytes / bandwidth; no overlap of communication with compute.
+    - Memory: 600 bytes per particle held.
+    """
+    base = {n: launch(args, 1, n, args.steps) for n in (100_000, 1_000_000)}
+    per_particle = {n: {k: v / n for k, v in r["slowest"].items()} for n, r in base.items()}
+    c_sph = per_particle[1_000_000]["density"] + per_particle[1_000_000]["sph_forces"]
+    c_local = sum(per_particle[1_000_000].get(k, 0.0) for k in ("sort", "grid", "eos", "tree", "integration"))
+    g5, g6 = per_particle[100_000]["gravity"], per_particle[1_000_000]["gravity"]
+    gravity_per_decade = g6 - g5
+
+    def c_gravity(n_total: float) -> float:
+        return g6 + gravity_per_decade * np.log10(n_total / 1e6)
+
+    volumes = [plan_volumes(n, p) for n in (100_000, 1_000_000) for p in (4, 16, 64, 256) if n / p >= 1000]
+    share = np.array([v["share"] for v in volumes])
+    fits = {name: power_law(share, np.array([max(v[name], 1e-12) for v in volumes]))
+            for name in ("halo_fraction", "tree_particle_fraction", "tree_nodes")}  # fmt: skip
+    imbalance = max(v["imbalance"] for v in volumes)
+
+    def domains(n_total: float, ranks: int, bandwidth: float, latency: float) -> tuple[float, float]:
+        n = n_total / ranks
+
+        def fitted(name: str) -> float:
+            a, b = fits[name]
+            return a * n**b
+
+        halo, tree_particles = fitted("halo_fraction") * n, fitted("tree_particle_fraction") * n
+        nodes = fitted("tree_nodes")
+        held = n + halo + tree_particles
+        compute = imbalance * (n * (c_sph + c_gravity(n_total)) + held * c_local)
+        received = halo * (HALO_DENSITY_BYTES + HALO_FORCE_BYTES) + tree_particles * TREE_PARTICLE_BYTES
+        received += (nodes + 32 * ranks) * TREE_NODE_BYTES
+        messages = 3 * min(ranks - 1, 26) + np.log2(ranks)
+        return compute + messages * latency + received / bandwidth, held * BYTES_PER_PARTICLE
+
+    def replicated(n_total: float, ranks: int, bandwidth: float, latency: float) -> tuple[float, float]:
+        compute = n_total * (c_sph + c_gravity(n_total)) / ranks + n_total * c_local
+        communication = 3 * np.log2(ranks) * latency + REPLICATED_BYTES * n_total * (ranks - 1) / ranks / bandwidth
+        return compute + communication, n_total * BYTES_PER_PARTICLE
+
+    rows, curves = [], {}
+    for n_total in (1e8, 1e9):
+        one = n_total * (c_sph + c_gravity(n_total) + c_local)
+        for network, (bandwidth, latency) in NETWORKS.items():
+            for scheme, model in (("domains", domains), ("replicated", replicated)):
+                points = []
+                for ranks in (64, 128, 256, 512, 1024):
+                    step, memory = model(n_total, ranks, bandwidth, latency)
+                    efficiency = one / (ranks * step)
+                    points.append((ranks, efficiency))
+                    rows.append([f"{n_total:.0e}", ranks, network, scheme, step, efficiency, memory / 2**30])
+                curves[(n_total, network, scheme)] = points
+    fitted = ", ".join(f"{name} = {a:.3g} n^{b:.3f}" for name, (a, b) in fits.items())
+    print_table(
+        ["N", "ranks", "network", "scheme", "step [s]", "efficiency", "memory per rank [GiB]"], rows,
+        f"Model (assumptions: mpi_scaling.py model); per particle at 1 thread: c_sph {c_sph:.3g} s, gravity "
+        f"{g6:.3g} s at 1e6 + {gravity_per_decade:.3g} s per decade of N, c_local {c_local:.3g} s; fitted on "
+        f"n = N/P: {fitted}; largest imbalance {imbalance:.3f}; commit {commit()}",
+    )  # fmt: skip
+    plot_model(curves, args.plot)
+
+
+def plot_model(curves: dict, path: Path) -> None:
+    try:
+        import matplotlib
+
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+    except ImportError:
+        log('matplotlib is not installed (pip install -e ".[report]"): no plot')
+        return
+    figure, axis = plt.subplots(figsize=(7, 4.5))
+    styles = {"domains": "-", "replicated": "--"}
+    for (n_total, network, scheme), points in curves.items():
+        ranks, efficiency = zip(*points)
+        axis.plot(ranks, efficiency, styles[scheme], marker="o", markersize=3,
+                  label=f"{scheme}, N = {n_total:.0e}, {network}")  # fmt: skip
+    axis.plot(*PAPER_FIGURE_6, "k*", markersize=12, label="seed paper, Figure 6: 2.5e6 particles, 4 nodes")
+    axis.set_xscale("log", base=2)
+    axis.set_xlabel("MPI ranks (one core each)")
+    axis.set_ylabel("parallel efficiency")
+    axis.set_ylim(0, 1.05)
+    axis.legend(fontsize=7)
+    axis.set_title("Modelled strong-scaling efficiency of one impact step")
+    path.parent.mkdir(parents=True, exist_ok=True)
+    figure.tight_layout()
+    figure.savefig(path, dpi=120)
+    log(f"wrote {path}")
+
+
 def heading(results: list[dict], text: str) -> str:
     r = results[0]
     return (
@@ -134,6 +317,14 @@ def heading(results: list[dict], text: str) -> str:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     commands = parser.add_subparsers(dest="command", required=True)
+    model_parser = commands.add_parser("model")
+    model_parser.add_argument("--precision", default="f32", choices=["f32", "f64"])
+    model_parser.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
+    model_parser.add_argument("--steps", type=int, default=2)
+    model_parser.add_argument("--plot", type=Path, default=BENCHMARKS / "results" / "mpi_model.png")
+    plan_parser = commands.add_parser("plan")
+    plan_parser.add_argument("--n", type=int, nargs="+", default=[100_000, 1_000_000])
+    plan_parser.add_argument("--ranks", type=int, nargs="+", default=[2, 4, 8, 16, 64])
     for name in ("strong", "weak", "volume", "worker"):
         sub = commands.add_parser(name)
         sub.add_argument("--precision", default="f32", choices=["f32", "f64"])
@@ -146,7 +337,9 @@ def main() -> None:
         if name == "weak":
             sub.add_argument("--per-rank", type=int, default=500_000)
     args = parser.parse_args()
-    {"strong": strong, "weak": weak, "volume": volume, "worker": worker}[args.command](args)
+    commands = {"strong": strong, "weak": weak, "volume": volume, "worker": worker, "plan": plan_command,
+                "model": model_command}  # fmt: skip
+    commands[args.command](args)
 
 
 if __name__ == "__main__":
