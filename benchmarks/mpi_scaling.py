@@ -256,6 +256,13 @@ def model_command(args) -> None:
         communication = 3 * np.log2(ranks) * latency + REPLICATED_BYTES * n_total * (ranks - 1) / ranks / bandwidth
         return compute + communication, n_total * BYTES_PER_PARTICLE
 
+    # the model against a measurement: replicated data, 1e6 particles, 2 ranks on this machine
+    measured = launch(args, 2, 1_000_000, args.steps)
+    measured_efficiency = efficiency(base[1_000_000], measured)
+    bandwidth, latency = NETWORKS["100 Gb/s"]
+    predicted = 1e6 * (c_sph + c_gravity(1e6) + c_local) / (2 * replicated(1e6, 2, bandwidth, latency)[0])
+    log(f"replicated, 1e6 particles, 2 ranks: measured efficiency {measured_efficiency:.3f}, modelled {predicted:.3f}")
+
     rows, curves = [], {}
     for n_total in (1e8, 1e9):
         one = n_total * (c_sph + c_gravity(n_total) + c_local)
@@ -264,9 +271,9 @@ def model_command(args) -> None:
                 points = []
                 for ranks in (64, 128, 256, 512, 1024):
                     step, memory = model(n_total, ranks, bandwidth, latency)
-                    efficiency = one / (ranks * step)
-                    points.append((ranks, efficiency))
-                    rows.append([f"{n_total:.0e}", ranks, network, scheme, step, efficiency, memory / 2**30])
+                    modelled = one / (ranks * step)
+                    points.append((ranks, modelled))
+                    rows.append([f"{n_total:.0e}", ranks, network, scheme, step, modelled, memory / 2**30])
                 curves[(n_total, network, scheme)] = points
     fitted = ", ".join(f"{name} = {a:.3g} n^{b:.3f}" for name, (a, b) in fits.items())
     print_table(
@@ -275,10 +282,12 @@ def model_command(args) -> None:
         f"{g6:.3g} s at 1e6 + {gravity_per_decade:.3g} s per decade of N, c_local {c_local:.3g} s; fitted on "
         f"n = N/P: {fitted}; largest imbalance {imbalance:.3f}; commit {commit()}",
     )  # fmt: skip
-    plot_model(curves, args.plot)
+    print(f"\nreplicated data, 1e6 particles, 2 ranks on this machine: measured efficiency {measured_efficiency:.3f}, "
+          f"modelled {predicted:.3f}")  # fmt: skip
+    plot_model(curves, args.plot, (2, measured_efficiency))
 
 
-def plot_model(curves: dict, path: Path) -> None:
+def plot_model(curves: dict, path: Path, measured: tuple[int, float]) -> None:
     try:
         import matplotlib
 
@@ -294,6 +303,7 @@ def plot_model(curves: dict, path: Path) -> None:
         axis.plot(ranks, efficiency, styles[scheme], marker="o", markersize=3,
                   label=f"{scheme}, N = {n_total:.0e}, {network}")  # fmt: skip
     axis.plot(*PAPER_FIGURE_6, "k*", markersize=12, label="seed paper, Figure 6: 2.5e6 particles, 4 nodes")
+    axis.plot(*measured, "rs", markersize=8, label="measured: replicated, 1e6 particles, 2 ranks, this machine")
     axis.set_xscale("log", base=2)
     axis.set_xlabel("MPI ranks (one core each)")
     axis.set_ylabel("parallel efficiency")
