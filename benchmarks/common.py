@@ -127,6 +127,20 @@ def impact_initial_conditions(n: int, overrides: list[str] = ()):
 
 
 # -- output ----------------------------------------------------------------------------------
+def pyplot_or_none():
+    """matplotlib.pyplot on the file backend, or None (with a line saying why) when
+    matplotlib is not installed."""
+    try:
+        import matplotlib
+
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+    except ImportError:
+        log('no plot: matplotlib is not installed (pip install -e ".[report]")')
+        return None
+    return plt
+
+
 def log(line: str) -> None:
     print(f"... {line}", file=sys.stderr, flush=True)
 

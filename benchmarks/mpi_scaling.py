@@ -37,7 +37,7 @@ from collections import defaultdict
 from pathlib import Path
 
 import numpy as np
-from common import BENCHMARKS, ROOT, commit, log, machine, print_table
+from common import BENCHMARKS, ROOT, commit, log, machine, print_table, pyplot_or_none
 
 STAGES = ("sort", "grid", "density", "eos", "sph_forces", "tree", "gravity", "integration")
 
@@ -288,13 +288,8 @@ def model_command(args) -> None:
 
 
 def plot_model(curves: dict, path: Path, measured: tuple[int, float]) -> None:
-    try:
-        import matplotlib
-
-        matplotlib.use("Agg")
-        import matplotlib.pyplot as plt
-    except ImportError:
-        log('matplotlib is not installed (pip install -e ".[report]"): no plot')
+    plt = pyplot_or_none()
+    if plt is None:
         return
     figure, axis = plt.subplots(figsize=(7, 4.5))
     styles = {"domains": "-", "replicated": "--"}
@@ -308,7 +303,7 @@ def plot_model(curves: dict, path: Path, measured: tuple[int, float]) -> None:
     axis.set_xlabel("MPI ranks (one core each)")
     axis.set_ylabel("parallel efficiency")
     axis.set_ylim(0, 1.05)
-    axis.legend(fontsize=7)
+    axis.legend(fontsize=7, loc="center right")
     axis.set_title("Modelled strong-scaling efficiency of one impact step")
     path.parent.mkdir(parents=True, exist_ok=True)
     figure.tight_layout()

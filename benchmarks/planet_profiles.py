@@ -28,7 +28,7 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from common import commit, machine  # noqa: E402
+from common import commit, machine, pyplot_or_none  # noqa: E402
 
 import sim  # noqa: E402
 from sim.planets import LayerSpec, layer_specs, solve_profile  # noqa: E402
@@ -116,13 +116,8 @@ def settled_earth(n: int, crossings: float, plot: Path | None) -> None:
           f"largest {np.abs(error[away]).max():.4f}")  # fmt: skip
     if plot is None:
         return
-    try:
-        import matplotlib
-
-        matplotlib.use("Agg")
-        import matplotlib.pyplot as plt
-    except ImportError:
-        print('no plot: matplotlib is not installed (pip install -e ".[report]")')
+    plt = pyplot_or_none()
+    if plt is None:
         return
     figure, axes = plt.subplots(figsize=(7, 4.5))
     for material_id, colour, label in ((100, "tab:red", "Til_iron"), (101, "tab:blue", "Til_granite")):
