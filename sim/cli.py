@@ -380,8 +380,14 @@ def main(argv: list[str] | None = None) -> int:
     return abort_on_failure(lambda: _main(argv))
 
 
+# commands that run under mpiexec (the others are one process's work)
+MPI_COMMANDS = ("run", "resume")
+
+
 def _main(argv: list[str] | None) -> int:
     argv = sys.argv[1:] if argv is None else argv
+    if world().size > 1 and argv[:1] and argv[0] not in MPI_COMMANDS:
+        return fail(f"{argv[0]} runs in one process; under mpiexec only {' and '.join(MPI_COMMANDS)} do", 2)
     if argv[:1] == ["report"]:
         from .report import main as report_main
 

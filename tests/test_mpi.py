@@ -101,6 +101,14 @@ def test_bad_input_under_mpi_is_one_line_and_writes_nothing(tmp_path):
     assert not out.exists()
 
 
+def test_commands_of_one_process_are_refused_under_mpi():
+    result = mpirun(2, "keys")
+    assert result.returncode == 2
+    assert [line for line in result.stderr.splitlines() if "error" in line] == [
+        "planetsim: error: keys runs in one process; under mpiexec only run and resume do"
+    ]
+
+
 def test_a_rank_that_fails_stops_the_job_with_one_line(tmp_path):
     """Rank 1's gravity raises at its third call; the job ends (no rank waits for it
     forever), non-zero, with one line naming the rank and the reason."""
