@@ -34,6 +34,7 @@ import shutil
 import subprocess
 import sys
 from collections import defaultdict
+from functools import cache
 from pathlib import Path
 
 import numpy as np
@@ -43,7 +44,6 @@ STAGES = ("sort", "grid", "density", "eos", "sph_forces", "tree", "gravity", "in
 
 
 def worker(args) -> None:
-    sys.path.insert(0, str(ROOT))
     import sim
     from sim.parallel import world
 
@@ -142,18 +142,25 @@ TREE_PARTICLE_BYTES = 16  # position, mass
 REPLICATED_BYTES = 60  # the shared stages' outputs (kernels/mpi/replicated.py)
 
 
-def plan_volumes(n: int, ranks: int) -> dict:
-    """The domain plan of the impact's initial conditions at n particles over ranks: per
-    rank (the largest) particles, halo, imported tree and bytes per step."""
+@cache
+def impact_particles(n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Positions, masses and supports H of the impact's initial conditions at n particles
+    (built once per n: every rank count plans the same particles)."""
     from common import impact_initial_conditions
 
-    sys.path.insert(0, str(ROOT))
-    from kernels.mpi.domains import plan
     from kernels.smoothing_kernels import get_kernel
 
     ic, _, _ = impact_initial_conditions(n)
     gamma = get_kernel("wendland_c2", 0.0).gamma  # the impact scene's kernel
-    p = plan(ic.position, ic.mass, gamma * ic.smoothing_length, ranks)
+    return ic.position, ic.mass, gamma * ic.smoothing_length
+
+
+def plan_volumes(n: int, ranks: int) -> dict:
+    """The domain plan of the impact's initial conditions at n particles over ranks: per
+    rank (the largest) particles, halo, imported tree and bytes per step."""
+    from kernels.mpi.domains import plan
+
+    p = plan(*impact_particles(n), ranks)
     share = n / ranks
     halo_bytes = p.halo_particles * (HALO_DENSITY_BYTES + HALO_FORCE_BYTES)
     tree_bytes = p.tree_nodes * TREE_NODE_BYTES + p.tree_particles * TREE_PARTICLE_BYTES

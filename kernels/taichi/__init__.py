@@ -96,7 +96,9 @@ class TaichiBackend(Backend):
         self._neighbour_list = ti.ndarray(ti.i32, n * NEIGHBOUR_LIST_CAPACITY) if fits and not self.periodic else None
         self._listed = None  # the kernel gamma of the list, if it is that of the current particles and h
         self._listed_active_only = False  # the list is fresh for the active particles alone
-        self._active_table = None  # sph_forces' grid of the active particles (_active_cells)
+        self._active_table = None  # sph_forces' filter (_active_cells), made when first needed
+        self._one_cell = ti.ndarray(ti.i32, (2, 2, 2))  # the filter off: one cell, holding every particle
+        self._one_cell.from_numpy(np.pad(np.ones((1, 1, 1), np.int32), ((1, 0), (1, 0), (1, 0))))
         self._tree: Octree | None = None  # built only when gravity uses it
         self._fmm: FastMultipole | None = None  # made only when gravity.method is fmm
         self._limiter_arrays = None  # neighbour_min's input and output, made when first needed
@@ -379,24 +381,24 @@ class TaichiBackend(Backend):
         their bounding box, its origin and cell size.  Without active_only, or with a
         periodic axis (a partner may lie across the box's faces), one cell that every
         particle reaches."""
-        arrays = self.get_arrays("position", "active") if active_only else None
-        active = arrays["position"][arrays["active"] != 0].astype(np.float64) if active_only else None
-        if not active_only or self.periodic or len(active) == 0:
-            table, origin, size = np.zeros((2, 2, 2), np.int32), np.zeros(3), np.inf
-            table[1, 1, 1] = 1
-        else:
-            origin = active.min(axis=0)
-            extent = float((active.max(axis=0) - origin).max())
-            floor = 1e-6 * (1.0 + float(np.abs(origin).max()))  # cell indices of far particles fit in an i32
-            size = max(extent / ACTIVE_CELLS, floor) * (1 + 1e-6)
-            cell = np.minimum(((active - origin) / size).astype(np.int64), ACTIVE_CELLS - 1)
-            side = ACTIVE_CELLS + 1  # a zero plane below each axis, for the table's differences
-            flat = ((cell[:, 0] + 1) * side + cell[:, 1] + 1) * side + cell[:, 2] + 1
-            counts = np.bincount(flat, minlength=side**3).reshape(side, side, side)
-            table = counts.cumsum(0).cumsum(1).cumsum(2).astype(np.int32)
-        if self._active_table is None or self._active_table.shape != table.shape:
-            self._active_table = ti.ndarray(ti.i32, table.shape)
-        self._active_table.from_numpy(np.ascontiguousarray(table))
+        everywhere = (self._one_cell, np.zeros(3), np.inf)
+        if not active_only or self.periodic:
+            return everywhere
+        arrays = self.get_arrays("position", "active")
+        active = arrays["position"][arrays["active"] != 0].astype(np.float64)
+        if len(active) == 0:
+            return everywhere
+        origin = active.min(axis=0)
+        extent = float((active.max(axis=0) - origin).max())
+        floor = 1e-6 * (1.0 + float(np.abs(origin).max()))  # cell indices of far particles fit in an i32
+        size = max(extent / ACTIVE_CELLS, floor) * (1 + 1e-6)
+        cell = np.minimum(((active - origin) / size).astype(np.int64), ACTIVE_CELLS - 1)
+        side = ACTIVE_CELLS + 1  # a zero plane below each axis, for the table's differences
+        flat = ((cell[:, 0] + 1) * side + cell[:, 1] + 1) * side + cell[:, 2] + 1
+        counts = np.bincount(flat, minlength=side**3).reshape(side, side, side)
+        if self._active_table is None:
+            self._active_table = ti.ndarray(ti.i32, (side, side, side))
+        self._active_table.from_numpy(counts.cumsum(0).cumsum(1).cumsum(2).astype(np.int32))
         return self._active_table, origin, size
 
     def build_tree(self, gravity: GravityParams) -> StageStats:
