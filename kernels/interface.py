@@ -4,7 +4,7 @@ A backend owns the particle arrays (on its device) and runs the stages of one fo
 evaluation on them.  The simulator in ``sim/`` calls the stages in order and never sees
 how a backend stores or computes anything:
 
-    sort()                      Morton keys, stable sort, physical reorder of the arrays
+    sort(key_box)               Morton keys, stable sort, physical reorder of the arrays
     build_grid(hydro)           per-cell particle ranges of the neighbour grid
     density(hydro)              adaptive (or fixed) smoothing length, density, grad-h term,
                                 velocity divergence and curl, neighbour reach
@@ -431,9 +431,11 @@ class Backend(abc.ABC):
 
     # -- stages ------------------------------------------------------------------------
     @abc.abstractmethod
-    def sort(self) -> None:
+    def sort(self, key_box: KeyBox | None = None) -> None:
         """Compute Morton keys over the particles' key box and reorder every persistent
-        array so that particles close in space are close in memory."""
+        array so that particles close in space are close in memory.  key_box: use this box
+        as it is rather than one chosen for these particles (an MPI domain's particles are
+        keyed over the box of all of them, so that its order is the global one)."""
 
     @abc.abstractmethod
     def build_grid(self, hydro: HydroParams) -> StageStats:
@@ -446,6 +448,13 @@ class Backend(abc.ABC):
         hydro.interface_density, the density of a particle with neighbours of another
         material is then its interface density (kernels/interface_density.py), and the
         stats count those particles (interface_particles)."""
+
+    def density_search_support(self) -> np.ndarray | None:
+        """The largest support radius each particle's smoothing-length solve searched in the
+        last density pass, or None where a backend does not record it.  An MPI domain's
+        density is the one-process density when its halo holds every particle within this
+        radius of its own (kernels/mpi/decomposed.py)."""
+        return None
 
     @abc.abstractmethod
     def set_materials(self, table: MaterialTable) -> None:

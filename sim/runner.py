@@ -49,8 +49,12 @@ class RunSummary:
 
 
 def write_state_snapshot(simulation: Simulation, directory: Path) -> Path:
+    """The snapshot of the state now; under MPI every rank calls it (the particles are
+    gathered from their owners) and rank 0 writes it."""
     arrays = simulation.particles(*SNAPSHOT_ARRAYS)
     arrays["id"] = np.arange(simulation.n)
+    if not world().is_root:
+        return snapshot_path(directory, simulation.step_count)
     return write_snapshot(
         snapshot_path(directory, simulation.step_count), arrays, time=simulation.time, units=simulation.units,
         scene_text=json.dumps(simulation.scene.to_dict()), periodic_box=simulation.periodic_box,
@@ -100,6 +104,21 @@ class Checkpointing:
         raise SceneError(f"--checkpoint-every = {text}: must be a positive step count N or wall minutes Nm")
 
 
+class OtherRanksRecording:
+    """What an MPI rank other than 0 logs to: nothing, but it gathers the same particles as
+    rank 0's recording does (the gathers of a domain decomposition take every rank)."""
+
+    path = None
+
+    def log_particles(self, *args, **kwargs) -> None:
+        pass
+
+    log_statistics = log_materials = log_particles
+
+    def flush(self) -> None:
+        pass
+
+
 def log_frame(recording, simulation: Simulation, step: int) -> None:
     """The particles to the recording: positions, density, masses and, with hydrodynamics,
     the smoothing lengths (the points' sizes and the cross-sections' thickness)."""
@@ -128,7 +147,10 @@ def run(
     viewer.Recording (or None).  A resumed run appends to statistics.csv.  Under MPI every
     rank steps and rank 0 alone writes (the others write their lines to the null device)."""
     out_dir = Path(out_dir)
-    writes = world().is_root
+    mpi = world()
+    writes = mpi.is_root
+    if mpi.size > 1 and mpi.comm.bcast(recording is not None) and recording is None:
+        recording = OtherRanksRecording()
     scene_run = simulation.scene.run
     t_end = scene_run.t_end if t_end is None else t_end
     max_steps = steps if steps is not None else scene_run.max_steps
@@ -146,8 +168,9 @@ def run(
         steps_file.flush()
         if recording is not None:
             recording.flush()  # a killed run keeps every step logged so far
+        state = simulation.checkpoint_state()  # gathered on every rank
         if writes:
-            write_checkpoint(out_dir / CHECKPOINT, simulation.checkpoint_state(), run_info)
+            write_checkpoint(out_dir / CHECKPOINT, state, run_info)
         last_checkpoint = time.perf_counter()
 
     if resumed and timesteps_path.exists() and writes:
@@ -215,7 +238,7 @@ def run(
                         f"{error}; checkpoint of step {simulation.step_count} written to {out_dir / CHECKPOINT}"
                     ) from None
                 record(dt, report.wall_s, report.updates)
-                if snapshot_every and simulation.step_count % snapshot_every == 0 and not done() and writes:
+                if snapshot_every and simulation.step_count % snapshot_every == 0 and not done():
                     snapshots.append(write_state_snapshot(simulation, out_dir))
                 if (checkpointing.steps and simulation.step_count % checkpointing.steps == 0) or (
                     checkpointing.minutes and time.perf_counter() - last_checkpoint >= 60.0 * checkpointing.minutes
@@ -228,8 +251,8 @@ def run(
                 bar.update(1 if steps is not None else dt)
     if recording is not None:
         recording.flush()
+    snapshots.append(write_state_snapshot(simulation, out_dir))
     if writes:
-        snapshots.append(write_state_snapshot(simulation, out_dir))
         report_end(simulation, steps, t_end, max_steps)
     return RunSummary(
         simulation.step_count,

@@ -90,7 +90,9 @@ GENERAL = {
             "str", "replicated", "how MPI ranks (mpiexec -n P) share the work: replicated, the seed paper's scheme "
             "(every rank holds every particle and builds the whole grid and tree, and evaluates the densities, "
             "forces and gravity of its own piece of the Morton order; the result is the one-process run, bit for "
-            "bit); not used in one process", choices=("replicated",),
+            "bit), or domains (each rank owns the particles of a Morton domain cut by cost and imports SPH halos "
+            "by cell; gravity from every particle's position and mass, gathered; global time steps, open boxes, "
+            "taichi); not used in one process", choices=("replicated", "domains"),
         ),
         "t_end": Key("float", 1.0, "simulated time at which the run stops [time]", positive),
         "max_steps": Key("int", 1_000_000, "the run stops after this many steps even before t_end", positive),

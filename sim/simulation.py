@@ -215,18 +215,42 @@ class Simulation:
                 f"gravity.method = {self.gravity.method!r}: the {run.backend} backend has {', '.join(sorted(methods))}"
             )
         self.world = parallel.world()
-        self.backend = create_backend(
-            run.backend,
-            self.n,
-            precision=run.precision,
-            device=run.device,
-            threads=self.world.threads(run.threads),
-            periodic_box=periodic_box,
-        )
-        if self.world.size > 1:
+        threads = self.world.threads(run.threads)
+
+        def local(n: int):
+            return create_backend(
+                run.backend, n, precision=run.precision, device=run.device, threads=threads, periodic_box=periodic_box
+            )
+
+        if self.world.size > 1 and run.decomposition == "domains":
+            self._check_decomposable(periodic_box)
+            from kernels.mpi import DomainDecomposition
+
+            try:
+                self.backend = DomainDecomposition(
+                    local, self.world.comm, self.n, precision=run.precision, device=run.device, threads=threads
+                )
+            except ValueError as error:
+                raise SceneError(str(error)) from None
+        elif self.world.size > 1:
             from kernels.mpi import ReplicatedData
 
-            self.backend = ReplicatedData(self.backend, self.world.comm)
+            self.backend = ReplicatedData(local(self.n), self.world.comm)
+        else:
+            self.backend = local(self.n)
+
+    def _check_decomposable(self, periodic_box) -> None:
+        """SceneError naming the first setting that run.decomposition = domains cannot run yet."""
+        refused = [
+            (self.scene.timestep.individual, "timestep.individual = true"),
+            (bool(self.hydro and self.hydro.interface_density), "hydro.interface_density = true"),
+            (periodic_box is not None, "a periodic box"),
+        ]
+        for applies, setting in refused:
+            if applies:
+                raise SceneError(
+                    f"run.decomposition = domains: {setting} is not decomposed yet; use run.decomposition = replicated"
+                )
 
     def _set_materials(self, material_id: np.ndarray) -> None:
         """The packed table of the run's materials, on the backend (SceneError for an id
@@ -356,10 +380,14 @@ class Simulation:
         ]
         if self.world.size > 1:
             threads = self.world.threads(run.threads)
+            scheme = {
+                "replicated": "every rank holds every particle and evaluates the densities, forces and gravity of its "
+                "share",
+                "domains": "each rank owns a Morton domain and imports SPH halos; gravity from gathered positions",
+            }[run.decomposition]
             lines.append(
                 f"MPI: {self.world.size} ranks ({self.world.ranks_on_node} on this node, {threads} threads each), "
-                f"run.decomposition = {run.decomposition}: every rank holds every particle and evaluates the "
-                "densities, forces and gravity of its share"
+                f"run.decomposition = {run.decomposition}: {scheme}"
             )
         if self.hydro:
             h = self.hydro

@@ -1,7 +1,8 @@
 """Runs under MPI (``mpiexec -n 2`` and ``-n 4``, the [mpi] extra's MPICH, oversubscribed on
 two cores): the replicated-data scheme (kernels/mpi/replicated.py) gives the one-process run
-bit for bit, a checkpoint written under MPI resumes bit for bit on another rank count, and a
-failure stops every rank with one line."""
+bit for bit, the domain decomposition (kernels/mpi/decomposed.py) gives it to rounding, a
+checkpoint written under MPI resumes on another rank count, and a failure stops every rank
+with one line."""
 
 from __future__ import annotations
 
@@ -15,6 +16,7 @@ import h5py
 import numpy as np
 import pytest
 
+from kernels.mpi.decomposed import Rows, nonempty_bounds
 from kernels.mpi.replicated import share_bounds
 from sim.cli import main
 
@@ -52,6 +54,38 @@ def assert_same_run(a: Path, b: Path, step: int) -> None:
     for name in first:
         assert np.array_equal(first[name], second[name]), name
     assert statistics_without_wall_time(a / "statistics.csv") == statistics_without_wall_time(b / "statistics.csv")
+
+
+DOMAINS = ["--set", "run.decomposition=domains"]
+ROUNDING = 1e-12  # float64: the domains' sums of the conserved quantities add the ranks' partial sums
+
+
+def assert_same_run_to_rounding(a: Path, b: Path, step: int) -> None:
+    """The two run directories hold the same snapshot at step, integers equal and floats
+    within ROUNDING of the largest value of each array, and statistics within ROUNDING of
+    their scale: a column's largest value, or for the momenta (sums that cancel) sum m|v|
+    and sum m|x||v|."""
+    first, second = snapshot_arrays(a / f"snapshot_{step:04d}.hdf5"), snapshot_arrays(b / f"snapshot_{step:04d}.hdf5")
+    assert first.keys() == second.keys()
+    for name in first:
+        if first[name].dtype.kind == "f":
+            scale = max(float(np.abs(first[name]).max()), 1e-300)
+            assert np.abs(first[name] - second[name]).max() <= ROUNDING * scale, name
+        else:
+            assert np.array_equal(first[name], second[name]), name
+    rows_a = statistics_without_wall_time(a / "statistics.csv")
+    rows_b = statistics_without_wall_time(b / "statistics.csv")
+    assert len(rows_a) == len(rows_b) and rows_a[0] == rows_b[0]
+    values_a, values_b = np.array(rows_a[1:], dtype=float), np.array(rows_b[1:], dtype=float)
+    scale = np.maximum(np.abs(values_a).max(axis=0), 1e-300)
+    m, x, v = (first[name] for name in ("Masses", "Coordinates", "Velocities"))
+    speed = np.linalg.norm(v, axis=1)
+    for column, name in enumerate(rows_a[0]):
+        if name.startswith("p_"):
+            scale[column] = np.sum(m * speed)
+        elif name.startswith("L_"):
+            scale[column] = np.sum(m * np.linalg.norm(x, axis=1) * speed)
+    assert np.all(np.abs(values_a - values_b) <= ROUNDING * scale), np.abs(values_a - values_b).max(axis=0) / scale
 
 
 @pytest.fixture(scope="module")
@@ -139,6 +173,85 @@ def test_a_rank_that_fails_stops_the_job_with_one_line(tmp_path):
     assert result.returncode != 0
     lines = [line for line in result.stderr.splitlines() if line.startswith("planetsim: error")]
     assert lines == ["planetsim: error: rank 1 of 2 failed: MemoryError: out of memory (injected by the test)"]
+
+
+@pytest.mark.parametrize("ranks", [2, 4])
+def test_domain_decomposition_is_the_one_process_run(one_process, tmp_path, ranks):
+    """Each rank owns a domain and imports its SPH halos; after 10 steps every particle's
+    state equals one process's to rounding (so do the statistics, whose sums the ranks add)."""
+    result = mpirun(ranks, "run", SCENE, "--out", str(tmp_path), "--steps", "10", *SETTINGS, *DOMAINS)
+    assert result.returncode == 0, result.stderr
+    assert_same_run_to_rounding(tmp_path, one_process / "global", 10)
+
+
+def test_a_density_halo_too_small_is_exchanged_again(one_process, tmp_path):
+    """With the density halo's margin below one support, every solve searches past it:
+    the exchange and the pass are repeated, and the run is still one process's."""
+    script = tmp_path / "small_halo.py"
+    script.write_text(textwrap.dedent(f"""
+        import sys
+        from mpi4py import MPI
+        from kernels.mpi import decomposed
+        from sim.cli import main
+
+        decomposed.HALO_MARGIN = 0.5
+        exchanges = []
+        original = decomposed.DomainDecomposition.density
+
+        def counted(self, *args, **kwargs):
+            stats = original(self, *args, **kwargs)
+            exchanges.append(self.density_exchanges)
+            return stats
+
+        decomposed.DomainDecomposition.density = counted
+        code = main(["run", {SCENE!r}, "--out", {str(tmp_path / "out")!r}, "--steps", "10", *{SETTINGS + DOMAINS!r}])
+        if MPI.COMM_WORLD.Get_rank() == 0:
+            print("exchanges", min(exchanges))
+        sys.exit(code)
+    """))
+    result = subprocess.run(
+        [MPIEXEC, "-n", "2", sys.executable, str(script)],
+        capture_output=True, text=True, timeout=LAUNCH_TIMEOUT, cwd=Path(__file__).parents[1],
+    )  # fmt: skip
+    assert result.returncode == 0, result.stderr
+    assert int(result.stdout.split("exchanges")[1]) >= 2
+    assert_same_run_to_rounding(tmp_path / "out", one_process / "global", 10)
+
+
+def test_domains_checkpoint_resumes_on_other_ranks(one_process, tmp_path):
+    """A checkpoint of 2 domains (gathered on rank 0: one process's file) resumed on 4."""
+    first = mpirun(2, "run", SCENE, "--out", str(tmp_path), "--steps", "5", "--checkpoint-every", "5", *SETTINGS,
+                   *DOMAINS)  # fmt: skip
+    assert first.returncode == 0, first.stderr
+    resumed = mpirun(4, "resume", str(tmp_path), "--steps", "10", "--quiet")
+    assert resumed.returncode == 0, resumed.stderr
+    assert_same_run_to_rounding(tmp_path, one_process / "global", 10)
+
+
+def test_domains_refuse_what_they_do_not_decompose(tmp_path):
+    out = tmp_path / "out"
+    result = mpirun(2, "run", SCENE, "--out", str(out), "--set", "timestep.individual=true", *DOMAINS, "--quiet")
+    assert result.returncode == 2
+    errors = [line for line in result.stderr.splitlines() if "error" in line]
+    assert errors == [
+        "planetsim: error: run.decomposition = domains: timestep.individual = true is not decomposed yet; "
+        "use run.decomposition = replicated"
+    ], result.stderr
+    assert not out.exists()
+
+
+def test_domain_cut_and_rows():
+    """Every domain gets a top cell, even where one cell outweighs a share; packed rows
+    come back as the arrays they were."""
+    cost = np.array([100.0, 1, 1, 1, 1])
+    bounds = nonempty_bounds(cost, 4)
+    assert bounds[0] == 0 and bounds[-1] == 5 and np.all(np.diff(bounds) >= 1)
+    arrays = {"position": np.random.default_rng(1).normal(size=(7, 3)), "id": np.arange(7, dtype=np.int32),
+              "key": np.arange(7, dtype=np.uint64) << np.uint64(40)}  # fmt: skip
+    rows = Rows(arrays)
+    back = rows.unpack(rows.data[::-1])
+    for name, values in arrays.items():
+        assert back[name].dtype == values.dtype and np.array_equal(back[name], values[::-1]), name
 
 
 def test_share_bounds_cut_equal_weights():

@@ -11,6 +11,7 @@ The communicator is an mpi4py one (``sim.parallel`` finds it); nothing here impo
 so the package costs nothing in one process.
 """
 
+from .decomposed import DomainDecomposition
 from .replicated import ReplicatedData
 
-__all__ = ["ReplicatedData"]
+__all__ = ["DomainDecomposition", "ReplicatedData"]

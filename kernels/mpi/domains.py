@@ -32,8 +32,8 @@ from ..keys import BITS_PER_AXIS, KeyBox, choose_key_box, lattice_coordinates, m
 from .replicated import share_bounds
 
 ORDINARY_REACH = 4
-"""A cell whose reach is at most this many cell sides is paired with the cells within that
-many cells of it along each axis; a cell of wider reach (escaping gas, whose h is large) is
+"""A cell whose reach is k <= ORDINARY_REACH cell sides is paired with the cells within k
+cells of it along each axis; a cell of wider reach (escaping gas, whose h is large) is
 tested against every cell."""
 
 
@@ -79,32 +79,63 @@ def box_distance(a: np.ndarray, b: np.ndarray, side: float) -> np.ndarray:
     return side * np.sqrt((gap * gap).sum(axis=-1))
 
 
+def close_cell_pairs(a: np.ndarray, reach_a: np.ndarray, b: np.ndarray, reach_b: np.ndarray, side: float,
+                     level: int, symmetric: bool = True) -> tuple[np.ndarray, np.ndarray]:  # fmt: skip
+    """The pairs (i, j) of cells a[i], b[j] (integer lattice coordinates at level, cells of
+    this side) closer than the larger of their reaches (symmetric: the pair criterion r <
+    max(H_i, H_j)) or than reach_a[i] alone (a gather over a's supports).  A pair may be
+    listed twice."""
+    i, j = cells_within_reach(a, reach_a, b, side, level)
+    if symmetric:
+        j_back, i_back = cells_within_reach(b, reach_b, a, side, level)
+        i, j = np.concatenate([i, i_back]), np.concatenate([j, j_back])
+    return i, j
+
+
+def cells_within_reach(a: np.ndarray, reach_a: np.ndarray, b: np.ndarray, side: float,
+                       level: int) -> tuple[np.ndarray, np.ndarray]:  # fmt: skip
+    """The pairs (i, j) of cells a[i], b[j] closer than reach_a[i]: each cell of a is
+    paired with the cells of b within its reach's number of cells along each axis (up to
+    ORDINARY_REACH; a cell of wider reach is tested against every cell of b)."""
+    found_i, found_j = [np.zeros(0, np.int64)], [np.zeros(0, np.int64)]
+    if len(a) == 0 or len(b) == 0:
+        return found_i[0], found_j[0]
+    span = 1 << level
+    flat = (b[:, 0] * span + b[:, 1]) * span + b[:, 2]
+    order = np.argsort(flat)
+    sorted_flat = flat[order]
+    cells_reached = np.ceil(reach_a / side).astype(np.int64)
+    for k in range(1, ORDINARY_REACH + 1):
+        group = np.flatnonzero(np.maximum(cells_reached, 1) == k)
+        steps = np.arange(-k, k + 1)
+        offsets = np.stack(np.meshgrid(steps, steps, steps, indexing="ij"), axis=-1).reshape(-1, 3)
+        rows = max(1, (1 << 21) // len(offsets))  # cells of the group at a time, all their offsets at once
+        for chunk in range(0, len(group), rows):
+            cells = group[chunk : chunk + rows]
+            other = (a[cells][:, None, :] + offsets[None, :, :]).reshape(-1, 3)
+            owner = np.repeat(cells, len(offsets))
+            valid = np.all((other >= 0) & (other < span), axis=1)
+            key = (other[:, 0] * span + other[:, 1]) * span + other[:, 2]
+            where = np.minimum(np.searchsorted(sorted_flat, key), len(order) - 1)
+            hit = np.flatnonzero(valid & (sorted_flat[where] == key))
+            i, j = owner[hit], order[where[hit]]
+            close = box_distance(a[i], b[j], side) < reach_a[i]
+            found_i.append(i[close])
+            found_j.append(j[close])
+    for i in np.flatnonzero(cells_reached > ORDINARY_REACH):  # wide cells (escaping gas, whose h is large)
+        j = np.flatnonzero(box_distance(a[i], b, side) < reach_a[i])
+        found_i.append(np.full(len(j), i))
+        found_j.append(j)
+    return np.concatenate(found_i).astype(np.int64), np.concatenate(found_j).astype(np.int64)
+
+
 def halo_cells(cells: Cells, reach: np.ndarray, domain: np.ndarray, side: float, ranks: int) -> list[np.ndarray]:
     """For each domain, the boolean mask of the cells of other domains it imports: closer to
     one of its cells than the larger reach of the two (module docstring)."""
     imported = np.zeros((ranks, len(cells.prefix)), dtype=bool)
-    coords = cells.coordinates
-    span = 1 << cells.level
-    flat = (coords[:, 0] * span + coords[:, 1]) * span + coords[:, 2]
-    order = np.argsort(flat)
-    sorted_flat = flat[order]
-    offsets = np.arange(-ORDINARY_REACH, ORDINARY_REACH + 1)
-    for dx in offsets:  # ordinary pairs: the cells within ORDINARY_REACH cells along each axis
-        for dy in offsets:
-            for dz in offsets:
-                other = coords + np.array([dx, dy, dz])
-                valid = np.all((other >= 0) & (other < span), axis=1)
-                key = (other[:, 0] * span + other[:, 1]) * span + other[:, 2]
-                where = np.minimum(np.searchsorted(sorted_flat, key), len(order) - 1)
-                i = np.flatnonzero(valid & (sorted_flat[where] == key))
-                j = order[where[i]]
-                close = box_distance(coords[i], coords[j], side) < np.maximum(reach[i], reach[j])
-                keep = close & (domain[i] != domain[j])
-                imported[domain[i[keep]], j[keep]] = True
-    for i in np.flatnonzero(reach > ORDINARY_REACH * side):  # wide cells: against every cell, both ways
-        close = (box_distance(coords[i], coords, side) < np.maximum(reach[i], reach)) & (domain != domain[i])
-        imported[domain[i]] |= close
-        imported[domain[close], i] = True
+    i, j = close_cell_pairs(cells.coordinates, reach, cells.coordinates, reach, side, cells.level)
+    keep = domain[i] != domain[j]
+    imported[domain[i[keep]], j[keep]] = True
     return list(imported)
 
 

@@ -50,6 +50,25 @@ def share_bounds(weights: np.ndarray, ranks: int) -> np.ndarray:
     return np.concatenate(([0], inner, [n])).astype(np.int64)
 
 
+def agreed(comm, evaluate, seconds: dict[str, float]):
+    """evaluate() on every rank; if it raised RuntimeError on any, raise it on all (with
+    the lowest failing rank's message), so that every rank takes the same path.  The wait
+    for the slowest rank is added to seconds["waiting"]."""
+    error, result = None, None
+    try:
+        result = evaluate()
+    except RuntimeError as failure:
+        error = str(failure).splitlines()[0] or type(failure).__name__
+    start = time.perf_counter()
+    errors = comm.allgather(error)
+    seconds["waiting"] += time.perf_counter() - start
+    failed = [(rank, message) for rank, message in enumerate(errors) if message is not None]
+    if failed:
+        rank, message = failed[0]
+        raise RuntimeError(f"{message} (on rank {rank} of {comm.Get_size()})")
+    return result
+
+
 class ReplicatedData(Backend):
     """A local backend on one MPI rank of ``comm`` (an mpi4py communicator), with the
     costly stages shared out between the ranks (module docstring)."""
@@ -94,8 +113,8 @@ class ReplicatedData(Backend):
     def set_sort_state(self, state) -> None:
         self.local.set_sort_state(state)
 
-    def sort(self) -> None:
-        self.local.sort()
+    def sort(self, key_box=None) -> None:
+        self.local.sort(key_box)
 
     def build_grid(self, hydro) -> StageStats:
         return self.local.build_grid(hydro)
@@ -174,20 +193,7 @@ class ReplicatedData(Backend):
         return call(params, active_only=True) if active_only else call(params)
 
     def _agreed(self, evaluate):
-        """evaluate() on every rank; if it raised RuntimeError on any, raise it on all."""
-        error, result = None, None
-        try:
-            result = evaluate()
-        except RuntimeError as failure:
-            error = str(failure).splitlines()[0] or type(failure).__name__
-        start = time.perf_counter()
-        errors = self.comm.allgather(error)
-        self.seconds["waiting"] += time.perf_counter() - start
-        failed = [(rank, message) for rank, message in enumerate(errors) if message is not None]
-        if failed:
-            rank, message = failed[0]
-            raise RuntimeError(f"{message} (on rank {rank} of {self.ranks})")
-        return result
+        return agreed(self.comm, evaluate, self.seconds)
 
     def _exchange(self, names, bounds: np.ndarray) -> None:
         """Every rank's piece [bounds[r], bounds[r + 1]) of each named array to every rank."""

@@ -58,7 +58,7 @@ class ReferenceBackend(Backend):
     def get_arrays(self, *names: str) -> dict[str, np.ndarray]:
         return {name: self._a[name].copy() for name in names}
 
-    def sort(self) -> None:
+    def sort(self, key_box=None) -> None:
         """Brute force needs no order, no grid and no tree."""
 
     def build_grid(self, hydro: HydroParams) -> StageStats:

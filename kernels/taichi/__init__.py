@@ -81,6 +81,7 @@ class TaichiBackend(Backend):
         self._candidates = ti.ndarray(ti.i32, n)
         self._iterations = ti.ndarray(ti.i32, n)
         self._h_status = ti.ndarray(ti.i32, n)
+        self._searched_support = ti.ndarray(real, n)
         self._interactions = ti.ndarray(ti.i32, n)
         self._keys = ti.ndarray(ti.u64, n)
         self._order = ti.ndarray(ti.i32, n)
@@ -166,15 +167,17 @@ class TaichiBackend(Backend):
         return {name: self._arrays[name].to_numpy() for name in names}
 
     # -- stages ------------------------------------------------------------------------
-    def sort(self) -> None:
+    def sort(self, key_box=None) -> None:
         runtime.check_generation(self._generation)
         self._listed = None
         a = self._arrays
-        bounding_box(a["position"], self._bounds)
-        blocks = self._bounds.to_numpy().reshape(-1, 6)
-        bounds = np.concatenate([blocks[:, :3].min(axis=0), blocks[:, 3:].max(axis=0)])
-        sample = self._position_sample() if needs_sample(bounds[:3], bounds[3:], self.key_box) else None
-        self.key_box = periodic_key_box(bounds[:3], bounds[3:], self.periodic_box, self.key_box, sample)
+        if key_box is None:
+            bounding_box(a["position"], self._bounds)
+            blocks = self._bounds.to_numpy().reshape(-1, 6)
+            bounds = np.concatenate([blocks[:, :3].min(axis=0), blocks[:, 3:].max(axis=0)])
+            sample = self._position_sample() if needs_sample(bounds[:3], bounds[3:], self.key_box) else None
+            key_box = periodic_key_box(bounds[:3], bounds[3:], self.periodic_box, self.key_box, sample)
+        self.key_box = key_box
         self._grid.set_box(self.key_box)
         compute_keys(a["position"], self._keys, self._grid.grid_meta)
         keys = self._keys.to_numpy()
@@ -209,6 +212,7 @@ class TaichiBackend(Backend):
             "candidate_count": self._candidates,
             "iterations": self._iterations,
             "h_status": self._h_status,
+            "searched_support": self._searched_support,
             "balsara": self._balsara,
             "incoming_count": self._incoming_count,
             "incoming_offset": self._incoming_offset,
@@ -270,6 +274,12 @@ class TaichiBackend(Backend):
         if hydro.interface_density:
             stats.values["interface_particles"] = self._interface_density(hydro, kind, constants)
         return stats
+
+    def density_search_support(self) -> np.ndarray:
+        """The largest support radius each particle's smoothing-length solve searched in the
+        last density pass (its iterates' gamma h)."""
+        runtime.check_generation(self._generation)
+        return self._searched_support.to_numpy()
 
     def _interface_density(self, hydro: HydroParams, kind, constants) -> int:
         """Replace the density of every particle with neighbours of another material by its

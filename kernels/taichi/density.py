@@ -73,8 +73,8 @@ def solve_density(
 ):
     """Solve each particle's smoothing length (the bracketed Newton iteration above) and
     store its density, Omega, div v and |curl v|, with the neighbour and candidate counts,
-    the iterations and the outcome; with store, list its neighbours for the force pass.
-    With active_only, a particle that is not active keeps everything (and counts no
+    the iterations, the outcome and the largest support searched; with store, list its
+    neighbours for the force pass.  With active_only, a particle that is not active keeps everything (and counts no
     iterations or candidates)."""
     grid = ti.static(Grid(tables, periodic_box))
     p = ti.static(DensityPass(kind, store, arrays, norm, alpha2, list_capacity))
@@ -94,6 +94,7 @@ def solve_density(
         last_step = ti.math.inf
         outcome = NOT_CONVERGED
         sums, divergence_sum, rotation_sum, counts = density_sums(i, gamma * h, grid, p)
+        searched = gamma * h
         it = 1
         if ti.static(not adaptive):
             outcome = CONVERGED
@@ -135,6 +136,7 @@ def solve_density(
                         last_step = ti.abs(h_new - h)
                         h = h_new
                         sums, divergence_sum, rotation_sum, counts = density_sums(i, gamma * h, grid, p)
+                        searched = ti.max(searched, gamma * h)
                         it += 1
         support = gamma * h
         arrays.smoothing_length[i] = h
@@ -153,6 +155,7 @@ def solve_density(
         arrays.candidate_count[i] = counts[1]
         arrays.iterations[i] = it
         arrays.h_status[i] = outcome
+        arrays.searched_support[i] = searched
 
 
 @ti.func

@@ -29,6 +29,7 @@ SPHArrays = ti.types.argpack(
     candidate_count=Ints,
     iterations=Ints,
     h_status=Ints,
+    searched_support=Reals,
     acceleration_hydro=Vectors,
     internal_energy_rate=Reals,
     signal_speed=Reals,

@@ -123,18 +123,20 @@ class WarpBackend(Backend):
             wp.launch(kernel, dim=dim, inputs=list(inputs), device=self._device)
 
     # -- stages ------------------------------------------------------------------------
-    def sort(self) -> None:
+    def sort(self, key_box=None) -> None:
         self._partners_counted = False
         a = self._arrays
         position_kernels = grid.kernels(self._wp_real)
-        bounds = wp.array(np.array([np.inf] * 3 + [-np.inf] * 3), dtype=wp.float64, device=self._device)
-        self._launch(position_kernels.bounding_box, self.n, a["position"], bounds)
-        b = bounds.numpy()
-        sample = None
-        if needs_sample(b[:3], b[3:], self.key_box):
-            stride = max(1, self.n // SAMPLE_SIZE)
-            sample = a["position"].numpy()[::stride].copy()
-        self.key_box = periodic_key_box(b[:3], b[3:], self.periodic_box, self.key_box, sample)
+        if key_box is None:
+            bounds = wp.array(np.array([np.inf] * 3 + [-np.inf] * 3), dtype=wp.float64, device=self._device)
+            self._launch(position_kernels.bounding_box, self.n, a["position"], bounds)
+            b = bounds.numpy()
+            sample = None
+            if needs_sample(b[:3], b[3:], self.key_box):
+                stride = max(1, self.n // SAMPLE_SIZE)
+                sample = a["position"].numpy()[::stride].copy()
+            key_box = periodic_key_box(b[:3], b[3:], self.periodic_box, self.key_box, sample)
+        self.key_box = key_box
         self._origin = wp.vec3d(*self.key_box.origin)
         self._scale = wp.float64(self.key_box.scale)
         self._launch(position_kernels.compute_keys, self.n, a["position"], self._keys, self._origin, self._scale)

@@ -1,0 +1,471 @@
+"""The domain decomposition on MPI ranks: each rank owns the particles of one domain.
+
+Domains follow the Morton curve.  At every sort the ranks key their particles over one
+global key box, weigh the top cells (the octree cells at ``top_level``) by their cost (one
+plus the particle's neighbour count from the last density pass), cut them into P contiguous
+pieces of equal cost, and move each particle to the rank that owns its top cell
+(``Alltoallv``).  A rank's particles are then the global Morton order's particles of its
+domain, in that order, so the ranks' particles one after the other are the one-process
+order (``get_arrays`` gathers them so for the simulator: its outputs, checkpoints and
+guards see one process's arrays).
+
+What each rank evaluates, and what it imports (all gathers; each own particle's outputs
+come from one local backend call, ``active_only`` for the own particles):
+
+* **Density.**  The own particles plus a *density halo*: the other ranks' cells (octree
+  cells at ``cell_level``) that lie within reach of an own cell, its reach being
+  HALO_MARGIN times its largest predicted support.  After the pass every own particle's
+  solve must have searched inside its cell's reach (``Backend.density_search_support``);
+  where one did not, the reach of its cell grows and the exchange and the pass are
+  repeated, so the density is the one-process density whatever h does.
+* **SPH forces.**  A second halo, by the pair criterion r < max(H_i, H_j) with the supports
+  just solved: the cells within the larger of the two cells' reaches, with every array the
+  force pass reads (densities, pressures, switches) as their owners computed them.
+* **Equation of state, switches, external force, kicks, drift, time step, sums**: own
+  particles only, element by element, then a reduction where the simulator needs one.
+* **Gravity** (for now): every rank gathers every particle's position and mass (16 or 32
+  bytes a particle), builds the whole tree and walks it for its own particles.  The
+  locally essential tree of kernels/mpi/domains.py (imported multipoles and the opened
+  leaves' particles) is what replaces this; until then the tree is built on every rank, as
+  in the replicated scheme.
+
+Which ranks talk: the cell tables a rank publishes are only those of its cells within the
+largest reach of another domain's top cells (its surface), and each rank sends each other
+rank the particles of its cells that rank's cells need.
+
+Equality with one process (tests/test_mpi.py): gravity, and every stage computed element
+by element, are bit for bit those of one process (the same particles in the same order);
+the SPH sums see the same neighbours in another grid's order, so densities and forces
+agree to rounding (float64: within 1e-12 relative after 10 steps of the impact scene).
+
+Not decomposed yet, and refused with a message naming the setting (sim/simulation.py):
+individual time steps, the interface density, periodic boxes.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+
+import numpy as np
+
+from ..interface import (
+    ACTIVE_STAGE_OUTPUTS,
+    PERSISTENT_ARRAYS,
+    SUMMARY_COUNTS,
+    SWITCH_ARRAYS,
+    Backend,
+    StageStats,
+    StateSummary,
+)
+from ..keys import BITS_PER_AXIS, SAMPLE_SIZE, KeyBox, lattice_coordinates, morton_keys, needs_sample, periodic_key_box
+from .domains import cells_within_reach, nearest_box_distance, top_level_for, unprefix
+from .replicated import agreed, share_bounds
+
+HALO_MARGIN = 1.25
+"""The density halo's reach, in each cell's largest predicted support: room for the
+smoothing-length solve to grow h without a second exchange."""
+
+REGROWTH = 1.25
+"""Where a solve searched beyond its cell's reach, the reach of the next exchange, in the
+largest support searched there (the reach grows at every repetition, so they end)."""
+
+CELLS_PER_RANK = 32  # top cells per rank at least, so that the cut can balance the cost
+
+DENSITY_HALO_ARRAYS = ("position", "velocity_predicted", "mass", "smoothing_length", "material_id", "id")
+FORCE_VALUE_ARRAYS = (
+    "internal_energy_predicted", "smoothing_length", "density", "pressure", "sound_speed", "grad_h_term",
+    "velocity_divergence", "velocity_curl", *SWITCH_ARRAYS,
+)  # fmt: skip
+"""What a halo particle brings: what the density pass reads of a neighbour (and its id,
+h and material), then what has changed since for the force pass (its solved state, as its
+owner computed it)."""
+SWITCH_FORCE_OUTPUTS = ("internal_energy_laplacian", "alpha_viscosity_neighbour_max")
+
+
+def nonempty_bounds(cost: np.ndarray, ranks: int) -> np.ndarray:
+    """share_bounds of cost, moved so that each of the ranks pieces holds at least one item."""
+    bounds = share_bounds(cost, ranks)
+    n = len(cost)
+    for r in range(1, ranks):
+        bounds[r] = min(max(bounds[r], bounds[r - 1] + 1), n - (ranks - r))
+    return bounds
+
+
+class Rows:
+    """Particle arrays packed into one byte row per particle, for one Alltoallv."""
+
+    def __init__(self, arrays: dict[str, np.ndarray]):
+        self.layout = [(name, values.dtype, values.shape[1:]) for name, values in arrays.items()]
+        n = len(next(iter(arrays.values())))
+        self.data = np.concatenate(
+            [np.ascontiguousarray(values).reshape(n, -1).view(np.uint8) for values in arrays.values()], axis=1
+        )
+
+    def unpack(self, data: np.ndarray) -> dict[str, np.ndarray]:
+        arrays, column = {}, 0
+        for name, dtype, shape in self.layout:
+            width = int(np.prod(shape, dtype=np.int64)) * dtype.itemsize
+            values = np.ascontiguousarray(data[:, column : column + width]).view(dtype)
+            arrays[name] = values.reshape((len(data), *shape))
+            column += width
+        return arrays
+
+
+class DomainDecomposition(Backend):
+    """The particles of one domain, on one MPI rank of ``comm``, behind the Backend
+    interface (module docstring).  make_local(n) makes a local backend for n particles
+    (every local backend of this rank has the same settings)."""
+
+    def __init__(self, make_local: Callable[[int], Backend], comm, n: int, *, precision: str, device: str,
+                 threads: int):  # fmt: skip
+        super().__init__(n, precision=precision, device=device, threads=threads)
+        self.make_local = make_local
+        self.comm = comm
+        self.rank = comm.Get_rank()
+        self.ranks = comm.Get_size()
+        probe = make_local(1)
+        self.name = probe.name
+        self.gravity_methods = probe.gravity_methods
+        self.active_stages = frozenset()
+        if probe.density_search_support.__func__ is Backend.density_search_support:
+            raise ValueError(f"run.decomposition = domains needs a backend that records its density search "
+                             f"(taichi); the {probe.name} backend does not")  # fmt: skip
+        self.own: Backend | None = None  # this rank's particles, in the global order
+        self.counts = np.zeros(self.ranks, dtype=np.int64)  # particles per rank
+        self.table = None  # the material table, for every local backend made
+        self.top_level: int | None = None
+        self.keys = None  # the own particles' Morton keys (sorted), from the last sort
+        self._hydro = None
+        self._work: Backend | None = None  # own particles and a halo, for the SPH passes
+        self._work_own = slice(0, 0)  # where the own particles lie in it
+        self._cell_reach = None
+        self._gravity_local: Backend | None = None  # every particle (gravity, for now)
+        self.received_bytes = 0
+        self.sent_bytes = 0
+        self.seconds = {"waiting": 0.0, "exchange": 0.0}
+        self.halo_particles = 0  # imported in the last evaluation
+        self.density_exchanges = 0  # in the last evaluation (1, or more where h outgrew the halo)
+
+    # -- ownership -----------------------------------------------------------------------
+    @property
+    def offset(self) -> int:
+        return int(self.counts[: self.rank].sum())
+
+    def _new_local(self, n: int) -> Backend:
+        local = self.make_local(n)
+        if self.table is not None:
+            local.set_materials(self.table)
+        return local
+
+    def _own_arrays(self, names) -> dict[str, np.ndarray]:
+        return self.own.get_arrays(*names)
+
+    def set_arrays(self, **arrays: np.ndarray) -> None:
+        """Arrays of all n particles in the global order; this rank keeps its own (before the
+        first sort: an equal share of the given order)."""
+        if self.own is None:
+            self.counts = np.diff([self.n * r // self.ranks for r in range(self.ranks + 1)]).astype(np.int64)
+            self.own = self._new_local(int(self.counts[self.rank]))
+        lo, hi = self.offset, self.offset + int(self.counts[self.rank])
+        self.own.set_arrays(**{name: values[lo:hi] for name, values in arrays.items()})
+
+    def get_arrays(self, *names: str) -> dict[str, np.ndarray]:
+        """Every particle's arrays in the global order (collective: every rank calls it)."""
+        start = time.perf_counter()
+        mine = self._own_arrays(names)
+        arrays = {}
+        for name, values in mine.items():
+            width = int(np.prod(values.shape[1:], dtype=np.int64))
+            gathered = np.empty((self.n, *values.shape[1:]), dtype=values.dtype)
+            counts = self.counts * width
+            displacements = np.concatenate(([0], np.cumsum(counts)[:-1]))
+            self.comm.Allgatherv(np.ascontiguousarray(values), [gathered, (counts, displacements)])
+            arrays[name] = gathered
+            self.received_bytes += (values.nbytes // max(len(values), 1)) * (self.n - len(values))
+            self.sent_bytes += values.nbytes * (self.ranks - 1)
+        self.seconds["exchange"] += time.perf_counter() - start
+        return arrays
+
+    def set_materials(self, table) -> None:
+        self.table = table
+        if self.own is not None:
+            self.own.set_materials(table)
+
+    def save_state(self):
+        return {"own": self.own, "saved": self.own.save_state(), "counts": self.counts.copy(), "key_box": self.key_box,
+                "keys": self.keys}  # fmt: skip
+
+    def restore_state(self, saved) -> None:
+        self.own, self.counts, self.key_box, self.keys = saved["own"], saved["counts"], saved["key_box"], saved["keys"]
+        self.own.restore_state(saved["saved"])
+
+    # -- the sort: one key box, domains cut by cost, particles moved to their owners -------
+    def sort(self, key_box: KeyBox | None = None) -> None:
+        position = self._own_arrays(("position",))["position"].astype(np.float64)
+        self.key_box = key_box or self._global_key_box(position)
+        keys = morton_keys(position, self.key_box)
+        if self.top_level is None:
+            self.top_level = self._top_level(keys)
+        shift = np.uint64(3 * (BITS_PER_AXIS - self.top_level))
+        cost = np.ones(len(keys))
+        if self._hydro is not None:
+            cost += self._own_arrays(("neighbour_count",))["neighbour_count"]
+        prefixes, inverse = np.unique(keys >> shift, return_inverse=True)
+        all_prefixes = np.concatenate(self.comm.allgather(prefixes))
+        all_costs = np.concatenate(self.comm.allgather(np.bincount(inverse, weights=cost, minlength=len(prefixes))))
+        top, where = np.unique(all_prefixes, return_inverse=True)
+        top_cost = np.bincount(where, weights=all_costs, minlength=len(top))
+        if len(top) < self.ranks:
+            raise RuntimeError(f"domain decomposition: {len(top)} occupied top cells for {self.ranks} ranks")
+        bounds = nonempty_bounds(top_cost, self.ranks)
+        self.top_prefixes = top
+        self.top_domain = np.searchsorted(bounds, np.arange(len(top)), side="right") - 1
+        destination = self.top_domain[np.searchsorted(top, keys >> shift)]
+        order = np.argsort(destination, kind="stable")
+        sent = np.bincount(destination, minlength=self.ranks)
+        arrays = self._own_arrays(PERSISTENT_ARRAYS)
+        arrays["key"] = keys
+        received = self._send_rows(arrays, order, sent)
+        keys = received.pop("key")
+        order = np.argsort(keys, kind="stable")
+        self.keys = keys[order]
+        self.own = self._new_local(len(order))
+        self.own.set_arrays(**{name: values[order] for name, values in received.items()})
+        self.counts = np.array(self.comm.allgather(len(order)), dtype=np.int64)
+        self._work = None
+
+    def _global_key_box(self, position: np.ndarray) -> KeyBox:
+        """The key box one process would choose for all particles: from the global bounds
+        and, when it must choose anew, the same sample of positions (every stride-th of the
+        global order)."""
+        lo = np.min(self.comm.allgather(position.min(axis=0)), axis=0)
+        hi = np.max(self.comm.allgather(position.max(axis=0)), axis=0)
+        sample = None
+        if needs_sample(lo, hi, self.key_box):
+            stride = max(1, self.n // SAMPLE_SIZE)
+            first = -self.offset % stride
+            sample = np.concatenate(self.comm.allgather(position[first::stride]))
+        return periodic_key_box(lo, hi, self.periodic_box, self.key_box, sample)
+
+    def _top_level(self, keys: np.ndarray) -> int:
+        """The coarsest level with CELLS_PER_RANK occupied cells per rank (counted over the
+        ranks' particles as they lie now)."""
+        for level in range(1, BITS_PER_AXIS):
+            shift = np.uint64(3 * (BITS_PER_AXIS - level))
+            occupied = np.unique(np.concatenate(self.comm.allgather(np.unique(keys >> shift))))
+            if len(occupied) >= CELLS_PER_RANK * self.ranks:
+                return level
+        return top_level_for(keys, 1)
+
+    def _send_rows(self, arrays: dict[str, np.ndarray], order: np.ndarray, sent: np.ndarray) -> dict[str, np.ndarray]:
+        """Alltoallv of the particles order lists (sent[d] of them, in turn, to each rank d);
+        what arrives is in the order of the sending ranks, each in its own order."""
+        start = time.perf_counter()
+        rows = Rows({name: values[order] for name, values in arrays.items()})
+        width = rows.data.shape[1]
+        received = np.array(self.comm.alltoall([int(c) for c in sent]), dtype=np.int64)
+        data = np.empty((int(received.sum()), width), dtype=np.uint8)
+        send_displ = np.concatenate(([0], np.cumsum(sent)[:-1])) * width
+        recv_displ = np.concatenate(([0], np.cumsum(received)[:-1])) * width
+        self.comm.Alltoallv([rows.data, (sent * width, send_displ)], [data, (received * width, recv_displ)])
+        self.sent_bytes += int((sent.sum() - sent[self.rank]) * width)
+        self.received_bytes += int((received.sum() - received[self.rank]) * width)
+        self.seconds["exchange"] += time.perf_counter() - start
+        return rows.unpack(data)
+
+    # -- halos -----------------------------------------------------------------------------
+    def _cells(self, support: np.ndarray):
+        """The own cells at cell_level: lattice coordinates, first particle, count and
+        largest support (the own keys are sorted, so a cell is a range)."""
+        shift = np.uint64(3 * (BITS_PER_AXIS - self.cell_level))
+        prefix, first, count = np.unique(self.keys >> shift, return_index=True, return_counts=True)
+        position = self._own_arrays(("position",))["position"].astype(np.float64)
+        coords = (lattice_coordinates(position[first], self.key_box) >> np.uint64(BITS_PER_AXIS - self.cell_level))
+        return coords.astype(np.int64), first, count, np.maximum.reduceat(support, first)
+
+    def _choose_cell_level(self, support: np.ndarray) -> None:
+        """Cells of at least half the median support (of the ranks' medians)."""
+        median = float(np.median(self.comm.allgather(float(np.median(support)))))
+        level = int(np.floor(np.log2(2.0 * self.key_box.size / max(median, 1e-300))))
+        self.cell_level = int(np.clip(level, self.top_level, BITS_PER_AXIS))
+
+    def _select_halo(self, reach: np.ndarray) -> None:
+        """Which own particles each other rank d needs (self._halo_rows, self._halo_sent):
+        those of the own cells closer to one of d's cells than the larger of the two
+        cells' reaches.  Where the own cell's reach decides, it is tested against d's top
+        cells; where d's decides, against the cells d publishes: those whose reach touches
+        another domain's top cell (a pair of the second kind has its d cell among them)."""
+        coords, first, count = self._own_cells
+        side = self.key_box.size / (1 << self.cell_level)
+        top_side = self.key_box.size / (1 << self.top_level)
+        centres = (coords + 0.5) * side
+        half_diagonal = 0.5 * np.sqrt(3.0) * side
+
+        def distance_to_tops(cells: np.ndarray, domains) -> np.ndarray:
+            tops = self.top_prefixes[domains]
+            corners = unprefix(tops, self.top_level).astype(np.float64) * top_side
+            return nearest_box_distance(centres[cells], corners, top_side) - half_diagonal
+
+        published = np.flatnonzero(distance_to_tops(np.arange(len(count)), self.top_domain != self.rank) < reach)
+        start = time.perf_counter()
+        tables = self.comm.allgather((coords[published], reach[published]))
+        self.seconds["exchange"] += time.perf_counter() - start
+        rows, sent = [], np.zeros(self.ranks, dtype=np.int64)
+        for d, (their_coords, their_reach) in enumerate(tables):
+            if d == self.rank:
+                rows.append(np.zeros(0, np.int64))
+                continue
+            needed = np.zeros(len(count), dtype=bool)
+            mine_reaching = published[distance_to_tops(published, self.top_domain == d) < reach[published]]
+            needed[mine_reaching] = True
+            _, theirs_reaching = cells_within_reach(their_coords, their_reach, coords, side, self.cell_level)
+            needed[theirs_reaching] = True
+            rows.append(np.flatnonzero(np.repeat(needed, count)))
+            sent[d] = len(rows[-1])
+        self._halo_rows = np.concatenate(rows)
+        self._halo_sent = sent
+
+    def _send_halo(self, names) -> dict[str, np.ndarray]:
+        """The named arrays of the selected halo particles, from their owners, in the global
+        order (the order of the local backend's halo)."""
+        arrays = self._own_arrays(names)
+        received = self._send_rows(arrays, self._halo_rows, self._halo_sent)
+        return {name: values[self._halo_order] for name, values in received.items()}
+
+    def _merged(self, halo: dict[str, np.ndarray], names) -> dict[str, np.ndarray]:
+        """Own and halo arrays in the local backend's order: the halo of lower ranks, the
+        own particles, the halo of higher ranks (the global order)."""
+        own = self._own_arrays(names)
+        before = self._work_own.start
+        return {name: np.concatenate([halo[name][:before], own[name], halo[name][before:]]) for name in names}
+
+    def _make_work(self) -> None:
+        """The local backend of the own particles and the selected halo, in the global order
+        (so the own particles are one range of it), sorted over the global key box, with
+        its grid."""
+        arrays = self._own_arrays(DENSITY_HALO_ARRAYS)
+        arrays["global_index"] = self.offset + np.arange(len(self.keys), dtype=np.int64)
+        received = self._send_rows(arrays, self._halo_rows, self._halo_sent)
+        index = received.pop("global_index")
+        self._halo_order = np.argsort(index, kind="stable")  # it arrives by rank; put it in the global order
+        before = int(np.count_nonzero(index < self.offset))
+        n_own = len(self.keys)
+        self._work_own = slice(before, before + n_own)
+        halo = {name: values[self._halo_order] for name, values in received.items()}
+        merged = self._merged(halo, DENSITY_HALO_ARRAYS)
+        active = np.zeros(n_own + len(index), dtype=np.int32)
+        active[self._work_own] = 1
+        self.halo_particles = len(index)
+
+        def build():
+            self._work = self._new_local(len(active))
+            self._work.set_arrays(**merged, active=active)
+            self._work.sort(self.key_box)
+            if not np.array_equal(self._work.get_arrays("id")["id"], merged["id"]):  # host keys = backend keys
+                raise RuntimeError("domain decomposition: a local backend's Morton keys differ from the host's")
+            self._work.build_grid(self._hydro)
+
+        agreed(self.comm, build, self.seconds)
+
+    def build_grid(self, hydro) -> StageStats:
+        """The grid is built with the halo, in density()."""
+        self._hydro = hydro
+        return StageStats({})
+
+    def density(self, hydro, active_only: bool = False) -> StageStats:
+        """Select the halo (by the pair criterion, each cell reaching HALO_MARGIN times its
+        largest predicted support), import its density inputs and solve the own particles;
+        again with the reach grown where a solve searched beyond it."""
+        gamma = hydro.kernel.gamma
+        h = self._own_arrays(("smoothing_length",))["smoothing_length"].astype(np.float64)
+        support = gamma * np.clip(h, hydro.h_min, hydro.h_max)
+        self._choose_cell_level(support)
+        coords, first, count, largest = self._cells(support)
+        self._own_cells = (coords, first, count)
+        reach = HALO_MARGIN * largest
+        self.density_exchanges = 0
+        while True:
+            self._select_halo(reach)
+            self._make_work()
+            self.density_exchanges += 1
+            agreed(self.comm, lambda: self._work.density(hydro, active_only=True), self.seconds)
+            searched = self._work.density_search_support()[self._work_own].astype(np.float64)
+            needed = np.maximum.reduceat(searched, first)
+            short = needed > reach
+            if not any(self.comm.allgather(bool(short.any()))):
+                break
+            reach = np.where(short, REGROWTH * needed, reach)
+        result = self._work.get_arrays(*ACTIVE_STAGE_OUTPUTS["density"])
+        self.own.set_arrays(**{name: values[self._work_own] for name, values in result.items()})
+        return StageStats({})
+
+    def equation_of_state(self, density_floor: float = 0.0) -> StageStats:
+        stats = self.own.equation_of_state(density_floor)
+        totals = np.sum(self.comm.allgather(np.array(list(stats.values.values()), dtype=np.int64)), axis=0)
+        return StageStats(dict(zip(stats.values, (int(c) for c in totals))))
+
+    def update_switches(self, hydro, dt: float) -> None:
+        self.own.update_switches(hydro, dt)
+
+    def sph_forces(self, hydro, active_only: bool = False) -> StageStats:
+        """The halo's state as its owners solved it (the same particles as the density
+        pass's: every support lies inside its cell's reach), then the own particles'
+        forces, with the density pass's neighbour lists."""
+        merged = self._merged(self._send_halo(FORCE_VALUE_ARRAYS), FORCE_VALUE_ARRAYS)
+        self._work.set_inactive_arrays(**merged)
+        switched = hydro.viscosity_switch or hydro.conduction
+        outputs = ACTIVE_STAGE_OUTPUTS["sph_forces"] + (SWITCH_FORCE_OUTPUTS if switched else ())
+        agreed(self.comm, lambda: self._work.sph_forces(hydro, active_only=True), self.seconds)
+        result = self._work.get_arrays(*outputs)
+        self.own.set_arrays(**{name: values[self._work_own] for name, values in result.items()})
+        self._work = None
+        return StageStats({})
+
+    # -- gravity: every particle's position and mass on every rank (for now) ---------------
+    def build_tree(self, gravity) -> StageStats:
+        arrays = self.get_arrays("position", "mass")
+        if self._gravity_local is None:
+            self._gravity_local = self._new_local(self.n)
+        self._gravity_local.set_arrays(**arrays)
+        self._gravity_local.sort(self.key_box)
+        return self._gravity_local.build_tree(gravity)
+
+    def gravity(self, gravity, active_only: bool = False) -> StageStats:
+        if gravity.method == "direct":
+            self.build_tree(gravity)
+        local = self._gravity_local
+        lo, hi = self.offset, self.offset + int(self.counts[self.rank])
+        active = np.zeros(self.n, dtype=np.int32)
+        active[lo:hi] = 1
+        local.set_arrays(active=active)
+        agreed(self.comm, lambda: local.gravity(gravity, active_only=True), self.seconds)
+        result = local.get_arrays(*ACTIVE_STAGE_OUTPUTS["gravity"])
+        self.own.set_arrays(**{name: values[lo:hi] for name, values in result.items()})
+        return StageStats({})
+
+    # -- own particles, element by element -------------------------------------------------
+    def external(self, external, active_only: bool = False) -> None:
+        self.own.external(external)
+
+    def kick(self, dt: float, evolve_internal_energy: bool) -> None:
+        self.own.kick(dt, evolve_internal_energy)
+
+    def kick_drift(self, dt: float, evolve_internal_energy: bool, predict_smoothing_length: bool = False) -> None:
+        self.own.kick_drift(dt, evolve_internal_energy, predict_smoothing_length)
+
+    def max_timestep(self, **criteria) -> float:
+        return float(min(self.comm.allgather(self.own.max_timestep(**criteria))))
+
+    def summarise(self, h_lo: float, h_hi: float) -> StateSummary:
+        """The ranks' sums added in rank order."""
+        mine = self.own.summarise(h_lo, h_hi)
+        energies = [mine.twice_kinetic, mine.internal, mine.twice_potential, mine.mass_radius2]
+        row = np.concatenate([mine.momentum, mine.moments.ravel(), energies])
+        counts = np.array([mine.counts[name] for name in SUMMARY_COUNTS], dtype=np.int64)
+        rows = self.comm.allgather((row, counts))
+        return StateSummary.from_rows(np.array([r for r, _ in rows]), np.array([c for _, c in rows]))
+
+    def neighbour_min(self, values, kernel_gamma: float, only_above: int = -1):
+        raise NotImplementedError("run.decomposition = domains does not run individual time steps yet")
+
