@@ -488,6 +488,16 @@ class Backend(abc.ABC):
     def build_tree(self, gravity: GravityParams) -> StageStats:
         """Octree over the current (sorted) order, with multipole moments."""
 
+    def load_tree(self, gravity: GravityParams, nodes: dict[str, np.ndarray], levels, groups) -> None:
+        """build_tree with the octree given node by node, in this backend's node layout (an
+        MPI domain's locally essential tree, kernels/mpi/let.py); groups: the nodes whose
+        particles the walk evaluates.  Backends without it raise NotImplementedError."""
+        raise NotImplementedError(f"the {self.name} backend does not take a tree node by node")
+
+    def tree_nodes(self, *names: str) -> dict[str, np.ndarray]:
+        """The named node arrays of the tree built last (with load_tree)."""
+        raise NotImplementedError(f"the {self.name} backend does not give its tree's nodes")
+
     @abc.abstractmethod
     def gravity(self, gravity: GravityParams) -> StageStats:
         """Gravitational acceleration and potential (tree walk or direct sum)."""

@@ -227,8 +227,10 @@ class Simulation:
             from kernels.mpi import DomainDecomposition
 
             try:
+                tree = self.gravity is not None and self.gravity.method != "direct"
                 self.backend = DomainDecomposition(
-                    local, self.world.comm, self.n, precision=run.precision, device=run.device, threads=threads
+                    local, self.world.comm, self.n, precision=run.precision, device=run.device, threads=threads,
+                    unit_size=max(self.gravity.group_size, self.gravity.leaf_size) if tree else 0,
                 )
             except ValueError as error:
                 raise SceneError(str(error)) from None

@@ -60,6 +60,20 @@ from ..interface import (
 )
 from ..keys import BITS_PER_AXIS, SAMPLE_SIZE, KeyBox, lattice_coordinates, morton_keys, needs_sample, periodic_key_box
 from .domains import cells_within_reach, nearest_box_distance, top_level_for, unprefix
+from .let import (
+    FRONTIER,
+    LEAF,
+    MOMENT_WIDTHS,
+    MOMENTS,
+    NodeTable,
+    export,
+    moment_rows,
+    moments_of_rows,
+    numbered,
+    subtrees,
+    top_tree,
+    units_of,
+)
 from .replicated import agreed, share_bounds
 
 HALO_MARGIN = 1.25
@@ -118,8 +132,11 @@ class DomainDecomposition(Backend):
     (every local backend of this rank has the same settings)."""
 
     def __init__(self, make_local: Callable[[int], Backend], comm, n: int, *, precision: str, device: str,
-                 threads: int):  # fmt: skip
+                 threads: int, unit_size: int = 0):  # fmt: skip
+        """unit_size: the most particles of a unit (kernels/mpi/let.py): the gravity tree's
+        larger of group and leaf size, 0 without one."""
         super().__init__(n, precision=precision, device=device, threads=threads)
+        self.unit_size = unit_size
         self.make_local = make_local
         self.comm = comm
         self.rank = comm.Get_rank()
@@ -212,15 +229,22 @@ class DomainDecomposition(Backend):
         if self._hydro is not None:
             cost += self._own_arrays(("neighbour_count",))["neighbour_count"]
         prefixes, inverse = np.unique(keys >> shift, return_inverse=True)
+        mine = np.stack([np.bincount(inverse, weights=cost, minlength=len(prefixes)),
+                         np.bincount(inverse, minlength=len(prefixes)).astype(np.float64)], axis=1)  # fmt: skip
         all_prefixes = np.concatenate(self.comm.allgather(prefixes))
-        all_costs = np.concatenate(self.comm.allgather(np.bincount(inverse, weights=cost, minlength=len(prefixes))))
+        all_weights = np.concatenate(self.comm.allgather(mine))
         top, where = np.unique(all_prefixes, return_inverse=True)
-        top_cost = np.bincount(where, weights=all_costs, minlength=len(top))
-        if len(top) < self.ranks:
-            raise RuntimeError(f"domain decomposition: {len(top)} occupied top cells for {self.ranks} ranks")
-        bounds = nonempty_bounds(top_cost, self.ranks)
+        top_cost = np.bincount(where, weights=all_weights[:, 0], minlength=len(top))
+        top_count = np.bincount(where, weights=all_weights[:, 1], minlength=len(top)).astype(np.int64)
+        unit, self.unit_level, self.unit_prefix = units_of(top, top_count, self.top_level, self.unit_size)
+        self.unit_count = np.bincount(unit, weights=top_count).astype(np.int64)
+        if len(self.unit_count) < self.ranks:
+            raise RuntimeError(f"domain decomposition: {len(self.unit_count)} units of the top cells for {self.ranks} "
+                               "ranks")  # fmt: skip
+        bounds = nonempty_bounds(np.bincount(unit, weights=top_cost), self.ranks)
+        self.unit_domain = np.searchsorted(bounds, np.arange(len(self.unit_count)), side="right") - 1
         self.top_prefixes = top
-        self.top_domain = np.searchsorted(bounds, np.arange(len(top)), side="right") - 1
+        self.top_domain = self.unit_domain[unit]
         destination = self.top_domain[np.searchsorted(top, keys >> shift)]
         order = np.argsort(destination, kind="stable")
         sent = np.bincount(destination, minlength=self.ranks)
@@ -234,6 +258,23 @@ class DomainDecomposition(Backend):
         self.own.set_arrays(**{name: values[order] for name, values in received.items()})
         self.counts = np.array(self.comm.allgather(len(order)), dtype=np.int64)
         self._work = None
+        self._unit_ranges()
+
+    def _unit_ranges(self) -> None:
+        """Each own unit's range of the own particles, and every unit's first and last key
+        (gathered: the top tree is built from them)."""
+        own = np.flatnonzero(self.unit_domain == self.rank)
+        shift = np.uint64(3) * (np.uint64(BITS_PER_AXIS) - self.unit_level[own].astype(np.uint64))
+        lo = np.searchsorted(self.keys, self.unit_prefix[own] << shift)
+        hi = np.searchsorted(self.keys, (self.unit_prefix[own] + np.uint64(1)) << shift)
+        if not np.array_equal(hi - lo, self.unit_count[own]):
+            raise RuntimeError("domain decomposition: the units' particles did not all reach their rank")
+        self.unit_start = np.zeros(len(self.unit_count), dtype=np.int64)
+        self.unit_start[own] = lo
+        first_last = np.zeros((len(self.unit_count), 2), dtype=np.uint64)
+        for units, keys in self.comm.allgather((own, np.stack([self.keys[lo], self.keys[hi - 1]], axis=1))):
+            first_last[units] = keys
+        self.unit_first_key, self.unit_last_key = first_last[:, 0], first_last[:, 1]
 
     def _global_key_box(self, position: np.ndarray) -> KeyBox:
         """The key box one process would choose for all particles: from the global bounds
@@ -422,16 +463,23 @@ class DomainDecomposition(Backend):
         self._work = None
         return StageStats({})
 
-    # -- gravity: every particle's position and mass on every rank (for now) ---------------
+    # -- gravity -----------------------------------------------------------------------------
     def build_tree(self, gravity) -> StageStats:
+        """The tree method: the locally essential tree, built in gravity().  The others
+        (fmm, direct): every particle's position and mass gathered on every rank."""
+        if gravity.method == "tree":
+            return StageStats({})
         arrays = self.get_arrays("position", "mass")
-        if self._gravity_local is None:
+        if self._gravity_local is None or self._gravity_local.n != self.n:
             self._gravity_local = self._new_local(self.n)
         self._gravity_local.set_arrays(**arrays)
         self._gravity_local.sort(self.key_box)
         return self._gravity_local.build_tree(gravity)
 
     def gravity(self, gravity, active_only: bool = False) -> StageStats:
+        if gravity.method == "tree":
+            self._essential_tree_gravity(gravity)
+            return StageStats({})
         if gravity.method == "direct":
             self.build_tree(gravity)
         local = self._gravity_local
@@ -443,6 +491,169 @@ class DomainDecomposition(Backend):
         result = local.get_arrays(*ACTIVE_STAGE_OUTPUTS["gravity"])
         self.own.set_arrays(**{name: values[lo:hi] for name, values in result.items()})
         return StageStats({})
+
+    def _node_arrays(self, table: NodeTable, numbering, count: np.ndarray, start: np.ndarray,
+                     given: np.ndarray | None = None) -> dict[str, np.ndarray]:  # fmt: skip
+        """The backend's node arrays of a numbered table (count and start per table node;
+        given: moment rows for the nodes of count 0, else zeros)."""
+        new, _, first_child, child_count = numbering
+        order = np.argsort(new)
+        arrays = {
+            "start": start[order], "count": count[order], "parent_count": table.parent_count[order],
+            "depth": table.depth[order], "child_count": child_count, "first_child": first_child,
+        }  # fmt: skip
+        arrays = {name: np.minimum(values, 2**31 - 1).astype(np.int32) for name, values in arrays.items()}
+        arrays["key"] = table.key[order]
+        if given is not None:
+            arrays.update(moments_of_rows(given[order], self.real))
+        return arrays
+
+    def _essential_tree_gravity(self, gravity) -> None:
+        """Gravity of the own particles from the locally essential tree (kernels/mpi/let.py)."""
+        leaf = gravity.leaf_size
+        units = len(self.unit_count)
+        table = top_tree(self.unit_first_key, self.unit_last_key, self.unit_count, leaf)
+        unit_rows = np.zeros(units, dtype=np.int64)
+        unit_rows[table.unit[table.unit >= 0]] = np.flatnonzero(table.unit >= 0)
+        own_units = np.flatnonzero(self.unit_domain == self.rank)
+        own_rows = unit_rows[own_units]
+        table.start[own_rows] = self.unit_start[own_units]
+        top_nodes = len(table)
+        table.attach(subtrees(self.keys, table, own_rows, leaf), own_rows)
+        own_nodes = np.concatenate([own_rows, np.arange(top_nodes, len(table))])
+        foreign_rows = unit_rows[self.unit_domain != self.rank]
+
+        # the own subtrees' moments, on the own particles (the other units hold none here)
+        numbering = numbered(table)
+        count = table.count.copy()
+        count[foreign_rows] = 0
+        own_tree = self._node_arrays(table, numbering, count, table.start)
+
+        def own_moments():
+            self.own.sort(self.key_box)  # already in key order: it sets the keys and the grid's box
+            self.own.load_tree(gravity, own_tree, numbering[1], np.zeros(0))
+
+        agreed(self.comm, own_moments, self.seconds)
+        nodes = {**own_tree, **self.own.tree_nodes(*MOMENTS)}
+        new = numbering[0]
+        unit_moments = np.zeros((units, sum(MOMENT_WIDTHS.values())))
+        start = time.perf_counter()
+        for their_units, rows in self.comm.allgather((own_units, moment_rows(nodes, new[own_rows]))):
+            unit_moments[their_units] = rows
+        self.seconds["exchange"] += time.perf_counter() - start
+
+        # what each other domain needs of the own subtrees, and what this one needs of theirs
+        widths = np.cumsum([0, *MOMENT_WIDTHS.values()])
+        lower = slice(*widths[[MOMENTS.index("lower"), MOMENTS.index("lower") + 1]])
+        upper = slice(*widths[[MOMENTS.index("upper"), MOMENTS.index("upper") + 1]])
+        exports, particles = [], []
+        position = self._own_arrays(("position", "mass"))
+        for d in range(self.ranks):
+            boxes = unit_moments[self.unit_domain == d]
+            rows = {} if d == self.rank else export(nodes, new[own_rows], own_units, boxes[:, lower], boxes[:, upper],
+                                                     self.key_box.size, gravity.theta)  # fmt: skip
+            rows = rows or self._no_rows()
+            exports.append(rows)
+            leaves = np.flatnonzero(rows["kind"] == LEAF)
+            lengths = rows["count"][leaves]
+            index = np.repeat(rows["start"][leaves], lengths) + (
+                np.arange(lengths.sum()) - np.repeat(np.cumsum(lengths) - lengths, lengths))
+            particles.append(index)
+        sent_rows = np.array([len(rows["unit"]) for rows in exports], dtype=np.int64)
+        all_rows = {name: np.concatenate([rows[name] for rows in exports]) for name in exports[0]}
+        imported = self._send_rows(all_rows, np.arange(int(sent_rows.sum())), sent_rows)
+        sent_particles = np.array([len(index) for index in particles], dtype=np.int64)
+        arrays = {"position": position["position"], "mass": position["mass"], "key": self.keys}
+        imported_particles = self._send_rows(arrays, np.concatenate(particles), sent_particles)
+        received_rows = np.array(self.comm.alltoall([int(c) for c in sent_rows]), dtype=np.int64)
+        self._assemble_and_walk(gravity, table, unit_rows, own_nodes, foreign_rows, unit_moments, imported,
+                                received_rows, imported_particles)  # fmt: skip
+
+    @staticmethod
+    def _no_rows() -> dict[str, np.ndarray]:
+        integer = np.zeros(0, np.int64)
+        return {"unit": integer, "parent": integer, "round": integer, "sibling": integer, "kind": integer,
+                "depth": integer, "count": integer, "key": np.zeros(0, np.uint64), "start": integer,
+                "moments": np.zeros((0, sum(MOMENT_WIDTHS.values())))}  # fmt: skip
+
+    def _assemble_and_walk(self, gravity, table, unit_rows, own_nodes, foreign_rows, unit_moments, imported,
+                           received_rows, imported_particles) -> None:  # fmt: skip
+        """The locally essential tree (the top tree, the own subtrees, the imported ones),
+        its particles (own and imported, in key order) and the walk of the own groups."""
+        n_own = len(self.keys)
+        rows = imported
+        n_rows = len(rows["unit"])
+        source_first = np.repeat(np.concatenate([[0], np.cumsum(received_rows)[:-1]]), received_rows)
+        is_root = rows["parent"] < 0
+        raw = np.empty(n_rows, dtype=np.int64)  # each imported row's node in the table
+        raw[is_root] = unit_rows[rows["unit"][is_root]]
+        n_table = len(table)
+        raw[~is_root] = n_table + np.arange(int((~is_root).sum()))
+        parent_raw = raw[np.where(is_root, 0, source_first + rows["parent"])]
+        children = NodeTable(
+            parent=np.zeros(int((~is_root).sum()), np.int64), sibling=rows["sibling"][~is_root],
+            level=table.level[unit_rows[rows["unit"][~is_root]]] + rows["round"][~is_root],
+            start=np.zeros(int((~is_root).sum()), np.int64), count=rows["count"][~is_root],
+            parent_count=np.zeros(int((~is_root).sum()), np.int64), depth=rows["depth"][~is_root],
+            key=rows["key"][~is_root], unit=np.full(int((~is_root).sum()), -1, np.int64),
+        )  # fmt: skip
+        table.attach(children, np.zeros(0, np.int64))
+        table.parent[n_table:] = parent_raw[~is_root]
+        table.parent_count[n_table:] = table.count[table.parent[n_table:]]
+
+        # the particles: own and imported, in key order (the own ones stay one range)
+        keys = np.concatenate([self.keys, imported_particles["key"]])
+        order = np.argsort(keys, kind="stable")
+        where = np.empty(len(order), dtype=np.int64)
+        where[order] = np.arange(len(order))
+        before = int(where[0]) if n_own else 0
+        if n_own and not np.array_equal(where[:n_own], np.arange(before, before + n_own)):
+            raise RuntimeError("domain decomposition: imported particles inside the own domain")
+        leaf_rows = np.flatnonzero(rows["kind"] == LEAF)
+        lengths = rows["count"][leaf_rows]
+        first_particle = np.concatenate([[0], np.cumsum(lengths)[:-1]]).astype(np.int64)
+        start = table.start.copy()
+        start[own_nodes] += before
+        start[raw[leaf_rows]] = where[n_own + first_particle] if len(leaf_rows) else start[raw[leaf_rows]]
+        count = table.count.copy()
+        given = np.zeros((len(table), unit_moments.shape[1]))
+        expanded = np.zeros(len(table), dtype=bool)
+        expanded[raw[is_root]] = True
+        frontier_units = foreign_rows[~expanded[foreign_rows]]
+        count[frontier_units] = 0
+        given[frontier_units] = unit_moments[table.unit[frontier_units]]
+        frontier = raw[rows["kind"] == FRONTIER]
+        count[frontier] = 0
+        given[frontier] = rows["moments"][rows["kind"] == FRONTIER]
+
+        numbering = numbered(table)
+        nodes = self._node_arrays(table, numbering, count, start, given)
+        new = numbering[0]
+        own_new = new[own_nodes]
+        own_count, own_parent, own_children = count[own_nodes], table.parent_count[own_nodes], nodes["child_count"][own_new]
+        size = gravity.group_size
+        is_group = ((own_count <= size) & (own_parent > size)) | ((own_count > size) & (own_children == 0))
+        groups = own_new[is_group][np.argsort(start[own_nodes][is_group], kind="stable")]
+
+        n_local = len(order)
+        particles = {name: np.concatenate([own, imported_particles[name]])[order]
+                     for name, own in self._own_arrays(("position", "mass")).items()}  # fmt: skip
+        active = np.zeros(n_local, dtype=np.int32)
+        active[before : before + n_own] = 1
+        self.imported_tree = {"nodes": int(np.count_nonzero(~is_root)), "particles": int(n_local - n_own)}
+
+        def walk():
+            local = self._new_local(n_local)
+            local.set_arrays(**particles, active=active, id=np.arange(n_local, dtype=np.int32))
+            local.sort(self.key_box)
+            if not np.array_equal(local.get_arrays("id")["id"], np.arange(n_local)):
+                raise RuntimeError("domain decomposition: a local backend's Morton keys differ from the host's")
+            local.load_tree(gravity, nodes, numbering[1], groups)
+            local.gravity(gravity, active_only=True)
+            return local.get_arrays(*ACTIVE_STAGE_OUTPUTS["gravity"])
+
+        result = agreed(self.comm, walk, self.seconds)
+        self.own.set_arrays(**{name: values[before : before + n_own] for name, values in result.items()})
 
     # -- own particles, element by element -------------------------------------------------
     def external(self, external, active_only: bool = False) -> None:

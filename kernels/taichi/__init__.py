@@ -423,6 +423,18 @@ class TaichiBackend(Backend):
         )
         return StageStats({"tree_nodes": self._tree.node_count, "tree_levels": len(self._tree.levels)})
 
+    def load_tree(self, gravity: GravityParams, nodes: dict[str, np.ndarray], levels, groups) -> None:
+        """build_tree with the tree given node by node (Octree.load)."""
+        runtime.check_generation(self._generation)
+        if self._tree is None:
+            self._tree = Octree(self.n, self._ti_real)
+        a = self._arrays
+        self._tree.load(nodes, levels, groups, a["position"], a["mass"], self._grid.grid_meta, gravity.offset_guard)
+
+    def tree_nodes(self, *names: str) -> dict[str, np.ndarray]:
+        """The named node arrays of the tree built last (Octree.NODE_ARRAYS)."""
+        return self._tree.read(*names)
+
     def gravity(self, gravity: GravityParams, active_only: bool = False) -> StageStats:
         """With active_only, the tree walk runs only for the groups that hold an active
         particle (the others keep their values)."""

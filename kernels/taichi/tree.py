@@ -36,12 +36,13 @@ TreeNodes = ti.types.argpack(
     node_lower=Vectors,
     node_upper=Vectors,
     node_offset=Reals,
+    node_key=Keys,
 )
 """The octree's node arrays (Octree, without the prefix), as the moments and the walk take
 them (the prefix keeps the names of a kernel's arguments and locals apart): each node's
 particle range, child count, depth, first child, next node in depth-first order (-1 at the
-end), mass, centre of mass, quadrupole, trace, particle bounding box and centre-of-mass
-offset from its cell centre."""
+end), mass, centre of mass, quadrupole, trace, particle bounding box, centre-of-mass
+offset from its cell centre, and a Morton key inside its cell."""
 
 MULTIPOLE_NAMES = ("x", "y", "z", "m", "qxx", "qxy", "qxz", "qyy", "qyz", "qzz", "tr")  # MULTIPOLE_COMPONENTS
 
@@ -147,6 +148,7 @@ def make_children(
     node_depth: Ints,
     node_child_count: Ints,
     node_first_child: Ints,
+    node_key: Keys,
     begin: ti.i32,
     end: ti.i32,
 ):
@@ -164,6 +166,7 @@ def make_children(
                     node_count[child] = hi - lo
                     node_parent_count[child] = node_count[n]
                     node_depth[child] = depth + 1
+                    node_key[child] = keys[lo]
                     child += 1
 
 
@@ -178,7 +181,6 @@ def node_moments(
     position: Vectors,
     mass: Reals,
     tree: TreeNodes,
-    keys: Keys,
     grid_meta: Doubles,
     offset_guard: ti.i32,
     begin: ti.i32,
@@ -188,8 +190,11 @@ def node_moments(
     moment (sum m |x - com|^2, which softened multipoles need: see gravity.py), particle
     bounding box and the offset of the centre of mass from the cell's geometric centre
     (zero unless offset_guard: the walk then tests the paper's s/d < theta), for the nodes
-    of one level (their children are done first)."""
+    of one level (their children are done first).  A node of no particles keeps its
+    moments: it is one another MPI rank computed (Octree.load)."""
     for n in range(begin, end):
+        if tree.node_count[n] == 0:
+            continue
         total = 0.0
         weighted = ti.math.vec3(0.0)
         quad = ti.math.mat3(0.0)
@@ -228,7 +233,7 @@ def node_moments(
         tree.node_trace[n] = trace
         # cell of the node: the first key with its low 3 (21 - depth) bits cleared
         free_bits = BITS_PER_AXIS - tree.node_depth[n]
-        corner = unmorton((keys[tree.node_start[n]] >> ti.u64(3 * free_bits)) << ti.u64(3 * free_bits))
+        corner = unmorton((tree.node_key[n] >> ti.u64(3 * free_bits)) << ti.u64(3 * free_bits))
         cell_lattice = ti.cast(1 << free_bits, ti.f64)
         origin = ti.Vector([grid_meta[0], grid_meta[1], grid_meta[2]], dt=ti.f64)
         centre = origin + (ti.cast(corner, ti.f64) + 0.5 * cell_lattice) / grid_meta[3]
@@ -258,7 +263,7 @@ class Octree:
     """Node arrays of one backend, rebuilt from the sorted keys every step."""
 
     NODE_ARRAYS = ("start", "count", "parent_count", "depth", "child_count", "first_child", "next", "mass", "com",
-                   "quadrupole", "trace", "lower", "upper", "offset")  # fmt: skip
+                   "quadrupole", "trace", "lower", "upper", "offset", "key")  # fmt: skip
 
     def __init__(self, n_particles: int, real):
         self._real = real
@@ -271,6 +276,7 @@ class Octree:
         # the walk's groups (kernels.groups), and the scratch lists of gravity.walk_and_evaluate
         self.group_node = ti.ndarray(ti.i32, n_particles)
         self.n_groups = 0
+        self.given_groups = None  # the groups of a tree given by load()
         self.scratch_capacity = dict(SCRATCH_CAPACITY)
         self.scratch_needed = ti.ndarray(ti.i32, 4)  # multipoles, leaves, particles; a thread id out of range
         self._scratch = None
@@ -286,6 +292,8 @@ class Octree:
                 array = ti.Vector.ndarray(3, real, capacity)
             elif name == "quadrupole":
                 array = ti.Matrix.ndarray(3, 3, real, capacity)
+            elif name == "key":
+                array = ti.ndarray(ti.u64, capacity)
             else:
                 array = ti.ndarray(ti.i32, capacity)
             if old[name] is not None:
@@ -300,7 +308,7 @@ class Octree:
         which particles are active (in the sorted order), only the groups holding one."""
         m = self.node_count
         arrays = [a.to_numpy()[:m] for a in (self.start, self.count, self.parent_count, self.child_count)]
-        nodes = group_nodes(*arrays, group_size)
+        nodes = group_nodes(*arrays, group_size) if self.given_groups is None else self.given_groups
         if active is not None:
             before = np.concatenate([[0], np.cumsum(active, dtype=np.int64)])
             start, count = arrays[0][nodes], arrays[1][nodes]
@@ -372,8 +380,38 @@ class Octree:
     def node_count(self) -> int:
         return self.levels[-1][1] if self.levels else 0
 
+    def load(self, nodes: dict[str, np.ndarray], levels: list[tuple[int, int]], groups: np.ndarray, position, mass,
+             grid_meta, offset_guard: bool) -> None:  # fmt: skip
+        """A tree given node by node (an MPI domain's locally essential tree: see
+        kernels/mpi/let.py): nodes holds start, count, parent_count, depth, child_count,
+        first_child and key of each node, numbered level by level (levels: the ranges),
+        children consecutive; the moments (mass, com, quadrupole, trace, lower, upper,
+        offset) of the nodes of no particles, which keep them; the others' are computed
+        here as build() computes them.  groups: the nodes walked (with their particles)."""
+        m = len(nodes["count"])
+        if m > self.capacity:
+            self._allocate(max(m, self.capacity * 3 // 2))
+        for name, values in nodes.items():
+            array = getattr(self, name)
+            full = np.zeros((self.capacity, *values.shape[1:]), dtype=values.dtype)
+            full[:m] = values
+            array.from_numpy(full)
+        self.levels = list(levels)
+        self.given_groups = np.asarray(groups, dtype=np.int32)
+        for begin, end in reversed(self.levels):
+            node_moments(position, mass, self.nodes(), grid_meta, int(offset_guard), begin, end)
+        next_node = np.full(self.capacity, -1, dtype=np.int32)
+        self.next.from_numpy(next_node)
+        for begin, end in self.levels:
+            link_next(self.child_count, self.first_child, self.next, begin, end)
+
+    def read(self, *names: str) -> dict[str, np.ndarray]:
+        """The node arrays named (Octree.NODE_ARRAYS), for the nodes built."""
+        return {name: getattr(self, name).to_numpy()[: self.node_count] for name in names}
+
     def build(self, keys, position, mass, leaf_size: int, grid_meta, offset_guard: bool) -> None:
-        set_root(self.start, self.count, self.parent_count, self.depth, self.next, self.n_particles)
+        self.given_groups = None
+        set_root(keys, self.start, self.count, self.parent_count, self.depth, self.next, self.key, self.n_particles)
         self.levels = []
         begin, end = 0, 1
         while begin < end:
@@ -384,24 +422,27 @@ class Octree:
             if new_end > self.capacity:
                 self._allocate(max(new_end, self.capacity * 3 // 2))
             children = (self.start, self.count, self.parent_count, self.depth, self.child_count, self.first_child)
-            make_children(keys, *children, begin, end)
+            make_children(keys, *children, self.key, begin, end)
             begin, end = end, new_end
         for begin, end in reversed(self.levels):
-            node_moments(position, mass, self.nodes(), keys, grid_meta, int(offset_guard), begin, end)
+            node_moments(position, mass, self.nodes(), grid_meta, int(offset_guard), begin, end)
         for begin, end in self.levels:
             link_next(self.child_count, self.first_child, self.next, begin, end)
 
 
 @ti.kernel
 def set_root(
+    keys: Keys,
     node_start: Ints,
     node_count: Ints,
     node_parent_count: Ints,
     node_depth: Ints,
     node_next: Ints,
+    node_key: Keys,
     n: ti.i32,
 ):
     for _ in range(1):
+        node_key[0] = keys[0]
         node_start[0] = 0
         node_count[0] = n
         node_parent_count[0] = 2**31 - 1  # the root has no parent: a group if small enough
