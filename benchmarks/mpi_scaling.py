@@ -11,11 +11,12 @@ Each configuration is one ``mpiexec -n P python benchmarks/mpi_scaling.py worker
 runs mean anything).  A worker builds the scene on every rank, takes one warm-up step and
 then times ``--steps`` steps; rank 0 prints one JSON object.
 
-Per stage it reports the slowest rank's seconds per step (a step waits for it).  The shared
-stages (density, SPH forces, gravity) include their exchange; of that time, ``waiting`` is
-the wait for the slowest rank after a shared stage (load imbalance) and ``exchange`` the
-Allgatherv of its outputs.  ``held / (N/P)``: the particles a rank holds, against its share.
-Decomposition: run.decomposition (today: replicated, the seed paper's scheme).
+Per stage it reports the slowest rank's seconds per step (a step waits for it), with each
+stage's exchanges; of those, ``waiting`` is the wait for the slowest rank after a
+stage's local work (load imbalance) and ``exchange`` the time in the exchanges themselves.
+``held / (N/P)``: the particles a rank holds (domains: its own, its SPH halo and the
+particles of its imported tree), against its share.  At more than one rank, each of
+``--decomposition`` (default: domains and replicated, side by side) is run.
 
 ``plan`` needs no MPI: it cuts the impact's initial conditions into P domains with
 kernels/mpi/domains.py, the plan of the domain decomposition, and counts what each rank
@@ -69,23 +70,31 @@ def worker(args) -> None:
             mine[name] = (after[0][name] - before[0][name]) / args.steps
         mine["sent_bytes"] = (after[1] - before[1]) / args.steps
         mine["received_bytes"] = (after[2] - before[2]) / args.steps
+    if getattr(simulation, "decomposition", None) == "domains":
+        mine["held"] = float(backend.counts[w.rank] + backend.halo_particles
+                             + getattr(backend, "imported_tree", {}).get("particles", 0))  # fmt: skip
+        mine["halo_particles"] = float(backend.halo_particles)
+        mine["tree_particles"] = float(getattr(backend, "imported_tree", {}).get("particles", 0))
+        mine["tree_nodes"] = float(getattr(backend, "imported_tree", {}).get("nodes", 0))
     every = w.comm.gather(mine, root=0) if w.size > 1 else [mine]
     if not w.is_root:
         return
     slowest = {name: max(rank.get(name, 0.0) for rank in every) for name in every[0]}
     print(json.dumps({
         "ranks": w.size, "particles": simulation.n, "steps_timed": args.steps, "precision": args.precision,
-        "decomposition": scene.run.decomposition, "held_per_share": float(w.size),
+        "decomposition": simulation.decomposition or "one process",
+        "held_per_share": max(r.get("held", simulation.n) for r in every) / (simulation.n / w.size),
         "per_rank": every, "slowest": slowest, "commit": commit(), "machine": machine(),
     }), flush=True)  # fmt: skip
 
 
-def launch(args, ranks: int, n: int, steps: int) -> dict:
+def launch(args, ranks: int, n: int, steps: int, decomposition: str = "auto") -> dict:
     mpiexec = shutil.which("mpiexec", path=str(Path(sys.executable).parent)) or shutil.which("mpiexec")
     if mpiexec is None:
         raise SystemExit('mpi_scaling.py: no mpiexec: pip install -e ".[mpi]"')
     command = [mpiexec, "-n", str(ranks), sys.executable, str(BENCHMARKS / "mpi_scaling.py"), "worker", "--n", str(n),
-               "--steps", str(steps), "--precision", args.precision, *(f"--set={s}" for s in args.set)]  # fmt: skip
+               "--steps", str(steps), "--precision", args.precision, f"--set=run.decomposition={decomposition}",
+               *(f"--set={s}" for s in args.set)]  # fmt: skip
     log(" ".join(command[1:3] + command[4:]))
     done = subprocess.run(command, capture_output=True, text=True, cwd=ROOT)
     if done.returncode != 0:
@@ -103,7 +112,9 @@ def stage_table(results: list[dict], title: str) -> None:
         rows.append([name, *values])
     rows.append(["particle-steps/s", *(r["particles"] / r["slowest"]["step"] for r in results)])
     rows.append(["efficiency", *(efficiency(base, r) for r in results)])
-    print_table(["stage [s per step]", *(f"{r['ranks']} ranks, N = {r['particles']}" for r in results)], rows, title)
+    rows.append(["held / (N/P)", *(r["held_per_share"] for r in results)])
+    header = [f"{r['ranks']} ranks, {r['decomposition']}, N = {r['particles']}" for r in results]
+    print_table(["stage [s per step]", *header], rows, title)
 
 
 def efficiency(base: dict, result: dict) -> float:
@@ -112,23 +123,32 @@ def efficiency(base: dict, result: dict) -> float:
     return rate / (base["particles"] / base["slowest"]["step"] / base["ranks"])
 
 
+def configurations(args, particles, steps: int) -> list[dict]:
+    """One run per rank count, and for more than one rank one per --decomposition."""
+    results = []
+    for p in args.ranks:
+        for decomposition in args.decomposition if p > 1 else ["auto"]:
+            results.append(launch(args, p, particles(p), steps, decomposition))
+    return results
+
+
 def strong(args) -> None:
-    results = [launch(args, p, args.n, args.steps) for p in args.ranks]
+    results = configurations(args, lambda p: args.n, args.steps)
     stage_table(results, heading(results, f"Strong scaling: N = {args.n}, one thread per rank"))
 
 
 def weak(args) -> None:
-    results = [launch(args, p, args.per_rank * p, args.steps) for p in args.ranks]
+    results = configurations(args, lambda p: args.per_rank * p, args.steps)
     stage_table(results, heading(results, f"Weak scaling: {args.per_rank} particles per rank, one thread per rank"))
 
 
 def volume(args) -> None:
-    results = [launch(args, p, args.n, 1) for p in args.ranks]
-    rows = [[r["ranks"], r["particles"], r["held_per_share"], r["slowest"].get("sent_bytes", 0.0),
+    results = configurations(args, lambda p: args.n, 1)
+    rows = [[r["ranks"], r["decomposition"], r["particles"], r["held_per_share"], r["slowest"].get("sent_bytes", 0.0),
              r["slowest"].get("received_bytes", 0.0), r["slowest"].get("received_bytes", 0.0) / r["particles"]]
             for r in results]  # fmt: skip
     print_table(
-        ["ranks", "N", "held / (N/P)", "sent per rank per step [bytes]", "received per rank per step [bytes]",
+        ["ranks", "decomposition", "N", "held / (N/P)", "sent per rank per step [bytes]", "received per rank per step [bytes]",
          "received per particle [bytes]"],
         rows, heading(results, f"Communication volume: N = {args.n}"),
     )  # fmt: skip
@@ -264,7 +284,7 @@ def model_command(args) -> None:
         return compute + communication, n_total * BYTES_PER_PARTICLE
 
     # the model against a measurement: replicated data, 1e6 particles, 2 ranks on this machine
-    measured = launch(args, 2, 1_000_000, args.steps)
+    measured = launch(args, 2, 1_000_000, args.steps, "replicated")
     measured_efficiency = efficiency(base[1_000_000], measured)
     bandwidth, latency = NETWORKS["100 Gb/s"]
     predicted = 1e6 * (c_sph + c_gravity(1e6) + c_local) / (2 * replicated(1e6, 2, bandwidth, latency)[0])
@@ -321,7 +341,7 @@ def plot_model(curves: dict, path: Path, measured: tuple[int, float]) -> None:
 def heading(results: list[dict], text: str) -> str:
     r = results[0]
     return (
-        f"{text}; {r['decomposition']} data, {r['precision']}, {r['steps_timed']} timed steps; "
+        f"{text}; {r['precision']}, {r['steps_timed']} timed steps; "
         f"{r['machine']}, commit {r['commit']}"
     )
 
@@ -348,6 +368,9 @@ def main() -> None:
             sub.add_argument("--ranks", type=int, nargs="+", default=[1, 2, 4, 8] if name == "volume" else [1, 2])
         if name == "weak":
             sub.add_argument("--per-rank", type=int, default=500_000)
+        if name != "worker":
+            sub.add_argument("--decomposition", nargs="+", default=["domains", "replicated"],
+                             choices=["domains", "replicated"], help="the schemes compared at more than one rank")  # fmt: skip
     args = parser.parse_args()
     commands = {"strong": strong, "weak": weak, "volume": volume, "worker": worker, "plan": plan_command,
                 "model": model_command}  # fmt: skip

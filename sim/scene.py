@@ -87,12 +87,13 @@ GENERAL = {
             "divided among its ranks", non_negative,
         ),
         "decomposition": Key(
-            "str", "replicated", "how MPI ranks (mpiexec -n P) share the work: replicated, the seed paper's scheme "
-            "(every rank holds every particle and builds the whole grid and tree, and evaluates the densities, "
-            "forces and gravity of its own piece of the Morton order; the result is the one-process run, bit for "
-            "bit), or domains (each rank owns the particles of a Morton domain cut by cost and imports SPH halos "
-            "by cell; gravity from every particle's position and mass, gathered; global time steps, open boxes, "
-            "taichi); not used in one process", choices=("replicated", "domains"),
+            "str", "auto", "how MPI ranks (mpiexec -n P) share the work: domains (each rank owns the particles of a "
+            "Morton domain cut by cost, imports SPH halos by cell and the locally essential tree of gravity; equal "
+            "to one process), replicated (the seed paper's scheme: every rank holds every particle and builds the "
+            "whole grid and tree, and evaluates the densities, forces and gravity of its piece of the Morton order; "
+            "one process's run bit for bit), or auto (domains, or replicated where the scene needs what domains do "
+            "not decompose yet: individual time steps, the interface density, a periodic box); not used in one "
+            "process", choices=("auto", "domains", "replicated"),
         ),
         "t_end": Key("float", 1.0, "simulated time at which the run stops [time]", positive),
         "max_steps": Key("int", 1_000_000, "the run stops after this many steps even before t_end", positive),

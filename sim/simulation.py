@@ -222,8 +222,8 @@ class Simulation:
                 run.backend, n, precision=run.precision, device=run.device, threads=threads, periodic_box=periodic_box
             )
 
-        if self.world.size > 1 and run.decomposition == "domains":
-            self._check_decomposable(periodic_box)
+        self.decomposition = self._decomposition(periodic_box) if self.world.size > 1 else None
+        if self.decomposition == "domains":
             from kernels.mpi import DomainDecomposition
 
             try:
@@ -234,25 +234,34 @@ class Simulation:
                 )
             except ValueError as error:
                 raise SceneError(str(error)) from None
-        elif self.world.size > 1:
+        elif self.decomposition == "replicated":
             from kernels.mpi import ReplicatedData
 
             self.backend = ReplicatedData(local(self.n), self.world.comm)
         else:
             self.backend = local(self.n)
 
-    def _check_decomposable(self, periodic_box) -> None:
-        """SceneError naming the first setting that run.decomposition = domains cannot run yet."""
+    def _decomposition(self, periodic_box) -> str:
+        """The MPI scheme run.decomposition asks for; auto: domains, or replicated (said in
+        the log) where the scene needs what domains do not decompose yet, which
+        run.decomposition = domains refuses (SceneError naming the first such setting)."""
+        asked = self.scene.run.decomposition
         refused = [
             (self.scene.timestep.individual, "timestep.individual = true"),
             (bool(self.hydro and self.hydro.interface_density), "hydro.interface_density = true"),
             (periodic_box is not None, "a periodic box"),
         ]
-        for applies, setting in refused:
-            if applies:
-                raise SceneError(
-                    f"run.decomposition = domains: {setting} is not decomposed yet; use run.decomposition = replicated"
-                )
+        setting = next((setting for applies, setting in refused if applies), None)
+        if asked == "domains" and setting:
+            raise SceneError(
+                f"run.decomposition = domains: {setting} is not decomposed yet; use run.decomposition = replicated"
+            )
+        if asked == "auto":
+            if setting:
+                self.log(f"run.decomposition = auto: replicated, as {setting} is not decomposed into domains yet")
+                return "replicated"
+            return "domains"
+        return asked
 
     def _set_materials(self, material_id: np.ndarray) -> None:
         """The packed table of the run's materials, on the backend (SceneError for an id
@@ -382,14 +391,16 @@ class Simulation:
         ]
         if self.world.size > 1:
             threads = self.world.threads(run.threads)
+            gravity = "the locally essential tree" if self.gravity and self.gravity.method == "tree" else (
+                "every particle's position and mass, gathered")
             scheme = {
                 "replicated": "every rank holds every particle and evaluates the densities, forces and gravity of its "
                 "share",
-                "domains": "each rank owns a Morton domain and imports SPH halos; gravity from gathered positions",
-            }[run.decomposition]
+                "domains": f"each rank owns a Morton domain and imports SPH halos by cell; gravity from {gravity}",
+            }[self.decomposition]
             lines.append(
                 f"MPI: {self.world.size} ranks ({self.world.ranks_on_node} on this node, {threads} threads each), "
-                f"run.decomposition = {run.decomposition}: {scheme}"
+                f"decomposition {self.decomposition}: {scheme}"
             )
         if self.hydro:
             h = self.hydro

@@ -57,22 +57,18 @@ def assert_same_run(a: Path, b: Path, step: int) -> None:
 
 
 DOMAINS = ["--set", "run.decomposition=domains"]
+REPLICATED = ["--set", "run.decomposition=replicated"]
 ROUNDING = 1e-12  # float64: the domains' sums of the conserved quantities add the ranks' partial sums
 
 
-def assert_same_run_to_rounding(a: Path, b: Path, step: int) -> None:
-    """The two run directories hold the same snapshot at step, integers equal and floats
-    within ROUNDING of the largest value of each array, and statistics within ROUNDING of
-    their scale: a column's largest value, or for the momenta (sums that cancel) sum m|v|
-    and sum m|x||v|."""
+def assert_same_particles_and_statistics_to_rounding(a: Path, b: Path, step: int) -> None:
+    """The two run directories hold the same snapshot at step, bit for bit, and statistics
+    within ROUNDING of their scale: a column's largest value, or for the momenta (sums that
+    cancel) sum m|v| and sum m|x||v|."""
     first, second = snapshot_arrays(a / f"snapshot_{step:04d}.hdf5"), snapshot_arrays(b / f"snapshot_{step:04d}.hdf5")
     assert first.keys() == second.keys()
     for name in first:
-        if first[name].dtype.kind == "f":
-            scale = max(float(np.abs(first[name]).max()), 1e-300)
-            assert np.abs(first[name] - second[name]).max() <= ROUNDING * scale, name
-        else:
-            assert np.array_equal(first[name], second[name]), name
+        assert np.array_equal(first[name], second[name]), name
     rows_a = statistics_without_wall_time(a / "statistics.csv")
     rows_b = statistics_without_wall_time(b / "statistics.csv")
     assert len(rows_a) == len(rows_b) and rows_a[0] == rows_b[0]
@@ -103,7 +99,7 @@ def one_process(tmp_path_factory):
 def test_replicated_data_is_the_one_process_run_bit_for_bit(one_process, tmp_path, ranks):
     """Densities, forces and gravity shared out over the ranks; after 10 steps every
     particle's state and every conserved sum equal those of one process, bit for bit."""
-    result = mpirun(ranks, "run", SCENE, "--out", str(tmp_path), "--steps", "10", *SETTINGS)
+    result = mpirun(ranks, "run", SCENE, "--out", str(tmp_path), "--steps", "10", *SETTINGS, *REPLICATED)
     assert result.returncode == 0, result.stderr
     assert_same_run(tmp_path, one_process / "global", 10)
     assert sorted(p.name for p in tmp_path.iterdir()) == sorted(p.name for p in (one_process / "global").iterdir())
@@ -119,7 +115,8 @@ def test_individual_steps_and_the_fmm_under_mpi(one_process, tmp_path):
 
 def test_checkpoint_under_mpi_resumes_bit_for_bit_on_other_ranks(one_process, tmp_path):
     """A checkpoint written by 2 ranks, resumed by 4, ends where one process ends."""
-    first = mpirun(2, "run", SCENE, "--out", str(tmp_path), "--steps", "5", "--checkpoint-every", "5", *SETTINGS)
+    first = mpirun(2, "run", SCENE, "--out", str(tmp_path), "--steps", "5", "--checkpoint-every", "5", *SETTINGS,
+                   *REPLICATED)  # fmt: skip
     assert first.returncode == 0, first.stderr
     resumed = mpirun(4, "resume", str(tmp_path), "--steps", "10", "--quiet")
     assert resumed.returncode == 0, resumed.stderr
@@ -177,11 +174,13 @@ def test_a_rank_that_fails_stops_the_job_with_one_line(tmp_path):
 
 @pytest.mark.parametrize("ranks", [2, 4])
 def test_domain_decomposition_is_the_one_process_run(one_process, tmp_path, ranks):
-    """Each rank owns a domain and imports its SPH halos; after 10 steps every particle's
-    state equals one process's to rounding (so do the statistics, whose sums the ranks add)."""
+    """Each rank owns a domain, imports its SPH halos and its locally essential tree; after
+    10 steps every particle's state is one process's bit for bit (the same neighbours and
+    tree nodes, summed in the same order), and the statistics, whose sums the ranks add,
+    are to rounding."""
     result = mpirun(ranks, "run", SCENE, "--out", str(tmp_path), "--steps", "10", *SETTINGS, *DOMAINS)
     assert result.returncode == 0, result.stderr
-    assert_same_run_to_rounding(tmp_path, one_process / "global", 10)
+    assert_same_particles_and_statistics_to_rounding(tmp_path, one_process / "global", 10)
 
 
 def test_a_density_halo_too_small_is_exchanged_again(one_process, tmp_path):
@@ -215,7 +214,7 @@ def test_a_density_halo_too_small_is_exchanged_again(one_process, tmp_path):
     )  # fmt: skip
     assert result.returncode == 0, result.stderr
     assert int(result.stdout.split("exchanges")[1]) >= 2
-    assert_same_run_to_rounding(tmp_path / "out", one_process / "global", 10)
+    assert_same_particles_and_statistics_to_rounding(tmp_path / "out", one_process / "global", 10)
 
 
 def test_domains_checkpoint_resumes_on_other_ranks(one_process, tmp_path):
@@ -225,7 +224,7 @@ def test_domains_checkpoint_resumes_on_other_ranks(one_process, tmp_path):
     assert first.returncode == 0, first.stderr
     resumed = mpirun(4, "resume", str(tmp_path), "--steps", "10", "--quiet")
     assert resumed.returncode == 0, resumed.stderr
-    assert_same_run_to_rounding(tmp_path, one_process / "global", 10)
+    assert_same_particles_and_statistics_to_rounding(tmp_path, one_process / "global", 10)
 
 
 def test_domains_refuse_what_they_do_not_decompose(tmp_path):

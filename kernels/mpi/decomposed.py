@@ -1,45 +1,45 @@
 """The domain decomposition on MPI ranks: each rank owns the particles of one domain.
 
 Domains follow the Morton curve.  At every sort the ranks key their particles over one
-global key box, weigh the top cells (the octree cells at ``top_level``) by their cost (one
-plus the particle's neighbour count from the last density pass), cut them into P contiguous
-pieces of equal cost, and move each particle to the rank that owns its top cell
+global key box (the box one process would choose), group the top cells (the octree cells
+at ``top_level``) into units that hold whole walk groups (kernels/mpi/let.py), cut the
+units into P contiguous pieces of equal cost (one plus each particle's neighbour count
+from the last density pass), and move each particle to the rank that owns its unit
 (``Alltoallv``).  A rank's particles are then the global Morton order's particles of its
 domain, in that order, so the ranks' particles one after the other are the one-process
 order (``get_arrays`` gathers them so for the simulator: its outputs, checkpoints and
-guards see one process's arrays).
+guards see one process's arrays, gathered on every rank).
 
-What each rank evaluates, and what it imports (all gathers; each own particle's outputs
+What each rank evaluates, and what it imports (gathers only; each own particle's outputs
 come from one local backend call, ``active_only`` for the own particles):
 
-* **Density.**  The own particles plus a *density halo*: the other ranks' cells (octree
-  cells at ``cell_level``) that lie within reach of an own cell, its reach being
-  HALO_MARGIN times its largest predicted support.  After the pass every own particle's
-  solve must have searched inside its cell's reach (``Backend.density_search_support``);
-  where one did not, the reach of its cell grows and the exchange and the pass are
-  repeated, so the density is the one-process density whatever h does.
-* **SPH forces.**  A second halo, by the pair criterion r < max(H_i, H_j) with the supports
-  just solved: the cells within the larger of the two cells' reaches, with every array the
-  force pass reads (densities, pressures, switches) as their owners computed them.
+* **SPH halo.**  The other ranks' cells (octree cells at ``cell_level``) closer to an own
+  cell than the larger of the two cells' reaches (the pair criterion r < max(H_i, H_j)),
+  a cell reaching HALO_MARGIN times its largest predicted support.  Each rank publishes
+  only its cells whose reach touches another domain's top cell, and tests its own cells'
+  reach against the other domains' top cells.  Two exchanges: the density pass's inputs,
+  then, after the pass, the halo's solved state (h, density, pressure, switches) for the
+  force pass, which reuses the density pass's neighbour lists.  After the density pass
+  every own particle's solve must have searched inside its cell's reach
+  (``Backend.density_search_support``); where one did not, the reach of its cell grows
+  and the exchange and the pass are repeated, so the density is the one-process density
+  whatever h does.
+* **Gravity.**  With the tree method, the locally essential tree (kernels/mpi/let.py):
+  the top tree from every unit's keys and moments, the own subtrees, and from each other
+  rank the parts of its subtrees that a walk from this domain's units may open (nodes'
+  moments, opened leaves' particles).  The fmm and direct methods gather every particle's
+  position and mass on every rank and evaluate the own particles' share.
 * **Equation of state, switches, external force, kicks, drift, time step, sums**: own
   particles only, element by element, then a reduction where the simulator needs one.
-* **Gravity** (for now): every rank gathers every particle's position and mass (16 or 32
-  bytes a particle), builds the whole tree and walks it for its own particles.  The
-  locally essential tree of kernels/mpi/domains.py (imported multipoles and the opened
-  leaves' particles) is what replaces this; until then the tree is built on every rank, as
-  in the replicated scheme.
 
-Which ranks talk: the cell tables a rank publishes are only those of its cells within the
-largest reach of another domain's top cells (its surface), and each rank sends each other
-rank the particles of its cells that rank's cells need.
+Equality with one process (tests/test_mpi.py): every particle sees the same neighbours and
+tree nodes as in one process, summed in the same order, so the state after 10 steps is
+one process's bit for bit; the conserved sums add the ranks' partial sums, so they agree to
+rounding.
 
-Equality with one process (tests/test_mpi.py): gravity, and every stage computed element
-by element, are bit for bit those of one process (the same particles in the same order);
-the SPH sums see the same neighbours in another grid's order, so densities and forces
-agree to rounding (float64: within 1e-12 relative after 10 steps of the impact scene).
-
-Not decomposed yet, and refused with a message naming the setting (sim/simulation.py):
-individual time steps, the interface density, periodic boxes.
+Not decomposed yet, and refused with a message naming the setting (sim/simulation.py;
+run.decomposition = auto runs them replicated): individual time steps, the interface
+density, periodic boxes.
 """
 
 from __future__ import annotations
