@@ -494,6 +494,11 @@ class Backend(abc.ABC):
         particles the walk evaluates.  Backends without it raise NotImplementedError."""
         raise NotImplementedError(f"the {self.name} backend does not take a tree node by node")
 
+    def interaction_counts(self) -> np.ndarray | None:
+        """Each particle's gravity interactions in the last tree walk (None where a backend
+        does not count them): what an MPI domain's cut weighs its particles by."""
+        return None
+
     def tree_nodes(self, *names: str) -> dict[str, np.ndarray]:
         """The named node arrays of the tree built last (with load_tree)."""
         raise NotImplementedError(f"the {self.name} backend does not give its tree's nodes")

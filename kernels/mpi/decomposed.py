@@ -59,7 +59,7 @@ from ..interface import (
     StateSummary,
 )
 from ..keys import BITS_PER_AXIS, SAMPLE_SIZE, KeyBox, lattice_coordinates, morton_keys, needs_sample, periodic_key_box
-from .domains import cells_within_reach, nearest_box_distance, top_level_for, unprefix
+from .domains import box_distance, cells_within_reach, nearest_box_distance, top_level_for, unprefix
 from .let import (
     FRONTIER,
     LEAF,
@@ -162,6 +162,8 @@ class DomainDecomposition(Backend):
         self.sent_bytes = 0
         self.seconds = {"waiting": 0.0, "exchange": 0.0}
         self.halo_particles = 0  # imported in the last evaluation
+        self.stage_work = {"sph": 0.0, "gravity": 0.0}  # this rank's seconds of local work in the last evaluation
+        self._gravity_interactions = np.zeros(0)  # per own particle, from the last walk
         self.density_exchanges = 0  # in the last evaluation (1, or more where h outgrew the halo)
 
     # -- ownership -----------------------------------------------------------------------
@@ -225,9 +227,7 @@ class DomainDecomposition(Backend):
         if self.top_level is None:
             self.top_level = self._top_level(keys)
         shift = np.uint64(3 * (BITS_PER_AXIS - self.top_level))
-        cost = np.ones(len(keys))
-        if self._hydro is not None:
-            cost += self._own_arrays(("neighbour_count",))["neighbour_count"]
+        cost = self._particle_cost()
         prefixes, inverse = np.unique(keys >> shift, return_inverse=True)
         mine = np.stack([np.bincount(inverse, weights=cost, minlength=len(prefixes)),
                          np.bincount(inverse, minlength=len(prefixes)).astype(np.float64)], axis=1)  # fmt: skip
@@ -246,19 +246,44 @@ class DomainDecomposition(Backend):
         self.top_prefixes = top
         self.top_domain = self.unit_domain[unit]
         destination = self.top_domain[np.searchsorted(top, keys >> shift)]
-        order = np.argsort(destination, kind="stable")
-        sent = np.bincount(destination, minlength=self.ranks)
+        staying = destination == self.rank
+        leaving = np.flatnonzero(~staying)
+        order = leaving[np.argsort(destination[leaving], kind="stable")]
+        sent = np.bincount(destination[leaving], minlength=self.ranks)
         arrays = self._own_arrays(PERSISTENT_ARRAYS)
         arrays["key"] = keys
-        received = self._send_rows(arrays, order, sent)
+        arrays["gravity_interactions"] = self._gravity_interactions
+        arrived = self._send_rows(arrays, order, sent)
+        below = int(self._received_counts[: self.rank].sum())  # from lower ranks: before the staying ones
+        received = {name: np.concatenate([arrived[name][:below], values[staying], arrived[name][below:]])
+                    for name, values in arrays.items()}  # fmt: skip
         keys = received.pop("key")
+        self._gravity_interactions = received.pop("gravity_interactions")
         order = np.argsort(keys, kind="stable")
         self.keys = keys[order]
+        self._gravity_interactions = self._gravity_interactions[order]
         self.own = self._new_local(len(order))
         self.own.set_arrays(**{name: values[order] for name, values in received.items()})
         self.counts = np.array(self.comm.allgather(len(order)), dtype=np.int64)
         self._work = None
         self._unit_ranges()
+
+    def _particle_cost(self) -> np.ndarray:
+        """Each own particle's cost in seconds: the last evaluation's SPH and gravity time
+        (of all ranks) shared out by neighbour and interaction counts (before one: one plus
+        the neighbour count)."""
+        neighbours = np.zeros(len(self.keys) if self.keys is not None else self.own.n)
+        if self._hydro is not None:
+            neighbours = self._own_arrays(("neighbour_count",))["neighbour_count"].astype(np.float64)
+        if len(self._gravity_interactions) != len(neighbours):
+            self._gravity_interactions = np.zeros(len(neighbours))
+        mine = [self.stage_work["sph"], neighbours.sum(), self.stage_work["gravity"], self._gravity_interactions.sum()]
+        sph_seconds, all_neighbours, gravity_seconds, all_interactions = np.sum(self.comm.allgather(mine), axis=0)
+        if sph_seconds + gravity_seconds == 0:
+            return 1.0 + neighbours
+        per_neighbour = sph_seconds / max(all_neighbours, 1.0)
+        per_interaction = gravity_seconds / max(all_interactions, 1.0)
+        return 1e-9 + per_neighbour * neighbours + per_interaction * self._gravity_interactions
 
     def _unit_ranges(self) -> None:
         """Each own unit's range of the own particles, and every unit's first and last key
@@ -312,6 +337,7 @@ class DomainDecomposition(Backend):
         self.comm.Alltoallv([rows.data, (sent * width, send_displ)], [data, (received * width, recv_displ)])
         self.sent_bytes += int((sent.sum() - sent[self.rank]) * width)
         self.received_bytes += int((received.sum() - received[self.rank]) * width)
+        self._received_counts = received
         self.seconds["exchange"] += time.perf_counter() - start
         return rows.unpack(data)
 
@@ -348,7 +374,15 @@ class DomainDecomposition(Backend):
             corners = unprefix(tops, self.top_level).astype(np.float64) * top_side
             return nearest_box_distance(centres[cells], corners, top_side) - half_diagonal
 
-        published = np.flatnonzero(distance_to_tops(np.arange(len(count)), self.top_domain != self.rank) < reach)
+        # a cell is no nearer another domain than its top cell is: test only the cells that reach that far
+        top_coords = unprefix(self.top_prefixes, self.top_level)
+        foreign = self.top_domain != self.rank
+        top_gap = np.full(len(self.top_prefixes), np.inf)
+        for t in np.flatnonzero(~foreign):
+            top_gap[t] = box_distance(top_coords[t], top_coords[foreign], top_side).min(initial=np.inf)
+        cell_prefix = self.keys[first] >> np.uint64(3 * (BITS_PER_AXIS - self.top_level))
+        near = np.flatnonzero(reach > top_gap[np.searchsorted(self.top_prefixes, cell_prefix)])
+        published = near[distance_to_tops(near, foreign) < reach[near]]
         start = time.perf_counter()
         tables = self.comm.allgather((coords[published], reach[published]))
         self.seconds["exchange"] += time.perf_counter() - start
@@ -430,7 +464,9 @@ class DomainDecomposition(Backend):
             self._select_halo(reach)
             self._make_work()
             self.density_exchanges += 1
+            started = time.perf_counter()
             agreed(self.comm, lambda: self._work.density(hydro, active_only=True), self.seconds)
+            self.stage_work["sph"] = time.perf_counter() - started
             searched = self._work.density_search_support()[self._work_own].astype(np.float64)
             needed = np.maximum.reduceat(searched, first)
             short = needed > reach
@@ -457,7 +493,9 @@ class DomainDecomposition(Backend):
         self._work.set_inactive_arrays(**merged)
         switched = hydro.viscosity_switch or hydro.conduction
         outputs = ACTIVE_STAGE_OUTPUTS["sph_forces"] + (SWITCH_FORCE_OUTPUTS if switched else ())
+        started = time.perf_counter()
         agreed(self.comm, lambda: self._work.sph_forces(hydro, active_only=True), self.seconds)
+        self.stage_work["sph"] += time.perf_counter() - started
         result = self._work.get_arrays(*outputs)
         self.own.set_arrays(**{name: values[self._work_own] for name, values in result.items()})
         self._work = None
@@ -649,7 +687,11 @@ class DomainDecomposition(Backend):
             if not np.array_equal(local.get_arrays("id")["id"], np.arange(n_local)):
                 raise RuntimeError("domain decomposition: a local backend's Morton keys differ from the host's")
             local.load_tree(gravity, nodes, numbering[1], groups)
+            started = time.perf_counter()
             local.gravity(gravity, active_only=True)
+            self.stage_work["gravity"] = time.perf_counter() - started
+            counts = local.interaction_counts()
+            self._gravity_interactions = np.zeros(n_own) if counts is None else counts[before : before + n_own]
             return local.get_arrays(*ACTIVE_STAGE_OUTPUTS["gravity"])
 
         result = agreed(self.comm, walk, self.seconds)

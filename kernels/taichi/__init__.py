@@ -94,7 +94,8 @@ class TaichiBackend(Backend):
         self._eos_counts = ti.ndarray(ti.i32, len(EOS_COUNTS))
         # the neighbours the density pass finds, for the force pass (open boxes, while it fits)
         fits = n * NEIGHBOUR_LIST_CAPACITY * 4 <= NEIGHBOUR_LIST_BYTES
-        self._neighbour_list = ti.ndarray(ti.i32, n * NEIGHBOUR_LIST_CAPACITY) if fits and not self.periodic else None
+        self._lists_fit = fits and not self.periodic
+        self._neighbour_list = None  # made by the first density pass (a backend for gravity alone has none)
         self._listed = None  # the kernel gamma of the list, if it is that of the current particles and h
         self._listed_active_only = False  # the list is fresh for the active particles alone
         self._active_table = None  # sph_forces' filter (_active_cells), made when first needed
@@ -244,6 +245,8 @@ class TaichiBackend(Backend):
             raise RuntimeError("build_grid() must run before density()")
         a = self._arrays
         _, kind, constants = self._kernel_constants(hydro)
+        if self._neighbour_list is None and self._lists_fit:
+            self._neighbour_list = ti.ndarray(ti.i32, self.n * NEIGHBOUR_LIST_CAPACITY)
         store = self._neighbour_list is not None
         density_kernels.solve_density(
             kind,
@@ -430,6 +433,10 @@ class TaichiBackend(Backend):
             self._tree = Octree(self.n, self._ti_real)
         a = self._arrays
         self._tree.load(nodes, levels, groups, a["position"], a["mass"], self._grid.grid_meta, gravity.offset_guard)
+
+    def interaction_counts(self) -> np.ndarray:
+        """Each particle's gravity interactions in the last tree walk."""
+        return self._interactions.to_numpy()
 
     def tree_nodes(self, *names: str) -> dict[str, np.ndarray]:
         """The named node arrays of the tree built last (Octree.NODE_ARRAYS)."""
