@@ -251,6 +251,8 @@ def test_domain_cut_and_rows():
     back = rows.unpack(rows.data[::-1])
     for name, values in arrays.items():
         assert back[name].dtype == values.dtype and np.array_equal(back[name], values[::-1]), name
+    none = Rows({name: values[:0] for name, values in arrays.items()})  # a rank that sends nothing
+    assert none.data.shape == (0, rows.data.shape[1]) and none.unpack(none.data)["position"].shape == (0, 3)
 
 
 def test_share_bounds_cut_equal_weights():

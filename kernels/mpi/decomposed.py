@@ -112,9 +112,11 @@ class Rows:
     def __init__(self, arrays: dict[str, np.ndarray]):
         self.layout = [(name, values.dtype, values.shape[1:]) for name, values in arrays.items()]
         n = len(next(iter(arrays.values())))
-        self.data = np.concatenate(
-            [np.ascontiguousarray(values).reshape(n, -1).view(np.uint8) for values in arrays.values()], axis=1
-        )
+        columns = [
+            np.ascontiguousarray(values).reshape(n, int(np.prod(values.shape[1:], dtype=np.int64))).view(np.uint8)
+            for values in arrays.values()
+        ]
+        self.data = np.concatenate(columns, axis=1)
 
     def unpack(self, data: np.ndarray) -> dict[str, np.ndarray]:
         arrays, column = {}, 0
