@@ -76,6 +76,7 @@ def worker(args) -> None:
         mine["halo_particles"] = float(backend.halo_particles)
         mine["tree_particles"] = float(getattr(backend, "imported_tree", {}).get("particles", 0))
         mine["tree_nodes"] = float(getattr(backend, "imported_tree", {}).get("nodes", 0))
+        mine["density_exchanges"] = float(backend.density_exchanges)
     every = w.comm.gather(mine, root=0) if w.size > 1 else [mine]
     if not w.is_root:
         return

@@ -417,10 +417,10 @@ class DomainDecomposition(Backend):
         before = self._work_own.start
         return {name: np.concatenate([halo[name][:before], own[name], halo[name][before:]]) for name in names}
 
-    def _make_work(self) -> None:
+    def _make_work(self, solving: np.ndarray) -> None:
         """The local backend of the own particles and the selected halo, in the global order
         (so the own particles are one range of it), sorted over the global key box, with
-        its grid."""
+        its grid; the own particles solving (a mask) are its active ones."""
         arrays = self._own_arrays(DENSITY_HALO_ARRAYS)
         arrays["global_index"] = self.offset + np.arange(len(self.keys), dtype=np.int64)
         received = self._send_rows(arrays, self._halo_rows, self._halo_sent)
@@ -432,7 +432,7 @@ class DomainDecomposition(Backend):
         halo = {name: values[self._halo_order] for name, values in received.items()}
         merged = self._merged(halo, DENSITY_HALO_ARRAYS)
         active = np.zeros(n_own + len(index), dtype=np.int32)
-        active[self._work_own] = 1
+        active[self._work_own] = solving
         self.halo_particles = len(index)
 
         def build():
@@ -462,21 +462,34 @@ class DomainDecomposition(Backend):
         self._own_cells = (coords, first, count)
         reach = HALO_MARGIN * largest
         self.density_exchanges = 0
+        names = ACTIVE_STAGE_OUTPUTS["density"]
+        pending = np.ones(len(self.keys), dtype=bool)  # own particles whose solve is still to be done
+        solved: dict[str, np.ndarray] = {}
         while True:
             self._select_halo(reach)
-            self._make_work()
+            self._make_work(pending)
             self.density_exchanges += 1
             started = time.perf_counter()
             agreed(self.comm, lambda: self._work.density(hydro, active_only=True), self.seconds)
             self.stage_work["sph"] = time.perf_counter() - started
             searched = self._work.density_search_support()[self._work_own].astype(np.float64)
-            needed = np.maximum.reduceat(searched, first)
+            needed = np.maximum.reduceat(np.where(pending, searched, 0.0), first)
             short = needed > reach
+            result = {name: values[self._work_own] for name, values in self._work.get_arrays(*names).items()}
+            for name, values in result.items():
+                solved.setdefault(name, values.copy())[pending] = values[pending]
             if not any(self.comm.allgather(bool(short.any()))):
                 break
             reach = np.where(short, REGROWTH * needed, reach)
-        result = self._work.get_arrays(*ACTIVE_STAGE_OUTPUTS["density"])
-        self.own.set_arrays(**{name: values[self._work_own] for name, values in result.items()})
+            pending &= np.repeat(short, count)  # the others searched inside their cell's reach: exact
+        self.own.set_arrays(**solved)
+        if self.density_exchanges > 1:  # the last pass solved some: give the work backend every own result
+            arrays = self._work.get_arrays(*names)
+            for name, values in arrays.items():
+                values[self._work_own] = solved[name]
+            active = np.zeros(len(arrays["density"]), dtype=np.int32)
+            active[self._work_own] = 1
+            self._work.set_arrays(**arrays, active=active)  # its neighbour lists are dropped: they are partial
         return StageStats({})
 
     def equation_of_state(self, density_floor: float = 0.0) -> StageStats:
