@@ -354,9 +354,12 @@ class DomainDecomposition(Backend):
         return coords.astype(np.int64), first, count, np.maximum.reduceat(support, first)
 
     def _choose_cell_level(self, support: np.ndarray) -> None:
-        """Cells of at least half the median support (of the ranks' medians)."""
+        """Cells of at least the median reach (HALO_MARGIN times the median support, of the
+        ranks' medians): most cells then reach only their neighbours, which keeps the
+        search of cell pairs short (finer cells import fewer particles they do not need, at
+        a search of (2k + 1)^3 cells for a reach of k cells)."""
         median = float(np.median(self.comm.allgather(float(np.median(support)))))
-        level = int(np.floor(np.log2(2.0 * self.key_box.size / max(median, 1e-300))))
+        level = int(np.floor(np.log2(self.key_box.size / max(HALO_MARGIN * median, 1e-300))))
         self.cell_level = int(np.clip(level, self.top_level, BITS_PER_AXIS))
 
     def _select_halo(self, reach: np.ndarray) -> None:
