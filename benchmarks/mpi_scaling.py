@@ -149,7 +149,8 @@ def volume(args) -> None:
              r["slowest"].get("received_bytes", 0.0), r["slowest"].get("received_bytes", 0.0) / r["particles"]]
             for r in results]  # fmt: skip
     print_table(
-        ["ranks", "decomposition", "N", "held / (N/P)", "sent per rank per step [bytes]", "received per rank per step [bytes]",
+        ["ranks", "decomposition", "N", "held / (N/P)", "sent per rank per step [bytes]",
+         "received per rank per step [bytes]",
          "received per particle [bytes]"],
         rows, heading(results, f"Communication volume: N = {args.n}"),
     )  # fmt: skip
@@ -371,7 +372,8 @@ def main() -> None:
             sub.add_argument("--per-rank", type=int, default=500_000)
         if name != "worker":
             sub.add_argument("--decomposition", nargs="+", default=["domains", "replicated"],
-                             choices=["domains", "replicated"], help="the schemes compared at more than one rank")  # fmt: skip
+                             choices=["domains", "replicated"],
+                             help="the schemes compared at more than one rank")  # fmt: skip
     args = parser.parse_args()
     commands = {"strong": strong, "weak": weak, "volume": volume, "worker": worker, "plan": plan_command,
                 "model": model_command}  # fmt: skip

@@ -57,6 +57,7 @@ def assert_same_run(a: Path, b: Path, step: int) -> None:
 
 
 DOMAINS = ["--set", "run.decomposition=domains"]
+FMM = ["--set", "gravity.method=fmm"]
 REPLICATED = ["--set", "run.decomposition=replicated"]
 ROUNDING = 1e-12  # float64: the domains' sums of the conserved quantities add the ranks' partial sums
 
@@ -90,6 +91,7 @@ def one_process(tmp_path_factory):
     the fast multipole method."""
     root = tmp_path_factory.mktemp("one-process")
     assert main(["run", SCENE, "--out", str(root / "global"), "--steps", "10", *SETTINGS]) == 0
+    assert main(["run", SCENE, "--out", str(root / "fmm"), "--steps", "10", *SETTINGS, *FMM]) == 0
     individual = ["--set", "timestep.individual=true", "--set", "gravity.method=fmm"]
     assert main(["run", SCENE, "--out", str(root / "individual"), "--steps", "3", *SETTINGS, *individual]) == 0
     return root
@@ -113,14 +115,18 @@ def test_individual_steps_and_the_fmm_under_mpi(one_process, tmp_path):
     assert_same_run(tmp_path, one_process / "individual", 3)
 
 
-def test_checkpoint_under_mpi_resumes_bit_for_bit_on_other_ranks(one_process, tmp_path):
-    """A checkpoint written by 2 ranks, resumed by 4, ends where one process ends."""
+@pytest.mark.parametrize("scheme", ["replicated", "domains"])
+def test_checkpoint_under_mpi_resumes_on_other_ranks(one_process, tmp_path, scheme):
+    """A checkpoint written by 2 ranks (gathered on rank 0: one process's file), resumed by
+    4, ends where one process ends: bit for bit, but for the domains' sums of the
+    conserved quantities (to rounding)."""
     first = mpirun(2, "run", SCENE, "--out", str(tmp_path), "--steps", "5", "--checkpoint-every", "5", *SETTINGS,
-                   *REPLICATED)  # fmt: skip
+                   "--set", f"run.decomposition={scheme}")  # fmt: skip
     assert first.returncode == 0, first.stderr
     resumed = mpirun(4, "resume", str(tmp_path), "--steps", "10", "--quiet")
     assert resumed.returncode == 0, resumed.stderr
-    assert_same_run(tmp_path, one_process / "global", 10)
+    same = assert_same_run if scheme == "replicated" else assert_same_particles_and_statistics_to_rounding
+    same(tmp_path, one_process / "global", 10)
 
 
 def test_bad_input_under_mpi_is_one_line_and_writes_nothing(tmp_path):
@@ -172,15 +178,17 @@ def test_a_rank_that_fails_stops_the_job_with_one_line(tmp_path):
     assert lines == ["planetsim: error: rank 1 of 2 failed: MemoryError: out of memory (injected by the test)"]
 
 
-@pytest.mark.parametrize("ranks", [2, 4])
-def test_domain_decomposition_is_the_one_process_run(one_process, tmp_path, ranks):
-    """Each rank owns a domain, imports its SPH halos and its locally essential tree; after
-    10 steps every particle's state is one process's bit for bit (the same neighbours and
-    tree nodes, summed in the same order), and the statistics, whose sums the ranks add,
-    are to rounding."""
-    result = mpirun(ranks, "run", SCENE, "--out", str(tmp_path), "--steps", "10", *SETTINGS, *DOMAINS)
+@pytest.mark.parametrize("ranks, gravity", [(2, "tree"), (4, "tree"), (2, "fmm")])
+def test_domain_decomposition_is_the_one_process_run(one_process, tmp_path, ranks, gravity):
+    """Each rank owns a domain, imports its SPH halos and its locally essential tree (the
+    fmm: gathered positions); after 10 steps every particle's state is one process's bit
+    for bit (the same neighbours and tree nodes, summed in the same order), and the
+    statistics, whose sums the ranks add, are to rounding."""
+    method = FMM if gravity == "fmm" else []
+    result = mpirun(ranks, "run", SCENE, "--out", str(tmp_path), "--steps", "10", *SETTINGS, *DOMAINS, *method)
     assert result.returncode == 0, result.stderr
-    assert_same_particles_and_statistics_to_rounding(tmp_path, one_process / "global", 10)
+    reference = one_process / ("fmm" if gravity == "fmm" else "global")
+    assert_same_particles_and_statistics_to_rounding(tmp_path, reference, 10)
 
 
 def test_a_density_halo_too_small_is_exchanged_again(one_process, tmp_path):
@@ -215,16 +223,6 @@ def test_a_density_halo_too_small_is_exchanged_again(one_process, tmp_path):
     assert result.returncode == 0, result.stderr
     assert int(result.stdout.split("exchanges")[1]) >= 2
     assert_same_particles_and_statistics_to_rounding(tmp_path / "out", one_process / "global", 10)
-
-
-def test_domains_checkpoint_resumes_on_other_ranks(one_process, tmp_path):
-    """A checkpoint of 2 domains (gathered on rank 0: one process's file) resumed on 4."""
-    first = mpirun(2, "run", SCENE, "--out", str(tmp_path), "--steps", "5", "--checkpoint-every", "5", *SETTINGS,
-                   *DOMAINS)  # fmt: skip
-    assert first.returncode == 0, first.stderr
-    resumed = mpirun(4, "resume", str(tmp_path), "--steps", "10", "--quiet")
-    assert resumed.returncode == 0, resumed.stderr
-    assert_same_particles_and_statistics_to_rounding(tmp_path, one_process / "global", 10)
 
 
 def test_domains_refuse_what_they_do_not_decompose(tmp_path):

@@ -686,7 +686,8 @@ class DomainDecomposition(Backend):
         nodes = self._node_arrays(table, numbering, count, start, given)
         new = numbering[0]
         own_new = new[own_nodes]
-        own_count, own_parent, own_children = count[own_nodes], table.parent_count[own_nodes], nodes["child_count"][own_new]
+        own_count, own_parent = count[own_nodes], table.parent_count[own_nodes]
+        own_children = nodes["child_count"][own_new]
         size = gravity.group_size
         is_group = ((own_count <= size) & (own_parent > size)) | ((own_count > size) & (own_children == 0))
         groups = own_new[is_group][np.argsort(start[own_nodes][is_group], kind="stable")]

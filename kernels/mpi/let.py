@@ -275,9 +275,10 @@ def export(nodes: dict[str, np.ndarray], roots: np.ndarray, units: np.ndarray, b
     key, kind, first particle (own index), moments."""
 
     def accepted(which):
-        return accepted_for_boxes(nodes["com"][which].astype(np.float64), nodes["depth"][which],
-                                  nodes["lower"][which].astype(np.float64), nodes["upper"][which].astype(np.float64),
-                                  nodes["offset"][which].astype(np.float64), box_lower, box_upper, box_size, theta)  # fmt: skip
+        com, lower, upper, offset = (nodes[name][which].astype(np.float64) for name in ("com", "lower", "upper",
+                                                                                      "offset"))  # fmt: skip
+        depth = nodes["depth"][which]
+        return accepted_for_boxes(com, depth, lower, upper, offset, box_lower, box_upper, box_size, theta)
 
     opened = ~accepted(roots)
     current = roots[opened]
@@ -289,8 +290,9 @@ def export(nodes: dict[str, np.ndarray], roots: np.ndarray, units: np.ndarray, b
     round_number = 0
     row_base = 0
     while len(current):
-        pieces.append({"node": current, "unit": unit, "parent": parent_row, "round": np.full(len(current), round_number),
-                       "sibling": sibling, "kind": kind})  # fmt: skip
+        rounds = np.full(len(current), round_number)
+        pieces.append({"node": current, "unit": unit, "parent": parent_row, "round": rounds, "sibling": sibling,
+                       "kind": kind})  # fmt: skip
         expand = np.flatnonzero(kind == INTERNAL)
         counts = nodes["child_count"][current[expand]]
         owner = np.repeat(expand, counts)
