@@ -158,8 +158,7 @@ class DomainDecomposition(Backend):
         self._hydro = None
         self._work: Backend | None = None  # own particles and a halo, for the SPH passes
         self._work_own = slice(0, 0)  # where the own particles lie in it
-        self._cell_reach = None
-        self._gravity_local: Backend | None = None  # every particle (gravity, for now)
+        self._gravity_local: Backend | None = None  # every particle's position and mass (fmm, direct)
         self.received_bytes = 0
         self.sent_bytes = 0
         self.seconds = {"waiting": 0.0, "exchange": 0.0}
