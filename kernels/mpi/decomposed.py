@@ -70,6 +70,7 @@ from .let import (
     moment_rows,
     moments_of_rows,
     numbered,
+    ranges,
     subtrees,
     top_tree,
     units_of,
@@ -602,37 +603,25 @@ class DomainDecomposition(Backend):
         lower = slice(*widths[[MOMENTS.index("lower"), MOMENTS.index("lower") + 1]])
         upper = slice(*widths[[MOMENTS.index("upper"), MOMENTS.index("upper") + 1]])
         exports, particles = [], []
-        position = self._own_arrays(("position", "mass"))
         for d in range(self.ranks):
             boxes = unit_moments[self.unit_domain == d]
-            rows = {} if d == self.rank else export(nodes, new[own_rows], own_units, boxes[:, lower], boxes[:, upper],
-                                                     self.key_box.size, gravity.theta)  # fmt: skip
-            rows = rows or self._no_rows()
+            roots = new[own_rows] if d != self.rank else np.zeros(0, np.int64)  # nothing for this rank itself
+            rows = export(nodes, roots, own_units, boxes[:, lower], boxes[:, upper], self.key_box.size, gravity.theta)
             exports.append(rows)
-            leaves = np.flatnonzero(rows["kind"] == LEAF)
-            lengths = rows["count"][leaves]
-            index = np.repeat(rows["start"][leaves], lengths) + (
-                np.arange(lengths.sum()) - np.repeat(np.cumsum(lengths) - lengths, lengths))
-            particles.append(index)
+            leaves = rows["kind"] == LEAF
+            particles.append(ranges(rows["start"][leaves], rows["count"][leaves]))
         sent_rows = np.array([len(rows["unit"]) for rows in exports], dtype=np.int64)
         all_rows = {name: np.concatenate([rows[name] for rows in exports]) for name in exports[0]}
         imported = self._send_rows(all_rows, np.arange(int(sent_rows.sum())), sent_rows)
+        received_rows = self._received_counts
         sent_particles = np.array([len(index) for index in particles], dtype=np.int64)
-        arrays = {"position": position["position"], "mass": position["mass"], "key": self.keys}
-        imported_particles = self._send_rows(arrays, np.concatenate(particles), sent_particles)
-        received_rows = np.array(self.comm.alltoall([int(c) for c in sent_rows]), dtype=np.int64)
+        own_particles = {**self._own_arrays(("position", "mass")), "key": self.keys}
+        imported_particles = self._send_rows(own_particles, np.concatenate(particles), sent_particles)
         self._assemble_and_walk(gravity, table, unit_rows, own_nodes, foreign_rows, unit_moments, imported,
-                                received_rows, imported_particles)  # fmt: skip
-
-    @staticmethod
-    def _no_rows() -> dict[str, np.ndarray]:
-        integer = np.zeros(0, np.int64)
-        return {"unit": integer, "parent": integer, "round": integer, "sibling": integer, "kind": integer,
-                "depth": integer, "count": integer, "key": np.zeros(0, np.uint64), "start": integer,
-                "moments": np.zeros((0, sum(MOMENT_WIDTHS.values())))}  # fmt: skip
+                                received_rows, own_particles, imported_particles)  # fmt: skip
 
     def _assemble_and_walk(self, gravity, table, unit_rows, own_nodes, foreign_rows, unit_moments, imported,
-                           received_rows, imported_particles) -> None:  # fmt: skip
+                           received_rows, own_particles, imported_particles) -> None:  # fmt: skip
         """The locally essential tree (the top tree, the own subtrees, the imported ones),
         its particles (own and imported, in key order) and the walk of the own groups."""
         n_own = len(self.keys)
@@ -643,18 +632,17 @@ class DomainDecomposition(Backend):
         raw = np.empty(n_rows, dtype=np.int64)  # each imported row's node in the table
         raw[is_root] = unit_rows[rows["unit"][is_root]]
         n_table = len(table)
-        raw[~is_root] = n_table + np.arange(int((~is_root).sum()))
-        parent_raw = raw[np.where(is_root, 0, source_first + rows["parent"])]
-        children = NodeTable(
-            parent=np.zeros(int((~is_root).sum()), np.int64), sibling=rows["sibling"][~is_root],
-            level=table.level[unit_rows[rows["unit"][~is_root]]] + rows["round"][~is_root],
-            start=np.zeros(int((~is_root).sum()), np.int64), count=rows["count"][~is_root],
-            parent_count=np.zeros(int((~is_root).sum()), np.int64), depth=rows["depth"][~is_root],
-            key=rows["key"][~is_root], unit=np.full(int((~is_root).sum()), -1, np.int64),
-        )  # fmt: skip
-        table.attach(children, np.zeros(0, np.int64))
-        table.parent[n_table:] = parent_raw[~is_root]
-        table.parent_count[n_table:] = table.count[table.parent[n_table:]]
+        below = ~is_root
+        n_below = int(below.sum())
+        raw[below] = n_table + np.arange(n_below)
+        parent = raw[source_first[below] + rows["parent"][below]]
+        table.extend(NodeTable(
+            parent=parent, sibling=rows["sibling"][below],
+            level=table.level[unit_rows[rows["unit"][below]]] + rows["round"][below],
+            start=np.zeros(n_below, np.int64), count=rows["count"][below], parent_count=np.zeros(n_below, np.int64),
+            depth=rows["depth"][below], key=rows["key"][below], unit=np.full(n_below, -1, np.int64),
+        ))  # fmt: skip
+        table.parent_count[n_table:] = table.count[parent]  # a parent may be one of these nodes
 
         # the particles: own and imported, in key order (the own ones stay one range)
         keys = np.concatenate([self.keys, imported_particles["key"]])
@@ -669,7 +657,7 @@ class DomainDecomposition(Backend):
         first_particle = np.concatenate([[0], np.cumsum(lengths)[:-1]]).astype(np.int64)
         start = table.start.copy()
         start[own_nodes] += before
-        start[raw[leaf_rows]] = where[n_own + first_particle] if len(leaf_rows) else start[raw[leaf_rows]]
+        start[raw[leaf_rows]] = where[n_own + first_particle]
         count = table.count.copy()
         given = np.zeros((len(table), unit_moments.shape[1]))
         expanded = np.zeros(len(table), dtype=bool)
@@ -692,8 +680,8 @@ class DomainDecomposition(Backend):
         groups = own_new[is_group][np.argsort(start[own_nodes][is_group], kind="stable")]
 
         n_local = len(order)
-        particles = {name: np.concatenate([own, imported_particles[name]])[order]
-                     for name, own in self._own_arrays(("position", "mass")).items()}  # fmt: skip
+        particles = {name: np.concatenate([own_particles[name], imported_particles[name]])[order]
+                     for name in ("position", "mass")}  # fmt: skip
         active = np.zeros(n_local, dtype=np.int32)
         active[before : before + n_own] = 1
         self.imported_tree = {"nodes": int(np.count_nonzero(~is_root)), "particles": int(n_local - n_own)}

@@ -25,6 +25,7 @@ then visits what it visits in one process, in the same order, with the same numb
 
 from __future__ import annotations
 
+from collections import deque
 from dataclasses import dataclass
 
 import numpy as np
@@ -44,6 +45,17 @@ def digit(keys: np.ndarray, depth) -> np.ndarray:
     """Octal digit of keys at tree depth (0: the top three bits), as tree.digit."""
     return ((keys >> (np.uint64(3) * (np.uint64(BITS_PER_AXIS - 1) - np.asarray(depth, dtype=np.uint64))))
             & np.uint64(7)).astype(np.int64)  # fmt: skip
+
+
+def offsets_within(lengths: np.ndarray) -> np.ndarray:
+    """0, 1, .., n_k - 1 for each length n_k in turn: each item's place in its run."""
+    lengths = np.asarray(lengths, dtype=np.int64)
+    return np.arange(lengths.sum()) - np.repeat(np.cumsum(lengths) - lengths, lengths)
+
+
+def ranges(starts: np.ndarray, lengths: np.ndarray) -> np.ndarray:
+    """The indices start_k .. start_k + n_k - 1 of each range in turn."""
+    return np.repeat(np.asarray(starts, dtype=np.int64), lengths) + offsets_within(lengths)
 
 
 def common_digits(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -78,7 +90,7 @@ class NodeTable:
     """Nodes in no particular numbering: each one's parent (an index here, -1 for the
     root), rank among its siblings (octant order), tree level (root 0), and the fields of
     the backend's tree (start, count, parent_count, depth, key); unit: the unit a node is
-    the root of (-1 otherwise); given: its moments are given (it holds no particles)."""
+    the node of (-1 otherwise)."""
 
     parent: np.ndarray
     sibling: np.ndarray
@@ -97,26 +109,27 @@ class NodeTable:
     def __len__(self) -> int:
         return len(self.parent)
 
+    def extend(self, other: NodeTable) -> None:
+        """Add other's nodes as they are (their parents already index this table)."""
+        for name in self.__dataclass_fields__:
+            setattr(self, name, np.concatenate([getattr(self, name), getattr(other, name)]))
+
     def attach(self, other: NodeTable, roots: np.ndarray) -> None:
         """Add other's nodes below this table's nodes roots: a parent p >= 0 of other is its
         node p, a parent -2 - k this table's node roots[k]."""
-        shift = len(self)
-        for name in self.__dataclass_fields__:
-            values = getattr(other, name)
-            if name == "parent":
-                below_root = values < 0
-                values = values + shift
-                values[below_root] = roots[-2 - (values[below_root] - shift)]
-            setattr(self, name, np.concatenate([getattr(self, name), values]))
+        below_root = other.parent < 0
+        parent = other.parent + len(self)
+        parent[below_root] = roots[-2 - other.parent[below_root]]
+        self.extend(NodeTable(**{**vars(other), "parent": parent}))
 
 
 def top_tree(first_key: np.ndarray, last_key: np.ndarray, count: np.ndarray, leaf_size: int) -> NodeTable:
     """The nodes above the units and the units' own nodes (module docstring), from the
     units' first and last keys and particle counts (Morton order)."""
     rows = []  # parent, sibling, level, count, parent_count, depth, key, unit
-    pending = [(0, len(count), -1, 0, 0, 0, ROOT_PARENT_COUNT)]  # units [a, b), parent, sibling, level, depth, ...
+    pending = deque([(0, len(count), -1, 0, 0, 0, ROOT_PARENT_COUNT)])  # units [a, b), parent, sibling, level, ...
     while pending:
-        a, b, parent, sibling, level, start_depth, parent_count = pending.pop(0)
+        a, b, parent, sibling, level, start_depth, parent_count = pending.popleft()
         total = int(count[a:b].sum())
         index = len(rows)
         if b - a == 1:  # a unit's node: split (later) as the builder splits it
@@ -164,8 +177,7 @@ def subtrees(keys: np.ndarray, roots: NodeTable, root_index: np.ndarray, leaf_si
             break
         lengths = count[splitting]
         owner = np.repeat(splitting, lengths)
-        offsets = np.arange(lengths.sum()) - np.repeat(np.cumsum(lengths) - lengths, lengths)
-        index = start[owner] + offsets
+        index = ranges(start[splitting], lengths)
         octant = digit(keys[index], depth[owner])
         change = np.ones(len(index), dtype=bool)
         change[1:] = (owner[1:] != owner[:-1]) | (octant[1:] != octant[:-1])
@@ -173,8 +185,7 @@ def subtrees(keys: np.ndarray, roots: NodeTable, root_index: np.ndarray, leaf_si
         child_owner = owner[change]
         child_count = np.diff(np.concatenate([np.flatnonzero(change), [len(index)]]))
         first_of_owner = np.flatnonzero(np.concatenate([[True], child_owner[1:] != child_owner[:-1]]))
-        siblings = np.diff(np.append(first_of_owner, len(child_owner)))
-        sibling = np.arange(len(child_owner)) - np.repeat(first_of_owner, siblings)
+        sibling = offsets_within(np.diff(np.append(first_of_owner, len(child_owner))))
         parents = parent_in_table[child_owner] if is_root else first_index + child_owner
         children = NodeTable(
             parent=parents.astype(np.int64), sibling=sibling.astype(np.int64),
@@ -186,9 +197,7 @@ def subtrees(keys: np.ndarray, roots: NodeTable, root_index: np.ndarray, leaf_si
         if is_root:
             roots.depth[root_index] = depth
         first_index = len(table)
-        table.parent = np.concatenate([table.parent, children.parent])
-        for name in ("sibling", "level", "start", "count", "parent_count", "depth", "key", "unit"):
-            setattr(table, name, np.concatenate([getattr(table, name), getattr(children, name)]))
+        table.extend(children)
         start, count, depth, level = children.start, children.count, children.depth.copy(), children.level
         is_root = False
     if is_root:
@@ -249,7 +258,9 @@ def accepted_for_boxes(com, depth, lower, upper, offset, box_lower, box_upper, b
 
 def moment_rows(nodes: dict[str, np.ndarray], which: np.ndarray) -> np.ndarray:
     """The moments (MOMENTS) of the nodes which, as rows of float64 (exact for float32)."""
-    return np.concatenate([nodes[name][which].reshape(len(which), -1).astype(np.float64) for name in MOMENTS], axis=1)
+    return np.concatenate(
+        [nodes[name][which].reshape(len(which), MOMENT_WIDTHS[name]).astype(np.float64) for name in MOMENTS], axis=1
+    )
 
 
 def moments_of_rows(rows: np.ndarray, real) -> dict[str, np.ndarray]:
@@ -272,7 +283,7 @@ def export(nodes: dict[str, np.ndarray], roots: np.ndarray, units: np.ndarray, b
     breadth first from each root not accepted for every box, each child accepted (moments,
     FRONTIER), an opened leaf (LEAF, with its particles) or opened with children (INTERNAL).
     Rows: unit, parent (a row, -1 for a root), round (0 for a root), sibling, depth, count,
-    key, kind, first particle (own index), moments."""
+    key, kind, first particle (own index), moments; none for no roots."""
 
     def accepted(which):
         com, lower, upper, offset = (nodes[name][which].astype(np.float64) for name in ("com", "lower", "upper",
@@ -296,7 +307,7 @@ def export(nodes: dict[str, np.ndarray], roots: np.ndarray, units: np.ndarray, b
         expand = np.flatnonzero(kind == INTERNAL)
         counts = nodes["child_count"][current[expand]]
         owner = np.repeat(expand, counts)
-        offsets = np.arange(counts.sum()) - np.repeat(np.cumsum(counts) - counts, counts)
+        offsets = offsets_within(counts)
         children = nodes["first_child"][current[owner]] + offsets
         is_accepted = accepted(children)
         kind = np.where(is_accepted, FRONTIER, np.where(nodes["child_count"][children] > 0, INTERNAL, LEAF))
@@ -306,8 +317,9 @@ def export(nodes: dict[str, np.ndarray], roots: np.ndarray, units: np.ndarray, b
         row_base += len(current)
         current = children
         round_number += 1
-    if not pieces:
-        return {}
+    empty = np.zeros(0, np.int64)
+    pieces = pieces or [{"node": empty, "unit": empty, "parent": empty, "round": empty, "sibling": empty,
+                         "kind": empty}]  # fmt: skip
     rows = {name: np.concatenate([piece[name] for piece in pieces]) for name in pieces[0]}
     node = rows.pop("node")
     for name in ("depth", "count", "key", "start"):
