@@ -449,6 +449,14 @@ class Backend(abc.ABC):
         material is then its interface density (kernels/interface_density.py), and the
         stats count those particles (interface_particles)."""
 
+    def resize(self, n: int) -> None:
+        """Hold n particles from now on, their arrays undefined until set_arrays (then
+        sort), keeping what was made for the last count where it still serves (grown
+        buffers, compiled state, the material table).  The MPI domains resize their local
+        backends every step (kernels/mpi/decomposed.py); a backend that cannot raises
+        NotImplementedError, and they make a new one."""
+        raise NotImplementedError(f"the {self.name} backend does not resize")
+
     def density_search_support(self) -> np.ndarray | None:
         """The largest support radius each particle's smoothing-length solve searched in the
         last density pass, or None where a backend does not record it.  An MPI domain's

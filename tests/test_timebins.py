@@ -169,12 +169,14 @@ def test_steps_log_the_updates(tmp_path):
     assert updates[0] == 800 and all(u > 800 for u in updates[1:])  # a big step holds several sub-steps
 
 
-@pytest.mark.parametrize("method", ["tree", "fmm"])
-def test_active_stages_leave_the_inactive_particles_as_they_were(method):
+@pytest.mark.parametrize("method, chosen", [("tree", "scattered"), ("fmm", "scattered"), ("tree", "slab")])
+def test_active_stages_leave_the_inactive_particles_as_they_were(method, chosen):
     """What Backend.active_stages promises, for taichi's density, SPH forces and gravity:
     with active_only the active particles get what a call for all gives them (to the h
     solve's rounding) and the others' outputs are untouched, bit for bit, so the
-    simulator gives nothing back."""
+    simulator gives nothing back.  Active particles scattered, or one slab of them (an MPI
+    domain's, or a shock front's): the force pass then skips the inactive particles whose
+    support misses the active ones' box, and must keep those just outside it."""
     from kernels.interface import ACTIVE_STAGE_OUTPUTS
 
     scene = sim.load_scene(
@@ -189,7 +191,11 @@ def test_active_stages_leave_the_inactive_particles_as_they_were(method):
     b.sort()
     b.build_grid(simulation.hydro)
     b.build_tree(simulation.gravity)
-    active = np.random.default_rng(2).random(b.n) < 0.3
+    if chosen == "slab":
+        x = b.get_arrays("position")["position"][:, 0]
+        active = x < np.quantile(x, 0.3)
+    else:
+        active = np.random.default_rng(2).random(b.n) < 0.3
     b.set_arrays(active=active.astype(np.int32))
     for stage, call, params in (
         ("density", b.density, simulation.hydro),

@@ -157,7 +157,8 @@ class DomainDecomposition(Backend):
         self.top_level: int | None = None
         self.keys = None  # the own particles' Morton keys (sorted), from the last sort
         self._hydro = None
-        self._work: Backend | None = None  # own particles and a halo, for the SPH passes
+        self._work: Backend | None = None  # own particles and a halo, for the SPH passes (None: not made this step)
+        self._kept: dict[str, Backend] = {}  # the local backends resized from step to step (_kept_local)
         self._work_own = slice(0, 0)  # where the own particles lie in it
         self._gravity_local: Backend | None = None  # every particle's position and mass (fmm, direct)
         self.received_bytes = 0
@@ -178,6 +179,20 @@ class DomainDecomposition(Backend):
         if self.table is not None:
             local.set_materials(self.table)
         return local
+
+    def _kept_local(self, role: str, n: int) -> Backend:
+        """The local backend kept for role ("work": own and halo; "walk": own and imported
+        tree), resized to n particles: its grown buffers and compiled state carry over
+        from step to step (a new one where the backend cannot resize)."""
+        local = self._kept.get(role)
+        if local is not None:
+            try:
+                local.resize(n)
+                return local
+            except NotImplementedError:
+                pass
+        self._kept[role] = self._new_local(n)
+        return self._kept[role]
 
     def _own_arrays(self, names) -> dict[str, np.ndarray]:
         return self.own.get_arrays(*names)
@@ -210,8 +225,9 @@ class DomainDecomposition(Backend):
 
     def set_materials(self, table) -> None:
         self.table = table
-        if self.own is not None:
-            self.own.set_materials(table)
+        for local in (self.own, *self._kept.values()):
+            if local is not None:
+                local.set_materials(table)
 
     def save_state(self):
         return {"own": self.own, "saved": self.own.save_state(), "counts": self.counts.copy(), "key_box": self.key_box,
@@ -439,7 +455,7 @@ class DomainDecomposition(Backend):
         self.halo_particles = len(index)
 
         def build():
-            self._work = self._new_local(len(active))
+            self._work = self._kept_local("work", len(active))
             self._work.set_arrays(**merged, active=active)
             self._work.sort(self.key_box)
             if not np.array_equal(self._work.get_arrays("id")["id"], merged["id"]):  # host keys = backend keys
@@ -687,7 +703,7 @@ class DomainDecomposition(Backend):
         self.imported_tree = {"nodes": int(np.count_nonzero(~is_root)), "particles": int(n_local - n_own)}
 
         def walk():
-            local = self._new_local(n_local)
+            local = self._kept_local("walk", n_local)
             local.set_arrays(**particles, active=active, id=np.arange(n_local, dtype=np.int32))
             local.sort(self.key_box)
             if not np.array_equal(local.get_arrays("id")["id"], np.arange(n_local)):

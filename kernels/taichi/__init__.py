@@ -63,38 +63,12 @@ class TaichiBackend(Backend):
         super().__init__(n, precision=precision, device=device, threads=threads, periodic_box=periodic_box)
         self._generation = runtime.init(device, precision, threads)
         self._ti_real = ti.f32 if precision == "f32" else ti.f64
-        self._arrays = {}
-        for name in VECTOR_ARRAYS:
-            self._arrays[name] = self._new_array(name)
-        for name in SCALAR_ARRAYS + INTEGER_ARRAYS:
-            self._arrays[name] = self._new_array(name)
-        self._scratch = {kind: self._new_array(kind) for kind in ("position", "mass", "id")}
-        real = self._ti_real
-        self._incoming_count = ti.ndarray(ti.i32, n)  # partners whose support holds a particle
-        self._incoming_offset = ti.ndarray(ti.i32, n)
-        self._incoming_fill = ti.ndarray(ti.i32, n)
-        self._incoming = ti.ndarray(ti.i32, n)
+        self._incoming = ti.ndarray(ti.i32, n)  # partners whose support holds a particle, grown on demand
         self._partner_pairs = ti.Vector.ndarray(2, ti.i32, n)  # (j, i), appended by sph_forces, grown on demand
         self._pair_total = ti.ndarray(ti.i32, 1)
-        self._balsara = ti.ndarray(real, n)
-        self._corrected_density = None  # the interface density pass's output, made when first needed
-        self._candidates = ti.ndarray(ti.i32, n)
-        self._iterations = ti.ndarray(ti.i32, n)
-        self._h_status = ti.ndarray(ti.i32, n)
-        self._searched_support = ti.ndarray(real, n)
-        self._interactions = ti.ndarray(ti.i32, n)
-        self._keys = ti.ndarray(ti.u64, n)
-        self._order = ti.ndarray(ti.i32, n)
-        self._bounds = ti.ndarray(ti.f64, 6 * block_count(n))  # per block of particles
-        self._dt = ti.ndarray(real, block_count(n))
-        self._summary_sums = ti.ndarray(ti.f64, (block_count(n), SUMMARY_SUMS))
-        self._summary_counts = ti.ndarray(ti.i32, (block_count(n), len(SUMMARY_COUNTS)))
         self._grid = NeighbourGrid()
         self._materials = None  # the material table's device arrays (set_materials)
         self._eos_counts = ti.ndarray(ti.i32, len(EOS_COUNTS))
-        # the neighbours the density pass finds, for the force pass (open boxes, while it fits)
-        fits = n * NEIGHBOUR_LIST_CAPACITY * 4 <= NEIGHBOUR_LIST_BYTES
-        self._lists_fit = fits and not self.periodic
         self._neighbour_list = None  # made by the first density pass (a backend for gravity alone has none)
         self._listed = None  # the kernel gamma of the list, if it is that of the current particles and h
         self._listed_active_only = False  # the list is fresh for the active particles alone
@@ -108,7 +82,50 @@ class TaichiBackend(Backend):
         self._sample_order = None
         self._backup = None  # device copies for rolling a failed step back
         self._periodic_box = ti.math.vec3(*self.periodic_box)
+        self._allocate_particles()
         runtime.register(self)
+
+    def _allocate_particles(self) -> None:
+        """The arrays of self.n particles; of the rest, what was made for another count."""
+        n, real = self.n, self._ti_real
+        self._arrays = {name: self._new_array(name) for name in VECTOR_ARRAYS + SCALAR_ARRAYS + INTEGER_ARRAYS}
+        self._scratch = {kind: self._new_array(kind) for kind in ("position", "mass", "id")}
+        self._incoming_count = ti.ndarray(ti.i32, n)
+        self._incoming_offset = ti.ndarray(ti.i32, n)
+        self._incoming_fill = ti.ndarray(ti.i32, n)
+        self._balsara = ti.ndarray(real, n)
+        self._candidates = ti.ndarray(ti.i32, n)
+        self._iterations = ti.ndarray(ti.i32, n)
+        self._h_status = ti.ndarray(ti.i32, n)
+        self._searched_support = ti.ndarray(real, n)
+        self._interactions = ti.ndarray(ti.i32, n)
+        self._keys = ti.ndarray(ti.u64, n)
+        self._order = ti.ndarray(ti.i32, n)
+        self._bounds = ti.ndarray(ti.f64, 6 * block_count(n))  # per block of particles
+        self._dt = ti.ndarray(real, block_count(n))
+        self._summary_sums = ti.ndarray(ti.f64, (block_count(n), SUMMARY_SUMS))
+        self._summary_counts = ti.ndarray(ti.i32, (block_count(n), len(SUMMARY_COUNTS)))
+        # the neighbours the density pass finds, for the force pass (open boxes, while it fits);
+        # a longer list than n needs serves (each particle's slots start at i * capacity)
+        self._lists_fit = n * NEIGHBOUR_LIST_CAPACITY * 4 <= NEIGHBOUR_LIST_BYTES and not self.periodic
+        if self._neighbour_list is not None and self._neighbour_list.shape[0] < n * NEIGHBOUR_LIST_CAPACITY:
+            self._neighbour_list = None
+        self._listed = None
+        if self._tree is not None:
+            self._tree.resize(n)
+        self._corrected_density = self._at_interface = None  # the interface density's, made when first needed
+        self._limiter_arrays = self._host_inputs = self._sample_order = self._backup = None
+
+    def resize(self, n: int) -> None:
+        """Hold n particles from now on, their arrays undefined until set_arrays (then sort).
+        The buffers that do not scale with n exactly are kept: the partner pairs and the
+        neighbour list while long enough, the grid's hash table, the tree's nodes, the
+        material table.  A backend resized every step (an MPI rank's own particles and
+        halo) then allocates only its particle arrays, and its pair list grows once."""
+        runtime.check_generation(self._generation)
+        if n != self.n:
+            self.n = n
+            self._allocate_particles()
 
     def save_state(self):
         """Copies of every particle array, kept on the device."""
@@ -403,7 +420,7 @@ class TaichiBackend(Backend):
             return everywhere
         origin = active.min(axis=0)
         extent = float((active.max(axis=0) - origin).max())
-        floor = 1e-6 * (1.0 + float(np.abs(origin).max()))  # cell indices of far particles fit in an i32
+        floor = 1e-6 * (1.0 + float(np.abs(origin).max()))  # cells of some size, when the active ones coincide
         size = max(extent / ACTIVE_CELLS, floor) * (1 + 1e-6)
         cell = np.minimum(((active - origin) / size).astype(np.int64), ACTIVE_CELLS - 1)
         side = ACTIVE_CELLS + 1  # a zero plane below each axis, for the table's differences

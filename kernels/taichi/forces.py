@@ -217,15 +217,21 @@ def active_partner_batch(sums, i, x_image, support, found: ti.template(), n_foun
 def active_in_cube(counts: ti.template(), origin, cell_size, x, half_side):
     """The active particles in the coarse cells that the cube of half side half_side around
     x touches, from the summed-area table counts (counts[a, b, c]: those in the cells below
-    a, b, c along each axis)."""
+    a, b, c along each axis); none where the cube misses the coarse grid (the cell indices
+    are compared as floats, so a far particle's do not overflow)."""
     cells = counts.shape[0] - 1
-    lo = ti.math.clamp(ti.floor((x - half_side - origin) / cell_size, ti.i32), 0, cells - 1)
-    hi = ti.math.clamp(ti.floor((x + half_side - origin) / cell_size, ti.i32), 0, cells - 1) + 1
-    return (
-        counts[hi[0], hi[1], hi[2]] - counts[lo[0], hi[1], hi[2]] - counts[hi[0], lo[1], hi[2]]
-        - counts[hi[0], hi[1], lo[2]] + counts[lo[0], lo[1], hi[2]] + counts[lo[0], hi[1], lo[2]]
-        + counts[hi[0], lo[1], lo[2]] - counts[lo[0], lo[1], lo[2]]
-    )  # fmt: skip
+    lo_cell = (x - half_side - origin) / cell_size
+    hi_cell = (x + half_side - origin) / cell_size
+    total = 0
+    if hi_cell.min() >= 0.0 and lo_cell.max() < cells:
+        lo = ti.cast(ti.floor(ti.math.clamp(lo_cell, 0.0, cells - 1.0)), ti.i32)
+        hi = ti.cast(ti.floor(ti.math.clamp(hi_cell, 0.0, cells - 1.0)), ti.i32) + 1
+        total = (
+            counts[hi[0], hi[1], hi[2]] - counts[lo[0], hi[1], hi[2]] - counts[hi[0], lo[1], hi[2]]
+            - counts[hi[0], hi[1], lo[2]] + counts[lo[0], lo[1], hi[2]] + counts[lo[0], hi[1], lo[2]]
+            + counts[hi[0], lo[1], lo[2]] - counts[lo[0], lo[1], lo[2]]
+        )  # fmt: skip
+    return total
 
 
 @ti.kernel

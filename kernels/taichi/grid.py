@@ -310,7 +310,7 @@ class NeighbourGrid:
 
     def build(self, keys, position, box: KeyBox, support_lo: float, support_hi: float, cells_per_support: int) -> None:
         n = keys.shape[0]
-        if self.coordinates is None:
+        if self.coordinates is None or self.coordinates[0].shape[0] != n:
             self.coordinates = tuple(ti.ndarray(position.dtype, n) for _ in range(3))
         split_coordinates(position, *self.coordinates)
         level_lo, level_hi = grid_levels(box, support_lo, support_hi, cells_per_support)

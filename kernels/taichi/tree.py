@@ -282,6 +282,14 @@ class Octree:
         self._scratch = None
         self._scratch_shape = None
 
+    def resize(self, n_particles: int) -> None:
+        """Serve n_particles from now on; the node arrays are kept (build() or load() follows)."""
+        self.n_particles = n_particles
+        self.group_node = ti.ndarray(ti.i32, n_particles)
+        self.n_groups = 0
+        self.levels = []
+        self.given_groups = None
+
     def _allocate(self, capacity: int) -> None:
         """Node arrays for capacity nodes, keeping the first self.capacity nodes' values."""
         real, old = self._real, {name: getattr(self, name, None) for name in self.NODE_ARRAYS}
