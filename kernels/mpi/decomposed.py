@@ -288,8 +288,10 @@ class DomainDecomposition(Backend):
 
     def _particle_cost(self) -> np.ndarray:
         """Each own particle's cost in seconds: the last evaluation's SPH and gravity time
-        (of all ranks) shared out by neighbour and interaction counts (before one: one plus
-        the neighbour count)."""
+        (of all ranks, each its local work without the wait for the others) shared out by
+        neighbour and interaction counts (before one: one plus the neighbour count).  The
+        rates are global: one rank's own rates jitter with the machine's noise, and a cut
+        that follows them swings by a tenth of the particles from step to step."""
         neighbours = np.zeros(len(self.keys) if self.keys is not None else self.own.n)
         if self._hydro is not None:
             neighbours = self._own_arrays(("neighbour_count",))["neighbour_count"].astype(np.float64)
@@ -464,6 +466,18 @@ class DomainDecomposition(Backend):
 
         agreed(self.comm, build, self.seconds)
 
+    def _local_work(self, kind: str, evaluate: Callable[[], object]):
+        """evaluate() on every rank (agreed), its seconds on this rank alone, without the
+        wait for the others, added to stage_work[kind]: the cost of the next cut."""
+
+        def timed():
+            started = time.perf_counter()
+            result = evaluate()
+            self.stage_work[kind] += time.perf_counter() - started
+            return result
+
+        return agreed(self.comm, timed, self.seconds)
+
     def build_grid(self, hydro) -> StageStats:
         """The grid is built with the halo, in density()."""
         self._hydro = hydro
@@ -481,6 +495,7 @@ class DomainDecomposition(Backend):
         self._own_cells = (coords, first, count)
         reach = HALO_MARGIN * largest
         self.density_exchanges = 0
+        self.stage_work["sph"] = 0.0
         names = ACTIVE_STAGE_OUTPUTS["density"]
         pending = np.ones(len(self.keys), dtype=bool)  # own particles whose solve is still to be done
         solved: dict[str, np.ndarray] = {}
@@ -488,9 +503,7 @@ class DomainDecomposition(Backend):
             self._select_halo(reach)
             self._make_work(pending)
             self.density_exchanges += 1
-            started = time.perf_counter()
-            agreed(self.comm, lambda: self._work.density(hydro, active_only=True), self.seconds)
-            self.stage_work["sph"] = time.perf_counter() - started
+            self._local_work("sph", lambda: self._work.density(hydro, active_only=True))
             searched = self._work.density_search_support()[self._work_own].astype(np.float64)
             needed = np.maximum.reduceat(np.where(pending, searched, 0.0), first)
             short = needed > reach
@@ -527,9 +540,7 @@ class DomainDecomposition(Backend):
         self._work.set_inactive_arrays(**merged)
         switched = hydro.viscosity_switch or hydro.conduction
         outputs = ACTIVE_STAGE_OUTPUTS["sph_forces"] + (SWITCH_FORCE_OUTPUTS if switched else ())
-        started = time.perf_counter()
-        agreed(self.comm, lambda: self._work.sph_forces(hydro, active_only=True), self.seconds)
-        self.stage_work["sph"] += time.perf_counter() - started
+        self._local_work("sph", lambda: self._work.sph_forces(hydro, active_only=True))
         result = self._work.get_arrays(*outputs)
         self.own.set_arrays(**{name: values[self._work_own] for name, values in result.items()})
         self._work = None
