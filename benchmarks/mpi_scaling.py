@@ -21,10 +21,12 @@ particles of its imported tree), against its share.  At more than one rank, each
 ``plan`` needs no MPI: it cuts the impact's initial conditions into P domains with
 kernels/mpi/domains.py, the plan of the domain decomposition, and counts what each rank
 would import (SPH halo, locally essential tree) and the bytes that makes per step, beside
-the replicated scheme's.  ``model`` fits those volumes against particles per rank, takes the
-per-particle stage costs of a one-rank run, and predicts the step time and efficiency of both
-schemes at 1e8 and 1e9 particles on 64-1024 ranks over 100 Gb/s and 10 Gb/s networks
-(assumptions in model's docstring), plotted beside the seed paper's Figure 6.
+the replicated scheme's.  ``model`` measures the domain scheme's volumes (a rank's halo,
+imported tree and bytes received per step, at 1e5 and 1e6 particles on 2-8 ranks), fits
+them against particles per rank, takes the per-particle stage costs of a one-rank run, and
+predicts the step time and efficiency of both schemes at 1e8 and 1e9 particles on 64-1024
+ranks over 100 Gb/s and 10 Gb/s networks (assumptions in model's docstring), plotted beside
+the seed paper's Figure 6.
 """
 
 from __future__ import annotations
@@ -40,6 +42,8 @@ from pathlib import Path
 
 import numpy as np
 from common import BENCHMARKS, ROOT, commit, log, machine, print_table, pyplot_or_none
+
+from kernels.mpi.decomposed import CELLS_PER_RANK
 
 STAGES = ("sort", "grid", "density", "eos", "sph_forces", "tree", "gravity", "integration")
 
@@ -73,6 +77,7 @@ def worker(args) -> None:
     if getattr(simulation, "decomposition", None) == "domains":
         mine["held"] = float(backend.counts[w.rank] + backend.halo_particles
                              + getattr(backend, "imported_tree", {}).get("particles", 0))  # fmt: skip
+        mine["particles"] = float(backend.counts[w.rank])
         mine["halo_particles"] = float(backend.halo_particles)
         mine["tree_particles"] = float(getattr(backend, "imported_tree", {}).get("particles", 0))
         mine["tree_nodes"] = float(getattr(backend, "imported_tree", {}).get("nodes", 0))
@@ -227,6 +232,32 @@ def power_law(x: np.ndarray, y: np.ndarray) -> tuple[float, float]:
     return float(np.exp(log_a)), float(b)
 
 
+MEASURED_VOLUMES = ((100_000, (2, 4, 8)), (1_000_000, (2, 4)))
+"""The domain runs whose volumes the model is fitted on: (N, rank counts); above 2 ranks
+oversubscribed, which changes the times but not what is sent and held."""
+
+
+def measured_volumes(args) -> list[dict]:
+    """What the largest rank of the domain scheme held and received per step, measured in
+    one timed step of each MEASURED_VOLUMES configuration, per particle of its share."""
+    rows = []
+    for n, rank_counts in MEASURED_VOLUMES:
+        for ranks in rank_counts:
+            every = launch(args, ranks, n, 1, "domains")["per_rank"]
+            share = n / ranks
+
+            def largest(name: str) -> float:
+                return max(rank[name] for rank in every)
+
+            rows.append({
+                "n": n, "ranks": ranks, "share": share, "imbalance": largest("particles") / share,
+                "halo_fraction": largest("halo_particles") / share,
+                "tree_particle_fraction": largest("tree_particles") / share, "tree_nodes": largest("tree_nodes"),
+                "received_per_particle": largest("received_bytes") / share,
+            })  # fmt: skip
+    return rows
+
+
 def model_command(args) -> None:
     """Step time and efficiency of both schemes at N = 1e8 and 1e9 on 64-1024 ranks.
 
@@ -235,17 +266,20 @@ def model_command(args) -> None:
       density and forces cost c_sph per particle; gravity costs a + b log10 N per particle
       (the walk's interactions grow with the depth); the sort, grid, tree build, equation of
       state and integration cost c_local per particle held.
-    - The domain scheme's volumes, from the plan of the impact's initial conditions
-      (kernels/mpi/domains.py) at 1e5 and 1e6 on 2-256 ranks: the halo, the imported tree's
-      particles and its nodes, each a power law in the particles per rank n = N/P, fitted
-      and extrapolated.  The top cells (32 per rank) are replicated.  The largest rank's
-      imbalance is the largest measured.
+    - The domain scheme's volumes, measured (MEASURED_VOLUMES: 1e5 particles on 2, 4 and 8
+      ranks, 1e6 on 2 and 4, the largest rank of each): the halo, the imported tree's
+      particles and nodes, and the bytes received per step (migration, both halo exchanges,
+      the imported tree), each a power law in the particles per rank n = N/P, fitted and
+      extrapolated (from n = 1.25e4-5e5 to 1e5-1.6e7).  Besides, every rank receives the
+      moments of every unit (32 per rank).  The imbalance is the largest measured.
     - Each rank evaluates its own particles (a fixed number of neighbours and interactions
-      per particle, as in one process); imported particles add to its local stages only.
+      per particle, as in one process); the halo and imported particles add to its local
+      stages only.
     - Messages: three exchanges per step (density halo, force halo, imported tree) with at
-      most 26 neighbouring domains each, plus an all-gather of the top cells (log2 P
-      messages); the replicated scheme's three Allgatherv, log2 P messages each.  Time per
-      message: latency + bytes / bandwidth; no overlap of communication with compute.
+      most 26 neighbouring domains each, plus an all-gather of the units' moments (log2 P
+      messages); the replicated scheme's three Allgatherv (60 bytes per particle of N, as
+      measured), log2 P messages each.  Time per message: latency + bytes / bandwidth; no
+      overlap of communication with compute.
     - Memory: 600 bytes per particle held.
     """
     base = {n: launch(args, 1, n, args.steps) for n in (100_000, 1_000_000)}
@@ -258,10 +292,17 @@ def model_command(args) -> None:
     def c_gravity(n_total: float) -> float:
         return g6 + gravity_per_decade * np.log10(n_total / 1e6)
 
-    volumes = [plan_volumes(n, p) for n in (100_000, 1_000_000) for p in (4, 16, 64, 256) if n / p >= 1000]
+    volumes = measured_volumes(args)
+    print_table(
+        ["N", "P", "N/P", "largest / (N/P)", "halo / (N/P)", "tree particles / (N/P)", "tree nodes imported",
+         "received per step / (N/P) [bytes]"],
+        [[v["n"], v["ranks"], v["share"], v["imbalance"], v["halo_fraction"], v["tree_particle_fraction"],
+          v["tree_nodes"], v["received_per_particle"]] for v in volumes],
+        f"Measured volumes of the domain scheme, largest rank, one step; commit {commit()}",
+    )  # fmt: skip
     share = np.array([v["share"] for v in volumes])
     fits = {name: power_law(share, np.array([max(v[name], 1e-12) for v in volumes]))
-            for name in ("halo_fraction", "tree_particle_fraction", "tree_nodes")}  # fmt: skip
+            for name in ("halo_fraction", "tree_particle_fraction", "tree_nodes", "received_per_particle")}  # fmt: skip
     imbalance = max(v["imbalance"] for v in volumes)
 
     def domains(n_total: float, ranks: int, bandwidth: float, latency: float) -> tuple[float, float]:
@@ -272,11 +313,9 @@ def model_command(args) -> None:
             return a * n**b
 
         halo, tree_particles = fitted("halo_fraction") * n, fitted("tree_particle_fraction") * n
-        nodes = fitted("tree_nodes")
         held = n + halo + tree_particles
         compute = imbalance * (n * (c_sph + c_gravity(n_total)) + held * c_local)
-        received = halo * (HALO_DENSITY_BYTES + HALO_FORCE_BYTES) + tree_particles * TREE_PARTICLE_BYTES
-        received += (nodes + 32 * ranks) * TREE_NODE_BYTES
+        received = fitted("received_per_particle") * n + CELLS_PER_RANK * ranks * TREE_NODE_BYTES
         messages = 3 * min(ranks - 1, 26) + np.log2(ranks)
         return compute + messages * latency + received / bandwidth, held * BYTES_PER_PARTICLE
 
