@@ -275,6 +275,11 @@ def model_command(args) -> None:
     - Each rank evaluates its own particles (a fixed number of neighbours and interactions
       per particle, as in one process); the halo and imported particles add to its local
       stages only.
+    - What the stages above do not cover (the host's copies in migration and in assembling
+      the halo and the tree, the wait for the slowest rank; for the replicated scheme its
+      own host work on all N) is a cost per particle held, calibrated on each scheme's
+      measured 2-rank step at 1e6 on this machine: the step beyond the modelled one,
+      divided by the particles a rank holds.
     - Messages: three exchanges per step (density halo, force halo, imported tree) with at
       most 26 neighbouring domains each, plus an all-gather of the units' moments (log2 P
       messages); the replicated scheme's three Allgatherv (60 bytes per particle of N, as
@@ -304,6 +309,7 @@ def model_command(args) -> None:
     fits = {name: power_law(share, np.array([max(v[name], 1e-12) for v in volumes]))
             for name in ("halo_fraction", "tree_particle_fraction", "tree_nodes", "received_per_particle")}  # fmt: skip
     imbalance = max(v["imbalance"] for v in volumes)
+    overhead = {"domains": 0.0, "replicated": 0.0}  # seconds per particle held, calibrated below
 
     def domains(n_total: float, ranks: int, bandwidth: float, latency: float) -> tuple[float, float]:
         n = n_total / ranks
@@ -314,22 +320,27 @@ def model_command(args) -> None:
 
         halo, tree_particles = fitted("halo_fraction") * n, fitted("tree_particle_fraction") * n
         held = n + halo + tree_particles
-        compute = imbalance * (n * (c_sph + c_gravity(n_total)) + held * c_local)
+        compute = imbalance * (n * (c_sph + c_gravity(n_total)) + held * (c_local + overhead["domains"]))
         received = fitted("received_per_particle") * n + CELLS_PER_RANK * ranks * TREE_NODE_BYTES
         messages = 3 * min(ranks - 1, 26) + np.log2(ranks)
         return compute + messages * latency + received / bandwidth, held * BYTES_PER_PARTICLE
 
     def replicated(n_total: float, ranks: int, bandwidth: float, latency: float) -> tuple[float, float]:
-        compute = n_total * (c_sph + c_gravity(n_total)) / ranks + n_total * c_local
+        compute = n_total * (c_sph + c_gravity(n_total)) / ranks + n_total * (c_local + overhead["replicated"])
         communication = 3 * np.log2(ranks) * latency + REPLICATED_BYTES * n_total * (ranks - 1) / ranks / bandwidth
         return compute + communication, n_total * BYTES_PER_PARTICLE
 
-    # the model against a measurement: replicated data, 1e6 particles, 2 ranks on this machine
-    measured = launch(args, 2, 1_000_000, args.steps, "replicated")
-    measured_efficiency = efficiency(base[1_000_000], measured)
+    # each scheme's overhead: its measured 2-rank step at 1e6 beyond the modelled one, per particle held
     bandwidth, latency = NETWORKS["100 Gb/s"]
-    predicted = 1e6 * (c_sph + c_gravity(1e6) + c_local) / (2 * replicated(1e6, 2, bandwidth, latency)[0])
-    log(f"replicated, 1e6 particles, 2 ranks: measured efficiency {measured_efficiency:.3f}, modelled {predicted:.3f}")
+    measured, bare = {}, {}
+    for scheme, model in (("domains", domains), ("replicated", replicated)):
+        result = launch(args, 2, 1_000_000, args.steps, scheme)
+        measured[scheme] = efficiency(base[1_000_000], result)
+        step, memory = model(1e6, 2, bandwidth, latency)
+        bare[scheme] = base[1_000_000]["slowest"]["step"] / (2 * step)
+        overhead[scheme] = max(result["slowest"]["step"] - step, 0.0) / (memory / BYTES_PER_PARTICLE)
+        log(f"{scheme}, 1e6 particles, 2 ranks: measured efficiency {measured[scheme]:.3f}, modelled without "
+            f"overhead {bare[scheme]:.3f}: overhead {overhead[scheme]:.3g} s per particle held")  # fmt: skip
 
     rows, curves = [], {}
     for n_total in (1e8, 1e9):
@@ -348,14 +359,16 @@ def model_command(args) -> None:
         ["N", "ranks", "network", "scheme", "step [s]", "efficiency", "memory per rank [GiB]"], rows,
         f"Model (assumptions: mpi_scaling.py model); per particle at 1 thread: c_sph {c_sph:.3g} s, gravity "
         f"{g6:.3g} s at 1e6 + {gravity_per_decade:.3g} s per decade of N, c_local {c_local:.3g} s; fitted on "
-        f"n = N/P: {fitted}; largest imbalance {imbalance:.3f}; commit {commit()}",
+        f"n = N/P: {fitted}; largest imbalance {imbalance:.3f}; overhead per particle held: "
+        f"{overhead['domains']:.3g} s (domains), {overhead['replicated']:.3g} s (replicated); commit {commit()}",
     )  # fmt: skip
-    print(f"\nreplicated data, 1e6 particles, 2 ranks on this machine: measured efficiency {measured_efficiency:.3f}, "
-          f"modelled {predicted:.3f}")  # fmt: skip
-    plot_model(curves, args.plot, (2, measured_efficiency))
+    for scheme in measured:
+        print(f"\n{scheme}, 1e6 particles, 2 ranks on this machine: measured efficiency {measured[scheme]:.3f}, "
+              f"modelled without the overhead {bare[scheme]:.3f}")  # fmt: skip
+    plot_model(curves, args.plot, measured)
 
 
-def plot_model(curves: dict, path: Path, measured: tuple[int, float]) -> None:
+def plot_model(curves: dict, path: Path, measured: dict[str, float]) -> None:
     plt = pyplot_or_none()
     if plt is None:
         return
@@ -366,7 +379,8 @@ def plot_model(curves: dict, path: Path, measured: tuple[int, float]) -> None:
         axis.plot(ranks, efficiency, styles[scheme], marker="o", markersize=3,
                   label=f"{scheme}, N = {n_total:.0e}, {network}")  # fmt: skip
     axis.plot(*PAPER_FIGURE_6, "k*", markersize=12, label="seed paper, Figure 6: 2.5e6 particles, 4 nodes")
-    axis.plot(*measured, "rs", markersize=8, label="measured: replicated, 1e6 particles, 2 ranks, this machine")
+    for (scheme, value), marker in zip(measured.items(), ("rs", "bD")):
+        axis.plot(2, value, marker, markersize=7, label=f"measured: {scheme}, 1e6 particles, 2 ranks, this machine")
     axis.set_xscale("log", base=2)
     axis.set_xlabel("MPI ranks (one core each)")
     axis.set_ylabel("parallel efficiency")

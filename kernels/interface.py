@@ -415,6 +415,13 @@ class Backend(abc.ABC):
     def get_arrays(self, *names: str) -> dict[str, np.ndarray]:
         """Return numpy copies of the named arrays, in the backend's current order."""
 
+    def gather_arrays(self, *names: str) -> dict[str, np.ndarray] | None:
+        """The named arrays of every particle, in the backend's order, on the rank that
+        writes the outputs (rank 0), and None on the other MPI ranks: an output's arrays
+        are held by the one rank that writes them.  Collective: under MPI every rank calls
+        it.  In one process this is get_arrays."""
+        return self.get_arrays(*names)
+
     def summarise(self, h_lo: float, h_hi: float) -> StateSummary:
         """The StateSummary of the particles now (h_lo <= h_hi: the accepted smoothing
         lengths).  Backends compute it on their device; this default reads the arrays."""

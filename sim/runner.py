@@ -50,11 +50,11 @@ class RunSummary:
 
 def write_state_snapshot(simulation: Simulation, directory: Path) -> Path:
     """The snapshot of the state now; under MPI every rank calls it (the particles are
-    gathered from their owners) and rank 0 writes it."""
-    arrays = simulation.particles(*SNAPSHOT_ARRAYS)
-    arrays["id"] = np.arange(simulation.n)
-    if not world().is_root:
+    gathered from their owners onto rank 0) and rank 0 writes it."""
+    arrays = simulation.gathered_particles(*SNAPSHOT_ARRAYS)
+    if arrays is None:
         return snapshot_path(directory, simulation.step_count)
+    arrays["id"] = np.arange(simulation.n)
     return write_snapshot(
         snapshot_path(directory, simulation.step_count), arrays, time=simulation.time, units=simulation.units,
         scene_text=json.dumps(simulation.scene.to_dict()), periodic_box=simulation.periodic_box,
@@ -123,7 +123,9 @@ def log_frame(recording, simulation: Simulation, step: int) -> None:
     """The particles to the recording: positions, density, masses and, with hydrodynamics,
     the smoothing lengths (the points' sizes and the cross-sections' thickness)."""
     names = ("position", "density", "mass") + (("smoothing_length",) if simulation.hydro else ())
-    p = simulation.particles(*names)
+    p = simulation.gathered_particles(*names)
+    if p is None:  # another MPI rank than 0: it took part in the gather
+        return
     recording.log_particles(
         step, simulation.time, p["position"], p["density"], mass=p["mass"], smoothing_length=p.get("smoothing_length")
     )
@@ -168,7 +170,7 @@ def run(
         steps_file.flush()
         if recording is not None:
             recording.flush()  # a killed run keeps every step logged so far
-        state = simulation.checkpoint_state()  # gathered on every rank
+        state = simulation.checkpoint_state()  # every rank takes part; rank 0 holds the arrays
         if writes:
             write_checkpoint(out_dir / CHECKPOINT, state, run_info)
         last_checkpoint = time.perf_counter()
@@ -213,8 +215,10 @@ def run(
 
         first_step = simulation.step_count
         if recording is not None:  # the material view: each particle's material, once (it does not change)
-            ids = simulation.particles("material_id")["material_id"]
-            recording.log_materials(ids, {int(i): material_name(i) for i in np.unique(ids)})
+            p = simulation.gathered_particles("material_id")
+            if p is not None:
+                ids = p["material_id"]
+                recording.log_materials(ids, {int(i): material_name(i) for i in np.unique(ids)})
         if resumed:
             if recording is not None:  # the first frame of the new recording: where it resumed
                 log_frame(recording, simulation, first_step)

@@ -274,12 +274,13 @@ class Simulation:
         self._eos_reported: set[str] = set()
 
     def checkpoint_state(self) -> dict:
-        """What a checkpoint holds (see sim.checkpoint)."""
+        """What a checkpoint holds (see sim.checkpoint); under MPI its arrays are gathered
+        on rank 0 alone (None on the others, which write nothing)."""
         from dataclasses import asdict
 
         return {
             "n": self.n,
-            "arrays": self.backend.get_arrays(*ALL_ARRAYS),
+            "arrays": self.backend.gather_arrays(*ALL_ARRAYS),
             "key_box": self.backend.sort_state(),
             "periodic_box": self.periodic_box,
             "time": self.time,
@@ -605,16 +606,15 @@ class Simulation:
 
     # -- reading the state -------------------------------------------------------------
     def particles(self, *names: str) -> dict[str, np.ndarray]:
-        """Particle arrays in id order (names from kernels.interface).  The ids are a
-        permutation of 0 .. n-1 (set at the start, checked in checkpoints), so putting each
-        value at its id is the order: a scatter, a third of the time of sorting the ids."""
-        arrays = self.backend.get_arrays("id", *names)
-        ids = arrays.pop("id")
-        ordered = {}
-        for name in names:
-            ordered[name] = np.empty_like(arrays[name])
-            ordered[name][ids] = arrays[name]
-        return ordered
+        """Particle arrays in id order (names from kernels.interface).  Under MPI every rank
+        calls it and gets every particle's (an output should use gathered_particles)."""
+        return in_id_order(self.backend.get_arrays("id", *names), names)
+
+    def gathered_particles(self, *names: str) -> dict[str, np.ndarray] | None:
+        """particles() for an output: on the rank that writes it (rank 0, or the one
+        process), and None on the other MPI ranks, which only take part in the gather."""
+        arrays = self.backend.gather_arrays("id", *names)
+        return None if arrays is None else in_id_order(arrays, names)
 
     def diagnostics(self) -> dict[str, float]:
         """Energies, momentum and angular momentum now (computed by the step's checks, or
@@ -629,6 +629,18 @@ class Simulation:
         return conserved_quantities(
             summary, gravity=self.gravity is not None, linear_force=self.external.linear_force if self.external else 0.0
         )
+
+
+def in_id_order(arrays: dict[str, np.ndarray], names) -> dict[str, np.ndarray]:
+    """The named arrays put in id order by arrays["id"].  The ids are a permutation of
+    0 .. n-1 (set at the start, checked in checkpoints), so putting each value at its id is
+    the order: a scatter, a third of the time of sorting the ids."""
+    ids = arrays["id"]
+    ordered = {}
+    for name in names:
+        ordered[name] = np.empty_like(arrays[name])
+        ordered[name][ids] = arrays[name]
+    return ordered
 
 
 def gravitational_constant(scene: Scene) -> float:

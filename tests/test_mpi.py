@@ -225,6 +225,44 @@ def test_a_density_halo_too_small_is_exchanged_again(one_process, tmp_path):
     assert_same_particles_and_statistics_to_rounding(tmp_path / "out", one_process / "global", 10)
 
 
+def test_outputs_are_gathered_on_rank_0_alone(tmp_path):
+    """An output's arrays (gather_arrays: snapshots, checkpoints, recording frames) come to
+    rank 0, equal to what every rank's get_arrays gives; the other ranks get None and
+    receive nothing for them."""
+    script = tmp_path / "gather.py"
+    script.write_text(textwrap.dedent(f"""
+        import numpy as np
+        import sim
+        from sim.parallel import world
+
+        scene = sim.load_scene({SCENE!r}, ["initial_conditions.particles=2000", "run.decomposition=domains"])
+        simulation = sim.Simulation(scene, log=lambda *args: None)
+        simulation.step()
+        backend = simulation.backend
+        everywhere = backend.get_arrays("id", "position")
+        before = backend.received_bytes
+        gathered = backend.gather_arrays("id", "position")
+        if world().rank == 0:
+            assert all(np.array_equal(gathered[name], everywhere[name]) for name in everywhere)
+            assert len(gathered["id"]) == 2000 and backend.received_bytes > before
+            print("gathered on rank 0")
+        else:
+            assert gathered is None and backend.received_bytes == before
+            assert simulation.gathered_particles("position") is None
+        if world().rank == 0:
+            assert np.array_equal(simulation.gathered_particles("position")["position"],
+                                  simulation.particles("position")["position"])
+        else:
+            simulation.particles("position")
+    """))
+    result = subprocess.run(
+        [MPIEXEC, "-n", "2", sys.executable, str(script)],
+        capture_output=True, text=True, timeout=LAUNCH_TIMEOUT, cwd=Path(__file__).parents[1],
+    )  # fmt: skip
+    assert result.returncode == 0, result.stderr
+    assert "gathered on rank 0" in result.stdout
+
+
 def test_domains_refuse_what_they_do_not_decompose(tmp_path):
     out = tmp_path / "out"
     result = mpirun(2, "run", SCENE, "--out", str(out), "--set", "timestep.individual=true", *DOMAINS, "--quiet")

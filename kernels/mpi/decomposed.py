@@ -3,12 +3,13 @@
 Domains follow the Morton curve.  At every sort the ranks key their particles over one
 global key box (the box one process would choose), group the top cells (the octree cells
 at ``top_level``) into units that hold whole walk groups (kernels/mpi/let.py), cut the
-units into P contiguous pieces of equal cost (one plus each particle's neighbour count
-from the last density pass), and move each particle to the rank that owns its unit
+units into P contiguous pieces of equal cost (each particle's share of the last step's SPH
+and gravity seconds, by its neighbour and interaction counts), and move each particle to the rank that owns its unit
 (``Alltoallv``).  A rank's particles are then the global Morton order's particles of its
 domain, in that order, so the ranks' particles one after the other are the one-process
-order (``get_arrays`` gathers them so for the simulator: its outputs, checkpoints and
-guards see one process's arrays, gathered on every rank).
+order: ``gather_arrays`` gathers one process's arrays on rank 0 for the outputs (snapshots,
+checkpoints, recording frames), and ``get_arrays`` on every rank where the simulator reads
+the state itself (a failed check's particles, the internal-energy floor).
 
 What each rank evaluates, and what it imports (gathers only; each own particle's outputs
 come from one local backend call, ``active_only`` for the own particles):
@@ -207,21 +208,36 @@ class DomainDecomposition(Backend):
         self.own.set_arrays(**{name: values[lo:hi] for name, values in arrays.items()})
 
     def get_arrays(self, *names: str) -> dict[str, np.ndarray]:
-        """Every particle's arrays in the global order (collective: every rank calls it)."""
+        """Every particle's arrays in the global order, on every rank (collective: every
+        rank calls it).  For the simulator's state checks; its outputs use gather_arrays."""
+        return self._gathered(names, everywhere=True)
+
+    def gather_arrays(self, *names: str) -> dict[str, np.ndarray] | None:
+        """Every particle's arrays in the global order on rank 0, None on the others
+        (collective): an output's N particles are held by the rank that writes it alone."""
+        return self._gathered(names, everywhere=False)
+
+    def _gathered(self, names, everywhere: bool) -> dict[str, np.ndarray] | None:
         start = time.perf_counter()
-        mine = self._own_arrays(names)
+        receives = everywhere or self.rank == 0
+        own = int(self.counts[self.rank])
         arrays = {}
-        for name, values in mine.items():
+        for name, values in self._own_arrays(names).items():
             width = int(np.prod(values.shape[1:], dtype=np.int64))
-            gathered = np.empty((self.n, *values.shape[1:]), dtype=values.dtype)
+            gathered = np.empty((self.n, *values.shape[1:]), dtype=values.dtype) if receives else None
             counts = self.counts * width
             displacements = np.concatenate(([0], np.cumsum(counts)[:-1]))
-            self.comm.Allgatherv(np.ascontiguousarray(values), [gathered, (counts, displacements)])
+            received = [gathered, (counts, displacements)] if receives else None
+            if everywhere:
+                self.comm.Allgatherv(np.ascontiguousarray(values), received)
+            else:
+                self.comm.Gatherv(np.ascontiguousarray(values), received, root=0)
             arrays[name] = gathered
-            self.received_bytes += (values.nbytes // max(len(values), 1)) * (self.n - len(values))
-            self.sent_bytes += values.nbytes * (self.ranks - 1)
+            row = values.nbytes // max(own, 1)
+            self.received_bytes += row * (self.n - own) if receives else 0
+            self.sent_bytes += values.nbytes * ((self.ranks - 1) if everywhere else (self.rank != 0))
         self.seconds["exchange"] += time.perf_counter() - start
-        return arrays
+        return arrays if receives else None
 
     def set_materials(self, table) -> None:
         self.table = table

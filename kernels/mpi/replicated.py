@@ -98,6 +98,10 @@ class ReplicatedData(Backend):
     def get_arrays(self, *names: str) -> dict[str, np.ndarray]:
         return self.local.get_arrays(*names)
 
+    def gather_arrays(self, *names: str) -> dict[str, np.ndarray] | None:
+        """Rank 0's copy (every rank holds every particle); None on the others."""
+        return self.local.get_arrays(*names) if self.comm.Get_rank() == 0 else None
+
     def summarise(self, h_lo: float, h_hi: float):
         return self.local.summarise(h_lo, h_hi)
 
