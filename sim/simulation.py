@@ -247,7 +247,6 @@ class Simulation:
         run.decomposition = domains refuses (SceneError naming the first such setting)."""
         asked = self.scene.run.decomposition
         refused = [
-            (self.scene.timestep.individual, "timestep.individual = true"),
             (bool(self.hydro and self.hydro.interface_density), "hydro.interface_density = true"),
             (periodic_box is not None, "a periodic box"),
         ]

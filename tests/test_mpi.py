@@ -87,13 +87,15 @@ def assert_same_particles_and_statistics_to_rounding(a: Path, b: Path, step: int
 
 @pytest.fixture(scope="module")
 def one_process(tmp_path_factory):
-    """The reference runs in this process: 10 global steps, and 3 big individual steps with
-    the fast multipole method."""
+    """The reference runs in this process: 10 global steps (tree and fmm), and 3 big
+    individual steps (fmm and tree)."""
     root = tmp_path_factory.mktemp("one-process")
     assert main(["run", SCENE, "--out", str(root / "global"), "--steps", "10", *SETTINGS]) == 0
     assert main(["run", SCENE, "--out", str(root / "fmm"), "--steps", "10", *SETTINGS, *FMM]) == 0
     individual = ["--set", "timestep.individual=true", "--set", "gravity.method=fmm"]
     assert main(["run", SCENE, "--out", str(root / "individual"), "--steps", "3", *SETTINGS, *individual]) == 0
+    tree = ["--set", "timestep.individual=true"]
+    assert main(["run", SCENE, "--out", str(root / "individual-tree"), "--steps", "3", *SETTINGS, *tree]) == 0
     return root
 
 
@@ -107,12 +109,19 @@ def test_replicated_data_is_the_one_process_run_bit_for_bit(one_process, tmp_pat
     assert sorted(p.name for p in tmp_path.iterdir()) == sorted(p.name for p in (one_process / "global").iterdir())
 
 
-def test_individual_steps_and_the_fmm_under_mpi(one_process, tmp_path):
-    """The active particles of each sub-step are shared out too (Backend.active_stages)."""
-    individual = ["--set", "timestep.individual=true", "--set", "gravity.method=fmm"]
-    result = mpirun(2, "run", SCENE, "--out", str(tmp_path), "--steps", "3", *SETTINGS, *individual)
+@pytest.mark.parametrize("scheme, ranks, gravity", [("replicated", 2, "fmm"), ("domains", 2, "fmm"),
+                                                    ("domains", 4, "tree")])  # fmt: skip
+def test_individual_steps_under_mpi(one_process, tmp_path, scheme, ranks, gravity):
+    """The active particles of each sub-step are shared out too (Backend.active_stages;
+    the domains: the own active ones, their walk groups, and the time-step limiter over
+    the halo): the run is one process's, bit for bit (the domains' conserved sums: to
+    rounding)."""
+    individual = ["--set", "timestep.individual=true", "--set", f"gravity.method={gravity}"]
+    result = mpirun(ranks, "run", SCENE, "--out", str(tmp_path), "--steps", "3", *SETTINGS, *individual,
+                    "--set", f"run.decomposition={scheme}")  # fmt: skip
     assert result.returncode == 0, result.stderr
-    assert_same_run(tmp_path, one_process / "individual", 3)
+    same = assert_same_run if scheme == "replicated" else assert_same_particles_and_statistics_to_rounding
+    same(tmp_path, one_process / ("individual" if gravity == "fmm" else "individual-tree"), 3)
 
 
 @pytest.mark.parametrize("scheme", ["replicated", "domains"])
@@ -265,11 +274,11 @@ def test_outputs_are_gathered_on_rank_0_alone(tmp_path):
 
 def test_domains_refuse_what_they_do_not_decompose(tmp_path):
     out = tmp_path / "out"
-    result = mpirun(2, "run", SCENE, "--out", str(out), "--set", "timestep.individual=true", *DOMAINS, "--quiet")
+    result = mpirun(2, "run", SCENE, "--out", str(out), "--set", "hydro.interface_density=true", *DOMAINS, "--quiet")
     assert result.returncode == 2
     errors = [line for line in result.stderr.splitlines() if "error" in line]
     assert errors == [
-        "planetsim: error: run.decomposition = domains: timestep.individual = true is not decomposed yet; "
+        "planetsim: error: run.decomposition = domains: hydro.interface_density = true is not decomposed yet; "
         "use run.decomposition = replicated"
     ], result.stderr
     assert not out.exists()

@@ -38,9 +38,13 @@ tree nodes as in one process, summed in the same order, so the state after 10 st
 one process's bit for bit; the conserved sums add the ranks' partial sums, so they agree to
 rounding.
 
+Individual time steps: the stages of a sub-step evaluate the active own particles alone
+(``active_stages``; the others keep their outputs bit for bit), the kicks and drifts take
+the own slice of the simulator's arrays, and the time-step limiter's neighbour minimum
+(``neighbour_min``) runs on the own particles and the halo of their supports.
+
 Not decomposed yet, and refused with a message naming the setting (sim/simulation.py;
-run.decomposition = auto runs them replicated): individual time steps, the interface
-density, periodic boxes.
+run.decomposition = auto runs them replicated): the interface density, periodic boxes.
 """
 
 from __future__ import annotations
@@ -148,7 +152,7 @@ class DomainDecomposition(Backend):
         probe = make_local(1)
         self.name = probe.name
         self.gravity_methods = probe.gravity_methods
-        self.active_stages = frozenset()
+        self.active_stages = probe.active_stages & {"density", "sph_forces", "gravity"}
         if probe.density_search_support.__func__ is Backend.density_search_support:
             raise ValueError(f"run.decomposition = domains needs a backend that records its density search "
                              f"(taichi); the {probe.name} backend does not")  # fmt: skip
@@ -440,6 +444,12 @@ class DomainDecomposition(Backend):
         self._halo_rows = np.concatenate(rows)
         self._halo_sent = sent
 
+    def _send_halo_values(self, values: np.ndarray) -> np.ndarray:
+        """One array of the own particles' values, of the selected halo particles, from
+        their owners, in the global order (the order of the local backend's halo)."""
+        received = self._send_rows({"values": values}, self._halo_rows, self._halo_sent)
+        return received["values"][self._halo_order]
+
     def _send_halo(self, names) -> dict[str, np.ndarray]:
         """The named arrays of the selected halo particles, from their owners, in the global
         order (the order of the local backend's halo)."""
@@ -499,22 +509,42 @@ class DomainDecomposition(Backend):
         self._hydro = hydro
         return StageStats({})
 
-    def density(self, hydro, active_only: bool = False) -> StageStats:
-        """Select the halo (by the pair criterion, each cell reaching HALO_MARGIN times its
-        largest predicted support), import its density inputs and solve the own particles;
-        again with the reach grown where a solve searched beyond it."""
-        gamma = hydro.kernel.gamma
-        h = self._own_arrays(("smoothing_length",))["smoothing_length"].astype(np.float64)
-        support = gamma * np.clip(h, hydro.h_min, hydro.h_max)
+    def _halo_cells(self, support: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The own cells for a halo of the given supports (the own particles'): their first
+        particle, count and reach (HALO_MARGIN times the largest support in each)."""
         self._choose_cell_level(support)
         coords, first, count, largest = self._cells(support)
         self._own_cells = (coords, first, count)
-        reach = HALO_MARGIN * largest
+        return first, count, HALO_MARGIN * largest
+
+    def _evaluated(self, active_only: bool) -> np.ndarray:
+        """Which own particles a stage evaluates: the active ones, or all."""
+        if not active_only:
+            return np.ones(len(self.keys), dtype=bool)
+        return self._own_arrays(("active",))["active"] != 0
+
+    def _set_own_outputs(self, outputs: dict[str, np.ndarray], evaluated: np.ndarray) -> None:
+        """The own particles' outputs of a stage, taken only where evaluated: the others keep
+        theirs, bit for bit (Backend.active_stages)."""
+        if not evaluated.all():
+            current = self._own_arrays(outputs)
+            outputs = {name: np.where(evaluated.reshape(-1, *([1] * (values.ndim - 1))), values, current[name])
+                       for name, values in outputs.items()}  # fmt: skip
+        self.own.set_arrays(**outputs)
+
+    def density(self, hydro, active_only: bool = False) -> StageStats:
+        """Select the halo (by the pair criterion, each cell reaching HALO_MARGIN times its
+        largest predicted support), import its density inputs and solve the own particles
+        (with active_only, the active ones); again with the reach grown where a solve
+        searched beyond it."""
+        h = self._own_arrays(("smoothing_length",))["smoothing_length"].astype(np.float64)
+        first, count, reach = self._halo_cells(hydro.kernel.gamma * np.clip(h, hydro.h_min, hydro.h_max))
         self.density_exchanges = 0
         self.stage_work["sph"] = 0.0
         names = ACTIVE_STAGE_OUTPUTS["density"]
-        pending = np.ones(len(self.keys), dtype=bool)  # own particles whose solve is still to be done
-        solved: dict[str, np.ndarray] = {}
+        self._own_evaluated = self._evaluated(active_only)
+        pending = self._own_evaluated.copy()  # own particles whose solve is still to be done
+        solved = self._own_arrays(names)
         while True:
             self._select_halo(reach)
             self._make_work(pending)
@@ -525,7 +555,7 @@ class DomainDecomposition(Backend):
             short = needed > reach
             result = {name: values[self._work_own] for name, values in self._work.get_arrays(*names).items()}
             for name, values in result.items():
-                solved.setdefault(name, values.copy())[pending] = values[pending]
+                solved[name][pending] = values[pending]
             if not any(self.comm.allgather(bool(short.any()))):
                 break
             reach = np.where(short, REGROWTH * needed, reach)
@@ -536,7 +566,7 @@ class DomainDecomposition(Backend):
             for name, values in arrays.items():
                 values[self._work_own] = solved[name]
             active = np.zeros(len(arrays["density"]), dtype=np.int32)
-            active[self._work_own] = 1
+            active[self._work_own] = self._own_evaluated
             self._work.set_arrays(**arrays, active=active)  # its neighbour lists are dropped: they are partial
         return StageStats({})
 
@@ -550,15 +580,16 @@ class DomainDecomposition(Backend):
 
     def sph_forces(self, hydro, active_only: bool = False) -> StageStats:
         """The halo's state as its owners solved it (the same particles as the density
-        pass's: every support lies inside its cell's reach), then the own particles'
-        forces, with the density pass's neighbour lists."""
+        pass's: every support lies inside its cell's reach), then the forces of the own
+        particles that the density pass solved (with active_only, the active ones), with
+        its neighbour lists."""
         merged = self._merged(self._send_halo(FORCE_VALUE_ARRAYS), FORCE_VALUE_ARRAYS)
         self._work.set_inactive_arrays(**merged)
         switched = hydro.viscosity_switch or hydro.conduction
         outputs = ACTIVE_STAGE_OUTPUTS["sph_forces"] + (SWITCH_FORCE_OUTPUTS if switched else ())
         self._local_work("sph", lambda: self._work.sph_forces(hydro, active_only=True))
         result = self._work.get_arrays(*outputs)
-        self.own.set_arrays(**{name: values[self._work_own] for name, values in result.items()})
+        self._set_own_outputs({name: values[self._work_own] for name, values in result.items()}, self._own_evaluated)
         self._work = None
         return StageStats({})
 
@@ -576,19 +607,21 @@ class DomainDecomposition(Backend):
         return self._gravity_local.build_tree(gravity)
 
     def gravity(self, gravity, active_only: bool = False) -> StageStats:
+        """The own particles' gravity (with active_only, the active ones')."""
+        evaluated = self._evaluated(active_only)
         if gravity.method == "tree":
-            self._essential_tree_gravity(gravity)
+            self._essential_tree_gravity(gravity, evaluated)
             return StageStats({})
         if gravity.method == "direct":
             self.build_tree(gravity)
         local = self._gravity_local
         lo, hi = self.offset, self.offset + int(self.counts[self.rank])
         active = np.zeros(self.n, dtype=np.int32)
-        active[lo:hi] = 1
+        active[lo:hi] = evaluated
         local.set_arrays(active=active)
         agreed(self.comm, lambda: local.gravity(gravity, active_only=True), self.seconds)
         result = local.get_arrays(*ACTIVE_STAGE_OUTPUTS["gravity"])
-        self.own.set_arrays(**{name: values[lo:hi] for name, values in result.items()})
+        self._set_own_outputs({name: values[lo:hi] for name, values in result.items()}, evaluated)
         return StageStats({})
 
     def _node_arrays(self, table: NodeTable, numbering, count: np.ndarray, start: np.ndarray,
@@ -607,8 +640,9 @@ class DomainDecomposition(Backend):
             arrays.update(moments_of_rows(given[order], self.real))
         return arrays
 
-    def _essential_tree_gravity(self, gravity) -> None:
-        """Gravity of the own particles from the locally essential tree (kernels/mpi/let.py)."""
+    def _essential_tree_gravity(self, gravity, evaluated: np.ndarray) -> None:
+        """Gravity of the own particles evaluated (a mask) from the locally essential tree
+        (kernels/mpi/let.py)."""
         leaf = gravity.leaf_size
         units = len(self.unit_count)
         table = top_tree(self.unit_first_key, self.unit_last_key, self.unit_count, leaf)
@@ -661,12 +695,13 @@ class DomainDecomposition(Backend):
         own_particles = {**self._own_arrays(("position", "mass")), "key": self.keys}
         imported_particles = self._send_rows(own_particles, np.concatenate(particles), sent_particles)
         self._assemble_and_walk(gravity, table, unit_rows, own_nodes, foreign_rows, unit_moments, imported,
-                                received_rows, own_particles, imported_particles)  # fmt: skip
+                                received_rows, own_particles, imported_particles, evaluated)  # fmt: skip
 
     def _assemble_and_walk(self, gravity, table, unit_rows, own_nodes, foreign_rows, unit_moments, imported,
-                           received_rows, own_particles, imported_particles) -> None:  # fmt: skip
+                           received_rows, own_particles, imported_particles, evaluated) -> None:  # fmt: skip
         """The locally essential tree (the top tree, the own subtrees, the imported ones),
-        its particles (own and imported, in key order) and the walk of the own groups."""
+        its particles (own and imported, in key order) and the walk of the own groups that
+        hold an evaluated particle."""
         n_own = len(self.keys)
         rows = imported
         n_rows = len(rows["unit"])
@@ -726,7 +761,7 @@ class DomainDecomposition(Backend):
         particles = {name: np.concatenate([own_particles[name], imported_particles[name]])[order]
                      for name in ("position", "mass")}  # fmt: skip
         active = np.zeros(n_local, dtype=np.int32)
-        active[before : before + n_own] = 1
+        active[before : before + n_own] = evaluated
         self.imported_tree = {"nodes": int(np.count_nonzero(~is_root)), "particles": int(n_local - n_own)}
 
         def walk():
@@ -744,7 +779,7 @@ class DomainDecomposition(Backend):
             return local.get_arrays(*ACTIVE_STAGE_OUTPUTS["gravity"])
 
         result = agreed(self.comm, walk, self.seconds)
-        self.own.set_arrays(**{name: values[before : before + n_own] for name, values in result.items()})
+        self._set_own_outputs({name: values[before : before + n_own] for name, values in result.items()}, evaluated)
 
     # -- own particles, element by element -------------------------------------------------
     def external(self, external, active_only: bool = False) -> None:
@@ -768,6 +803,36 @@ class DomainDecomposition(Backend):
         rows = self.comm.allgather((row, counts))
         return StateSummary.from_rows(np.array([r for r, _ in rows]), np.array([c for _, c in rows]))
 
-    def neighbour_min(self, values, kernel_gamma: float, only_above: int = -1):
-        raise NotImplementedError("run.decomposition = domains does not run individual time steps yet")
+    def _own_slice(self) -> slice:
+        return slice(self.offset, self.offset + int(self.counts[self.rank]))
+
+    def kick_particles(self, kicked, duration, closing: bool, evolve_internal_energy: bool) -> None:
+        mine = self._own_slice()
+        self.own.kick_particles(kicked[mine], duration[mine], closing, evolve_internal_energy)
+
+    def drift_particles(self, dt: float, offset, evolve_internal_energy: bool, hydro: bool,
+                        predict_smoothing_length: bool) -> None:  # fmt: skip
+        self.own.drift_particles(dt, offset[self._own_slice()], evolve_internal_energy, hydro,
+                                 predict_smoothing_length)  # fmt: skip
+
+    def neighbour_min(self, values, kernel_gamma: float, only_above: int = -1) -> np.ndarray:
+        """Every particle's least value within its support (the time-step limiter), in the
+        global order on every rank: each rank takes its own particles' from a local backend
+        of its own particles and the halo of their supports."""
+        h = self._own_arrays(("smoothing_length",))["smoothing_length"].astype(np.float64)
+        _, _, reach = self._halo_cells(kernel_gamma * h)
+        self._select_halo(reach)
+        self._make_work(np.ones(len(self.keys), dtype=bool))
+        values = np.asarray(values, dtype=np.int32)
+        mine = self._own_slice()
+        halo = self._send_halo_values(values[mine])
+        before = self._work_own.start
+        merged = np.concatenate([halo[:before], values[mine], halo[before:]])
+        least = agreed(self.comm, lambda: self._work.neighbour_min(merged, kernel_gamma, only_above), self.seconds)
+        self._work = None
+        own = np.ascontiguousarray(least[self._work_own], dtype=np.int32)
+        everyone = np.empty(self.n, dtype=np.int32)
+        displacements = np.concatenate(([0], np.cumsum(self.counts)[:-1]))
+        self.comm.Allgatherv(own, [everyone, (self.counts, displacements)])
+        return everyone
 
