@@ -464,6 +464,15 @@ class Backend(abc.ABC):
         NotImplementedError, and they make a new one."""
         raise NotImplementedError(f"the {self.name} backend does not resize")
 
+    def interface_density_iteration(self, hydro: HydroParams, first: bool) -> np.ndarray:
+        """One of the hydro.interface_iterations iterations that density() runs with
+        hydro.interface_density, on the densities the particles hold now (the first finds
+        the particles with neighbours of another material); returns each particle's flag
+        of being one.  The MPI domains iterate so, exchanging their halo's densities in
+        between (kernels/mpi/decomposed.py); a backend that cannot raises
+        NotImplementedError."""
+        raise NotImplementedError(f"the {self.name} backend does not run the interface density by iteration")
+
     def density_search_support(self) -> np.ndarray | None:
         """The largest support radius each particle's smoothing-length solve searched in the
         last density pass, or None where a backend does not record it.  An MPI domain's

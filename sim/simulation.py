@@ -244,13 +244,9 @@ class Simulation:
     def _decomposition(self, periodic_box) -> str:
         """The MPI scheme run.decomposition asks for; auto: domains, or replicated (said in
         the log) where the scene needs what domains do not decompose yet, which
-        run.decomposition = domains refuses (SceneError naming the first such setting)."""
+        run.decomposition = domains refuses (SceneError naming it)."""
         asked = self.scene.run.decomposition
-        refused = [
-            (bool(self.hydro and self.hydro.interface_density), "hydro.interface_density = true"),
-            (periodic_box is not None, "a periodic box"),
-        ]
-        setting = next((setting for applies, setting in refused if applies), None)
+        setting = "a periodic box" if periodic_box is not None else None
         if asked == "domains" and setting:
             raise SceneError(
                 f"run.decomposition = domains: {setting} is not decomposed yet; use run.decomposition = replicated"

@@ -59,6 +59,8 @@ def assert_same_run(a: Path, b: Path, step: int) -> None:
 DOMAINS = ["--set", "run.decomposition=domains"]
 FMM = ["--set", "gravity.method=fmm"]
 REPLICATED = ["--set", "run.decomposition=replicated"]
+LAYERED = "scenes/rocky_impact.toml"  # iron cores under granite mantles: interfaces from the start
+INTERFACE = ["--set", "hydro.interface_density=true", "--set", "initial_conditions.settle_crossings=0"]
 ROUNDING = 1e-12  # float64: the domains' sums of the conserved quantities add the ranks' partial sums
 
 
@@ -87,8 +89,8 @@ def assert_same_particles_and_statistics_to_rounding(a: Path, b: Path, step: int
 
 @pytest.fixture(scope="module")
 def one_process(tmp_path_factory):
-    """The reference runs in this process: 10 global steps (tree and fmm), and 3 big
-    individual steps (fmm and tree)."""
+    """The reference runs in this process: 10 global steps (tree and fmm), 3 big
+    individual steps (fmm and tree), 5 steps with the interface density."""
     root = tmp_path_factory.mktemp("one-process")
     assert main(["run", SCENE, "--out", str(root / "global"), "--steps", "10", *SETTINGS]) == 0
     assert main(["run", SCENE, "--out", str(root / "fmm"), "--steps", "10", *SETTINGS, *FMM]) == 0
@@ -96,6 +98,7 @@ def one_process(tmp_path_factory):
     assert main(["run", SCENE, "--out", str(root / "individual"), "--steps", "3", *SETTINGS, *individual]) == 0
     tree = ["--set", "timestep.individual=true"]
     assert main(["run", SCENE, "--out", str(root / "individual-tree"), "--steps", "3", *SETTINGS, *tree]) == 0
+    assert main(["run", LAYERED, "--out", str(root / "interface"), "--steps", "5", *SETTINGS, *INTERFACE]) == 0
     return root
 
 
@@ -200,6 +203,15 @@ def test_domain_decomposition_is_the_one_process_run(one_process, tmp_path, rank
     assert_same_particles_and_statistics_to_rounding(tmp_path, reference, 10)
 
 
+def test_interface_density_under_domains(one_process, tmp_path):
+    """The interface density's iterations on each rank's own particles and halo, the halo's
+    densities exchanged before each (layered planets: most of 2000 particles are at an
+    interface): one process's run (particles bit for bit)."""
+    result = mpirun(2, "run", LAYERED, "--out", str(tmp_path), "--steps", "5", *SETTINGS, *DOMAINS, *INTERFACE)
+    assert result.returncode == 0, result.stderr
+    assert_same_particles_and_statistics_to_rounding(tmp_path, one_process / "interface", 5)
+
+
 def test_a_density_halo_too_small_is_exchanged_again(one_process, tmp_path):
     """With the density halo's margin below one support, every solve searches past it:
     the exchange and the pass are repeated, and the run is still one process's."""
@@ -274,11 +286,11 @@ def test_outputs_are_gathered_on_rank_0_alone(tmp_path):
 
 def test_domains_refuse_what_they_do_not_decompose(tmp_path):
     out = tmp_path / "out"
-    result = mpirun(2, "run", SCENE, "--out", str(out), "--set", "hydro.interface_density=true", *DOMAINS, "--quiet")
+    result = mpirun(2, "run", "scenes/verify/gresho.toml", "--out", str(out), *DOMAINS, "--quiet")
     assert result.returncode == 2
     errors = [line for line in result.stderr.splitlines() if "error" in line]
     assert errors == [
-        "planetsim: error: run.decomposition = domains: hydro.interface_density = true is not decomposed yet; "
+        "planetsim: error: run.decomposition = domains: a periodic box is not decomposed yet; "
         "use run.decomposition = replicated"
     ], result.stderr
     assert not out.exists()

@@ -43,14 +43,18 @@ Individual time steps: the stages of a sub-step evaluate the active own particle
 the own slice of the simulator's arrays, and the time-step limiter's neighbour minimum
 (``neighbour_min``) runs on the own particles and the halo of their supports.
 
+The interface density: its iterations run on the work backend of the density pass, the
+halo's densities exchanged from their owners before each (one exchange per iteration).
+
 Not decomposed yet, and refused with a message naming the setting (sim/simulation.py;
-run.decomposition = auto runs them replicated): the interface density, periodic boxes.
+run.decomposition = auto runs them replicated): periodic boxes.
 """
 
 from __future__ import annotations
 
 import time
 from collections.abc import Callable
+from dataclasses import replace
 
 import numpy as np
 
@@ -536,7 +540,9 @@ class DomainDecomposition(Backend):
         """Select the halo (by the pair criterion, each cell reaching HALO_MARGIN times its
         largest predicted support), import its density inputs and solve the own particles
         (with active_only, the active ones); again with the reach grown where a solve
-        searched beyond it."""
+        searched beyond it.  With hydro.interface_density, its iterations follow, the halo's
+        densities exchanged before each."""
+        interface, hydro = hydro.interface_density, replace(hydro, interface_density=False)
         h = self._own_arrays(("smoothing_length",))["smoothing_length"].astype(np.float64)
         first, count, reach = self._halo_cells(hydro.kernel.gamma * np.clip(h, hydro.h_min, hydro.h_max))
         self.density_exchanges = 0
@@ -568,7 +574,22 @@ class DomainDecomposition(Backend):
             active = np.zeros(len(arrays["density"]), dtype=np.int32)
             active[self._work_own] = self._own_evaluated
             self._work.set_arrays(**arrays, active=active)  # its neighbour lists are dropped: they are partial
+        if interface:
+            return StageStats({"interface_particles": self._interface_density(hydro)})
         return StageStats({})
+
+    def _interface_density(self, hydro) -> int:
+        """The interface density's iterations on the work backend, every own particle's
+        (as in one process), each from the densities of the last: the halo's from their
+        owners, exchanged before each.  Returns the particles at an interface (all ranks')."""
+        at_interface = None
+        for iteration in range(hydro.interface_iterations):
+            self._work.set_inactive_arrays(**self._merged(self._send_halo(("density",)), ("density",)))
+            flags = self._local_work("sph", lambda: self._work.interface_density_iteration(hydro, iteration == 0))
+            self.own.set_arrays(density=self._work.get_arrays("density")["density"][self._work_own])
+            if at_interface is None:
+                at_interface = int(np.count_nonzero(flags[self._work_own]))
+        return int(sum(self.comm.allgather(at_interface or 0)))
 
     def equation_of_state(self, density_floor: float = 0.0) -> StageStats:
         stats = self.own.equation_of_state(density_floor)

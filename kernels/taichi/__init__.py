@@ -304,16 +304,27 @@ class TaichiBackend(Backend):
     def _interface_density(self, hydro: HydroParams, kind, constants) -> int:
         """Replace the density of every particle with neighbours of another material by its
         interface density; return how many there are."""
+        for iteration in range(hydro.interface_iterations):
+            self._interface_iteration(kind, constants, iteration == 0)
+        return int(self._at_interface.to_numpy().sum())
+
+    def _interface_iteration(self, kind, constants, first: bool) -> None:
         if self._corrected_density is None:
             self._corrected_density = ti.ndarray(self._ti_real, self.n)
             self._at_interface = ti.ndarray(ti.i32, self.n)
-        for iteration in range(hydro.interface_iterations):
-            density_kernels.interface_density(
-                kind, iteration == 0, self._sph_arrays(), self._grid.tables(), self._periodic_box, *constants,
-                self._corrected_density, self._at_interface,
-            )  # fmt: skip
-            self._arrays["density"].copy_from(self._corrected_density)
-        return int(self._at_interface.to_numpy().sum())
+        density_kernels.interface_density(
+            kind, first, self._sph_arrays(), self._grid.tables(), self._periodic_box, *constants,
+            self._corrected_density, self._at_interface,
+        )  # fmt: skip
+        self._arrays["density"].copy_from(self._corrected_density)
+
+    def interface_density_iteration(self, hydro: HydroParams, first: bool) -> np.ndarray:
+        """One iteration of the interface density on the current densities (the first
+        finds the particles at an interface); each particle's flag: at an interface."""
+        runtime.check_generation(self._generation)
+        _, kind, constants = self._kernel_constants(hydro)
+        self._interface_iteration(kind, constants, first)
+        return self._at_interface.to_numpy()
 
     def set_materials(self, table: MaterialTable) -> None:
         runtime.check_generation(self._generation)
