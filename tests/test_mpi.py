@@ -246,6 +246,43 @@ def test_a_density_halo_too_small_is_exchanged_again(one_process, tmp_path):
     assert_same_particles_and_statistics_to_rounding(tmp_path / "out", one_process / "global", 10)
 
 
+def test_a_cut_kept_and_a_sort_in_place(tmp_path):
+    """A polytrope in equilibrium: the cut is kept while it balances the cost, and in the
+    steps where no particle crosses it each rank sorts its own particles on its device,
+    with no migration; the run is still one process's."""
+    polytrope = "scenes/verify/polytrope.toml"
+    settings = ["--steps", "10", "--set", "initial_conditions.particles=2000", "--set", "run.precision=f64",
+                "--no-recording", "--quiet"]  # fmt: skip
+    assert main(["run", polytrope, "--out", str(tmp_path / "one"), *settings]) == 0
+    script = tmp_path / "in_place.py"
+    script.write_text(textwrap.dedent(f"""
+        import sys
+        from mpi4py import MPI
+        from kernels.mpi import decomposed
+        from sim.cli import main
+
+        in_place = []
+        original = decomposed.DomainDecomposition._sort_in_place
+
+        def counted(self, keys):
+            in_place.append(1)
+            return original(self, keys)
+
+        decomposed.DomainDecomposition._sort_in_place = counted
+        code = main(["run", {polytrope!r}, "--out", {str(tmp_path / "two")!r}, *{settings + DOMAINS!r}])
+        if MPI.COMM_WORLD.Get_rank() == 0:
+            print("in place", len(in_place))
+        sys.exit(code)
+    """))
+    result = subprocess.run(
+        [MPIEXEC, "-n", "2", sys.executable, str(script)],
+        capture_output=True, text=True, timeout=LAUNCH_TIMEOUT, cwd=Path(__file__).parents[1],
+    )  # fmt: skip
+    assert result.returncode == 0, result.stderr
+    assert int(result.stdout.split("in place")[1]) >= 2
+    assert_same_particles_and_statistics_to_rounding(tmp_path / "two", tmp_path / "one", 10)
+
+
 def test_outputs_are_gathered_on_rank_0_alone(tmp_path):
     """An output's arrays (gather_arrays: snapshots, checkpoints, recording frames) come to
     rank 0, equal to what every rank's get_arrays gives; the other ranks get None and

@@ -96,6 +96,10 @@ largest support searched there (the reach grows at every repetition, so they end
 
 CELLS_PER_RANK = 32  # top cells per rank at least, so that the cut can balance the cost
 
+REBALANCE_TOLERANCE = 0.05
+"""The domains keep their cut while no domain's cost passes the mean by this fraction: a new
+cut moves the particles of the units it hands over, through the host."""
+
 DENSITY_HALO_ARRAYS = ("position", "velocity_predicted", "mass", "smoothing_length", "material_id", "id")
 FORCE_VALUE_ARRAYS = (
     "internal_energy_predicted", "smoothing_length", "density", "pressure", "sound_speed", "grad_h_term",
@@ -164,6 +168,7 @@ class DomainDecomposition(Backend):
         self.counts = np.zeros(self.ranks, dtype=np.int64)  # particles per rank
         self.table = None  # the material table, for every local backend made
         self.top_level: int | None = None
+        self._cut_prefixes: np.ndarray | None = None  # the first top cell of each domain, from the last cut
         self.keys = None  # the own particles' Morton keys (sorted), from the last sort
         self._hydro = None
         self._work: Backend | None = None  # own particles and a halo, for the SPH passes (None: not made this step)
@@ -283,13 +288,18 @@ class DomainDecomposition(Backend):
         if len(self.unit_count) < self.ranks:
             raise RuntimeError(f"domain decomposition: {len(self.unit_count)} units of the top cells for {self.ranks} "
                                "ranks")  # fmt: skip
-        bounds = nonempty_bounds(np.bincount(unit, weights=top_cost), self.ranks)
-        self.unit_domain = np.searchsorted(bounds, np.arange(len(self.unit_count)), side="right") - 1
+        first_top = top[np.flatnonzero(np.diff(unit, prepend=-1))]  # each unit's first top cell
+        self.unit_domain = self._cut(first_top, np.bincount(unit, weights=top_cost))
         self.top_prefixes = top
         self.top_domain = self.unit_domain[unit]
         destination = self.top_domain[np.searchsorted(top, keys >> shift)]
         staying = destination == self.rank
         leaving = np.flatnonzero(~staying)
+        self._work = None
+        if not any(self.comm.allgather(len(leaving) > 0)):  # no particle changes rank: sort on the device
+            self._sort_in_place(keys)
+            self._unit_ranges()
+            return
         order = leaving[np.argsort(destination[leaving], kind="stable")]
         sent = np.bincount(destination[leaving], minlength=self.ranks)
         arrays = self._own_arrays(PERSISTENT_ARRAYS)
@@ -307,8 +317,31 @@ class DomainDecomposition(Backend):
         self.own = self._new_local(len(order))
         self.own.set_arrays(**{name: values[order] for name, values in received.items()})
         self.counts = np.array(self.comm.allgather(len(order)), dtype=np.int64)
-        self._work = None
         self._unit_ranges()
+
+    def _cut(self, first_top: np.ndarray, unit_cost: np.ndarray) -> np.ndarray:
+        """Each unit's domain (units by their first top cell's prefix and their cost): the
+        last cut, kept while no domain's cost passes the mean by REBALANCE_TOLERANCE, or a
+        new one into P pieces of equal cost."""
+        if self._cut_prefixes is not None:
+            kept = np.searchsorted(self._cut_prefixes, first_top, side="right") - 1
+            cost = np.bincount(kept, weights=unit_cost, minlength=self.ranks)
+            if np.all(np.bincount(kept, minlength=self.ranks) > 0) and cost.max() <= (1 + REBALANCE_TOLERANCE) * cost.mean():
+                return kept
+        bounds = nonempty_bounds(unit_cost, self.ranks)
+        self._cut_prefixes = first_top[bounds[:-1]]
+        self._cut_prefixes[0] = 0
+        return np.searchsorted(bounds, np.arange(len(unit_cost)), side="right") - 1
+
+    def _sort_in_place(self, keys: np.ndarray) -> None:
+        """The own particles put in key order by the own backend (no particle came or left)."""
+        order = np.argsort(keys, kind="stable")
+        ids = self._own_arrays(("id",))["id"]
+        self.own.sort(self.key_box)
+        if not np.array_equal(self._own_arrays(("id",))["id"], ids[order]):
+            raise RuntimeError("domain decomposition: a local backend's Morton keys differ from the host's")
+        self.keys = keys[order]
+        self._gravity_interactions = self._gravity_interactions[order]
 
     def _particle_cost(self) -> np.ndarray:
         """Each own particle's cost in seconds: the last evaluation's SPH and gravity time
