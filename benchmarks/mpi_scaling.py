@@ -372,7 +372,7 @@ def plot_model(curves: dict, path: Path, measured: dict[str, float]) -> None:
     plt = pyplot_or_none()
     if plt is None:
         return
-    figure, axis = plt.subplots(figsize=(7, 4.5))
+    figure, axis = plt.subplots(figsize=(10, 4.5))
     styles = {"domains": "-", "replicated": "--"}
     for (n_total, network, scheme), points in curves.items():
         ranks, efficiency = zip(*points)
@@ -385,7 +385,7 @@ def plot_model(curves: dict, path: Path, measured: dict[str, float]) -> None:
     axis.set_xlabel("MPI ranks (one core each)")
     axis.set_ylabel("parallel efficiency")
     axis.set_ylim(0, 1.05)
-    axis.legend(fontsize=7, loc="center right")
+    axis.legend(fontsize=7, loc="center left", bbox_to_anchor=(1.02, 0.5))
     axis.set_title("Modelled strong-scaling efficiency of one impact step")
     path.parent.mkdir(parents=True, exist_ok=True)
     figure.tight_layout()

@@ -40,6 +40,15 @@ def mpirun(ranks: int, *arguments: str, timeout: float = LAUNCH_TIMEOUT) -> subp
     )  # fmt: skip
 
 
+def mpirun_script(path: Path, source: str, ranks: int = 2) -> subprocess.CompletedProcess:
+    """``mpiexec -n ranks python SCRIPT`` of the script source (dedented), written at path."""
+    path.write_text(textwrap.dedent(source))
+    return subprocess.run(
+        [MPIEXEC, "-n", str(ranks), sys.executable, str(path)],
+        capture_output=True, text=True, timeout=LAUNCH_TIMEOUT, cwd=Path(__file__).parents[1],
+    )  # fmt: skip
+
+
 def snapshot_arrays(path: Path) -> dict[str, np.ndarray]:
     with h5py.File(path) as f:
         arrays = {name: f["PartType0"][name][()] for name in f["PartType0"]}
@@ -161,8 +170,7 @@ def test_commands_of_one_process_are_refused_under_mpi():
 def test_a_rank_that_fails_stops_the_job_with_one_line(tmp_path):
     """Rank 1's gravity raises at its third call; the job ends (no rank waits for it
     forever), non-zero, with one line naming the rank and the reason."""
-    script = tmp_path / "fail_on_rank_1.py"
-    script.write_text(textwrap.dedent(f"""
+    result = mpirun_script(tmp_path / "fail_on_rank_1.py", f"""
         import sys
         from mpi4py import MPI
         from kernels.taichi import TaichiBackend
@@ -180,11 +188,7 @@ def test_a_rank_that_fails_stops_the_job_with_one_line(tmp_path):
 
             TaichiBackend.gravity = failing
         sys.exit(main(["run", {SCENE!r}, "--out", {str(tmp_path / "out")!r}, "--steps", "10", *{SETTINGS!r}]))
-    """))
-    result = subprocess.run(
-        [MPIEXEC, "-n", "2", sys.executable, str(script)],
-        capture_output=True, text=True, timeout=LAUNCH_TIMEOUT, cwd=Path(__file__).parents[1],
-    )  # fmt: skip
+    """)
     assert result.returncode != 0
     lines = [line for line in result.stderr.splitlines() if line.startswith("planetsim: error")]
     assert lines == ["planetsim: error: rank 1 of 2 failed: MemoryError: out of memory (injected by the test)"]
@@ -215,8 +219,7 @@ def test_interface_density_under_domains(one_process, tmp_path):
 def test_a_density_halo_too_small_is_exchanged_again(one_process, tmp_path):
     """With the density halo's margin below one support, every solve searches past it:
     the exchange and the pass are repeated, and the run is still one process's."""
-    script = tmp_path / "small_halo.py"
-    script.write_text(textwrap.dedent(f"""
+    result = mpirun_script(tmp_path / "small_halo.py", f"""
         import sys
         from mpi4py import MPI
         from kernels.mpi import decomposed
@@ -236,11 +239,7 @@ def test_a_density_halo_too_small_is_exchanged_again(one_process, tmp_path):
         if MPI.COMM_WORLD.Get_rank() == 0:
             print("exchanges", min(exchanges))
         sys.exit(code)
-    """))
-    result = subprocess.run(
-        [MPIEXEC, "-n", "2", sys.executable, str(script)],
-        capture_output=True, text=True, timeout=LAUNCH_TIMEOUT, cwd=Path(__file__).parents[1],
-    )  # fmt: skip
+    """)
     assert result.returncode == 0, result.stderr
     assert int(result.stdout.split("exchanges")[1]) >= 2
     assert_same_particles_and_statistics_to_rounding(tmp_path / "out", one_process / "global", 10)
@@ -254,8 +253,7 @@ def test_a_cut_kept_and_a_sort_in_place(tmp_path):
     settings = ["--steps", "10", "--set", "initial_conditions.particles=2000", "--set", "run.precision=f64",
                 "--no-recording", "--quiet"]  # fmt: skip
     assert main(["run", polytrope, "--out", str(tmp_path / "one"), *settings]) == 0
-    script = tmp_path / "in_place.py"
-    script.write_text(textwrap.dedent(f"""
+    result = mpirun_script(tmp_path / "in_place.py", f"""
         import sys
         from mpi4py import MPI
         from kernels.mpi import decomposed
@@ -273,11 +271,7 @@ def test_a_cut_kept_and_a_sort_in_place(tmp_path):
         if MPI.COMM_WORLD.Get_rank() == 0:
             print("in place", len(in_place))
         sys.exit(code)
-    """))
-    result = subprocess.run(
-        [MPIEXEC, "-n", "2", sys.executable, str(script)],
-        capture_output=True, text=True, timeout=LAUNCH_TIMEOUT, cwd=Path(__file__).parents[1],
-    )  # fmt: skip
+    """)
     assert result.returncode == 0, result.stderr
     assert int(result.stdout.split("in place")[1]) >= 2
     assert_same_particles_and_statistics_to_rounding(tmp_path / "two", tmp_path / "one", 10)
@@ -287,8 +281,7 @@ def test_outputs_are_gathered_on_rank_0_alone(tmp_path):
     """An output's arrays (gather_arrays: snapshots, checkpoints, recording frames) come to
     rank 0, equal to what every rank's get_arrays gives; the other ranks get None and
     receive nothing for them."""
-    script = tmp_path / "gather.py"
-    script.write_text(textwrap.dedent(f"""
+    result = mpirun_script(tmp_path / "gather.py", f"""
         import numpy as np
         import sim
         from sim.parallel import world
@@ -312,11 +305,7 @@ def test_outputs_are_gathered_on_rank_0_alone(tmp_path):
                                   simulation.particles("position")["position"])
         else:
             simulation.particles("position")
-    """))
-    result = subprocess.run(
-        [MPIEXEC, "-n", "2", sys.executable, str(script)],
-        capture_output=True, text=True, timeout=LAUNCH_TIMEOUT, cwd=Path(__file__).parents[1],
-    )  # fmt: skip
+    """)
     assert result.returncode == 0, result.stderr
     assert "gathered on rank 0" in result.stdout
 
