@@ -6,6 +6,7 @@ with one line."""
 
 from __future__ import annotations
 
+import ast
 import shutil
 import subprocess
 import sys
@@ -47,6 +48,35 @@ def mpirun_script(path: Path, source: str, ranks: int = 2) -> subprocess.Complet
         [MPIEXEC, "-n", str(ranks), sys.executable, str(path)],
         capture_output=True, text=True, timeout=LAUNCH_TIMEOUT, cwd=Path(__file__).parents[1],
     )  # fmt: skip
+
+
+def watched_run(path: Path, method: str, record: str, arguments: list[str], prelude: str = "") -> list:
+    """``planetsim ARGUMENTS`` under ``mpiexec -n 2`` with DomainDecomposition.method
+    wrapped to record the expression record (of self) after each call; rank 0's records,
+    once the run has exited 0.  prelude: one line run first (a setting changed)."""
+    result = mpirun_script(path, f"""
+        import sys
+        from mpi4py import MPI
+        from kernels.mpi import decomposed
+        from sim.cli import main
+
+        {prelude}
+        records = []
+        original = decomposed.DomainDecomposition.{method}
+
+        def watched(self, *args, **kwargs):
+            value = original(self, *args, **kwargs)
+            records.append({record})
+            return value
+
+        decomposed.DomainDecomposition.{method} = watched
+        code = main({arguments!r})
+        if MPI.COMM_WORLD.Get_rank() == 0:
+            print("records", records)
+        sys.exit(code)
+    """)
+    assert result.returncode == 0, result.stderr
+    return ast.literal_eval(result.stdout.split("records", 1)[1].strip())
 
 
 def snapshot_arrays(path: Path) -> dict[str, np.ndarray]:
@@ -219,29 +249,10 @@ def test_interface_density_under_domains(one_process, tmp_path):
 def test_a_density_halo_too_small_is_exchanged_again(one_process, tmp_path):
     """With the density halo's margin below one support, every solve searches past it:
     the exchange and the pass are repeated, and the run is still one process's."""
-    result = mpirun_script(tmp_path / "small_halo.py", f"""
-        import sys
-        from mpi4py import MPI
-        from kernels.mpi import decomposed
-        from sim.cli import main
-
-        decomposed.HALO_MARGIN = 0.5
-        exchanges = []
-        original = decomposed.DomainDecomposition.density
-
-        def counted(self, *args, **kwargs):
-            stats = original(self, *args, **kwargs)
-            exchanges.append(self.density_exchanges)
-            return stats
-
-        decomposed.DomainDecomposition.density = counted
-        code = main(["run", {SCENE!r}, "--out", {str(tmp_path / "out")!r}, "--steps", "10", *{SETTINGS + DOMAINS!r}])
-        if MPI.COMM_WORLD.Get_rank() == 0:
-            print("exchanges", min(exchanges))
-        sys.exit(code)
-    """)
-    assert result.returncode == 0, result.stderr
-    assert int(result.stdout.split("exchanges")[1]) >= 2
+    arguments = ["run", SCENE, "--out", str(tmp_path / "out"), "--steps", "10", *SETTINGS, *DOMAINS]
+    exchanges = watched_run(tmp_path / "small_halo.py", "density", "self.density_exchanges", arguments,
+                            prelude="decomposed.HALO_MARGIN = 0.5")  # fmt: skip
+    assert min(exchanges) >= 2
     assert_same_particles_and_statistics_to_rounding(tmp_path / "out", one_process / "global", 10)
 
 
@@ -253,27 +264,8 @@ def test_a_cut_kept_and_a_sort_in_place(tmp_path):
     settings = ["--steps", "10", "--set", "initial_conditions.particles=2000", "--set", "run.precision=f64",
                 "--no-recording", "--quiet"]  # fmt: skip
     assert main(["run", polytrope, "--out", str(tmp_path / "one"), *settings]) == 0
-    result = mpirun_script(tmp_path / "in_place.py", f"""
-        import sys
-        from mpi4py import MPI
-        from kernels.mpi import decomposed
-        from sim.cli import main
-
-        in_place = []
-        original = decomposed.DomainDecomposition._sort_in_place
-
-        def counted(self, keys):
-            in_place.append(1)
-            return original(self, keys)
-
-        decomposed.DomainDecomposition._sort_in_place = counted
-        code = main(["run", {polytrope!r}, "--out", {str(tmp_path / "two")!r}, *{settings + DOMAINS!r}])
-        if MPI.COMM_WORLD.Get_rank() == 0:
-            print("in place", len(in_place))
-        sys.exit(code)
-    """)
-    assert result.returncode == 0, result.stderr
-    assert int(result.stdout.split("in place")[1]) >= 2
+    arguments = ["run", polytrope, "--out", str(tmp_path / "two"), *settings, *DOMAINS]
+    assert len(watched_run(tmp_path / "in_place.py", "_sort_in_place", "1", arguments)) >= 2
     assert_same_particles_and_statistics_to_rounding(tmp_path / "two", tmp_path / "one", 10)
 
 
