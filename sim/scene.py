@@ -91,9 +91,8 @@ GENERAL = {
             "Morton domain cut by cost, imports SPH halos by cell and the locally essential tree of gravity; equal "
             "to one process), replicated (the seed paper's scheme: every rank holds every particle and builds the "
             "whole grid and tree, and evaluates the densities, forces and gravity of its piece of the Morton order; "
-            "one process's run bit for bit), or auto (domains, or replicated where the scene needs what domains do "
-            "not decompose yet: a periodic box); not used in one "
-            "process", choices=("auto", "domains", "replicated"),
+            "one process's run bit for bit), or auto (domains); not used in one process",
+            choices=("auto", "domains", "replicated"),
         ),
         "t_end": Key("float", 1.0, "simulated time at which the run stops [time]", positive),
         "max_steps": Key("int", 1_000_000, "the run stops after this many steps even before t_end", positive),

@@ -222,7 +222,7 @@ class Simulation:
                 run.backend, n, precision=run.precision, device=run.device, threads=threads, periodic_box=periodic_box
             )
 
-        self.decomposition = self._decomposition(periodic_box) if self.world.size > 1 else None
+        self.decomposition = self._decomposition() if self.world.size > 1 else None
         if self.decomposition == "domains":
             from kernels.mpi import DomainDecomposition
 
@@ -231,6 +231,7 @@ class Simulation:
                 self.backend = DomainDecomposition(
                     local, self.world.comm, self.n, precision=run.precision, device=run.device, threads=threads,
                     unit_size=max(self.gravity.group_size, self.gravity.leaf_size) if tree else 0,
+                    periodic_box=periodic_box,
                 )
             except ValueError as error:
                 raise SceneError(str(error)) from None
@@ -241,22 +242,10 @@ class Simulation:
         else:
             self.backend = local(self.n)
 
-    def _decomposition(self, periodic_box) -> str:
-        """The MPI scheme run.decomposition asks for; auto: domains, or replicated (said in
-        the log) where the scene needs what domains do not decompose yet, which
-        run.decomposition = domains refuses (SceneError naming it)."""
+    def _decomposition(self) -> str:
+        """The MPI scheme run.decomposition asks for (auto: domains)."""
         asked = self.scene.run.decomposition
-        setting = "a periodic box" if periodic_box is not None else None
-        if asked == "domains" and setting:
-            raise SceneError(
-                f"run.decomposition = domains: {setting} is not decomposed yet; use run.decomposition = replicated"
-            )
-        if asked == "auto":
-            if setting:
-                self.log(f"run.decomposition = auto: replicated, as {setting} is not decomposed into domains yet")
-                return "replicated"
-            return "domains"
-        return asked
+        return "domains" if asked == "auto" else asked
 
     def _set_materials(self, material_id: np.ndarray) -> None:
         """The packed table of the run's materials, on the backend (SceneError for an id

@@ -302,16 +302,17 @@ def test_outputs_are_gathered_on_rank_0_alone(tmp_path):
     assert "gathered on rank 0" in result.stdout
 
 
-def test_domains_refuse_what_they_do_not_decompose(tmp_path):
-    out = tmp_path / "out"
-    result = mpirun(2, "run", "scenes/verify/gresho.toml", "--out", str(out), *DOMAINS, "--quiet")
-    assert result.returncode == 2
-    errors = [line for line in result.stderr.splitlines() if "error" in line]
-    assert errors == [
-        "planetsim: error: run.decomposition = domains: a periodic box is not decomposed yet; "
-        "use run.decomposition = replicated"
-    ], result.stderr
-    assert not out.exists()
+@pytest.mark.parametrize("ranks", [2, 4])
+def test_domains_in_a_periodic_box(tmp_path, ranks):
+    """The Gresho vortex in its periodic box: the halo's cells are paired across the box's
+    faces (their nearest periodic images), and the run is one process's."""
+    gresho = "scenes/verify/gresho.toml"
+    settings = ["--steps", "5", "--set", "initial_conditions.resolution=32", "--set", "run.precision=f64",
+                "--no-recording", "--quiet"]  # fmt: skip
+    assert main(["run", gresho, "--out", str(tmp_path / "one"), *settings]) == 0
+    result = mpirun(ranks, "run", gresho, "--out", str(tmp_path / "many"), *settings, *DOMAINS)
+    assert result.returncode == 0, result.stderr
+    assert_same_particles_and_statistics_to_rounding(tmp_path / "many", tmp_path / "one", 5)
 
 
 def test_domain_cut_and_rows():

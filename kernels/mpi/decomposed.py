@@ -46,8 +46,9 @@ the own slice of the simulator's arrays, and the time-step limiter's neighbour m
 The interface density: its iterations run on the work backend of the density pass, the
 halo's densities exchanged from their owners before each (one exchange per iteration).
 
-Not decomposed yet, and refused with a message naming the setting (sim/simulation.py;
-run.decomposition = auto runs them replicated): periodic boxes.
+Periodic boxes: the halo's cells are paired between their nearest periodic images, by
+brute force over the cells (``_select_halo_periodic``: the periodic problems are small);
+the local backends share the box and take the images in their own searches.
 """
 
 from __future__ import annotations
@@ -68,7 +69,14 @@ from ..interface import (
     StateSummary,
 )
 from ..keys import BITS_PER_AXIS, SAMPLE_SIZE, KeyBox, lattice_coordinates, morton_keys, needs_sample, periodic_key_box
-from .domains import box_distance, cells_within_reach, nearest_box_distance, top_level_for, unprefix
+from .domains import (
+    box_distance,
+    cells_within_reach,
+    nearest_box_distance,
+    nearest_periodic_gap,
+    top_level_for,
+    unprefix,
+)
 from .let import (
     FRONTIER,
     LEAF,
@@ -148,10 +156,10 @@ class DomainDecomposition(Backend):
     (every local backend of this rank has the same settings)."""
 
     def __init__(self, make_local: Callable[[int], Backend], comm, n: int, *, precision: str, device: str,
-                 threads: int, unit_size: int = 0):  # fmt: skip
+                 threads: int, unit_size: int = 0, periodic_box=None):  # fmt: skip
         """unit_size: the most particles of a unit (kernels/mpi/let.py): the gravity tree's
-        larger of group and leaf size, 0 without one."""
-        super().__init__(n, precision=precision, device=device, threads=threads)
+        larger of group and leaf size, 0 without one.  periodic_box: as the local backends'."""
+        super().__init__(n, precision=precision, device=device, threads=threads, periodic_box=periodic_box)
         self.unit_size = unit_size
         self.make_local = make_local
         self.comm = comm
@@ -443,6 +451,9 @@ class DomainDecomposition(Backend):
         cells' reaches.  Where the own cell's reach decides, it is tested against d's top
         cells; where d's decides, against the cells d publishes: those whose reach touches
         another domain's top cell (a pair of the second kind has its d cell among them)."""
+        if self.periodic:
+            self._select_halo_periodic(reach)
+            return
         coords, first, count = self._own_cells
         side = self.key_box.size / (1 << self.cell_level)
         top_side = self.key_box.size / (1 << self.top_level)
@@ -463,23 +474,56 @@ class DomainDecomposition(Backend):
         cell_prefix = self.keys[first] >> np.uint64(3 * (BITS_PER_AXIS - self.top_level))
         near = np.flatnonzero(reach > top_gap[np.searchsorted(self.top_prefixes, cell_prefix)])
         published = near[distance_to_tops(near, foreign) < reach[near]]
-        start = time.perf_counter()
-        tables = self.comm.allgather((coords[published], reach[published]))
-        self.seconds["exchange"] += time.perf_counter() - start
-        rows, sent = [], np.zeros(self.ranks, dtype=np.int64)
+        tables = self._published(coords[published], reach[published])
+        needed = []
         for d, (their_coords, their_reach) in enumerate(tables):
-            if d == self.rank:
-                rows.append(np.zeros(0, np.int64))
-                continue
-            needed = np.zeros(len(count), dtype=bool)
-            mine_reaching = published[distance_to_tops(published, self.top_domain == d) < reach[published]]
-            needed[mine_reaching] = True
-            _, theirs_reaching = cells_within_reach(their_coords, their_reach, coords, side, self.cell_level)
-            needed[theirs_reaching] = True
-            rows.append(np.flatnonzero(np.repeat(needed, count)))
-            sent[d] = len(rows[-1])
+            mine = np.zeros(len(count), dtype=bool)
+            if d != self.rank:
+                mine[published[distance_to_tops(published, self.top_domain == d) < reach[published]]] = True
+                mine[cells_within_reach(their_coords, their_reach, coords, side, self.cell_level)[1]] = True
+            needed.append(mine)
+        self._set_halo_rows(needed, count)
+
+    def _select_halo_periodic(self, reach: np.ndarray) -> None:
+        """_select_halo in a periodic box: each pair of cells (or of a cell and a top cell)
+        taken between its nearest periodic images, by brute force over the cells."""
+        coords, first, count = self._own_cells
+        side = self.key_box.size / (1 << self.cell_level)
+        top_side = self.key_box.size / (1 << self.top_level)
+        origin = np.asarray(self.key_box.origin)
+        cell_lo = origin + coords * side
+        top_lo = origin + unprefix(self.top_prefixes, self.top_level) * top_side
+
+        def gap_to_tops(cells: np.ndarray, domains) -> np.ndarray:
+            return nearest_periodic_gap(cell_lo[cells], side, top_lo[domains], top_side, self.periodic_box)
+
+        everything = np.arange(len(count))
+        published = everything[gap_to_tops(everything, self.top_domain != self.rank) < reach]
+        tables = self._published(coords[published], reach[published])
+        needed = []
+        for d, (their_coords, their_reach) in enumerate(tables):
+            mine = np.zeros(len(count), dtype=bool)
+            if d != self.rank:
+                mine[published[gap_to_tops(published, self.top_domain == d) < reach[published]]] = True
+                theirs = nearest_periodic_gap(cell_lo, side, origin + their_coords * side, side, self.periodic_box,
+                                              their_reach)  # fmt: skip
+                mine[theirs < 0] = True
+            needed.append(mine)
+        self._set_halo_rows(needed, count)
+
+    def _published(self, coords: np.ndarray, reach: np.ndarray) -> list:
+        """Every rank's published cells (lattice coordinates and reaches), gathered."""
+        start = time.perf_counter()
+        tables = self.comm.allgather((coords, reach))
+        self.seconds["exchange"] += time.perf_counter() - start
+        return tables
+
+    def _set_halo_rows(self, needed: list[np.ndarray], count: np.ndarray) -> None:
+        """The own particles each rank needs (per rank, a mask of the own cells), as the
+        rows to send and their counts."""
+        rows = [np.flatnonzero(np.repeat(mine, count)) for mine in needed]
         self._halo_rows = np.concatenate(rows)
-        self._halo_sent = sent
+        self._halo_sent = np.array([len(r) for r in rows], dtype=np.int64)
 
     def _send_halo_values(self, values: np.ndarray) -> np.ndarray:
         """One array of the own particles' values, of the selected halo particles, from

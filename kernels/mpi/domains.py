@@ -79,6 +79,27 @@ def box_distance(a: np.ndarray, b: np.ndarray, side: float) -> np.ndarray:
     return side * np.sqrt((gap * gap).sum(axis=-1))
 
 
+def nearest_periodic_gap(a_lo: np.ndarray, a_side: float, b_lo: np.ndarray, b_side: float, period: np.ndarray,
+                         b_reach: np.ndarray | None = None, chunk: int = 1 << 22) -> np.ndarray:  # fmt: skip
+    """For each cube a (lower corners a_lo, side a_side), the least over the cubes b of the
+    distance between the two, less b_reach (0 without it), each pair taken between its
+    nearest periodic images (period: the box's side per axis, 0 along open axes; the cubes
+    are smaller than half of it)."""
+    best = np.full(len(a_lo), np.inf)
+    if len(b_lo) == 0:
+        return best
+    reach = np.zeros(len(b_lo)) if b_reach is None else b_reach
+    b_centre = b_lo + 0.5 * b_side
+    wrap = period > 0
+    rows = max(1, chunk // len(b_lo))
+    for first in range(0, len(a_lo), rows):
+        d = (a_lo[first : first + rows, None, :] + 0.5 * a_side) - b_centre[None]
+        d[..., wrap] -= period[wrap] * np.round(d[..., wrap] / period[wrap])
+        gap = np.maximum(np.abs(d) - 0.5 * (a_side + b_side), 0.0)
+        best[first : first + rows] = (np.sqrt((gap * gap).sum(axis=-1)) - reach[None]).min(axis=1)
+    return best
+
+
 def close_cell_pairs(a: np.ndarray, reach_a: np.ndarray, b: np.ndarray, reach_b: np.ndarray, side: float,
                      level: int, symmetric: bool = True) -> tuple[np.ndarray, np.ndarray]:  # fmt: skip
     """The pairs (i, j) of cells a[i], b[j] (integer lattice coordinates at level, cells of
