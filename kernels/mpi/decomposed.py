@@ -231,19 +231,21 @@ class DomainDecomposition(Backend):
     def get_arrays(self, *names: str) -> dict[str, np.ndarray]:
         """Every particle's arrays in the global order, on every rank (collective: every
         rank calls it).  For the simulator's state checks; its outputs use gather_arrays."""
-        return self._gathered(names, everywhere=True)
+        return self._gathered(self._own_arrays(names), everywhere=True)
 
     def gather_arrays(self, *names: str) -> dict[str, np.ndarray] | None:
         """Every particle's arrays in the global order on rank 0, None on the others
         (collective): an output's N particles are held by the rank that writes it alone."""
-        return self._gathered(names, everywhere=False)
+        return self._gathered(self._own_arrays(names), everywhere=False)
 
-    def _gathered(self, names, everywhere: bool) -> dict[str, np.ndarray] | None:
+    def _gathered(self, mine: dict[str, np.ndarray], everywhere: bool) -> dict[str, np.ndarray] | None:
+        """The ranks' own arrays, one after the other (the global order), on every rank
+        (everywhere) or on rank 0 alone (None on the others)."""
         start = time.perf_counter()
         receives = everywhere or self.rank == 0
         own = int(self.counts[self.rank])
         arrays = {}
-        for name, values in self._own_arrays(names).items():
+        for name, values in mine.items():
             width = int(np.prod(values.shape[1:], dtype=np.int64))
             gathered = np.empty((self.n, *values.shape[1:]), dtype=values.dtype) if receives else None
             counts = self.counts * width
@@ -454,7 +456,7 @@ class DomainDecomposition(Backend):
         if self.periodic:
             self._select_halo_periodic(reach)
             return
-        coords, first, count = self._own_cells
+        coords, first, _ = self._own_cells
         side = self.key_box.size / (1 << self.cell_level)
         top_side = self.key_box.size / (1 << self.top_level)
         centres = (coords + 0.5) * side
@@ -474,20 +476,16 @@ class DomainDecomposition(Backend):
         cell_prefix = self.keys[first] >> np.uint64(3 * (BITS_PER_AXIS - self.top_level))
         near = np.flatnonzero(reach > top_gap[np.searchsorted(self.top_prefixes, cell_prefix)])
         published = near[distance_to_tops(near, foreign) < reach[near]]
-        tables = self._published(coords[published], reach[published])
-        needed = []
-        for d, (their_coords, their_reach) in enumerate(tables):
-            mine = np.zeros(len(count), dtype=bool)
-            if d != self.rank:
-                mine[published[distance_to_tops(published, self.top_domain == d) < reach[published]]] = True
-                mine[cells_within_reach(their_coords, their_reach, coords, side, self.cell_level)[1]] = True
-            needed.append(mine)
-        self._set_halo_rows(needed, count)
+
+        def reached_by(their_coords: np.ndarray, their_reach: np.ndarray) -> np.ndarray:
+            return cells_within_reach(their_coords, their_reach, coords, side, self.cell_level)[1]
+
+        self._set_halo_rows(published, reach, distance_to_tops, reached_by)
 
     def _select_halo_periodic(self, reach: np.ndarray) -> None:
         """_select_halo in a periodic box: each pair of cells (or of a cell and a top cell)
         taken between its nearest periodic images, by brute force over the cells."""
-        coords, first, count = self._own_cells
+        coords, _, count = self._own_cells
         side = self.key_box.size / (1 << self.cell_level)
         top_side = self.key_box.size / (1 << self.top_level)
         origin = np.asarray(self.key_box.origin)
@@ -499,66 +497,60 @@ class DomainDecomposition(Backend):
 
         everything = np.arange(len(count))
         published = everything[gap_to_tops(everything, self.top_domain != self.rank) < reach]
-        tables = self._published(coords[published], reach[published])
-        needed = []
-        for d, (their_coords, their_reach) in enumerate(tables):
-            mine = np.zeros(len(count), dtype=bool)
-            if d != self.rank:
-                mine[published[gap_to_tops(published, self.top_domain == d) < reach[published]]] = True
-                theirs = nearest_periodic_gap(cell_lo, side, origin + their_coords * side, side, self.periodic_box,
-                                              their_reach)  # fmt: skip
-                mine[theirs < 0] = True
-            needed.append(mine)
-        self._set_halo_rows(needed, count)
 
-    def _published(self, coords: np.ndarray, reach: np.ndarray) -> list:
-        """Every rank's published cells (lattice coordinates and reaches), gathered."""
+        def reached_by(their_coords: np.ndarray, their_reach: np.ndarray) -> np.ndarray:
+            theirs = nearest_periodic_gap(cell_lo, side, origin + their_coords * side, side, self.periodic_box,
+                                          their_reach)  # fmt: skip
+            return theirs < 0
+
+        self._set_halo_rows(published, reach, gap_to_tops, reached_by)
+
+    def _set_halo_rows(self, published: np.ndarray, reach: np.ndarray, distance_to_tops, reached_by) -> None:
+        """The own particles each other rank d needs, as the rows to send and their counts:
+        those of the published own cells (indices) within their reach of d's top cells
+        (distance_to_tops(cells, domains mask)), and of the own cells within the reach of
+        one of the cells d publishes (reached_by(their coordinates, their reaches): the
+        own cells, as indices or a mask)."""
+        coords, _, count = self._own_cells
         start = time.perf_counter()
-        tables = self.comm.allgather((coords, reach))
+        tables = self.comm.allgather((coords[published], reach[published]))
         self.seconds["exchange"] += time.perf_counter() - start
-        return tables
-
-    def _set_halo_rows(self, needed: list[np.ndarray], count: np.ndarray) -> None:
-        """The own particles each rank needs (per rank, a mask of the own cells), as the
-        rows to send and their counts."""
-        rows = [np.flatnonzero(np.repeat(mine, count)) for mine in needed]
+        rows = []
+        for d, (their_coords, their_reach) in enumerate(tables):
+            needed = np.zeros(len(count), dtype=bool)
+            if d != self.rank:
+                needed[published[distance_to_tops(published, self.top_domain == d) < reach[published]]] = True
+                needed[reached_by(their_coords, their_reach)] = True
+            rows.append(np.flatnonzero(np.repeat(needed, count)))
         self._halo_rows = np.concatenate(rows)
         self._halo_sent = np.array([len(r) for r in rows], dtype=np.int64)
 
-    def _send_halo_values(self, values: np.ndarray) -> np.ndarray:
-        """One array of the own particles' values, of the selected halo particles, from
-        their owners, in the global order (the order of the local backend's halo)."""
-        received = self._send_rows({"values": values}, self._halo_rows, self._halo_sent)
-        return received["values"][self._halo_order]
+    def _with_halo(self, own: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+        """The own particles' arrays (own) and those of the selected halo particles, from
+        their owners, in the local backend's order."""
+        received = self._send_rows(own, self._halo_rows, self._halo_sent)
+        return self._merged({name: values[self._halo_order] for name, values in received.items()}, own)
 
-    def _send_halo(self, names) -> dict[str, np.ndarray]:
-        """The named arrays of the selected halo particles, from their owners, in the global
-        order (the order of the local backend's halo)."""
-        arrays = self._own_arrays(names)
-        received = self._send_rows(arrays, self._halo_rows, self._halo_sent)
-        return {name: values[self._halo_order] for name, values in received.items()}
-
-    def _merged(self, halo: dict[str, np.ndarray], names) -> dict[str, np.ndarray]:
+    def _merged(self, halo: dict[str, np.ndarray], own: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
         """Own and halo arrays in the local backend's order: the halo of lower ranks, the
         own particles, the halo of higher ranks (the global order)."""
-        own = self._own_arrays(names)
         before = self._work_own.start
-        return {name: np.concatenate([halo[name][:before], own[name], halo[name][before:]]) for name in names}
+        return {name: np.concatenate([halo[name][:before], values, halo[name][before:]]) for name, values in own.items()}
 
     def _make_work(self, solving: np.ndarray) -> None:
         """The local backend of the own particles and the selected halo, in the global order
         (so the own particles are one range of it), sorted over the global key box, with
         its grid; the own particles solving (a mask) are its active ones."""
         arrays = self._own_arrays(DENSITY_HALO_ARRAYS)
-        arrays["global_index"] = self.offset + np.arange(len(self.keys), dtype=np.int64)
-        received = self._send_rows(arrays, self._halo_rows, self._halo_sent)
+        global_index = self.offset + np.arange(len(self.keys), dtype=np.int64)
+        received = self._send_rows({**arrays, "global_index": global_index}, self._halo_rows, self._halo_sent)
         index = received.pop("global_index")
         self._halo_order = np.argsort(index, kind="stable")  # it arrives by rank; put it in the global order
         before = int(np.count_nonzero(index < self.offset))
         n_own = len(self.keys)
         self._work_own = slice(before, before + n_own)
         halo = {name: values[self._halo_order] for name, values in received.items()}
-        merged = self._merged(halo, DENSITY_HALO_ARRAYS)
+        merged = self._merged(halo, arrays)
         active = np.zeros(n_own + len(index), dtype=np.int32)
         active[self._work_own] = solving
         self.halo_particles = len(index)
@@ -627,7 +619,7 @@ class DomainDecomposition(Backend):
         names = ACTIVE_STAGE_OUTPUTS["density"]
         self._own_evaluated = self._evaluated(active_only)
         pending = self._own_evaluated.copy()  # own particles whose solve is still to be done
-        solved = self._own_arrays(names)
+        solved = {} if pending.all() else self._own_arrays(names)  # the others keep theirs
         while True:
             self._select_halo(reach)
             self._make_work(pending)
@@ -638,7 +630,7 @@ class DomainDecomposition(Backend):
             short = needed > reach
             result = {name: values[self._work_own] for name, values in self._work.get_arrays(*names).items()}
             for name, values in result.items():
-                solved[name][pending] = values[pending]
+                solved.setdefault(name, values.copy())[pending] = values[pending]
             if not any(self.comm.allgather(bool(short.any()))):
                 break
             reach = np.where(short, REGROWTH * needed, reach)
@@ -661,7 +653,7 @@ class DomainDecomposition(Backend):
         owners, exchanged before each.  Returns the particles at an interface (all ranks')."""
         at_interface = None
         for iteration in range(hydro.interface_iterations):
-            self._work.set_inactive_arrays(**self._merged(self._send_halo(("density",)), ("density",)))
+            self._work.set_inactive_arrays(**self._with_halo(self._own_arrays(("density",))))
             flags = self._local_work("sph", lambda: self._work.interface_density_iteration(hydro, iteration == 0))
             self.own.set_arrays(density=self._work.get_arrays("density")["density"][self._work_own])
             if at_interface is None:
@@ -681,8 +673,7 @@ class DomainDecomposition(Backend):
         pass's: every support lies inside its cell's reach), then the forces of the own
         particles that the density pass solved (with active_only, the active ones), with
         its neighbour lists."""
-        merged = self._merged(self._send_halo(FORCE_VALUE_ARRAYS), FORCE_VALUE_ARRAYS)
-        self._work.set_inactive_arrays(**merged)
+        self._work.set_inactive_arrays(**self._with_halo(self._own_arrays(FORCE_VALUE_ARRAYS)))
         switched = hydro.viscosity_switch or hydro.conduction
         outputs = ACTIVE_STAGE_OUTPUTS["sph_forces"] + (SWITCH_FORCE_OUTPUTS if switched else ())
         self._local_work("sph", lambda: self._work.sph_forces(hydro, active_only=True))
@@ -921,16 +912,8 @@ class DomainDecomposition(Backend):
         _, _, reach = self._halo_cells(kernel_gamma * h)
         self._select_halo(reach)
         self._make_work(np.ones(len(self.keys), dtype=bool))
-        values = np.asarray(values, dtype=np.int32)
-        mine = self._own_slice()
-        halo = self._send_halo_values(values[mine])
-        before = self._work_own.start
-        merged = np.concatenate([halo[:before], values[mine], halo[before:]])
+        merged = self._with_halo({"values": np.asarray(values, dtype=np.int32)[self._own_slice()]})["values"]
         least = agreed(self.comm, lambda: self._work.neighbour_min(merged, kernel_gamma, only_above), self.seconds)
         self._work = None
-        own = np.ascontiguousarray(least[self._work_own], dtype=np.int32)
-        everyone = np.empty(self.n, dtype=np.int32)
-        displacements = np.concatenate(([0], np.cumsum(self.counts)[:-1]))
-        self.comm.Allgatherv(own, [everyone, (self.counts, displacements)])
-        return everyone
+        return self._gathered({"least": least[self._work_own]}, everywhere=True)["least"]
 

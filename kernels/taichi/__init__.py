@@ -70,17 +70,12 @@ class TaichiBackend(Backend):
         self._materials = None  # the material table's device arrays (set_materials)
         self._eos_counts = ti.ndarray(ti.i32, len(EOS_COUNTS))
         self._neighbour_list = None  # made by the first density pass (a backend for gravity alone has none)
-        self._listed = None  # the kernel gamma of the list, if it is that of the current particles and h
         self._listed_active_only = False  # the list is fresh for the active particles alone
         self._active_table = None  # sph_forces' filter (_active_cells), made when first needed
         self._one_cell = ti.ndarray(ti.i32, (2, 2, 2))  # the filter off: one cell, holding every particle
         self._one_cell.from_numpy(np.pad(np.ones((1, 1, 1), np.int32), ((1, 0), (1, 0), (1, 0))))
         self._tree: Octree | None = None  # built only when gravity uses it
         self._fmm: FastMultipole | None = None  # made only when gravity.method is fmm
-        self._limiter_arrays = None  # neighbour_min's input and output, made when first needed
-        self._host_inputs = None  # kick_particles' and drift_particles' inputs, made when first needed
-        self._sample_order = None
-        self._backup = None  # device copies for rolling a failed step back
         self._periodic_box = ti.math.vec3(*self.periodic_box)
         self._allocate_particles()
         runtime.register(self)
@@ -110,10 +105,13 @@ class TaichiBackend(Backend):
         self._lists_fit = n * NEIGHBOUR_LIST_CAPACITY * 4 <= NEIGHBOUR_LIST_BYTES and not self.periodic
         if self._neighbour_list is not None and self._neighbour_list.shape[0] < n * NEIGHBOUR_LIST_CAPACITY:
             self._neighbour_list = None
-        self._listed = None
+        self._listed = None  # the kernel gamma of the list, if it is that of the current particles and h
         if self._tree is not None:
             self._tree.resize(n)
-        self._corrected_density = self._at_interface = None  # the interface density's, made when first needed
+        # made when first needed, for this n: the interface density's output and flags,
+        # neighbour_min's input and output, kick_particles' and drift_particles' inputs, the
+        # sample of positions for the key box, and the device copies that roll a failed step back
+        self._corrected_density = self._at_interface = None
         self._limiter_arrays = self._host_inputs = self._sample_order = self._backup = None
 
     def resize(self, n: int) -> None:
