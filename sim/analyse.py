@@ -714,7 +714,8 @@ OUTPUTS = ("analysis.csv", "analysis.png", "analysis.rrd")
 
 def select_snapshots(directory: str | Path, snapshot: str | None = None, every: bool = False) -> list[tuple[int, Path]]:
     """The snapshots to analyse: ``snapshot`` (a path, or a name in the directory), every
-    snapshot_NNNN.hdf5 of the directory, or the last one; SceneError when there is none."""
+    snapshot_NNNN.hdf5 of the directory (of a run folder: those its manifest names), or the
+    last one; SceneError when there is none."""
     from .scene import SceneError
 
     directory = Path(directory)
@@ -728,9 +729,16 @@ def select_snapshots(directory: str | Path, snapshot: str | None = None, every: 
             raise SceneError(f"--snapshot {snapshot}: no such file")
         match = SNAPSHOT_NAME.match(path.name)
         return [(int(match.group(1)) if match else -1, path)]
-    files = snapshot_files(directory)
-    if not files:
-        raise SceneError(f"{directory}: no snapshot_NNNN.hdf5 in it")
+    from .rundir import MANIFEST, RunFolder
+
+    if (directory / MANIFEST).exists():  # a run folder: only the snapshots its run wrote
+        files = RunFolder.open(directory, "analyse").snapshots()
+        if not files:
+            raise SceneError(f"{directory}: its run has written no snapshot yet")
+    else:  # a folder of snapshots from elsewhere (SWIFT's, say)
+        files = snapshot_files(directory)
+        if not files:
+            raise SceneError(f"{directory}: no snapshot_NNNN.hdf5 in it")
     return files if every else files[-1:]
 
 
@@ -787,10 +795,12 @@ def analyse_run(
     matplotlib is installed) and analysis.rrd, each through a temporary file renamed at the
     end, so a snapshot that does not read leaves nothing written.  Returns the CSV rows, the
     last analysis, its units and whether the plot was written."""
-    from viewer import ClassRecording
+    from viewer import ClassRecording, recording_is_complete
+
+    from .files import StorageError, partial_path, publish
 
     directory = Path(directory)
-    temporary = {name: directory / f".{name}.partial" for name in OUTPUTS}
+    temporary = {name: partial_path(directory / name) for name in OUTPUTS}
     classes = {label: (CLASS_NAMES[label], CLASS_RGB[label]) for label in CLASS_NAMES}
     legend = "\n".join(f"- {CLASS_DESCRIPTIONS[label]}" for label in CLASS_NAMES) + (
         "\n\nr_eq = L_z^2 / (G M): the radius of the circular orbit with the particle's angular momentum "
@@ -814,11 +824,16 @@ def analyse_run(
             recording.log_scalars(step, analysis.time, series_values(analysis, units))
             log(f"analysed {path.name} ({k + 1}/{len(files)}): t = {analysis.time:.6g}")
         recording.close()
-        write_csv(rows, temporary["analysis.csv"])
-        plotted = plot(rows, temporary["analysis.png"], title=f"{directory.name}: what the collision made")
+        if not recording_is_complete(temporary["analysis.rrd"]):  # Rerun logs a failed write, raises nothing
+            raise StorageError(directory / "analysis.rrd", "the recording could not be written to its end")
+        try:
+            write_csv(rows, temporary["analysis.csv"])
+            plotted = plot(rows, temporary["analysis.png"], title=f"{directory.name}: what the collision made")
+        except OSError as error:
+            raise StorageError(directory, error) from None
         for name in OUTPUTS:
             if temporary[name].exists():
-                temporary[name].replace(directory / name)
+                publish(temporary[name], directory / name)
         if not plotted:
             (directory / "analysis.png").unlink(missing_ok=True)  # an older plot would not match the CSV
     finally:

@@ -1,15 +1,23 @@
 """Command line: ``planetsim run SCENE.toml --out DIR ...`` (also ``python -m sim``).
 
-Exit codes: 0 done, 1 the run failed (a step failed its checks, the watchdog stopped it),
-2 bad input (nothing written).
+Exit codes: 0 done; 1 the run failed (a step failed its checks, the watchdog stopped it,
+an output could not be written, an unexpected error, whose traceback goes to
+DIR/error.log); 2 bad input (nothing written); 130 and 143 stopped by SIGINT and SIGTERM
+(with a checkpoint, once the run has started); 141 the reader of the output went away (a
+broken pipe).  No traceback reaches the user unless ``--debug`` (anywhere on the command
+line) or PLANETSIM_DEBUG=1 asks for it.
 """
 
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 from pathlib import Path
 
+from . import files, interrupts, rundir
+from .checkpoint import CHECKPOINT, PREVIOUS_CHECKPOINT
+from .files import StorageError
 from .parallel import abort_on_failure, world
 from .runner import Checkpointing
 from .scene import SceneError, keys_table, load_scene
@@ -56,6 +64,12 @@ def _parser() -> argparse.ArgumentParser:
         help="write DIR/checkpoint.hdf5 every N steps, or every N wall minutes (Nm)",
     )
     run.add_argument("--quiet", action="store_true", help="no progress bar or run log")
+    run.add_argument(
+        "--overwrite",
+        action="store_true",
+        help="replace the run already in DIR: remove the files its run.json names (nothing else) first",
+    )
+    run.add_argument("--force", action="store_true", help="run even where the memory estimate exceeds what is free")
     resume = commands.add_parser("resume", help="continue a run from DIR/checkpoint.hdf5, bit for bit")
     resume.add_argument("out", metavar="DIR", help="the run directory")
     end = resume.add_mutually_exclusive_group()
@@ -64,6 +78,12 @@ def _parser() -> argparse.ArgumentParser:
     resume.add_argument("--serve", nargs="?", const=9876, type=int, metavar="PORT")
     resume.add_argument("--connect", metavar="URL")
     resume.add_argument("--quiet", action="store_true")
+    resume.add_argument(
+        "--checkpoint",
+        metavar="NAME",
+        help=f"resume from this checkpoint of DIR (default {CHECKPOINT}; {PREVIOUS_CHECKPOINT} is the one before it)",
+    )
+    resume.add_argument("--force", action="store_true", help="resume even where the memory estimate exceeds what is free")
     resume.add_argument(
         "--set",
         action="append",
@@ -133,12 +153,15 @@ KEYS_START, KEYS_END = "<!-- keys-table:start -->", "<!-- keys-table:end -->"
 
 
 def update_keys_table(path: Path) -> int:
-    text = path.read_text()
+    try:
+        text = path.read_text()
+    except (OSError, UnicodeDecodeError) as error:
+        return fail(f"--update {path}: cannot be read ({getattr(error, 'strerror', None) or error})", 2)
     if KEYS_START not in text or KEYS_END not in text:
         return fail(f"{path}: no {KEYS_START} ... {KEYS_END} markers", 2)
     head, rest = text.split(KEYS_START, 1)
     _, tail = rest.split(KEYS_END, 1)
-    path.write_text(f"{head}{KEYS_START}\n{keys_table()}\n{KEYS_END}{tail}")
+    files.write_text(path, f"{head}{KEYS_START}\n{keys_table()}\n{KEYS_END}{tail}")
     return 0
 
 
@@ -195,7 +218,34 @@ def _check_live(args) -> None:
         check_connect_url(args.connect)
 
 
-def run_command(args) -> int:
+def _on_root(check) -> None:
+    """Run a check of the output folder on rank 0 alone (the others may not see it alike)
+    and raise its one-line error on every rank."""
+    w = world()
+    error = None
+    if w.is_root:
+        try:
+            check()
+        except (SceneError, StorageError) as caught:
+            error = caught
+    if w.size > 1:
+        text = w.comm.bcast(None if error is None else str(error))
+        if text is not None and error is None:
+            error = SceneError(text)
+    if error is not None:
+        raise SceneError(str(error))
+
+
+def _check_memory(scene, force: bool, recording: bool = True) -> None:
+    """SceneError (one line, both figures) if the run's peak memory would pass what this
+    node has free (sim.memory); --force skips it."""
+    if not force:
+        from . import memory
+
+        memory.check(scene, ranks=world().size, ranks_on_node=world().ranks_on_node, recording=recording)
+
+
+def run_command(args, argv: list[str]) -> int:
     overrides = list(args.set)
     if args.backend:
         overrides.append(f"run.backend={args.backend}")
@@ -205,10 +255,13 @@ def run_command(args) -> int:
     try:
         _check_counts(args)
         checkpointing = Checkpointing.parse(args.checkpoint_every)
-        scene = load_scene(args.scene, overrides)
         out = Path(args.out)
         _check_out(out)
+        _on_root(lambda: files.check_writable(out))  # before any set-up work
+        scene = load_scene(args.scene, overrides)
+        _on_root(lambda: rundir.check_new(out, args.overwrite))
         _check_live(args)
+        _check_memory(scene, args.force, recording=not args.no_recording)
         simulation = Simulation(scene, log=log)
     except SceneError as error:
         return fail(str(error), 2)
@@ -219,53 +272,81 @@ def run_command(args) -> int:
         return fail(str(error).splitlines()[0], 2)
 
     # Only from here on is anything written.
-    if world().is_root:
-        out.mkdir(parents=True, exist_ok=True)
+    global _run_folder
+    try:
+        if world().is_root:
+            folder = _run_folder = rundir.RunFolder.create(out, scene, rundir.command_line(argv), args.overwrite)
+        else:
+            folder = rundir.RunFolder.inert(out)
+    except SceneError as error:  # another run took the folder since the check
+        _local_failure(error)
+        return fail(str(error), 2)
     every = args.every or scene.run.record_every
     snapshot_every = scene.run.snapshot_every if args.snapshot_every is None else args.snapshot_every
-    path = None if args.no_recording else out / "recording.rrd"
-    return _execute(simulation, out, args, path, dict(steps=args.steps, t_end=args.t_end, record_every=every,
+    recording_name = None if args.no_recording else "recording.rrd"
+    return _execute(simulation, folder, args, recording_name, dict(steps=args.steps, t_end=args.t_end, record_every=every,
                                                       snapshot_every=snapshot_every, checkpointing=checkpointing))  # fmt: skip
 
 
-def _execute(simulation, out: Path, args, recording_path, run_options: dict, resumed: bool = False) -> int:
-    """Run with a recording, turning a failed run into one line and exit code 1."""
+def _execute(simulation, folder, args, recording_name, run_options: dict, resumed: bool = False) -> int:
+    """Run with a recording, turning a failed run into one line and exit code 1, and an
+    interrupted one into one line and 128 + the signal's number."""
     from viewer import Recording
 
-    from .runner import run
+    from .runner import RunInterrupted, run
 
+    global _run_folder
+    _run_folder = folder
     recording = None
-    if world().is_root and (recording_path is not None or args.serve or args.connect):
-        units = simulation.units
-        t_end = run_options["t_end"] if run_options["t_end"] is not None else simulation.scene.run.t_end
-        recording = Recording(
-            recording_path,
-            serve_port=args.serve,
-            connect_url=args.connect,
-            recording_name=simulation.scene.scene.name,
-            time_unit_s=units.time_s,
-            duration=None if run_options["steps"] is not None else t_end,
-            density_label="density [kg/m^3]",
-            density_scale=units.density_si,
-        )
-        if recording.server_uri:
-            print(
-                f"planetsim: live recording at {recording.server_uri}  (open with: rerun {recording.server_uri})",
-                file=sys.stderr,
-            )
+    recording_path = None if recording_name is None else folder.path(recording_name)
     try:
-        summary = run(simulation, out, recording=recording, progress=not args.quiet, resumed=resumed, **run_options)
+        if world().is_root and (recording_path is not None or args.serve or args.connect):
+            if recording_name is not None:
+                folder.own(recording_name)
+            units = simulation.units
+            t_end = run_options["t_end"] if run_options["t_end"] is not None else simulation.scene.run.t_end
+            recording = Recording(
+                None if recording_path is None else files.partial_path(recording_path),
+                serve_port=args.serve,
+                connect_url=args.connect,
+                recording_name=simulation.scene.scene.name,
+                time_unit_s=units.time_s,
+                duration=None if run_options["steps"] is not None else t_end,
+                density_label="density [kg/m^3]",
+                density_scale=units.density_si,
+            )
+            if recording.server_uri:
+                print(
+                    f"planetsim: live recording at {recording.server_uri}  (open with: rerun {recording.server_uri})",
+                    file=sys.stderr,
+                )
+        try:
+            summary = run(
+                simulation, folder.directory, recording=recording, progress=not args.quiet, resumed=resumed,
+                folder=folder, **run_options,
+            )  # fmt: skip
+        except StorageError:
+            if recording is not None:
+                recording.close()  # left under its temporary name: resume repairs it
+            raise
+        if recording is not None:
+            recording.close()
+            _publish_recording(recording_path)
+    except RunInterrupted as stop:  # every rank stops at the same step
+        if world().is_root:
+            print(f"planetsim: {stop}", file=sys.stderr)
+        return 128 + stop.signum
     except SimulationError as error:  # from the state every rank holds alike
         return fail(str(error).splitlines()[0], 1)
-    except (RuntimeError, FloatingPointError) as error:
+    except (RuntimeError, FloatingPointError, StorageError) as error:
         _local_failure(error)
         return fail(str(error).splitlines()[0], 1)
     finally:
-        if recording is not None:
-            recording.close()
+        folder.release()
     if not args.quiet and world().is_root:
         print(
-            f"planetsim: done: {summary.steps} steps to t = {summary.time:.6g} in {summary.wall_s:.1f} s; wrote {out}",
+            f"planetsim: done: {summary.steps} steps to t = {summary.time:.6g} in {summary.wall_s:.1f} s; "
+            f"wrote {folder.directory}",
             file=sys.stderr,
         )
     return 0
@@ -275,16 +356,75 @@ def _execute(simulation, out: Path, args, recording_path, run_options: dict, res
 RESUMABLE_SECTIONS = ("timestep.", "guards.", "run.")
 
 
-def resume_command(args) -> int:
-    from .checkpoint import CHECKPOINT, read_checkpoint
-    from .runner import Checkpointing, next_recording_path, truncate_statistics
+def _resume_target(args, state: dict, manifest: dict) -> None:
+    """SceneError unless the resume has somewhere to go past what its run has written: a
+    target at or before it would drop steps already computed."""
+    step, time_now, info = state["step"], state["time"], state["run"]
+    reached_step, reached_time = max(step, manifest.get("step", 0)), max(time_now, manifest.get("time", 0.0))
+    where = (
+        f"the checkpoint is at step {step}, t = {time_now:.6g}"
+        if reached_step == step
+        else f"the run has reached step {reached_step}, t = {reached_time:.6g} (its checkpoint: step {step})"
+    )
+    if args.steps is not None and args.steps <= reached_step:
+        raise SceneError(f"resume --steps {args.steps}: {where} already; ask for a later step")
+    if args.t_end is not None and args.t_end <= reached_time * (1.0 + 1e-12):
+        raise SceneError(f"resume --t-end {args.t_end:g}: {where} already; ask for a later time")
+    if args.steps is None and args.t_end is None:
+        end = f"step {info['steps']}" if info["steps"] is not None else f"t = {info['t_end']:g}"
+        if manifest.get("status") == "complete" or (
+            reached_step >= info["steps"] if info["steps"] is not None else reached_time >= info["t_end"] * (1.0 - 1e-12)
+        ):
+            raise SceneError(
+                f"resume {args.out}: the run is complete, at its own end ({end}): {where}; give --steps or --t-end"
+                " past it to go on"
+            )
+
+
+def _read_resumable(folder, name: str) -> dict:
+    """The checkpoint ``name`` of the run folder; one line naming another checkpoint a
+    resume could use where this one is missing or damaged."""
+    from .checkpoint import peek_checkpoint, read_checkpoint
+
+    if not folder.owns(name):
+        raise SceneError(f"resume --checkpoint {name}: not a checkpoint of the run in {folder.directory}")
+    path = folder.path(name)
+    other = PREVIOUS_CHECKPOINT if name == CHECKPOINT else CHECKPOINT
+
+    def alternative() -> str:
+        if not folder.path(other).exists():
+            return ""
+        try:
+            info = peek_checkpoint(folder.path(other))
+            read_checkpoint(folder.path(other))
+        except SceneError:
+            return ""
+        return (
+            f"; {other} (step {info['step']}, t = {info['time']:.6g}) is intact: "
+            f"planetsim resume {folder.directory} --checkpoint {other}"
+        )
+
+    if not path.exists():
+        raise SceneError(
+            f"resume {folder.directory}: no {name}: the run wrote none (a run writes one on --checkpoint-every, on "
+            f"SIGINT or SIGTERM, and when a step fails){alternative()}"
+        )
+    try:
+        return read_checkpoint(path)
+    except SceneError as error:
+        raise SceneError(f"{error}{alternative()}") from None
+
+
+def resume_command(args, argv: list[str]) -> int:
     from .scene import apply_overrides, parse_override, validate
 
     out = Path(args.out)
     log = _run_log(args.quiet)
     try:
         _check_counts(args, ("steps",))
-        state = read_checkpoint(out / CHECKPOINT)
+        folder = rundir.RunFolder.open(out)
+        folder.check_not_in_use()
+        state = _read_resumable(folder, args.checkpoint or CHECKPOINT)
         for text in args.set:
             key = parse_override(text)[0]
             if not key.startswith(RESUMABLE_SECTIONS) or key == "run.precision":
@@ -292,23 +432,67 @@ def resume_command(args) -> int:
                     f"resume --set {key}: only timestep.*, guards.* and run.* keys (not run.precision) can change"
                     " on resume; the particles and the physics come from the checkpoint"
                 )
-        scene = validate(apply_overrides(state["scene"], args.set), str(out / CHECKPOINT))
+        scene = validate(apply_overrides(state["scene"], args.set), str(folder.path(args.checkpoint or CHECKPOINT)))
+        _resume_target(args, state, folder.manifest)
+        _on_root(lambda: files.check_writable(out))
         _check_live(args)
+        _check_memory(scene, args.force)
         simulation = Simulation(scene, log=log, checkpoint=state)
     except SceneError as error:
         return fail(str(error), 2)
     except (RuntimeError, ValueError) as error:
         _local_failure(error)
         return fail(str(error).splitlines()[0], 2)
+    global _run_folder
+    try:
+        if world().is_root:
+            folder.begin_session(rundir.command_line(argv))
+            _run_folder = folder
+            recover_recordings(folder, log)
+        else:  # reads the manifest, writes nothing
+            folder = rundir.RunFolder(out, folder.manifest, writes=False)
+    except SceneError as error:  # another run is writing the folder
+        _local_failure(error)
+        return fail(str(error), 2)
     info = state["run"]
-    if (out / "statistics.csv").exists() and world().is_root:
-        truncate_statistics(out / "statistics.csv", simulation.step_count)
     steps = args.steps if args.steps is not None else (info["steps"] if args.t_end is None else None)
     options = dict(
         steps=steps, t_end=args.t_end if args.t_end is not None else info["t_end"], record_every=info["record_every"],
         snapshot_every=info["snapshot_every"], checkpointing=Checkpointing(info["checkpoint_steps"], info["checkpoint_minutes"]),
     )  # fmt: skip
-    return _execute(simulation, out, args, next_recording_path(out), options, resumed=True)
+    return _execute(simulation, folder, args, folder.next_recording_name(), options, resumed=True)
+
+
+def _publish_recording(path: Path | None) -> None:
+    """Rename the closed recording onto its name; StorageError if Rerun could not finish
+    the file (it reports a failed write only in its log)."""
+    from viewer import recording_is_complete
+
+    if path is None or not files.partial_path(path).exists():
+        return
+    if not recording_is_complete(files.partial_path(path)):
+        raise StorageError(path, "the recording could not be written to its end (is the disk full?)")
+    files.publish(files.partial_path(path), path)
+
+
+def recover_recordings(folder, log) -> None:
+    """A recording that an earlier session left cut short under its temporary name (it
+    was killed, or its disk was full) is rewritten whole up to its last complete message
+    under its own name."""
+    from viewer import repair_recording
+
+    for name in folder.manifest["files"]:
+        path, partial = folder.path(name), files.partial_path(folder.path(name))
+        if not (name.endswith(".rrd") and partial.exists()):
+            continue
+        repaired = path.with_name(f".{name}.repaired")
+        if not repair_recording(partial, repaired):
+            files.discard(repaired)
+            log(f"{partial}: left as it is: Rerun could not read it")
+            continue
+        files.publish(repaired, path)
+        files.discard(partial)
+        log(f"{name}: the earlier session's recording, cut short, repaired up to its last complete message")
 
 
 def crosscheck_command(args) -> int:
@@ -375,9 +559,85 @@ def analyse_command(args) -> int:
     return 0
 
 
+_run_folder = None  # the run folder of the command, once known: where error.log goes
+
+
 def main(argv: list[str] | None = None) -> int:
-    """The command line; under MPI a failure of one rank aborts the job (sim.parallel)."""
-    return abort_on_failure(lambda: _main(argv))
+    """The command line; under MPI a failure of one rank aborts the job (sim.parallel).
+    No traceback reaches the user: an unexpected error is one line, exit 1, and its
+    traceback in DIR/error.log (or shown, with --debug)."""
+    global _run_folder
+    argv = list(sys.argv[1:] if argv is None else argv)
+    debug = "--debug" in argv or os.environ.get("PLANETSIM_DEBUG", "") not in ("", "0")
+    argv = [a for a in argv if a != "--debug"]
+    # Rerun reports a failed file write only in its log; the command checks the file itself
+    # and reports it in its own one line (cli._publish_recording)
+    os.environ.setdefault("RUST_LOG", "warn,re_log_encoding::rrd::file_sink=off")
+    _run_folder = None
+    with interrupts.handling():
+        try:
+            code = abort_on_failure(lambda: _main(argv))
+            sys.stdout.flush()  # a reader that went away shows here, not at exit
+            return code
+        except interrupts.Interrupted as stop:  # during set-up: nothing written
+            if debug:
+                raise
+            return fail(str(stop), stop.exit_code)
+        except BrokenPipeError:
+            _silence_stdout()
+            return 141
+        except StorageError as error:
+            return fail(str(error), 1)
+        except KeyboardInterrupt:  # the handlers could not be installed (off the main thread)
+            return fail("interrupted", 130)
+        except Exception as error:
+            if debug:
+                raise
+            return fail(f"{_internal_error(error, argv)}", 1)
+        finally:
+            if _run_folder is not None:
+                _run_folder.release()
+
+
+def _silence_stdout() -> None:
+    """Point stdout at the null device, so that the interpreter's final flush does not
+    fail on the closed pipe again."""
+    try:
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+    except (OSError, ValueError):
+        pass
+
+
+def _internal_error(error: Exception, argv: list[str]) -> str:
+    """The one line for an unexpected exception; its traceback goes to DIR/error.log of the
+    command's run folder, or to a file in the temporary directory."""
+    import datetime
+    import tempfile
+    import traceback
+
+    text = (
+        f"planetsim {rundir.version()}, {datetime.datetime.now().isoformat(timespec='seconds')}\n"
+        f"command: {' '.join(rundir.command_line(argv))}\n\n{traceback.format_exc()}"
+    )
+    where = None
+    if _run_folder is not None and _run_folder.writes:
+        try:
+            _run_folder.own(rundir.ERROR_LOG)
+            where = files.write_text(_run_folder.path(rundir.ERROR_LOG), text)
+        except (StorageError, OSError):
+            where = None
+    if where is None:
+        try:
+            handle, name = tempfile.mkstemp(prefix="planetsim-error-", suffix=".log")
+            with os.fdopen(handle, "w") as f:
+                f.write(text)
+            where = name
+        except OSError:
+            where = None
+    reason = str(error).splitlines()[0] if str(error) else ""
+    told = f"; the traceback is in {where}" if where else ""
+    return f"internal error: {type(error).__name__}: {reason}{told} (run again with --debug to see it)"
 
 
 # commands that run under mpiexec (the others are one process's work)
@@ -401,10 +661,10 @@ def _main(argv: list[str] | None) -> int:
     if args.command == "crosscheck":
         return crosscheck_command(args)
     if args.command == "resume":
-        return resume_command(args)
+        return resume_command(args, argv)
     if args.command == "analyse":
         return analyse_command(args)
-    return run_command(args)
+    return run_command(args, argv)
 
 
 if __name__ == "__main__":

@@ -30,6 +30,8 @@ from functools import cache
 
 import numpy as np
 
+from .interrupts import Interrupted
+
 # Set by the launchers for every process they start: MPICH and Intel MPI (Hydra), Open MPI,
 # PMIx (srun --mpi=pmix), MVAPICH.  Without one of them this is a single process.
 LAUNCHER_SIZE_VARIABLES = ("PMI_SIZE", "OMPI_COMM_WORLD_SIZE", "PMIX_SIZE", "MV2_COMM_WORLD_SIZE")
@@ -102,6 +104,11 @@ def abort_on_failure(main):
     try:
         return main()
     except SystemExit:
+        raise
+    except Interrupted as error:  # during set-up, where the ranks may wait on each other
+        if w.is_root:
+            print(f"planetsim: error: {error}", file=sys.stderr, flush=True)
+        w.comm.Abort(error.exit_code)
         raise
     except BaseException as error:  # noqa: BLE001 - any failure must end every rank
         reason = str(error).splitlines()[0] if str(error) else ""

@@ -13,16 +13,20 @@ import json
 import os
 import sys
 import time
+from contextlib import suppress
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 from tqdm import tqdm
 
-from .checkpoint import CHECKPOINT, write_checkpoint
+from . import interrupts
+from .checkpoint import CHECKPOINT, PREVIOUS_CHECKPOINT, write_checkpoint
 from .diagnostics import STATISTICS_COLUMNS
 from .eos.materials import material_name
+from .files import StorageError, atomic_path, discard, partial_path, publish, write_text
 from .parallel import world
+from .rundir import RunFolder, command_line
 from .simulation import Simulation, StepFailed
 from .snapshot import FIELDS, snapshot_path, write_snapshot
 
@@ -86,7 +90,7 @@ class Checkpointing:
     minutes: float = 0.0
 
     @classmethod
-    def parse(cls, text: str | None) -> "Checkpointing":
+    def parse(cls, text: str | None) -> Checkpointing:
         """'N' (steps) or 'Nm' (wall minutes)."""
         if not text:
             return cls()
@@ -131,6 +135,88 @@ def log_frame(recording, simulation: Simulation, step: int) -> None:
     )
 
 
+class Streams:
+    """statistics.csv and timesteps.txt, appended step by step under their temporary names
+    and published (renamed onto their own names) when the run session ends, however it
+    ends; a run killed before that leaves them as ``.NAME.partial``, which a resume takes
+    up, cut back to its checkpoint's step."""
+
+    NAMES = ("statistics.csv", TIMESTEPS)
+
+    def __init__(self, folder: RunFolder, simulation: Simulation, resumed: bool):
+        self.folder = folder
+        self.final = {name: folder.path(name) for name in self.NAMES}
+        self.partial = {name: partial_path(path) for name, path in self.final.items()}
+        self.handles = {}
+        if not folder.writes:
+            self.handles = {name: open(os.devnull, "w", newline="") for name in self.NAMES}  # noqa: SIM115
+            return
+        folder.own(*self.NAMES)
+        for name in self.NAMES:
+            final, partial = self.final[name], self.partial[name]
+            if resumed and final.exists() and not partial.exists():
+                os.replace(final, partial)  # a finished session's file: the resume appends to it
+            else:
+                discard(final)  # older than the partial one, or (a new run) not there
+            if resumed and partial.exists():
+                (truncate_statistics if name == "statistics.csv" else truncate_timesteps)(partial, simulation.step_count)
+            elif not resumed:
+                discard(partial)
+            self.handles[name] = open(partial, "a", newline="")  # noqa: SIM115 - closed by publish()
+        if self.handles["statistics.csv"].tell() == 0:
+            csv.writer(self.handles["statistics.csv"]).writerow(STATISTICS_COLUMNS)
+        if self.handles[TIMESTEPS].tell() == 0:
+            self.handles[TIMESTEPS].write(timesteps_header(simulation))
+
+    @property
+    def statistics(self):
+        return self.handles["statistics.csv"]
+
+    @property
+    def timesteps(self):
+        return self.handles[TIMESTEPS]
+
+    def flush(self) -> None:
+        for name, handle in self.handles.items():
+            try:
+                handle.flush()
+            except OSError as error:
+                raise StorageError(self.partial[name], error) from None
+
+    def close(self) -> None:
+        """Close both files, leaving them under their temporary names."""
+        for handle in self.handles.values():
+            with suppress(OSError):
+                handle.close()
+
+    def publish(self) -> None:
+        """Close both files and rename them onto their own names (best effort after an
+        earlier storage fault: the first error is the one reported)."""
+        first = None
+        for name, handle in self.handles.items():
+            try:
+                handle.close()
+                if self.folder.writes:
+                    publish(self.partial[name], self.final[name])
+            except (OSError, StorageError) as error:
+                first = first or (error if isinstance(error, StorageError) else StorageError(self.partial[name], error))
+        if first is not None:
+            raise first
+
+
+@dataclass
+class RunInterrupted(Exception):
+    """A signal stopped the run at the end of a step; its checkpoint is written."""
+
+    signum: int
+    step: int
+    time: float
+    checkpoint: Path
+
+    def __str__(self) -> str:
+        return f"interrupted at step {self.step}, t = {self.time:.6g}; continue with: planetsim resume {self.checkpoint.parent}"
+
+
 def run(
     simulation: Simulation,
     out_dir: Path,
@@ -143,50 +229,55 @@ def run(
     progress: bool = True,
     checkpointing: Checkpointing = Checkpointing(),
     resumed: bool = False,
+    folder: RunFolder | None = None,
 ) -> RunSummary:
     """Step until step ``steps`` is reached, or else until ``t_end`` (the last step is
-    shortened to land on it), writing the run directory.  ``recording`` is a
-    viewer.Recording (or None).  A resumed run appends to statistics.csv.  Under MPI every
-    rank steps and rank 0 alone writes (the others write their lines to the null device)."""
+    shortened to land on it), writing the run folder (``folder``; by default a new run
+    folder claimed at ``out_dir``).  ``recording`` is a viewer.Recording (or None).  A
+    resumed run appends to statistics.csv.  Under MPI every rank steps and rank 0 alone
+    writes.  A SIGINT or SIGTERM (sim.interrupts) stops the run at the end of its step
+    with a checkpoint: RunInterrupted.  A storage fault is a StorageError."""
     out_dir = Path(out_dir)
     mpi = world()
     writes = mpi.is_root
+    claimed_here = folder is None
+    if folder is None:
+        folder = RunFolder.create(out_dir, simulation.scene, command_line(), False) if writes else RunFolder.inert(out_dir)
     if mpi.size > 1 and mpi.comm.bcast(recording is not None) and recording is None:
         recording = OtherRanksRecording()
     scene_run = simulation.scene.run
     t_end = scene_run.t_end if t_end is None else t_end
     max_steps = steps if steps is not None else scene_run.max_steps
     snapshots: list[Path] = []
-    statistics_path = out_dir / "statistics.csv"
-    timesteps_path = out_dir / TIMESTEPS
     started = time.perf_counter()
     run_info = {"steps": steps, "t_end": t_end, "record_every": record_every, "snapshot_every": snapshot_every,
                 "checkpoint_steps": checkpointing.steps, "checkpoint_minutes": checkpointing.minutes}  # fmt: skip
     last_checkpoint = time.perf_counter()
+    checkpoint_step = None
+    folder.own(CHECKPOINT, PREVIOUS_CHECKPOINT)
 
-    def checkpoint() -> None:
-        nonlocal last_checkpoint
-        stats_file.flush()
-        steps_file.flush()
+    def checkpoint() -> Path:
+        nonlocal last_checkpoint, checkpoint_step
+        streams.flush()
         if recording is not None:
             recording.flush()  # a killed run keeps every step logged so far
         state = simulation.checkpoint_state()  # every rank takes part; rank 0 holds the arrays
         if writes:
             write_checkpoint(out_dir / CHECKPOINT, state, run_info)
+            folder.record_state(simulation.step_count, simulation.time)
         last_checkpoint = time.perf_counter()
+        checkpoint_step = simulation.step_count
+        return out_dir / CHECKPOINT
 
-    if resumed and timesteps_path.exists() and writes:
-        truncate_timesteps(timesteps_path, simulation.step_count)
-    appending = resumed and timesteps_path.exists()
-    with (
-        open(statistics_path if writes else os.devnull, "a" if resumed else "w", newline="") as stats_file,
-        open(timesteps_path if writes else os.devnull, "a" if appending else "w") as steps_file,
-    ):
-        writer = csv.writer(stats_file)
-        if not resumed:
-            writer.writerow(STATISTICS_COLUMNS)
-        if steps_file.tell() == 0:
-            steps_file.write(timesteps_header(simulation))
+    def snapshot() -> None:
+        folder.own(snapshot_path(out_dir, simulation.step_count).name)
+        snapshots.append(write_state_snapshot(simulation, out_dir))
+        folder.record_state(simulation.step_count, simulation.time)
+
+    streams = Streams(folder, simulation, resumed)
+    status = "failed"
+    try:
+        writer = csv.writer(streams.statistics)
 
         def record(dt: float, wall: float, updates: int) -> None:
             values = simulation.diagnostics()
@@ -199,9 +290,8 @@ def run(
                     repr(wall),
                 ]
             )
-            steps_file.write(timesteps_line(simulation.step_count, simulation.time, dt, updates, wall))
-            stats_file.flush()
-            steps_file.flush()
+            streams.timesteps.write(timesteps_line(simulation.step_count, simulation.time, dt, updates, wall))
+            streams.flush()
             if recording is not None:
                 step = simulation.step_count
                 recording.log_statistics(step, simulation.time, {**values, "dt": dt})
@@ -231,7 +321,7 @@ def run(
             file=sys.stderr, unit="step" if steps is not None else "t", mininterval=0.5,
             bar_format="{l_bar}{bar}| {n:.4g}/{total:.4g} [{elapsed}<{remaining}{postfix}]",
         )  # fmt: skip
-        with bar:
+        with bar, interrupts.deferred():
             while not done():
                 dt = simulation.dt if steps is not None else min(simulation.dt, t_end - simulation.time)
                 try:
@@ -243,19 +333,41 @@ def run(
                     ) from None
                 record(dt, report.wall_s, report.updates)
                 if snapshot_every and simulation.step_count % snapshot_every == 0 and not done():
-                    snapshots.append(write_state_snapshot(simulation, out_dir))
+                    snapshot()
                 if (checkpointing.steps and simulation.step_count % checkpointing.steps == 0) or (
                     checkpointing.minutes and time.perf_counter() - last_checkpoint >= 60.0 * checkpointing.minutes
                 ):
                     checkpoint()
+                signum = interrupts.requested(mpi.comm if mpi.size > 1 else None)
+                if signum is not None and not done():
+                    bar.close()
+                    path = checkpoint() if checkpoint_step != simulation.step_count else out_dir / CHECKPOINT
+                    status = "interrupted"
+                    raise RunInterrupted(signum, simulation.step_count, simulation.time, path)
                 elapsed = time.perf_counter() - started
                 bar.set_postfix_str(
                     f"step {simulation.step_count}, t = {simulation.time:.4g}, dt = {dt:.3g}, {(simulation.step_count - first_step) / elapsed:.3g} steps/s"
                 )
                 bar.update(1 if steps is not None else dt)
-    if recording is not None:
-        recording.flush()
-    snapshots.append(write_state_snapshot(simulation, out_dir))
+            if recording is not None:
+                recording.flush()
+            snapshot()
+        status = "complete"
+    except StorageError as error:
+        status = "stopped: storage"
+        raise StorageError(error.path, f"{error.reason}{resume_advice(folder)}") from None
+    finally:
+        if status == "stopped: storage":  # what was being written may be cut short: resume takes it up
+            with suppress(StorageError):
+                streams.close()
+                folder.record_state(simulation.step_count, simulation.time, "failed")
+        else:
+            try:
+                streams.publish()
+            finally:
+                folder.record_state(simulation.step_count, simulation.time, status)
+        if claimed_here:
+            folder.release()
     if writes:
         report_end(simulation, steps, t_end, max_steps)
     return RunSummary(
@@ -264,8 +376,22 @@ def run(
         time.perf_counter() - started,
         snapshots,
         getattr(recording, "path", None),
-        statistics_path,
+        folder.path("statistics.csv"),
     )
+
+
+def resume_advice(folder: RunFolder) -> str:
+    """What the one line of a storage fault adds: the checkpoint a resume would take."""
+    path = folder.path(CHECKPOINT)
+    if not path.exists():
+        return "; no checkpoint was written yet (--checkpoint-every N writes them)"
+    try:
+        from .checkpoint import peek_checkpoint
+
+        info = peek_checkpoint(path)
+    except Exception:  # noqa: BLE001 - the advice must not hide the fault itself
+        return ""
+    return f"; the last checkpoint (step {info['step']}) is intact: planetsim resume {folder.directory} once the folder can be written again"
 
 
 def report_end(simulation: Simulation, steps: int | None, t_end: float, max_steps: int) -> None:
@@ -283,11 +409,9 @@ def truncate_statistics(path: Path, last_step: int) -> None:
     """Drop the rows after last_step (written by a run that was killed after its checkpoint)."""
     with open(path, newline="") as f:
         rows = list(csv.reader(f))
-    kept = [rows[0]] + [row for row in rows[1:] if row and int(row[0]) <= last_step]
-    temporary = path.with_name(f".{path.name}.partial")
-    with open(temporary, "w", newline="") as f:
+    kept = [rows[0]] + [row for row in rows[1:] if len(row) == len(rows[0]) and row[0].isdigit() and int(row[0]) <= last_step]
+    with atomic_path(path) as temporary, open(temporary, "w", newline="") as f:
         csv.writer(f).writerows(kept)
-    temporary.replace(path)
 
 
 def truncate_timesteps(path: Path, last_step: int) -> None:
@@ -301,13 +425,4 @@ def truncate_timesteps(path: Path, last_step: int) -> None:
         return line.endswith("\n") and len(fields) == 5 and fields[0].isdigit() and int(fields[0]) <= last_step
 
     kept = [line for line in path.read_text().splitlines(keepends=True) if keep(line)]
-    temporary = path.with_name(f".{path.name}.partial")
-    temporary.write_text("".join(kept))
-    temporary.replace(path)
-
-
-def next_recording_path(out_dir: Path) -> Path:
-    k = 1
-    while (out_dir / f"recording_{k}.rrd").exists():
-        k += 1
-    return out_dir / f"recording_{k}.rrd"
+    write_text(path, "".join(kept))

@@ -23,6 +23,8 @@ from tqdm import tqdm
 
 from kernels.interface import ExternalParams
 
+from .files import StorageError, atomic_path
+
 CACHE_VERSION = 1  # part of the hash: changing how settling works invalidates the cache
 DAMPING = 2.5  # the damping rate in units of 1 / t_cross
 ARRAYS = ("position", "velocity", "mass", "internal_energy", "smoothing_length", "material_id")
@@ -53,11 +55,15 @@ def settle_body(scene, role: str, body, radius: float, crossings: float):
     from .simulation import Simulation
 
     path = cache_folder() / f"{role}_{cache_key(scene, role, body, crossings)}.hdf5"
+    unreadable = []
     if path.is_file():
-        with h5py.File(path, "r") as f:
-            arrays = {name: f[name][()] for name in ARRAYS}
-            line = f"{role}: settled state from the cache {path} ({f.attrs['summary']})"
-        return InitialConditions(**arrays), [line]
+        try:
+            with h5py.File(path, "r") as f:
+                arrays = {name: f[name][()] for name in ARRAYS}
+                line = f"{role}: settled state from the cache {path} ({f.attrs['summary']})"
+            return InitialConditions(**arrays), [line]
+        except (OSError, KeyError, ValueError) as error:  # damaged: settled again and rewritten
+            unreadable = [f"{role}: the cached {path} does not read ({str(error).splitlines()[0]}): settled again"]
     started = time.perf_counter()
     simulation = Simulation(scene, initial=body, fixed_internal_energy=True)
     c = simulation.particles("sound_speed", "mass")
@@ -91,11 +97,12 @@ def settle_body(scene, role: str, body, radius: float, crossings: float):
     )
     p["position"] = p["position"] - weights @ p["position"]
     p["velocity"] = np.zeros_like(p["velocity"])
-    path.parent.mkdir(parents=True, exist_ok=True)
-    temporary = path.with_name(f".{path.name}.partial")
-    with h5py.File(temporary, "w") as f:
-        for name in ARRAYS:
-            f.create_dataset(name, data=p[name])
-        f.attrs["summary"] = summary
-    os.replace(temporary, path)
-    return InitialConditions(**p), [f"{role}: settled, {summary}; cached in {path}"]
+    try:  # the cache only saves time: a run goes on without it
+        path.parent.mkdir(parents=True, exist_ok=True)
+        with atomic_path(path) as temporary, h5py.File(temporary, "w") as f:
+            for name in ARRAYS:
+                f.create_dataset(name, data=p[name])
+            f.attrs["summary"] = summary
+    except (OSError, StorageError) as error:
+        return InitialConditions(**p), [*unreadable, f"{role}: settled, {summary}; not cached ({error})"]
+    return InitialConditions(**p), [*unreadable, f"{role}: settled, {summary}; cached in {path}"]

@@ -34,13 +34,13 @@ malformed is one SceneError line naming the file, the dataset and the problem.
 from __future__ import annotations
 
 import math
-import os
 from dataclasses import dataclass
 from pathlib import Path
 
 import h5py
 import numpy as np
 
+from .files import atomic_path
 from .scene import SceneError
 from .units import Units
 
@@ -142,7 +142,6 @@ def write_snapshot(
     """Write one snapshot (arrays in id order, names as in kernels.interface, in the code
     units ``units``).  periodic_box: the box [0, L) of a periodic problem; None: open."""
     path = Path(path)
-    temporary = path.with_name(f".{path.name}.partial")
     n = len(arrays["mass"])
     position = np.asarray(arrays["position"], dtype=np.float64)
     if periodic_box is not None:
@@ -153,47 +152,42 @@ def write_snapshot(
     cgs = units.cgs()
     counts = np.zeros(PARTICLE_TYPES, dtype=np.uint64)
     counts[0] = n
-    try:
-        with h5py.File(temporary, "w") as f:
-            header = f.create_group("Header")
-            header.attrs["Time"] = np.array([float(time)])
-            header.attrs["Dimension"] = np.array([3], np.int32)
-            header.attrs["BoxSize"] = box
-            header.attrs["Shift"] = shift
-            header.attrs["NumPart_ThisFile"] = counts.astype(np.int64)
-            header.attrs["NumPart_Total"] = (counts & 0xFFFFFFFF).astype(np.uint32)
-            header.attrs["NumPart_Total_HighWord"] = (counts >> 32).astype(np.uint32)
-            header.attrs["MassTable"] = np.zeros(PARTICLE_TYPES)
-            header.attrs["NumFilesPerSnapshot"] = np.array([1], np.int32)
-            header.attrs["Flag_Entropy_ICs"] = np.zeros(PARTICLE_TYPES, np.uint32)
-            header.attrs["Code"] = "planetsim"
-            header.attrs["Scene"] = scene_text
-            group = f.create_group("Units")
-            for key in UNIT_ATTRIBUTES:
-                group.attrs[key] = np.array([float(cgs[key])])
-            periodic = np.array([int(periodic_box is not None)], np.int32)
-            f.create_group("RuntimePars").attrs["PeriodicBoundariesOn"] = periodic  # read by SWIFT and WoMa
-            particles = f.create_group("PartType0")
-            for name, field in FIELDS.items():
-                if field.array not in arrays:
-                    continue
-                data = np.asarray(arrays[field.array])
-                if field.array == "position":
-                    data = position + shift
-                elif field.array == "id":
-                    data = data.astype(np.uint64)
-                elif name in INTEGER_FIELDS:
-                    data = data.astype(np.int32)
-                dataset = particles.create_dataset(name, data=data)
-                for key, value in _unit_attributes(field.exponents, cgs).items():
-                    dataset.attrs[key] = value
-                dataset.attrs["Description"] = field.description
-                if name in GADGET_ALIASES:
-                    particles[GADGET_ALIASES[name]] = dataset  # a hard link: no second copy
-        os.replace(temporary, path)
-    finally:
-        if temporary.exists():
-            temporary.unlink()
+    with atomic_path(path) as temporary, h5py.File(temporary, "w") as f:
+        header = f.create_group("Header")
+        header.attrs["Time"] = np.array([float(time)])
+        header.attrs["Dimension"] = np.array([3], np.int32)
+        header.attrs["BoxSize"] = box
+        header.attrs["Shift"] = shift
+        header.attrs["NumPart_ThisFile"] = counts.astype(np.int64)
+        header.attrs["NumPart_Total"] = (counts & 0xFFFFFFFF).astype(np.uint32)
+        header.attrs["NumPart_Total_HighWord"] = (counts >> 32).astype(np.uint32)
+        header.attrs["MassTable"] = np.zeros(PARTICLE_TYPES)
+        header.attrs["NumFilesPerSnapshot"] = np.array([1], np.int32)
+        header.attrs["Flag_Entropy_ICs"] = np.zeros(PARTICLE_TYPES, np.uint32)
+        header.attrs["Code"] = "planetsim"
+        header.attrs["Scene"] = scene_text
+        group = f.create_group("Units")
+        for key in UNIT_ATTRIBUTES:
+            group.attrs[key] = np.array([float(cgs[key])])
+        periodic = np.array([int(periodic_box is not None)], np.int32)
+        f.create_group("RuntimePars").attrs["PeriodicBoundariesOn"] = periodic  # read by SWIFT and WoMa
+        particles = f.create_group("PartType0")
+        for name, field in FIELDS.items():
+            if field.array not in arrays:
+                continue
+            data = np.asarray(arrays[field.array])
+            if field.array == "position":
+                data = position + shift
+            elif field.array == "id":
+                data = data.astype(np.uint64)
+            elif name in INTEGER_FIELDS:
+                data = data.astype(np.int32)
+            dataset = particles.create_dataset(name, data=data)
+            for key, value in _unit_attributes(field.exponents, cgs).items():
+                dataset.attrs[key] = value
+            dataset.attrs["Description"] = field.description
+            if name in GADGET_ALIASES:
+                particles[GADGET_ALIASES[name]] = dataset  # a hard link: no second copy
     return path
 
 

@@ -277,13 +277,13 @@ def test_bad_input_is_one_line_exit_2_nothing_written(tiny_run, tmp_path):
     empty.mkdir()
     broken = tmp_path / "broken"
     shutil.copytree(tiny_run, broken)
-    (broken / "snapshot_0004.hdf5").write_bytes(b"not an HDF5 file")
+    (broken / "snapshot_0003.hdf5").write_bytes(b"not an HDF5 file")  # the run's last snapshot
     cases = [
         ((tmp_path / "missing",), "no such directory"),
         ((empty,), "no snapshot_NNNN.hdf5"),
         ((empty, "--all"), "no snapshot_NNNN.hdf5"),
-        ((broken,), "snapshot_0004.hdf5"),  # the last snapshot does not read
-        ((broken, "--all"), "snapshot_0004.hdf5"),  # three good ones first: still nothing written
+        ((broken,), "snapshot_0003.hdf5"),  # the last snapshot does not read
+        ((broken, "--all"), "snapshot_0003.hdf5"),  # two good ones first: still nothing written
         ((tiny_run, "--snapshot", "snapshot_0009.hdf5"), "no such file"),
         ((tiny_run, "--satellite-density", "-1"), "--satellite-density"),
     ]

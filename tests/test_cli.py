@@ -90,7 +90,7 @@ def test_steps_zero_writes_initial_state(tmp_path):
     out = tmp_path / "ic"
     assert main(["run", IMPACT, "--out", str(out), "--steps", "0", *TINY]) == 0
     assert sorted(p.name for p in out.iterdir()) == [
-        "recording.rrd", "snapshot_0000.hdf5", "statistics.csv", "timesteps.txt"
+        "recording.rrd", "run.json", "snapshot_0000.hdf5", "statistics.csv", "timesteps.txt"
     ]  # fmt: skip
     assert len(read_statistics(out / "statistics.csv")) == 1
     with h5py.File(out / "snapshot_0000.hdf5") as f:

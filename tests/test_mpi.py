@@ -8,9 +8,11 @@ from __future__ import annotations
 
 import ast
 import shutil
+import signal
 import subprocess
 import sys
 import textwrap
+import time
 from pathlib import Path
 
 import h5py
@@ -187,6 +189,31 @@ def test_bad_input_under_mpi_is_one_line_and_writes_nothing(tmp_path):
     errors = [line for line in result.stderr.splitlines() if "error" in line]
     assert len(errors) == 1 and "hydro.eta" in errors[0], result.stderr
     assert not out.exists()
+
+
+def test_a_signal_to_mpiexec_stops_every_rank_at_one_step_with_a_checkpoint(one_process, tmp_path):
+    """SIGINT to mpiexec (forwarded to every rank): the ranks agree on the step, write one
+    checkpoint together and exit 130; resumed in one process, the run ends as the
+    uninterrupted one does."""
+    from .test_faults import ENV, steps_written
+
+    out = tmp_path / "run"
+    process = subprocess.Popen(
+        [MPIEXEC, "-n", "2", sys.executable, "-m", "sim", "run", SCENE, "--out", str(out), "--steps", "10", *SETTINGS, *DOMAINS],
+        cwd=Path(__file__).parents[1], env=ENV, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
+    )  # fmt: skip
+    deadline = time.time() + LAUNCH_TIMEOUT
+    while steps_written(out) < 1 and process.poll() is None and time.time() < deadline:
+        time.sleep(0.02)
+    process.send_signal(signal.SIGINT)
+    _, stderr = process.communicate(timeout=LAUNCH_TIMEOUT)
+    assert process.returncode == 130, stderr
+    ours = [line for line in stderr.splitlines() if not line.startswith("[mpiexec@")]  # MPICH's own two lines
+    assert len(ours) == 1 and ours[0].startswith("planetsim: interrupted at step "), stderr
+    step = int(ours[0].split("step ")[1].split(",")[0])
+    assert 1 <= step < 10, "the signal should have come before the run's end"
+    assert main(["resume", str(out), "--quiet"]) == 0
+    assert_same_particles_and_statistics_to_rounding(out, one_process / "global", 10)
 
 
 def test_commands_of_one_process_are_refused_under_mpi():

@@ -1,7 +1,7 @@
 """Visualisation of planetsim runs with Rerun: write/stream recordings and read them back."""
 
 from viewer.colormap import density_colors
-from viewer.inspect import RecordingSummary, read_recording
+from viewer.inspect import RecordingSummary, read_recording, recording_is_complete, repair_recording
 from viewer.recording import ClassRecording, Recording, check_connect_url, check_serve_port
 
 __all__ = [
@@ -12,4 +12,6 @@ __all__ = [
     "check_serve_port",
     "density_colors",
     "read_recording",
+    "recording_is_complete",
+    "repair_recording",
 ]

@@ -100,3 +100,35 @@ def _collect(into: dict, steps: list, values: list) -> None:
     for step, value in zip(steps, values):
         if step is not None and value is not None:
             into[step] = value
+
+
+# What Rerun 0.41 writes last in a finished .rrd (its footer's magic, then a version): a
+# file without it was cut short (a kill, a full disk), and `rerun rrd verify` rejects it.
+FOOTER_MAGIC = b"RRF2FOOT"
+
+
+def recording_is_complete(path: str | Path) -> bool:
+    """Whether the recording file ends with Rerun's footer, as a closed recording does."""
+    try:
+        with open(path, "rb") as f:
+            f.seek(0, 2)
+            size = f.tell()
+            f.seek(max(0, size - 64))
+            return FOOTER_MAGIC in f.read()
+    except OSError:
+        return False
+
+
+def repair_recording(source: str | Path, destination: str | Path) -> bool:
+    """Write to ``destination`` a complete recording of every message that ``source``, a
+    recording cut short, holds whole (``rerun rrd merge --continue-on-error``); False if
+    Rerun could not."""
+    import subprocess
+    import sys
+
+    command = [sys.executable, "-m", "rerun", "rrd", "merge", "--continue-on-error", str(source), "-o", str(destination)]
+    try:
+        done = subprocess.run(command, capture_output=True, timeout=600)
+    except (OSError, subprocess.TimeoutExpired):
+        return False
+    return done.returncode == 0 and recording_is_complete(destination)

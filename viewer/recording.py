@@ -108,6 +108,8 @@ def check_serve_port(port: int) -> int:
     the port is taken (it only logs an error from its thread), so both are checked here,
     before anything is written.
     """
+    if not 0 <= port <= 65535:
+        raise ValueError(f"--serve {port}: not a port number (1 to 65535)")
     with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
         s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)  # as servers do
         try:

@@ -16,6 +16,7 @@ its frame has settled.
 from __future__ import annotations
 
 import argparse
+import json
 import os
 import shutil
 import signal
@@ -311,15 +312,34 @@ def _stop(process: subprocess.Popen) -> None:
             continue
 
 
+def run_recording(folder: Path) -> Path | None:
+    """The recording of a run folder: the first one its manifest (run.json, written by
+    sim.rundir) names that exists under its own name."""
+    try:
+        names = json.loads((folder / "run.json").read_text())["files"]
+    except (OSError, ValueError, KeyError, TypeError):
+        return None
+    for name in ("recording.rrd", *sorted(n for n in names if n.endswith(".rrd"))):
+        if name in names and (folder / name).is_file():
+            return folder / name
+    return None
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m viewer.screenshots", description=__doc__.splitlines()[0])
-    parser.add_argument("recording", type=Path, help=".rrd file")
+    parser.add_argument("recording", type=Path, help=".rrd file, or a run folder (its run.json names the recording)")
     parser.add_argument("--steps", type=int, nargs="+", default=[0], help="steps to show (default 0)")
     parser.add_argument("--out", type=Path, default=Path("."), help="folder for the PNGs")
     parser.add_argument("--stem", default="viewer", help="file name prefix (default viewer)")
     parser.add_argument("--view", action="append", default=[], help="also save this view alone (by name)")
     parser.add_argument("--web", action="store_true", help="the web viewer in headless Chromium (the last step)")
     args = parser.parse_args(argv)
+    if args.recording.is_dir():
+        found = run_recording(args.recording)
+        if found is None:
+            print(f"screenshots: error: {args.recording}: no run.json naming a finished recording.rrd", file=sys.stderr)
+            return 2
+        args.recording = found
     if not args.recording.is_file():
         print(f"screenshots: error: {args.recording}: no such recording", file=sys.stderr)
         return 2

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import sys
 import time
 from pathlib import Path
 
@@ -25,7 +26,7 @@ def main(argv: list[str] | None = None) -> int:
     )
     parser.add_argument("--quick", action="store_true", help="smaller problems (a few minutes on 2 cores)")
     parser.add_argument("--out", default="report", help="output folder (default report/)")
-    parser.add_argument("--backend", default="taichi")
+    parser.add_argument("--backend", default="taichi", help="compute backend of every run (default taichi)")
     parser.add_argument(
         "--only", nargs="+", choices=SECTIONS, metavar="SECTION",
         help=f"only these sections ({', '.join(SECTIONS)}; default: all)",
@@ -35,6 +36,15 @@ def main(argv: list[str] | None = None) -> int:
         help=f"the convergence section's problems ({', '.join(CONVERGENCE)}; default: all)",
     )  # fmt: skip
     args = parser.parse_args(argv)
+    from kernels import BACKENDS, backend_class
+
+    try:
+        if args.backend not in BACKENDS:
+            raise RuntimeError(f"no such backend (one of {', '.join(BACKENDS)})")
+        backend_class(args.backend)
+    except RuntimeError as error:
+        print(f"planetsim: error: --backend {args.backend}: {str(error).splitlines()[0]}", file=sys.stderr)
+        return 2
     chosen = set(args.only or SECTIONS)
     ladders = {name: CONVERGENCE[name] for name in args.problems or CONVERGENCE}
     try:
@@ -43,7 +53,7 @@ def main(argv: list[str] | None = None) -> int:
         matplotlib.use("Agg")
         import matplotlib.pyplot as plt
     except ImportError:
-        print('planetsim: error: the report needs matplotlib (pip install -e ".[report]")')
+        print('planetsim: error: the report needs matplotlib (pip install -e ".[report]")', file=sys.stderr)
         return 2
     out = Path(args.out)
     plots = out / "plots"
