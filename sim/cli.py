@@ -11,6 +11,7 @@ line) or PLANETSIM_DEBUG=1 asks for it.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import os
 import sys
 from pathlib import Path
@@ -271,21 +272,22 @@ def run_command(args, argv: list[str]) -> int:
         _local_failure(error)
         return fail(str(error).splitlines()[0], 2)
 
-    # Only from here on is anything written.
+    # Only from here on is anything written, and a signal stops the run at the end of a step.
     global _run_folder
-    try:
-        if world().is_root:
-            folder = _run_folder = rundir.RunFolder.create(out, scene, rundir.command_line(argv), args.overwrite)
-        else:
-            folder = rundir.RunFolder.inert(out)
-    except SceneError as error:  # another run took the folder since the check
-        _local_failure(error)
-        return fail(str(error), 2)
-    every = args.every or scene.run.record_every
-    snapshot_every = scene.run.snapshot_every if args.snapshot_every is None else args.snapshot_every
-    recording_name = None if args.no_recording else "recording.rrd"
-    return _execute(simulation, folder, args, recording_name, dict(steps=args.steps, t_end=args.t_end, record_every=every,
-                                                      snapshot_every=snapshot_every, checkpointing=checkpointing))  # fmt: skip
+    with interrupts.deferred():
+        try:
+            if world().is_root:
+                folder = _run_folder = rundir.RunFolder.create(out, scene, rundir.command_line(argv), args.overwrite)
+            else:
+                folder = rundir.RunFolder.inert(out)
+        except SceneError as error:  # another run took the folder since the check
+            _local_failure(error)
+            return fail(str(error), 2)
+        every = args.every or scene.run.record_every
+        snapshot_every = scene.run.snapshot_every if args.snapshot_every is None else args.snapshot_every
+        options = {"steps": args.steps, "t_end": args.t_end, "record_every": every, "snapshot_every": snapshot_every,
+                   "checkpointing": checkpointing}  # fmt: skip
+        return _execute(simulation, folder, args, None if args.no_recording else "recording.rrd", options)
 
 
 def _execute(simulation, folder, args, recording_name, run_options: dict, resumed: bool = False) -> int:
@@ -328,6 +330,12 @@ def _execute(simulation, folder, args, recording_name, run_options: dict, resume
         except StorageError:
             if recording is not None:
                 recording.close()  # left under its temporary name: resume repairs it
+            raise
+        except BaseException:  # interrupted, or failed: what was recorded is whole once closed
+            if recording is not None:
+                recording.close()
+                with contextlib.suppress(StorageError):
+                    _publish_recording(recording_path)
             raise
         if recording is not None:
             recording.close()
@@ -443,7 +451,14 @@ def resume_command(args, argv: list[str]) -> int:
     except (RuntimeError, ValueError) as error:
         _local_failure(error)
         return fail(str(error).splitlines()[0], 2)
+    with interrupts.deferred():  # from here on things are written
+        return _resume(simulation, folder, args, argv, state, log)
+
+
+def _resume(simulation, folder, args, argv, state: dict, log) -> int:
+    """Take the folder for a new session and run it from the checkpoint's state."""
     global _run_folder
+    out = folder.directory
     try:
         if world().is_root:
             folder.begin_session(rundir.command_line(argv))
@@ -535,18 +550,20 @@ def analyse_command(args) -> int:
                 raise SceneError(f"--{name.replace('_', '-')} = {value}: must be finite and > 0")
         if args.min_particles < 1:
             raise SceneError(f"--min-particles = {args.min_particles}: must be >= 1")
-        files = select_snapshots(args.dir, args.snapshot, args.all)
+        snapshots = select_snapshots(args.dir, args.snapshot, args.all)
+        if args.all:  # it writes DIR/analysis.*: said before the work, not after it
+            files.check_writable(Path(args.dir))
         options = dict(satellite_density=args.satellite_density, planet_density=args.planet_density,
                        min_particles=args.min_particles)  # fmt: skip
         if args.all:
-            rows, analysis, units, plotted = analyse_run(args.dir, files, log=log, **options)
+            rows, analysis, units, plotted = analyse_run(args.dir, snapshots, log=log, **options)
         else:
-            analysis, units, _ = analyse_snapshot_file(files[0][1], **options)
-    except SceneError as error:
+            analysis, units, _ = analyse_snapshot_file(snapshots[0][1], **options)
+    except (SceneError, StorageError) as error:
         return fail(str(error), 2)
     except (OSError, KeyError) as error:  # a file that opens as HDF5 but does not read as a snapshot
         return fail(f"{str(error).splitlines()[0] if str(error) else type(error).__name__}", 2)
-    print(format_table(analysis, units, files[-1][1].name))
+    print(format_table(analysis, units, snapshots[-1][1].name))
     if args.all:
         print()
         print(time_table(rows))

@@ -78,7 +78,11 @@ def handling():
 
 @contextmanager
 def deferred():
-    """Within it a signal asks the run to stop at the end of its step (``requested``)."""
+    """Within it a signal asks the run to stop at the end of its step (``requested``);
+    nested, the outermost one counts."""
+    if _state.deferring:
+        yield
+        return
     _state.deferring, _state.pending = True, None
     try:
         yield

@@ -80,8 +80,8 @@ NEIGHBOUR_LIST_CAPACITY = 64
 NEIGHBOUR_LIST_BYTES = 1 << 30
 
 # Other backends.  Warp on the CPU, as a whole (state, grid, tree and its walk groups'
-# interaction lists; measured with hydro and the tree).  The reference backend holds numpy
-# arrays like the state above, and its brute-force passes pair arrays of
+# interaction lists; measured with hydro and the tree, at f32).  The reference backend
+# holds numpy arrays like the state above, and its brute-force passes pair arrays of
 # REFERENCE_CHUNK_ELEMENTS (kernels/reference: CHUNK_ELEMENTS), or of one row of n pairs
 # when n is larger: O(n) memory but O(n^2) time, so it is for a few thousand particles.
 WARP_BYTES = 140e6  # warp's runtime and module compiles, on top of BASE_BYTES
@@ -381,17 +381,27 @@ def _stat_value(text: str | None, *names: str) -> int:
     return 0
 
 
-def mem_available(proc_root: str | Path = "/proc") -> int:
+def mem_available(proc_root: str | Path = "/proc") -> int | None:
     """MemAvailable of /proc/meminfo [bytes] (kernels before 3.14 lack it: MemFree +
-    Buffers + Cached); 0 if it cannot be read."""
+    Buffers + Cached); None if there is no meminfo (not Linux)."""
+    text = _read_text(Path(proc_root) / "meminfo")
+    if text is None:
+        return None
     fields = {}
-    for line in (_read_text(Path(proc_root) / "meminfo") or "").splitlines():
+    for line in text.splitlines():
         name, _, rest = line.partition(":")
         if rest.split() and rest.split()[0].isdigit():
             fields[name] = int(rest.split()[0]) * 1024  # kB
     if "MemAvailable" in fields:
         return fields["MemAvailable"]
     return sum(fields.get(name, 0) for name in ("MemFree", "Buffers", "Cached"))
+
+
+def _physical_memory() -> int | None:
+    try:
+        return os.sysconf("SC_PHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
+    except (ValueError, OSError, AttributeError):
+        return None
 
 
 def _cgroup_folders(mount: Path, path: str) -> list[Path]:
@@ -440,12 +450,17 @@ def cgroup_room(proc_root: str | Path = "/proc", sys_root: str | Path = "/sys") 
 
 def available_bytes(proc_root: str | Path = "/proc", sys_root: str | Path = "/sys") -> tuple[int, str]:
     """What this machine can give a run now [bytes], and which figure bound it:
-    "MemAvailable" (/proc/meminfo), or the cgroup file whose limit is tighter (cgroup_room).
-    The roots are parameters so that tests can point them at fake files."""
+    "MemAvailable" (/proc/meminfo), or the cgroup file whose limit is tighter (cgroup_room);
+    without a meminfo (not Linux) the "physical memory", or "unknown" (0 bytes) if even that
+    cannot be read.  The roots are parameters so that tests can point them at fake files."""
     available, source = mem_available(proc_root), "MemAvailable"
+    if available is None:
+        available, source = _physical_memory(), "physical memory"
     room = cgroup_room(proc_root, sys_root)
-    if room is not None and room[0] < available:
+    if room is not None and (available is None or room[0] < available):
         available, source = room
+    if available is None:
+        return 0, "unknown"
     return max(0, available), source
 
 
@@ -459,12 +474,12 @@ def check(
     sys_root: str | Path = "/sys",
 ) -> MemoryEstimate:
     """The scene's estimate, if this node can hold ``ranks_on_node`` processes of it (each
-    counted at the busiest rank's figure); else SceneError, one line with both figures,
-    the key that sets the particle count and what to do."""
+    counted at the busiest rank's figure) or what it can hold is unknown; else SceneError,
+    one line with both figures, the key that sets the particle count and what to do."""
     result = estimate(scene, ranks, recording=recording)
     needed = result.peak_bytes * ranks_on_node
     available, source = available_bytes(proc_root, sys_root)
-    if needed <= available:
+    if needed <= available or source == "unknown":  # nothing to compare with: let the run try
         return result
     each = f" ({result.peak_bytes / GB:.3g} GB for each of its {ranks_on_node} ranks here)" if ranks_on_node > 1 else ""
     replicated = ranks > 1 and scene.run.decomposition == "replicated"

@@ -38,13 +38,11 @@ from sim.scene import SceneError, load_scene
 from sim.simulation import Simulation
 from viewer import read_recording, recording_is_complete
 
+from .outputs import statistics_without_wall_time
+
 # with both switches on, so that their state (kernels/switches.py) is part of what resumes
 RUN = ["scenes/impact.toml", "--steps", "40", "--set", "initial_conditions.particles=500",
        "--set", "hydro.viscosity_switch=true", "--set", "hydro.conduction=true", "--quiet"]  # fmt: skip
-
-
-def statistics_without_wall_time(path: Path) -> list[list[str]]:
-    return [row[:-1] for row in csv.reader(open(path))]
 
 
 @pytest.fixture(scope="module")

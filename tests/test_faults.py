@@ -18,11 +18,13 @@ from contextlib import contextmanager
 from pathlib import Path
 
 import h5py
-import numpy as np
 import pytest
 
 from sim.cli import main
 from sim.rundir import MANIFEST
+from viewer import recording_is_complete
+
+from .outputs import assert_same_run
 
 ROOT = Path(__file__).parents[1]
 IMPACT = "scenes/impact.toml"
@@ -67,25 +69,6 @@ def finish(process: subprocess.Popen, timeout: float = 240.0) -> tuple[int, list
     return process.returncode, lines
 
 
-def snapshot_arrays(path: Path) -> dict[str, np.ndarray]:
-    with h5py.File(path) as f:
-        arrays = {name: f["PartType0"][name][()] for name in f["PartType0"]}
-        arrays["Time"] = np.array(f["Header"].attrs["Time"])
-    return arrays
-
-
-def statistics_without_wall_time(path: Path) -> list[list[str]]:
-    return [row[:-1] for row in csv.reader(open(path))]
-
-
-def assert_same_run(a: Path, b: Path, step: int) -> None:
-    first, second = snapshot_arrays(a / f"snapshot_{step:04d}.hdf5"), snapshot_arrays(b / f"snapshot_{step:04d}.hdf5")
-    assert first.keys() == second.keys()
-    for name in first:
-        assert np.array_equal(first[name], second[name]), name
-    assert statistics_without_wall_time(a / "statistics.csv") == statistics_without_wall_time(b / "statistics.csv")
-
-
 def no_half_written_files(out: Path) -> None:
     """Every file under a final name reads whole: snapshots and checkpoints as HDF5, the
     manifest as JSON; temporaries only under .NAME.partial."""
@@ -119,6 +102,7 @@ def test_a_signal_stops_the_run_with_a_checkpoint_and_resume_is_bit_for_bit(unin
     written = json.loads((out / MANIFEST).read_text())
     assert written["status"] == "interrupted" and written["step"] == step
     assert (out / "checkpoint.hdf5").exists() and (out / "statistics.csv").exists()  # flushed and published
+    assert recording_is_complete(out / "recording.rrd")
     no_half_written_files(out)
     resumed = subprocess.run(command("resume", str(out), "--quiet"), cwd=ROOT, env=ENV, capture_output=True, text=True)
     assert resumed.returncode == 0, resumed.stderr

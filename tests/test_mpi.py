@@ -15,7 +15,6 @@ import textwrap
 import time
 from pathlib import Path
 
-import h5py
 import numpy as np
 import pytest
 
@@ -23,7 +22,7 @@ from kernels.mpi.decomposed import Rows, nonempty_bounds
 from kernels.mpi.replicated import share_bounds
 from sim.cli import main
 
-from .test_checkpoint import statistics_without_wall_time
+from .outputs import assert_same_run, snapshot_arrays, statistics_without_wall_time
 
 pytest.importorskip("mpi4py", reason='MPI needs the [mpi] extra: pip install -e ".[mpi]"')
 MPIEXEC = shutil.which("mpiexec", path=str(Path(sys.executable).parent)) or shutil.which("mpiexec")
@@ -79,22 +78,6 @@ def watched_run(path: Path, method: str, record: str, arguments: list[str], prel
     """)
     assert result.returncode == 0, result.stderr
     return ast.literal_eval(result.stdout.split("records", 1)[1].strip())
-
-
-def snapshot_arrays(path: Path) -> dict[str, np.ndarray]:
-    with h5py.File(path) as f:
-        arrays = {name: f["PartType0"][name][()] for name in f["PartType0"]}
-        arrays["Time"] = np.array(f["Header"].attrs["Time"])
-    return arrays
-
-
-def assert_same_run(a: Path, b: Path, step: int) -> None:
-    """The two run directories hold the same snapshot at step and the same statistics."""
-    first, second = snapshot_arrays(a / f"snapshot_{step:04d}.hdf5"), snapshot_arrays(b / f"snapshot_{step:04d}.hdf5")
-    assert first.keys() == second.keys()
-    for name in first:
-        assert np.array_equal(first[name], second[name]), name
-    assert statistics_without_wall_time(a / "statistics.csv") == statistics_without_wall_time(b / "statistics.csv")
 
 
 DOMAINS = ["--set", "run.decomposition=domains"]
