@@ -517,9 +517,10 @@ def measure_run(
 ) -> Measured:
     """Run ``planetsim run SCENE --steps N --quiet [--no-recording] --set ...`` in a child
     process (under ``mpiexec -n ranks`` from this interpreter's folder for ranks > 1) and
-    return its peak resident set, read from the rusage of that child alone (os.wait4), so
-    several measurements in one process do not mix; under mpiexec it is the largest rank's
-    (the rusage of a process covers the descendants it waited for)."""
+    return its peak resident set, read from the rusage of that child alone (os.wait4, in a
+    small launcher process), so several measurements in one process do not mix; under
+    mpiexec it is the largest rank's (the rusage of a process covers the descendants it
+    waited for)."""
     import subprocess
     import sys
     import tempfile
@@ -533,12 +534,22 @@ def measure_run(
             command += ["--set", override]
         if ranks > 1:
             command = [str(Path(sys.executable).parent / "mpiexec"), "-n", str(ranks), *command]
+        # A child's peak resident set counts what it shared with its parent when forked, so
+        # a large caller (a test worker) would inflate it: the run is forked from a small
+        # launcher process instead, which reports the run's own peak.
+        report = Path(scratch) / "peak"
+        launcher = [sys.executable, "-c", _LAUNCHER, str(report), *command]
         started = time.perf_counter()
-        child = subprocess.Popen(
-            command, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, cwd=cwd, env={**os.environ, **(env or {})}
+        child = subprocess.run(
+            launcher, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, cwd=cwd, env={**os.environ, **(env or {})}
         )
-        output = child.stdout.read().decode(errors="replace")
-        child.stdout.close()
-        _, status, usage = os.wait4(child.pid, 0)
-        child.returncode = os.waitstatus_to_exitcode(status)
-        return Measured(usage.ru_maxrss * 1024, time.perf_counter() - started, child.returncode, output[-4000:])
+        output = child.stdout.decode(errors="replace")
+        peak = int(report.read_text()) if report.exists() else 0
+        return Measured(peak * 1024, time.perf_counter() - started, child.returncode, output[-4000:])
+
+
+# run argv[2:], then write its peak resident set (ru_maxrss, KiB) to the file argv[1]
+_LAUNCHER = (
+    "import os, subprocess, sys; child = subprocess.Popen(sys.argv[2:]); _, status, usage = os.wait4(child.pid, 0); "
+    "open(sys.argv[1], 'w').write(str(usage.ru_maxrss)); sys.exit(os.waitstatus_to_exitcode(status))"
+)
