@@ -1,9 +1,15 @@
 """Running a simulation to its end while writing the outputs of a run directory:
 
+run.json              the manifest: every file below, entered before it is written (sim.rundir)
 recording.rrd         Rerun recording: particles every K-th step, conservation series
 statistics.csv        one row per step (the initial state is step 0)
 timesteps.txt         SWIFT-style per-step log: step, time, dt, updates, wall-clock ms
 snapshot_NNNN.hdf5    at the end, and every snapshot_every steps (SWIFT's format)
+checkpoint.hdf5       on request, on SIGINT or SIGTERM, and before a failed step
+                      (checkpoint_previous.hdf5: the one it replaced)
+
+The streamed files grow under ``.NAME.partial`` and take their names when the session
+ends (sim.files); the others are written whole and renamed.
 """
 
 from __future__ import annotations
