@@ -21,7 +21,9 @@ class StorageError(Exception):
 
     def __init__(self, path: Path | str, error: OSError | str):
         reason = error if isinstance(error, str) else (error.strerror or str(error))
-        code = "" if isinstance(error, str) or not error.errno else f" [{errno.errorcode.get(error.errno, error.errno)}]"
+        code = (
+            "" if isinstance(error, str) or not error.errno else f" [{errno.errorcode.get(error.errno, error.errno)}]"
+        )
         super().__init__(f"cannot write {path}: {reason}{code}")
         self.path = Path(path)
         self.reason = f"{reason}{code}"

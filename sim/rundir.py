@@ -68,7 +68,11 @@ def now() -> str:
 def _read_manifest(path: Path) -> dict:
     try:
         manifest = json.loads(path.read_text())
-        if not isinstance(manifest, dict) or manifest.get("format") != FORMAT or not isinstance(manifest.get("files"), list):
+        if (
+            not isinstance(manifest, dict)
+            or manifest.get("format") != FORMAT
+            or not isinstance(manifest.get("files"), list)
+        ):
             raise ValueError("not a planetsim manifest")
     except (OSError, ValueError, UnicodeDecodeError) as error:
         raise SceneError(f"{path}: cannot be read as a run manifest ({error})") from None
@@ -120,9 +124,13 @@ def check_new(out: Path, overwrite: bool, locked_by_us: bool = False) -> None:
         if holder:
             raise SceneError(f"--out {out}: a run is writing this folder now ({holder}; {describe(manifest)})")
         if not overwrite:
+            resumable = any(
+                name.startswith("checkpoint") and (out / name).exists() for name in manifest["files"]
+            )  # fmt: skip
+            continuing = f"continue it with 'planetsim resume {out}', or " if resumable else "choose another --out, or "
             raise SceneError(
-                f"--out {out} holds another run ({describe(manifest)}): continue it with "
-                f"'planetsim resume {out}', or add --overwrite to replace it (removes that run's files, nothing else)"
+                f"--out {out} holds another run ({describe(manifest)}): {continuing}"
+                "add --overwrite to replace it (removes that run's files, nothing else)"
             )
         return
     stray = stray_outputs(out)
@@ -296,7 +304,13 @@ class RunFolder:
 
 def session(command: list[str], started: str) -> dict:
     """The manifest's entry for one run or resume of the folder."""
-    return {"command": command, "started": started, "status": "running", "host": socket.gethostname(), "pid": os.getpid()}
+    return {
+        "command": command,
+        "started": started,
+        "status": "running",
+        "host": socket.gethostname(),
+        "pid": os.getpid(),
+    }
 
 
 def command_line(argv: list[str] | None = None) -> list[str]:

@@ -53,9 +53,11 @@ bad_run_options = st.one_of(
     option("--backend", st.sampled_from(["nope", ""])), option("--device", st.sampled_from(["cuda", "gpu"])),
     option("--set", overrides), junk.map(lambda j: [j]),
 )  # fmt: skip
-run_options = st.tuples(st.lists(good_run_options, max_size=3), st.lists(bad_run_options, max_size=1)).flatmap(
-    lambda parts: st.permutations(parts[0] + parts[1])
-).map(lambda gs: [token for g in gs for token in g])
+run_options = (
+    st.tuples(st.lists(good_run_options, max_size=3), st.lists(bad_run_options, max_size=1))
+    .flatmap(lambda parts: st.permutations(parts[0] + parts[1]))
+    .map(lambda gs: [token for g in gs for token in g])
+)
 resume_options = st.lists(
     st.one_of(
         option("--steps", counts), option("--t-end", times), option("--set", overrides),

@@ -40,7 +40,9 @@ def command(*arguments: str) -> list[str]:
 
 
 def start(*arguments: str) -> subprocess.Popen:
-    return subprocess.Popen(command(*arguments), cwd=ROOT, env=ENV, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    return subprocess.Popen(
+        command(*arguments), cwd=ROOT, env=ENV, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True
+    )
 
 
 def steps_written(out: Path) -> int:
@@ -120,14 +122,28 @@ def test_a_second_interrupt_stops_at_once_in_one_line(tmp_path):
     assert 1 <= len(lines) <= 2 and all(line.startswith("planetsim: ") for line in lines), lines
     no_half_written_files(out)
     # the last complete checkpoint resumes
-    resumed = subprocess.run(command("resume", str(out), "--steps", "8", "--quiet"), cwd=ROOT, env=ENV, capture_output=True, text=True)
+    resumed = subprocess.run(
+        command("resume", str(out), "--steps", "8", "--quiet"), cwd=ROOT, env=ENV, capture_output=True, text=True
+    )
     assert resumed.returncode == 0, resumed.stderr
 
 
 def test_an_interrupt_during_set_up_writes_nothing(tmp_path):
     out = tmp_path / "never"
-    arguments = ["run", IMPACT, "--out", str(out), "--steps", "5", "--set", "initial_conditions.particles=20000", "--quiet"]
-    process = subprocess.Popen(command(*arguments), cwd=ROOT, env=ENV, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    arguments = [
+        "run",
+        IMPACT,
+        "--out",
+        str(out),
+        "--steps",
+        "5",
+        "--set",
+        "initial_conditions.particles=20000",
+        "--quiet",
+    ]
+    process = subprocess.Popen(
+        command(*arguments), cwd=ROOT, env=ENV, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True
+    )
     assert "Starting on arch" in process.stdout.readline()  # Taichi starts: the set-up is under way
     process.send_signal(signal.SIGINT)
     returncode, lines = finish(process)
@@ -174,7 +190,9 @@ def test_a_full_disk_is_one_line_and_the_run_resumes_bit_for_bit(uninterrupted, 
         arguments = ["--steps", str(STEPS), "--snapshot-every", "20", "--checkpoint-every", "5", *SMALL]
         if disk is not None:
             out = disk / "run"
-            done = subprocess.run(command("run", IMPACT, "--out", str(out), *arguments), cwd=ROOT, env=ENV, capture_output=True, text=True)
+            done = subprocess.run(
+                command("run", IMPACT, "--out", str(out), *arguments), cwd=ROOT, env=ENV, capture_output=True, text=True
+            )
             returncode, lines = done.returncode, done.stderr.strip().splitlines()
         else:  # no mounting here: the writer itself meets ENOSPC after some steps
             assert os.environ.get("CI", "") != "true" or os.geteuid() != 0, "CI runs as root and mounts a tmpfs"
@@ -202,7 +220,9 @@ def test_a_full_disk_is_one_line_and_the_run_resumes_bit_for_bit(uninterrupted, 
         no_half_written_files(out)
         if disk is not None:
             remount(disk, "size=64m")  # room again
-        resumed = subprocess.run(command("resume", str(out), "--quiet"), cwd=ROOT, env=ENV, capture_output=True, text=True)
+        resumed = subprocess.run(
+            command("resume", str(out), "--quiet"), cwd=ROOT, env=ENV, capture_output=True, text=True
+        )
         assert resumed.returncode == 0, resumed.stderr
         assert_same_run(out, uninterrupted, STEPS)
         rerun = Path(sys.executable).parent / "rerun"
@@ -255,7 +275,9 @@ def checkpointed(tmp_path_factory):
     return out
 
 
-@pytest.mark.parametrize("target", [["--steps", "8"], ["--steps", "3"], ["--t-end", "1e-6"], ["--steps", "8", "--quiet"], []])
+@pytest.mark.parametrize(
+    "target", [["--steps", "8"], ["--steps", "3"], ["--t-end", "1e-6"], ["--steps", "8", "--quiet"], []]
+)
 def test_a_resume_target_already_passed_is_one_line(checkpointed, capsys, target):
     before = sorted(p.name for p in checkpointed.iterdir())
     capsys.readouterr()
@@ -317,8 +339,14 @@ def test_a_closed_pipe_ends_quietly():
     [
         (["report", "--backend", "nope"], "--backend nope"),
         (["run", IMPACT, "--out", "never", "--serve", "70000"], "--serve 70000"),
-        (["run", IMPACT, "--out", "never", "--set", "initial_conditions.particles=2e9"], "initial_conditions.particles"),
-        (["run", IMPACT, "--out", "never", "--set", "initial_conditions.particles=1e12"], "initial_conditions.particles"),
+        (
+            ["run", IMPACT, "--out", "never", "--set", "initial_conditions.particles=2e9"],
+            "initial_conditions.particles",
+        ),
+        (
+            ["run", IMPACT, "--out", "never", "--set", "initial_conditions.particles=1e12"],
+            "initial_conditions.particles",
+        ),
     ],
 )
 def test_more_mistakes_are_one_line(tmp_path, capsys, arguments, detail):

@@ -116,3 +116,12 @@ def test_a_folder_of_other_files_takes_a_run_beside_them(tmp_path):
     (out / "README").write_text("mine")
     assert main(["run", IMPACT, "--out", str(out), "--steps", "1", *TINY]) == 0
     assert (out / "README").read_text() == "mine" and manifest(out)["status"] == "complete"
+
+
+def test_the_refusal_offers_resume_only_where_a_checkpoint_is(tmp_path, capsys):
+    out = tmp_path / "run"
+    assert main(["run", IMPACT, "--out", str(out), "--steps", "2", *TINY]) == 0
+    capsys.readouterr()
+    assert main(["run", IMPACT, "--out", str(out), "--steps", "2", *TINY]) == 2
+    line = one_error_line(capsys)
+    assert "choose another --out" in line and "--overwrite" in line and "resume" not in line
