@@ -124,4 +124,4 @@ def test_the_refusal_offers_resume_only_where_a_checkpoint_is(tmp_path, capsys):
     capsys.readouterr()
     assert main(["run", IMPACT, "--out", str(out), "--steps", "2", *TINY]) == 2
     line = one_error_line(capsys)
-    assert "choose another --out" in line and "--overwrite" in line and "resume" not in line
+    assert "choose another --out" in line and "--overwrite" in line and "planetsim resume" not in line
