@@ -329,7 +329,7 @@ def _execute(simulation, folder, args, recording_name, run_options: dict, resume
             )  # fmt: skip
         except StorageError:
             if recording is not None:
-                recording.close()  # left under its temporary name: resume repairs it
+                recording.abandon()  # left under its temporary name: resume repairs it
             raise
         except BaseException:  # interrupted, or failed: what was recorded is whole once closed
             if recording is not None:
@@ -587,9 +587,10 @@ def main(argv: list[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     debug = "--debug" in argv or os.environ.get("PLANETSIM_DEBUG", "") not in ("", "0")
     argv = [a for a in argv if a != "--debug"]
-    # Rerun reports a failed file write only in its log; the command checks the file itself
-    # and reports it in its own one line (cli._publish_recording)
-    os.environ.setdefault("RUST_LOG", "warn,re_log_encoding::rrd::file_sink=off")
+    # Rerun reports a failed file write in its log (and at most a RuntimeError from a flush);
+    # the command checks the file itself and reports it in its own one line
+    # (cli._publish_recording, runner.flush_recording)
+    os.environ.setdefault("RUST_LOG", "warn,re_log_encoding=off,re_sdk::recording_stream=off")
     _run_folder = None
     with interrupts.handling():
         try:

@@ -35,6 +35,14 @@ def partial_path(path: Path | str) -> Path:
     return path.with_name(f".{path.name}.partial")
 
 
+def final_path(path: Path | str) -> Path:
+    """The name that ``path``, a temporary name from partial_path, is published under."""
+    path = Path(path)
+    if path.name.startswith(".") and path.name.endswith(".partial"):
+        return path.with_name(path.name[1 : -len(".partial")])
+    return path
+
+
 def _fsync_directory(directory: Path) -> None:
     try:
         descriptor = os.open(directory, os.O_RDONLY | os.O_DIRECTORY)

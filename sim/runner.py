@@ -30,7 +30,7 @@ from . import interrupts
 from .checkpoint import CHECKPOINT, PREVIOUS_CHECKPOINT, write_checkpoint
 from .diagnostics import STATISTICS_COLUMNS
 from .eos.materials import material_name
-from .files import StorageError, atomic_path, discard, partial_path, publish, write_text
+from .files import StorageError, atomic_path, discard, final_path, partial_path, publish, write_text
 from .parallel import world
 from .rundir import RunFolder, command_line
 from .simulation import Simulation, StepFailed
@@ -265,8 +265,7 @@ def run(
     def checkpoint() -> Path:
         nonlocal last_checkpoint, checkpoint_step
         streams.flush()
-        if recording is not None:
-            recording.flush()  # a killed run keeps every step logged so far
+        flush_recording(recording)  # a killed run keeps every step logged so far
         state = simulation.checkpoint_state()  # every rank takes part; rank 0 holds the arrays
         if writes:
             write_checkpoint(out_dir / CHECKPOINT, state, run_info)
@@ -355,8 +354,7 @@ def run(
                     f"step {simulation.step_count}, t = {simulation.time:.4g}, dt = {dt:.3g}, {(simulation.step_count - first_step) / elapsed:.3g} steps/s"
                 )
                 bar.update(1 if steps is not None else dt)
-            if recording is not None:
-                recording.flush()
+            flush_recording(recording)
             snapshot()
         status = "complete"
     except StorageError as error:
@@ -384,6 +382,19 @@ def run(
         getattr(recording, "path", None),
         folder.path("statistics.csv"),
     )
+
+
+def flush_recording(recording) -> None:
+    """Flush the recording (None: nothing); Rerun's failure to write its file, which it
+    raises as RuntimeError, is a StorageError naming the file."""
+    if recording is None:
+        return
+    try:
+        recording.flush()
+    except RuntimeError as error:
+        path = final_path(recording.path) if getattr(recording, "path", None) else "the recording"
+        reason = str(error).splitlines()[0] if str(error) else type(error).__name__
+        raise StorageError(path, f"Rerun could not write it ({reason}; is the disk full?)") from None
 
 
 def resume_advice(folder: RunFolder) -> str:

@@ -77,6 +77,12 @@ FILE_BATCHING = rr.ChunkBatcherConfig(flush_tick=timedelta(days=1), flush_num_by
 LIVE_BATCHING = rr.ChunkBatcherConfig(flush_tick=timedelta(seconds=1), flush_num_bytes=4 << 20, flush_num_rows=1 << 20)
 
 
+# How long a flush may wait for the sinks. Rerun 0.41's file sink can wait forever once its
+# writer thread has died (a full disk); past this the flush raises instead of hanging the run.
+FLUSH_TIMEOUT_S = 60.0
+DISCONNECT_WAIT_S = 10.0
+
+
 def _annotation_context(classes: Mapping[int, tuple[str, tuple[int, int, int]]]) -> rr.AnnotationContext:
     """class id -> (label, rgb) as a Rerun AnnotationContext."""
     return rr.AnnotationContext(
@@ -256,9 +262,30 @@ class _Stream:
         self._closed = True
         try:
             self._finish()
-            self._stream.flush()
-        finally:
-            self._stream.disconnect()
+            self._stream.flush(timeout_sec=FLUSH_TIMEOUT_S)
+        except BaseException:
+            self._disconnect_within(DISCONNECT_WAIT_S)
+            raise
+        self._stream.disconnect()
+
+    def abandon(self) -> None:
+        """Stop writing without a last flush (after a storage fault: the file is left as
+        far as it got, and a resume repairs it)."""
+        if not self._closed:
+            self._closed = True
+            self._disconnect_within(DISCONNECT_WAIT_S)
+
+    def _disconnect_within(self, seconds: float) -> None:
+        """Disconnect the sinks, waiting at most ``seconds``: after a failed flush Rerun's
+        file sink may never return (its writer thread died on a full disk), and then neither
+        may its exit handler, which is dropped so that the process can end."""
+        import threading
+
+        worker = threading.Thread(target=self._stream.disconnect, daemon=True)
+        worker.start()
+        worker.join(seconds)
+        if worker.is_alive():
+            rr.unregister_shutdown()
 
     def _finish(self) -> None:
         """What a recording writes last (its layout, if no frame sent it)."""
@@ -463,9 +490,10 @@ class Recording(_Stream):
             self._stream.log(entity, rr.Scalars(float(value)))
 
     def flush(self) -> None:
-        """Block until everything logged so far is written to the sinks (the file on disk)."""
+        """Block until everything logged so far is written to the sinks (the file on disk);
+        RuntimeError after FLUSH_TIMEOUT_S."""
         self._check_open()
-        self._stream.flush()
+        self._stream.flush(timeout_sec=FLUSH_TIMEOUT_S)
 
     # -- internals -----------------------------------------------------------------------
 
