@@ -213,7 +213,8 @@ def test_a_full_disk_is_one_line_and_the_run_resumes_bit_for_bit(uninterrupted, 
             lines = capsys.readouterr().err.strip().splitlines()
             monkeypatch.undo()
         assert returncode == 1 and len(lines) == 1, lines
-        assert ("No space left on device" in lines[0] or "is the disk full?" in lines[0]) and str(out) in lines[0] and "resume" in lines[0]
+        assert "No space left on device" in lines[0] or "is the disk full?" in lines[0]  # hdf5's, or Rerun's
+        assert str(out) in lines[0] and "resume" in lines[0]
         assert "Traceback" not in lines[0]
         written = json.loads((out / MANIFEST).read_text())
         assert written["status"] == "failed"
