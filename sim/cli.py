@@ -431,7 +431,7 @@ def resume_command(args, argv: list[str]) -> int:
     try:
         _check_counts(args, ("steps",))
         folder = rundir.RunFolder.open(out)
-        folder.check_not_in_use()
+        _on_root(folder.check_not_in_use)  # rank 0 alone: the others would see its own lock later on
         state = _read_resumable(folder, args.checkpoint or CHECKPOINT)
         for text in args.set:
             key = parse_override(text)[0]
