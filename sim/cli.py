@@ -392,7 +392,7 @@ def _resume_target(args, state: dict, manifest: dict) -> None:
 def _read_resumable(folder, name: str) -> dict:
     """The checkpoint ``name`` of the run folder; one line naming another checkpoint a
     resume could use where this one is missing or damaged."""
-    from .checkpoint import peek_checkpoint, read_checkpoint
+    from .checkpoint import read_checkpoint
 
     if not folder.owns(name):
         raise SceneError(f"resume --checkpoint {name}: not a checkpoint of the run in {folder.directory}")
@@ -403,8 +403,7 @@ def _read_resumable(folder, name: str) -> dict:
         if not folder.path(other).exists():
             return ""
         try:
-            info = peek_checkpoint(folder.path(other))
-            read_checkpoint(folder.path(other))
+            info = read_checkpoint(folder.path(other))  # as the resume would read it, every array verified
         except SceneError:
             return ""
         return (
