@@ -14,6 +14,7 @@ import argparse
 import contextlib
 import os
 import sys
+from dataclasses import replace
 from pathlib import Path
 
 from . import files, interrupts, rundir
@@ -63,6 +64,11 @@ def _parser() -> argparse.ArgumentParser:
         "--checkpoint-every",
         metavar="N|Nm",
         help="write DIR/checkpoint.hdf5 every N steps, or every N wall minutes (Nm)",
+    )
+    run.add_argument(
+        "--checkpoint-at-end",
+        action="store_true",
+        help="also write DIR/checkpoint.hdf5 at the last step, so that 'resume --t-end' can go on from there",
     )
     run.add_argument("--quiet", action="store_true", help="no progress bar or run log")
     run.add_argument(
@@ -147,6 +153,9 @@ def _parser() -> argparse.ArgumentParser:
     commands.add_parser(
         "report", help="error against run time for every accuracy knob (see planetsim report --help)", add_help=False
     )
+    from .campaign.commands import add_parsers
+
+    add_parsers(commands)
     return parser
 
 
@@ -255,7 +264,7 @@ def run_command(args, argv: list[str]) -> int:
     log = _run_log(args.quiet)
     try:
         _check_counts(args)
-        checkpointing = Checkpointing.parse(args.checkpoint_every)
+        checkpointing = replace(Checkpointing.parse(args.checkpoint_every), at_end=args.checkpoint_at_end)
         out = Path(args.out)
         _check_out(out)
         _on_root(lambda: files.check_writable(out))  # before any set-up work
@@ -472,7 +481,8 @@ def _resume(simulation, folder, args, argv, state: dict, log) -> int:
     steps = args.steps if args.steps is not None else (info["steps"] if args.t_end is None else None)
     options = dict(
         steps=steps, t_end=args.t_end if args.t_end is not None else info["t_end"], record_every=info["record_every"],
-        snapshot_every=info["snapshot_every"], checkpointing=Checkpointing(info["checkpoint_steps"], info["checkpoint_minutes"]),
+        snapshot_every=info["snapshot_every"],
+        checkpointing=Checkpointing(info["checkpoint_steps"], info["checkpoint_minutes"], info.get("checkpoint_at_end", False)),
     )  # fmt: skip
     return _execute(simulation, folder, args, folder.next_recording_name(), options, resumed=True)
 
@@ -592,6 +602,8 @@ def main(argv: list[str] | None = None) -> int:
     os.environ.setdefault("RUST_LOG", "warn,re_log_encoding=off,re_sdk::recording_stream=off")
     _run_folder = None
     with interrupts.handling():
+        if os.environ.get(interrupts.STOP_WITH_PARENT):
+            interrupts.stop_with_parent()
         try:
             code = abort_on_failure(lambda: _main(argv))
             sys.stdout.flush()  # a reader that went away shows here, not at exit
@@ -681,6 +693,10 @@ def _main(argv: list[str] | None) -> int:
         return resume_command(args, argv)
     if args.command == "analyse":
         return analyse_command(args)
+    if args.command in ("sweep", "sweep-report"):
+        from .campaign import commands
+
+        return commands.sweep_command(args, argv) if args.command == "sweep" else commands.sweep_report_command(args)
     return run_command(args, argv)
 
 

@@ -18,6 +18,9 @@ import sys
 from contextlib import contextmanager
 
 SIGNALS = (signal.SIGINT, signal.SIGTERM)
+# set in the environment of a command that must stop when the process that started it is
+# gone (a sweep's run, whose Dask worker was lost): it then stops as on SIGTERM
+STOP_WITH_PARENT = "PLANETSIM_STOP_WITH_PARENT"
 
 
 class Interrupted(Exception):
@@ -103,3 +106,20 @@ def _max_op():
     from mpi4py import MPI
 
     return MPI.MAX
+
+
+def stop_with_parent(poll_s: float = 0.5) -> None:
+    """Send this process SIGTERM once its parent has gone (it is then adopted by another
+    process): a run left behind by a lost worker checkpoints and stops at the end of its
+    step instead of writing on beside the run that replaces it."""
+    import threading
+    import time
+
+    parent = os.getppid()
+
+    def watch() -> None:
+        while os.getppid() == parent:
+            time.sleep(poll_s)
+        os.kill(os.getpid(), signal.SIGTERM)
+
+    threading.Thread(target=watch, name="planetsim-parent-watch", daemon=True).start()

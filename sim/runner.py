@@ -90,10 +90,12 @@ def timesteps_line(step: int, time_now: float, dt: float, updates: int, wall_s: 
 
 @dataclass(frozen=True)
 class Checkpointing:
-    """When to write a checkpoint: every ``steps`` steps and/or every ``minutes`` of wall time."""
+    """When to write a checkpoint: every ``steps`` steps and/or every ``minutes`` of wall
+    time, and at the run's last step with ``at_end`` (so that a resume can go on past it)."""
 
     steps: int = 0
     minutes: float = 0.0
+    at_end: bool = False
 
     @classmethod
     def parse(cls, text: str | None) -> Checkpointing:
@@ -257,7 +259,8 @@ def run(
     snapshots: list[Path] = []
     started = time.perf_counter()
     run_info = {"steps": steps, "t_end": t_end, "record_every": record_every, "snapshot_every": snapshot_every,
-                "checkpoint_steps": checkpointing.steps, "checkpoint_minutes": checkpointing.minutes}  # fmt: skip
+                "checkpoint_steps": checkpointing.steps, "checkpoint_minutes": checkpointing.minutes,
+                "checkpoint_at_end": checkpointing.at_end}  # fmt: skip
     last_checkpoint = time.perf_counter()
     checkpoint_step = None
     folder.own(CHECKPOINT, PREVIOUS_CHECKPOINT)
@@ -355,6 +358,8 @@ def run(
                 )
                 bar.update(1 if steps is not None else dt)
             flush_recording(recording)
+            if checkpointing.at_end and checkpoint_step != simulation.step_count:
+                checkpoint()
             snapshot()
         status = "complete"
     except StorageError as error:

@@ -88,10 +88,11 @@ SCHEMA = {
 }
 
 
-def build(scene, ic, eos, G, rng) -> InitialConditions:
-    """Layered bodies in hydrostatic equilibrium (sim/planets.py), or bodies read from
-    WoMa/SWIFT files, optionally settled alone (sim/settle.py), then set on their orbit to
-    contact in the centre-of-mass frame."""
+def build_bodies(scene, ic, rng) -> tuple[dict, list[str]]:
+    """The bodies of the scene, each at rest about its centre of mass: {role: (particles,
+    radius)} for target and impactor (the impactor where there is one), built from their
+    layers (sim/planets.py) or read from WoMa/SWIFT files, and settled alone
+    (sim/settle.py, cached) where settle_crossings asks for it; and lines for the run log."""
     from .. import planets
     from ..settle import settle_body
     from ..snapshot import read_particles
@@ -145,6 +146,17 @@ def build(scene, ic, eos, G, rng) -> InitialConditions:
             )
         body.body_id = np.full(body.n, index, np.int32)
         bodies[role] = (body, radius)
+    return bodies, info
+
+
+def build(scene, ic, eos, G, rng) -> InitialConditions:
+    """The scene's bodies (build_bodies) set on their orbit to contact in the
+    centre-of-mass frame."""
+    from ..units import Units
+
+    units = Units.from_scene(scene.units)
+    bodies, info = build_bodies(scene, ic, rng)
+    roles = list(bodies)
     if "impactor" in bodies:
         (target, r_t), (impactor, r_i) = bodies["target"], bodies["impactor"]
         m_t, m_i = float(target.mass.sum()), float(impactor.mass.sum())
