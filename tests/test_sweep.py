@@ -1,0 +1,323 @@
+"""Impact campaigns (sim/campaign): sweep files validated before anything runs, a 2 x 2
+sweep on a LocalCluster of 2 workers into one table, a second invocation that runs
+nothing, a worker killed mid-run whose point resumes elsewhere, failed runs recorded,
+the convergence stop, and the LS12 law and fit against its own formulas and a synthetic
+table."""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from sim.campaign import scaling
+from sim.campaign.sweepfile import axis_values, load_sweep
+from sim.scene import SceneError
+
+ROOT = Path(__file__).parents[1]
+SCENE = ROOT / "scenes" / "rocky_impact.toml"
+SMALL = 2000  # particles: the bodies settle in seconds, a run to t = 3 takes a few more
+ENV = {name: value for name, value in os.environ.items() if name != "TI_LOG_LEVEL"}
+
+
+def sweep_file(tmp_path: Path, body: str, name: str = "sweep.toml") -> Path:
+    path = tmp_path / name
+    path.write_text(f'[sweep]\nscene = "{SCENE}"\n' + body)
+    return path
+
+
+def planetsim(*arguments, timeout=600, **kwargs) -> subprocess.CompletedProcess:
+    return subprocess.run(
+        [sys.executable, "-m", "sim", *map(str, arguments)], capture_output=True, text=True, cwd=ROOT, env=ENV,
+        timeout=timeout, **kwargs,
+    )  # fmt: skip
+
+
+TWO_BY_TWO = f"""
+[set]
+initial_conditions.particles = {SMALL}
+
+[axes]
+initial_conditions.speed = {{ from = 1.0, to = 2.0, count = 2 }}
+initial_conditions.impact_angle_deg = [30.0, 45.0]
+
+[stop]
+t_end = 3.0
+"""
+
+
+# --- the sweep file ---------------------------------------------------------------------
+
+
+def test_axes_from_lists_and_ranges():
+    assert axis_values("a", {"from": 1.0, "to": 3.0, "count": 5}) == [1.0, 1.5, 2.0, 2.5, 3.0]
+    assert axis_values("a", {"from": 0, "to": 60, "step": 15}) == [0, 15, 30, 45, 60]
+    assert axis_values("a", {"from": 1e4, "to": 8e4, "count": 4, "scale": "log"}) == [1e4, 2e4, 4e4, 8e4]
+    assert axis_values("a", [3, 1]) == [3, 1]
+
+
+def test_points_are_the_product_or_the_zip(tmp_path):
+    sweep = load_sweep(sweep_file(tmp_path, TWO_BY_TWO))
+    assert [p.values for p in sweep.points] == [
+        {"initial_conditions.speed": s, "initial_conditions.impact_angle_deg": a} for s in (1.0, 2.0) for a in (30.0, 45.0)
+    ]
+    assert sweep.points[3].scene.initial_conditions.speed == 2.0
+    assert sweep.points[3].scene.initial_conditions.particles == SMALL
+    assert sweep.points[3].scene.run.t_end == 3.0
+    three = load_sweep(sweep_file(tmp_path, TWO_BY_TWO.replace("[axes]", '[axes]\n"run.record_every" = [1, 2]'), "3.toml"))
+    assert len(three.points) == 8 and three.axes[0] == "run.record_every"
+    zipped = load_sweep(sweep_file(tmp_path, 'combine = "zip"\n' + TWO_BY_TWO, "z.toml"))
+    assert [tuple(p.values.values()) for p in zipped.points] == [(1.0, 30.0), (2.0, 45.0)]
+    explicit = load_sweep(sweep_file(tmp_path, """
+[[points]]
+initial_conditions.speed = 1.5
+[[points]]
+initial_conditions.speed = 2.5
+initial_conditions.impactor.mass = 0.2
+""", "p.toml"))  # fmt: skip
+    assert [p.scene.initial_conditions.impactor["mass"] for p in explicit.points] == [0.1, 0.2]
+    # --set applies to every run and wins over the file, also over the stop's t_end
+    shrunk = load_sweep(sweep_file(tmp_path, TWO_BY_TWO), ["initial_conditions.particles=1000", "run.t_end=2"])
+    assert {(p.scene.initial_conditions.particles, p.scene.run.t_end) for p in shrunk.points} == {(1000, 2.0)}
+
+
+@pytest.mark.parametrize(
+    "body, message",
+    [
+        ("[axes]\ninitial_conditions.sped = [1.0, 2.0]\n", "initial_conditions.sped: unknown key (did you mean 'speed'?)"),
+        ("[axes]\ninitial_conditions.speed = [1.0, -2.0]\n", "initial_conditions.speed = -2.0: must be > 0"),
+        ("[axes]\ninitial_conditions.speed = []\n", "must hold at least one value"),
+        ("[axes]\ninitial_conditions.speed = { from = 1, to = 2 }\n", "give count or step, not neither"),
+        ("[axes]\ninitial_conditions.speed = 2.0\n", "must be a list or a range"),
+        ("[axis]\ninitial_conditions.speed = [1.0]\n", "axis: unknown section (did you mean 'axes'?)"),
+        ("", "no [axes] and no [[points]]"),
+        ("[axes]\na.b = [1]\n[[points]]\nc.d = 1\n", "give [axes] or [[points]], not both"),
+        ("[axes]\ninitial_conditions.speed = [1.0, 1.0]\n", "is given more than once"),
+        ("[axes]\ninitial_conditions.speed = [1.0]\n[stop]\nlargest_remnant_change = 0.01\n", "stop.over: required"),
+        ("[axes]\ninitial_conditions.speed = [1.0]\n[stop]\nt_end = -1.0\n", "stop.t_end = -1.0: must be > 0"),
+        ("combine = \"zip\"\n[axes]\ninitial_conditions.speed = [1.0]\nhydro.eta = [1.2, 1.3]\n", "needs axes of one length"),
+    ],
+)
+def test_a_bad_sweep_file_is_one_line(tmp_path, body, message):
+    with pytest.raises(SceneError) as caught:
+        load_sweep(sweep_file(tmp_path, body))
+    assert message in str(caught.value) and "\n" not in str(caught.value)
+
+
+def test_a_bad_sweep_is_refused_before_anything_runs(tmp_path):
+    path = sweep_file(tmp_path, "[axes]\ninitial_conditions.speed = [1.0, 0.0]\n")
+    result = planetsim("sweep", path, "--out", tmp_path / "out")
+    assert result.returncode == 2
+    lines = result.stderr.strip().splitlines()
+    assert len(lines) == 1 and "point 2 of 2 (speed = 0.0): initial_conditions.speed = 0.0: must be > 0" in lines[0]
+    assert not (tmp_path / "out").exists()
+    swept = planetsim("sweep", sweep_file(tmp_path, TWO_BY_TWO), "--out", tmp_path / "out",
+                      "--set", "initial_conditions.speed=3")  # fmt: skip
+    assert swept.returncode == 2 and "a swept key cannot be set for every run" in swept.stderr
+    assert not (tmp_path / "out").exists()
+
+
+# --- the law ------------------------------------------------------------------------------
+
+
+def test_ls12_law_against_its_formulas():
+    m, r = 6e24, 6.4e6
+    rho1, G = 1000.0, scaling.G_SI
+    r_c1 = (3 * 2 * m / (4 * math.pi * rho1)) ** (1 / 3)
+    # equal masses head on: no mass-ratio or angle factor
+    q = scaling.disruption_energy(m, m, r, r, 0.0, 5.0, 1 / 3)
+    assert q == pytest.approx(5.0 * 0.8 * math.pi * rho1 * G * r_c1**2, rel=1e-12)
+    # the mass-ratio factor ((1 + g)^2 / (4 g))^(2 / (3 mu) - 1), and none from the angle while the projectile hits whole
+    g = 0.1
+    q_small = scaling.disruption_energy(g * m, m, 0.5 * r, r, 0.0, 5.0, 0.36)
+    r_c1 = (3 * (1 + g) * m / (4 * math.pi * rho1)) ** (1 / 3)
+    expected = 5.0 * 0.8 * math.pi * rho1 * G * r_c1**2 * ((1 + g) ** 2 / (4 * g)) ** (2 / 1.08 - 1)
+    assert q_small == pytest.approx(expected, rel=1e-12)
+    assert float(scaling.interacting_fraction(0.5 * r, r, 0.2)) == 1.0  # l = 1.2 r >= 2 R_p
+    alpha = float(scaling.interacting_fraction(0.5 * r, r, 0.6))  # l = 0.6 r: a cap of the projectile
+    assert alpha == pytest.approx((3 * 0.5 * r * (0.6 * r) ** 2 - (0.6 * r) ** 3) / (4 * (0.5 * r) ** 3), rel=1e-12)
+    assert scaling.disruption_energy(g * m, m, 0.5 * r, r, 0.6, 5.0, 0.36) > q_small  # a glancing blow disrupts less
+    assert float(scaling.largest_remnant_fraction(1.0)) == 0.5
+    assert float(scaling.largest_remnant_fraction(1.8 - 1e-12)) == pytest.approx(0.1)
+    assert float(scaling.largest_remnant_fraction(1.8)) == pytest.approx(0.1)  # the branches meet
+    assert float(scaling.largest_remnant_fraction(3.6)) == pytest.approx(0.1 * 2**-1.5)
+    assert scaling.specific_impact_energy(1.0, 3.0, 2.0) == pytest.approx(0.75 * 4 / 8)
+
+
+def synthetic_table(c_star, mu_bar, geometries, noise, rng):
+    rows = []
+    for gamma, b in geometries:
+        m_t, r_t = 6e24, 6.4e6
+        m_p, r_p = gamma * m_t, gamma ** (1 / 3) * r_t
+        q_star = float(scaling.disruption_energy(m_p, m_t, r_p, r_t, b, c_star, mu_bar))
+        for x in np.linspace(0.3, 1.6, 7):
+            y = float(scaling.largest_remnant_fraction(x)) + rng.normal(0, noise)
+            rows.append((y, m_p, m_t, r_p, r_t, b, x * q_star))
+    return [np.array(c) for c in zip(*rows)]
+
+
+def test_the_fit_recovers_c_star_and_mu_bar_from_a_synthetic_table():
+    rng = np.random.default_rng(7)
+    fit = scaling.fit_law(*synthetic_table(3.7, 1 / 3, [(1.0, 0.0)], 0.01, rng))
+    assert not fit.fitted_mu_bar and fit.rows == 7
+    assert abs(fit.law.c_star - 3.7) < 3 * fit.law.c_star_error and fit.law.c_star_error < 0.1
+    geometries = [(1.0, 0.0), (0.3, 0.0), (0.1, 0.0), (0.3, 0.5)]
+    fit = scaling.fit_law(*synthetic_table(2.2, 0.40, geometries, 0.01, rng))
+    assert fit.fitted_mu_bar
+    assert abs(fit.law.c_star - 2.2) < 3 * fit.law.c_star_error and fit.law.c_star_error < 0.2
+    assert abs(fit.law.mu_bar - 0.40) < 3 * fit.law.mu_bar_error and fit.law.mu_bar_error < 0.02
+    assert fit.rms_residual < 0.02
+    exact = scaling.fit_law(*synthetic_table(6.0, 0.36, geometries, 0.0, rng))
+    assert exact.law.c_star == pytest.approx(6.0, rel=1e-6) and exact.law.mu_bar == pytest.approx(0.36, rel=1e-6)
+    with pytest.raises(ValueError, match="the fit needs at least"):
+        scaling.fit_law([0.99, 0.98], [1.0, 1.0], [1.0, 1.0], [1.0, 1.0], [1.0, 1.0], [0.0, 0.0], [1.0, 2.0])
+
+
+# --- sweeps on a LocalCluster ----------------------------------------------------------------
+
+
+def rows(out: Path) -> list[dict]:
+    import pandas as pd
+
+    table = pd.read_parquet(out / "results.parquet")
+    return table.to_dict("records")
+
+
+def sessions(run_folder: Path) -> list[tuple[str, str]]:
+    manifest = json.loads((run_folder / "run.json").read_text())
+    return [(s["command"][1], s["status"]) for s in manifest["sessions"]]
+
+
+def test_a_two_by_two_sweep_on_two_workers_and_a_second_invocation(tmp_path):
+    import pandas as pd
+    import pyarrow.parquet as pq
+
+    from sim.campaign.table import COLUMNS
+
+    path, out = sweep_file(tmp_path, TWO_BY_TWO), tmp_path / "campaign"
+    first = planetsim("sweep", path, "--out", out, "--workers", "2", "--quiet")
+    assert first.returncode == 0, first.stderr
+    assert "Dask: 2 worker(s), 2 run(s) at a time" in first.stderr
+    table = pd.read_parquet(out / "results.parquet")
+    assert list(table["point"]) == ["p000", "p001", "p002", "p003"]
+    assert set(table["status"]) == {"complete"}
+    assert list(table.columns[:5]) == ["point", "status", "error", "initial_conditions.speed",
+                                       "initial_conditions.impact_angle_deg"]  # fmt: skip
+    assert set(COLUMNS) <= set(table.columns)
+    assert pq.read_schema(out / "results.parquet").field("largest_fraction").type == "double"
+    assert pd.read_csv(out / "results.csv").shape == table.shape
+    for row in table.to_dict("records"):
+        folder = out / "runs" / row["point"]
+        assert sessions(folder) == [("run", "complete")]
+        assert row["time"] == pytest.approx(3.0) and row["steps"] > 0 and row["particles"] == SMALL
+        assert row["total_mass"] == pytest.approx(1.1) and row["gamma"] == pytest.approx(0.1)
+        assert row["speed_over_escape"] == pytest.approx(row["initial_conditions.speed"])
+        assert row["impact_parameter"] == pytest.approx(math.sin(math.radians(row["initial_conditions.impact_angle_deg"])))
+        # Q_R from the table's own masses and speeds, in SI
+        m_p, m_t = (row[k] * row["mass_unit_kg"] for k in ("impactor_mass", "target_mass"))
+        assert row["q_r"] == pytest.approx(m_p * m_t / (m_p + m_t) * row["impact_speed"] ** 2 / (2 * (m_p + m_t)))
+        assert 0.8 < row["largest_fraction"] <= 1.0 and 0.0 < row["max_energy_error"] < 1e-2
+        assert row["largest_iron_fraction"] == pytest.approx(0.3, abs=0.02)
+    # one preparation of the bodies for the four points (the orbit does not change them)
+    assert len(list((out / "bodies").glob("*.json"))) == 1
+    assert (out / "report" / "index.md").exists() and (out / "report" / "largest_vs_speed.png").exists()
+
+    second = planetsim("sweep", path, "--out", out, "--workers", "2", "--quiet")
+    assert second.returncode == 0, second.stderr
+    assert "4 done before, 0 to run" in second.stderr and "Dask:" not in second.stderr
+    for point in ("p000", "p001", "p002", "p003"):
+        assert sessions(out / "runs" / point) == [("run", "complete")]  # nothing ran again
+    # the sweep may grow: a new speed is one new point; another campaign is refused
+    grown = load_sweep(path)
+    assert len(grown.points) == 4
+    other = planetsim("sweep", path, "--out", out, "--set", "initial_conditions.particles=1000")
+    assert other.returncode == 2
+    assert "holds another sweep: its runs have initial_conditions.particles = 2000, not 1000" in other.stderr
+
+
+def test_a_worker_killed_mid_run_and_the_sweep_still_completes(tmp_path):
+    body = TWO_BY_TWO.replace("initial_conditions.impact_angle_deg = [30.0, 45.0]\n", "").replace("t_end = 3.0", "t_end = 6.0")
+    out = tmp_path / "campaign"
+    process = subprocess.Popen(
+        [sys.executable, "-m", "sim", "sweep", str(sweep_file(tmp_path, body)), "--out", str(out), "--workers", "2",
+         "--quiet"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=ROOT, env=ENV,
+    )  # fmt: skip
+    statistics = out / "runs" / "p000" / ".statistics.csv.partial"
+    killed = None
+    deadline = time.monotonic() + 300
+    while killed is None and time.monotonic() < deadline and process.poll() is None:
+        time.sleep(0.2)
+        if statistics.exists() and len(statistics.read_text().splitlines()) > 30:
+            run = subprocess.run(["pgrep", "-f", f"sim run .*{out}/runs/p000"], capture_output=True, text=True)
+            pids = run.stdout.split()
+            if pids:
+                worker = int(Path(f"/proc/{pids[0]}/stat").read_text().split(")")[1].split()[1])
+                os.kill(worker, signal.SIGKILL)  # the Dask worker, with the point's run its child
+                killed = worker
+    assert killed is not None, "the run of p000 was not seen running"
+    _, stderr = process.communicate(timeout=600)
+    assert process.returncode == 0, stderr
+    table = rows(out)
+    assert [r["status"] for r in table] == ["complete", "complete"]
+    # the lost worker's run stopped at the end of its step with a checkpoint, and the task,
+    # given to a worker again, resumed it to the end
+    assert sessions(out / "runs" / "p000") == [("run", "interrupted"), ("resume", "complete")]
+    assert table[0]["time"] == pytest.approx(6.0)
+
+
+def test_failed_runs_are_rows_and_convergence_stops_a_run(tmp_path):
+    from distributed import Client, LocalCluster
+
+    from sim.campaign.engine import run_sweep
+
+    failing = sweep_file(tmp_path, f"""
+[set]
+initial_conditions.particles = {SMALL}
+[axes]
+guards.energy_tolerance = [1.0, 1e-12]  # the second stops at its first step
+[stop]
+t_end = 1.0
+""", "failing.toml")  # fmt: skip
+    converging = sweep_file(tmp_path, f"""
+[set]
+initial_conditions.particles = {SMALL}
+[axes]
+initial_conditions.speed = [1.0]
+[stop]
+t_end = 4.0
+largest_remnant_change = 0.01
+over = 1.0
+after = 1.0
+""", "converging.toml")  # fmt: skip
+    lines = []
+    with LocalCluster(n_workers=2, threads_per_worker=1, processes=True, memory_limit=0, dashboard_address=None) as cluster, \
+            Client(cluster) as client:  # fmt: skip
+        summary = run_sweep(load_sweep(failing), tmp_path / "f", command=["test"], client=client, progress=False,
+                            log=lines.append)  # fmt: skip
+        assert summary == {"complete": 1, "failed": 1, "interrupted": 0, "skipped": 0}
+        failed = [r for r in rows(tmp_path / "f") if r["status"] == "failed"]
+        assert len(failed) == 1 and failed[0]["guards.energy_tolerance"] == 1e-12
+        assert "exceeds guards.energy_tolerance = 1e-12" in failed[0]["error"]
+        assert any("p001" in line and "failed:" in line for line in lines)
+        again = run_sweep(load_sweep(failing), tmp_path / "f", command=["test"], client=client, progress=False,
+                          log=lines.append)  # fmt: skip
+        assert again["skipped"] == 2  # failed points are not run again unless asked
+        retried = run_sweep(load_sweep(failing), tmp_path / "f", command=["test"], client=client, progress=False,
+                            log=lines.append, retry_failed=True)  # fmt: skip
+        assert retried == {"complete": 0, "failed": 1, "interrupted": 0, "skipped": 1}
+        assert sessions(tmp_path / "f" / "runs" / "p001") == [("run", "failed")]  # run again from the start
+
+        summary = run_sweep(load_sweep(converging), tmp_path / "c", command=["test"], client=client, progress=False,
+                            log=lines.append)  # fmt: skip
+    (row,) = rows(tmp_path / "c")
+    # before contact (t = 4.47) the largest remnant does not change: settled at the first comparison
+    assert row["status"] == "complete" and row["converged"] is True and row["time"] == pytest.approx(2.0)
+    assert sessions(tmp_path / "c" / "runs" / "p000") == [("run", "complete"), ("resume", "complete")]
