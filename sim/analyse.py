@@ -372,6 +372,7 @@ class Analysis:
     potential_from: str
     composition: dict[int, dict[str, float]] = field(default_factory=dict)  # class -> material name -> mass
     origin: dict[int, dict[int, float]] = field(default_factory=dict)  # class -> body_id -> mass (if known)
+    origin_from: str = ""  # where the bodies of origin come from; "": unknown
 
     @property
     def n(self) -> int:
@@ -411,9 +412,11 @@ def analyse(
     satellite_density: float | None = None,
     planet_density: float | None = None,
     min_particles: int = 10,
+    body_ranges: list[tuple[int, int]] | None = None,
 ) -> Analysis:
     """Analyse one snapshot's arrays (read_snapshot's dict: position, velocity, mass, and
-    optionally density, potential, material_id, body_id, time) with G in its code units."""
+    optionally density, potential, material_id, body_id, id, time) with G in its code
+    units; the bodies of origin from ``body_ranges`` (particle IDs) or the BodyIDs."""
     from .eos.materials import material_name
 
     position = np.asarray(data["position"], np.float64)
@@ -448,11 +451,53 @@ def analyse(
     composition = {
         label: {material_name(k): value for k, value in sorted(masses.items())} for label, masses in by_material.items()
     }
-    origin = mass_by(labels, np.asarray(data["body_id"]), mass) if data.get("body_id") is not None else {}
+    bodies, origin_from = body_of_origin(data, body_ranges)
+    origin = mass_by(labels, bodies, mass) if bodies is not None else {}
     return Analysis(
         time=float(data.get("time", 0.0)), G=G, total_mass=float(mass.sum()), largest=largest, second=second,
         labels=labels, potential_from=potential_from, composition=composition, origin=origin,
+        origin_from=origin_from,
     )  # fmt: skip
+
+
+def parse_body_ranges(text: str) -> list[tuple[int, int]]:
+    """'0:50000,50000:60000' -> [(0, 50000), (50000, 60000)]: the particle IDs of body 0, 1,
+    ... as half-open ranges; SceneError (one line) unless they are ordered and apart."""
+    from .scene import SceneError
+
+    ranges = []
+    for part in text.split(","):
+        try:
+            start, stop = (int(v) for v in part.split(":"))
+        except ValueError:
+            raise SceneError(f"--body-ranges {text}: {part!r} is not START:STOP (particle IDs, STOP excluded)") from None
+        if not 0 <= start < stop or (ranges and start < ranges[-1][1]):
+            raise SceneError(f"--body-ranges {text}: {part} must start at or after the range before it and end after it")
+        ranges.append((start, stop))
+    return ranges
+
+
+def body_of_origin(data: dict, body_ranges: list[tuple[int, int]] | None = None):
+    """(each particle's body, where that comes from): from contiguous particle-ID ranges
+    when given (body k holds the IDs of the k-th range), else the snapshot's BodyIDs;
+    (None, "") when neither is there: the body of origin is unknown (SWIFT's own
+    snapshots carry no BodyIDs)."""
+    from .scene import SceneError
+
+    if body_ranges:
+        ids = np.asarray(data.get("id", np.arange(len(data["mass"]))))
+        body = np.full(len(ids), -1, np.int32)
+        for k, (start, stop) in enumerate(body_ranges):
+            body[(ids >= start) & (ids < stop)] = k
+        outside = ids[body < 0]
+        if len(outside):
+            raise SceneError(
+                f"--body-ranges: {len(outside)} particles have IDs in no range (IDs {outside.min()} to {outside.max()})"
+            )
+        return body, "the particle-ID ranges " + ", ".join(f"{a}:{b}" for a, b in body_ranges)
+    if data.get("body_id") is not None and data.get("has_body_ids", True):
+        return np.asarray(data["body_id"]), "the snapshot's BodyIDs"
+    return None, ""
 
 
 # -- files ---------------------------------------------------------------------------------
@@ -595,8 +640,11 @@ def format_table(analysis: Analysis, units: SnapshotUnits, name: str = "") -> st
     for material in materials:
         cells = [f"{analysis.composition[c].get(material, 0.0):>15.6g}" for c in CLASS_NAMES]
         lines.append(f"  {material:<{first}}  " + "  ".join(cells))
-    if analysis.origin:
-        lines += ["", "by body of origin (mass):"]
+    if not analysis.origin_from:
+        lines += ["", "by body of origin: unknown (the snapshot has no BodyIDs; give the bodies' particle IDs with "
+                  "--body-ranges START:STOP,START:STOP)"]  # fmt: skip
+    elif analysis.origin:
+        lines += ["", f"by body of origin (mass; from {analysis.origin_from}):"]
         for body in sorted({b for masses in analysis.origin.values() for b in masses}):
             cells = [f"{analysis.origin[c].get(body, 0.0):>15.6g}" for c in CLASS_NAMES]
             lines.append(f"  {_body_name(body):<{first}}  " + "  ".join(cells))

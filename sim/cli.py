@@ -145,6 +145,10 @@ def _parser() -> argparse.ArgumentParser:
         "--min-particles", type=int, default=10, metavar="N",
         help="fewest particles of a remnant; a seed binding fewer is skipped (default 10)",
     )  # fmt: skip
+    analyse.add_argument(
+        "--body-ranges", metavar="START:STOP,...",
+        help="the particle IDs of each body (target first), half-open, for snapshots without BodyIDs (SWIFT's own)",
+    )  # fmt: skip
     analyse.add_argument("--quiet", action="store_true", help="no progress lines")
     keys = commands.add_parser("keys", help="print the scene keys as a markdown table")
     keys.add_argument(
@@ -549,7 +553,9 @@ def crosscheck_command(args) -> int:
 
 
 def analyse_command(args) -> int:
-    from .analyse import analyse_run, analyse_snapshot_file, format_table, select_snapshots, time_table
+    from .analyse import (
+        analyse_run, analyse_snapshot_file, format_table, parse_body_ranges, select_snapshots, time_table,
+    )  # fmt: skip
 
     log = (lambda line: None) if args.quiet else (lambda line: print(f"planetsim: {line}", file=sys.stderr))
     try:
@@ -563,7 +569,8 @@ def analyse_command(args) -> int:
         if args.all:  # it writes DIR/analysis.*: said before the work, not after it
             files.check_writable(Path(args.dir))
         options = dict(satellite_density=args.satellite_density, planet_density=args.planet_density,
-                       min_particles=args.min_particles)  # fmt: skip
+                       min_particles=args.min_particles,
+                       body_ranges=parse_body_ranges(args.body_ranges) if args.body_ranges else None)  # fmt: skip
         if args.all:
             rows, analysis, units, plotted = analyse_run(args.dir, snapshots, log=log, **options)
         else:

@@ -262,7 +262,7 @@ def read_snapshot(path: str | Path, units: Units | None = None) -> dict:
     """Read a planetsim snapshot or a SWIFT/WoMa initial-conditions file into particle
     arrays (id order) in the code units of ``units`` (None: the file's own units, no
     conversion).  Returns position, velocity, mass, internal_energy, smoothing_length,
-    body_id (zeros when the file has none), material_id (when the file has them), the
+    body_id (zeros when the file has none: has_body_ids says which), material_id (when the file has them), the
     other datasets it finds, time, periodic_box (None for open files) and frame (a line
     for the run log saying how the positions were placed).  SceneError for anything
     malformed."""
@@ -373,6 +373,7 @@ def _read(source: str, f, units: Units | None) -> dict:
     result = {name: data[order] for name, data in out.items()}
     if "material_id" in result:
         result["material_id"] = result["material_id"].astype(np.int32)
+    result["has_body_ids"] = "body_id" in result  # without them, every particle is put in body 0
     result["body_id"] = result["body_id"].astype(np.int32) if "body_id" in result else np.zeros(n, np.int32)
     result["time"] = time
     result["periodic_box"] = periodic_box

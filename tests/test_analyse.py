@@ -324,3 +324,33 @@ def test_snapshot_without_potentials(tiny_run, tmp_path, monkeypatch, capsys):
     assert main(["analyse", str(tmp_path)]) == 2
     error = capsys.readouterr().err.strip().splitlines()
     assert len(error) == 1 and "no Potentials and 600 particles" in error[0]
+
+
+def test_snapshot_without_body_ids(tiny_run, tmp_path, capsys):
+    """A file without BodyIDs (SWIFT's own snapshots): the body of origin is said to be
+    unknown, not put all in the target; contiguous particle-ID ranges give it back."""
+    import h5py
+
+    path = tmp_path / "snapshot_0003.hdf5"
+    shutil.copy(tiny_run / "snapshot_0003.hdf5", path)
+    with h5py.File(path, "r+") as f:
+        ids, bodies = f["PartType0/ParticleIDs"][()], f["PartType0/BodyIDs"][()]
+        del f["PartType0/BodyIDs"]
+    order = np.argsort(ids)
+    first_impactor = int(ids[order][np.argmax(bodies[order] == 1)])
+    assert np.all(bodies[order] == (ids[order] >= first_impactor))  # the impact scene numbers target first
+    assert main(["analyse", str(tmp_path)]) == 0
+    unknown = capsys.readouterr().out
+    assert "by body of origin: unknown (the snapshot has no BodyIDs" in unknown and "  target " not in unknown
+    assert main(["analyse", str(tiny_run)]) == 0
+    with_ids = capsys.readouterr().out
+    ranges = f"0:{first_impactor},{first_impactor}:{int(ids.max()) + 1}"
+    assert main(["analyse", str(tmp_path), "--body-ranges", ranges]) == 0
+    from_ranges = capsys.readouterr().out
+    table = lambda text: text.split("by body of origin")[1].splitlines()[1:]  # noqa: E731
+    assert table(from_ranges) == table(with_ids) and "  impactor " in from_ranges
+    assert main(["analyse", str(tmp_path), "--body-ranges", f"0:{first_impactor}"]) == 2
+    error = capsys.readouterr().err.strip().splitlines()
+    assert len(error) == 1 and "particles have IDs in no range" in error[0]
+    assert main(["analyse", str(tmp_path), "--body-ranges", "5:2"]) == 2
+    assert "must start at or after" in capsys.readouterr().err

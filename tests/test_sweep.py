@@ -243,6 +243,20 @@ def test_a_two_by_two_sweep_on_two_workers_and_a_second_invocation(tmp_path):
     assert "holds another sweep: its runs have initial_conditions.particles = 2000, not 1000" in other.stderr
 
 
+def processes_running(words: list[str], argument: str) -> list[int]:
+    """The pids whose command line holds ``words`` in a row and ``argument``."""
+    found = []
+    for entry in Path("/proc").iterdir():
+        try:
+            arguments = (entry / "cmdline").read_bytes().decode(errors="replace").split("\0")
+        except (OSError, ValueError):
+            continue
+        joined = " ".join(arguments)
+        if " ".join(words) in joined and argument in arguments:
+            found.append(int(entry.name))
+    return found
+
+
 def test_a_worker_killed_mid_run_and_the_sweep_still_completes(tmp_path):
     body = TWO_BY_TWO.replace("initial_conditions.impact_angle_deg = [30.0, 45.0]\n", "").replace("t_end = 3.0", "t_end = 6.0")
     out = tmp_path / "campaign"
@@ -256,10 +270,9 @@ def test_a_worker_killed_mid_run_and_the_sweep_still_completes(tmp_path):
     while killed is None and time.monotonic() < deadline and process.poll() is None:
         time.sleep(0.2)
         if statistics.exists() and len(statistics.read_text().splitlines()) > 30:
-            run = subprocess.run(["pgrep", "-f", f"sim run .*{out}/runs/p000"], capture_output=True, text=True)
-            pids = run.stdout.split()
-            if pids:
-                worker = int(Path(f"/proc/{pids[0]}/stat").read_text().split(")")[1].split()[1])
+            run = next(iter(processes_running(["sim", "run"], str(out / "runs" / "p000"))), None)
+            if run is not None:
+                worker = int(Path(f"/proc/{run}/stat").read_text().split(")")[1].split()[1])
                 os.kill(worker, signal.SIGKILL)  # the Dask worker, with the point's run its child
                 killed = worker
     assert killed is not None, "the run of p000 was not seen running"

@@ -115,7 +115,7 @@ def outcome(analysis, units) -> dict:
         if mass <= 0:
             return math.nan
         if body is not None:
-            if not analysis.origin:
+            if not analysis.origin_from:
                 return math.nan  # no BodyIDs: the body of origin is unknown
             return analysis.origin.get(label, {}).get(body, 0.0) / mass
         return sum(m for name, m in analysis.composition.get(label, {}).items() if name in materials) / mass
