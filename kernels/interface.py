@@ -184,6 +184,18 @@ DRIFT_ARRAYS = KICK_ARRAYS + ("position", "smoothing_length", "density", "veloci
 """What Backend.kick_particles and drift_particles read."""
 
 SOFTENING_SUPPORT = 2.8  # spline support / Plummer-equivalent softening (GADGET-2)
+LIMITED_ENERGY_LOSS = 0.5  # a kick takes at most this fraction of a particle's u (every backend)
+
+
+def limited_change(u, change):
+    """A kick's change of u, limited to take at most half of it, as SWIFT's planetary and
+    minimal schemes limit theirs: a cold, compressed particle that expands (du/dt =
+    -(P / rho) div v with P > 0 down to u = 0 in the Tillotson and ANEOS forms) approaches
+    u = 0 instead of overshooting below it in one step, which the guards would stop as a
+    failed step.  The limit never acts where u changes by less than half in a kick, so
+    runs that never meet it are unchanged, bit for bit; where it acts it adds back a little
+    energy, which the energy error shows."""
+    return np.maximum(change, -LIMITED_ENERGY_LOSS * u)
 
 
 @dataclass(frozen=True)
@@ -586,7 +598,9 @@ class Backend(abc.ABC):
             changed["velocity_predicted"] = predicted
         if evolve_internal_energy:
             u = a["internal_energy"].astype(np.float64)
-            u[which] += duration * a["internal_energy_rate"][which]
+            change = duration * a["internal_energy_rate"][which]
+            # a negative duration takes back part of a kick, as it was
+            u[which] += np.where(duration > 0, limited_change(u[which], change), change)
             changed["internal_energy"] = u
             if closing:
                 u_predicted = a["internal_energy_predicted"].astype(np.float64)
@@ -611,7 +625,8 @@ class Backend(abc.ABC):
         acceleration = a["acceleration_hydro"] + a["acceleration_gravity"] + a["acceleration_external"]
         changed = {"position": x, "velocity_predicted": a["velocity"] + offset[:, None] * acceleration}
         if evolve_internal_energy:
-            changed["internal_energy_predicted"] = a["internal_energy"] + offset * a["internal_energy_rate"]
+            u = a["internal_energy"]
+            changed["internal_energy_predicted"] = u + limited_change(u, offset * a["internal_energy_rate"])
         if hydro:
             divergence = a["velocity_divergence"].astype(np.float64)
             if predict_smoothing_length:

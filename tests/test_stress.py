@@ -124,3 +124,48 @@ def test_floors_act_and_are_counted(backend):
     u = simulation.particles("internal_energy")["internal_energy"]
     assert u.min() >= 1e-4
     assert simulation.floor_counts["internal_energy"] > 0
+
+
+@pytest.mark.parametrize("backend_name", ["taichi", "warp", "reference"])
+def test_a_kick_takes_at_most_half_of_u(backend_name):
+    """A particle whose du/dt would take it below zero in a kick keeps half its u (as in
+    SWIFT); one that gains or loses less is kicked as before, exactly."""
+    import sim
+    from kernels import available_backends
+
+    if backend_name not in available_backends():
+        pytest.skip(f"{backend_name} is not installed")
+    scene = sim.load_scene("scenes/impact.toml", {"initial_conditions.particles": 400, "run.backend": backend_name,
+                                                 "run.precision": "f64"})  # fmt: skip
+    simulation = sim.Simulation(scene)
+    backend, dt = simulation.backend, 0.01
+    u = backend.get_arrays("internal_energy")["internal_energy"].astype(np.float64)
+    falling = np.arange(len(u)) % 2 == 0
+    rate = np.where(falling, -10.0 * u / dt, 0.1 * u / dt)  # half a kick: -5 u (capped at -u/2) or +0.05 u
+    backend.set_arrays(internal_energy_rate=rate)
+    backend.kick(dt, True)
+    kicked = backend.get_arrays("internal_energy")["internal_energy"]
+    np.testing.assert_array_equal(kicked[falling], u[falling] - 0.5 * u[falling])
+    np.testing.assert_array_equal(kicked[~falling], u[~falling] + 0.5 * dt * rate[~falling])
+    backend.set_arrays(internal_energy=u, internal_energy_rate=rate)
+    backend.kick_drift(dt, True)
+    after = backend.get_arrays("internal_energy", "internal_energy_predicted")
+    np.testing.assert_array_equal(after["internal_energy"][falling], 0.5 * u[falling])
+    np.testing.assert_array_equal(after["internal_energy_predicted"][falling], 0.25 * u[falling])
+
+
+def test_unsettled_rocky_bodies_run_through_their_cold_surfaces():
+    """Bodies placed on their profile without settling: surface particles, cold (300 K)
+    and compressed, expand at once; before the kick's limit one of them went below u = 0
+    at step 9 and the run stopped."""
+    import sim
+
+    scene = sim.load_scene("scenes/rocky_impact.toml", {"initial_conditions.particles": 2000,
+                                                       "initial_conditions.settle_crossings": 0.0})  # fmt: skip
+    simulation = sim.Simulation(scene)
+    e0 = simulation.diagnostics()["E_tot"]
+    for _ in range(40):
+        simulation.step()
+    u = simulation.particles("internal_energy")["internal_energy"]
+    assert np.all(u > 0)
+    assert abs(simulation.diagnostics()["E_tot"] / e0 - 1.0) < 1e-3

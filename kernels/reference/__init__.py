@@ -13,6 +13,7 @@ import numpy as np
 from ..equation_of_state import COUNTS as EOS_COUNTS
 from ..equation_of_state import MaterialTable
 from ..interface import (
+    limited_change,
     ALL_ARRAYS,
     INTEGER_ARRAYS,
     SOFTENING_SUPPORT,
@@ -321,7 +322,7 @@ class ReferenceBackend(Backend):
         a["velocity"] += 0.5 * dt * self._total_acceleration()
         a["velocity_predicted"][...] = a["velocity"]
         if evolve_internal_energy:
-            a["internal_energy"] += 0.5 * dt * a["internal_energy_rate"]
+            a["internal_energy"] += limited_change(a["internal_energy"], 0.5 * dt * a["internal_energy_rate"])
             a["internal_energy_predicted"][...] = a["internal_energy"]
 
     def kick_drift(self, dt: float, evolve_internal_energy: bool, predict_smoothing_length: bool = False) -> None:
@@ -334,8 +335,9 @@ class ReferenceBackend(Backend):
             a["position"][:, d] -= side * np.floor(a["position"][:, d] / side)
         a["velocity_predicted"][...] = a["velocity"] + 0.5 * dt * acc
         if evolve_internal_energy:
-            a["internal_energy"] += 0.5 * dt * a["internal_energy_rate"]
-            a["internal_energy_predicted"][...] = a["internal_energy"] + 0.5 * dt * a["internal_energy_rate"]
+            change = 0.5 * dt * a["internal_energy_rate"]
+            a["internal_energy"] += limited_change(a["internal_energy"], change)
+            a["internal_energy_predicted"][...] = a["internal_energy"] + limited_change(a["internal_energy"], change)
         if predict_smoothing_length:
             a["smoothing_length"] *= np.exp(a["velocity_divergence"] * dt / 3.0).astype(self.real)
 

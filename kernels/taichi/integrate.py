@@ -25,6 +25,14 @@ Particles = ti.types.argpack(
 """The particle arrays the integrator and the summary read and write."""
 
 
+@ti.func
+def limited_change(u, change):
+    """A change of u that takes at most half of it (SWIFT's planetary and minimal schemes
+    do the same): a cold, compressed particle that expands keeps u > 0 instead of
+    overshooting below zero in one step (kernels/interface.py, LIMITED_ENERGY_LOSS)."""
+    return ti.max(change, -0.5 * u)  # LIMITED_ENERGY_LOSS
+
+
 @ti.kernel
 def kick_drift(
     evolve_u: ti.template(),
@@ -46,9 +54,11 @@ def kick_drift(
         particles.position[i] = x
         particles.velocity_predicted[i] = v_half + 0.5 * dt * a
         if ti.static(evolve_u):
-            u_half = particles.internal_energy[i] + 0.5 * dt * particles.internal_energy_rate[i]
+            change = 0.5 * dt * particles.internal_energy_rate[i]
+            u = particles.internal_energy[i]
+            u_half = u + limited_change(u, change)
             particles.internal_energy[i] = u_half
-            particles.internal_energy_predicted[i] = u_half + 0.5 * dt * particles.internal_energy_rate[i]
+            particles.internal_energy_predicted[i] = u_half + limited_change(u_half, change)
         if ti.static(predict_h):  # h ~ rho^(-1/3): dh/dt = h div(v) / 3; only a first guess
             particles.smoothing_length[i] *= ti.exp(particles.velocity_divergence[i] * dt / 3.0)
 
@@ -64,7 +74,8 @@ def kick(
         particles.velocity[i] += 0.5 * dt * a
         particles.velocity_predicted[i] = particles.velocity[i]
         if ti.static(evolve_u):
-            particles.internal_energy[i] += 0.5 * dt * particles.internal_energy_rate[i]
+            u = particles.internal_energy[i]
+            particles.internal_energy[i] = u + limited_change(u, 0.5 * dt * particles.internal_energy_rate[i])
             particles.internal_energy_predicted[i] = particles.internal_energy[i]
 
 
@@ -84,7 +95,11 @@ def kick_particles(
             if ti.static(closing):
                 particles.velocity_predicted[i] = particles.velocity[i]
             if ti.static(evolve_u):
-                particles.internal_energy[i] += duration[i] * particles.internal_energy_rate[i]
+                change = duration[i] * particles.internal_energy_rate[i]
+                u = particles.internal_energy[i]
+                if duration[i] > 0.0:  # a negative duration takes back part of a kick, as it was
+                    change = limited_change(u, change)
+                particles.internal_energy[i] = u + change
                 if ti.static(closing):
                     particles.internal_energy_predicted[i] = particles.internal_energy[i]
 
@@ -109,9 +124,8 @@ def drift_particles(
         a = particles.acceleration_hydro[i] + particles.acceleration_gravity[i] + particles.acceleration_external[i]
         particles.velocity_predicted[i] = particles.velocity[i] + offset[i] * a
         if ti.static(evolve_u):
-            particles.internal_energy_predicted[i] = (
-                particles.internal_energy[i] + offset[i] * particles.internal_energy_rate[i]
-            )
+            u = particles.internal_energy[i]
+            particles.internal_energy_predicted[i] = u + limited_change(u, offset[i] * particles.internal_energy_rate[i])
         if ti.static(hydro):
             divergence = particles.velocity_divergence[i]
             if ti.static(predict_h):

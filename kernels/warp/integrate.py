@@ -51,9 +51,11 @@ def kick_drift_kernel(real, evolve_u: bool, predict_h: bool):
         p.position[i] = x
         p.velocity_predicted[i] = v_half + real(0.5) * dt * a
         if wp.static(evolve_u):
-            u_half = p.internal_energy[i] + real(0.5) * dt * p.internal_energy_rate[i]
+            change = real(0.5) * dt * p.internal_energy_rate[i]
+            u = p.internal_energy[i]
+            u_half = u + wp.max(change, real(-0.5) * u)  # at most half of u lost (kernels/interface.py)
             p.internal_energy[i] = u_half
-            p.internal_energy_predicted[i] = u_half + real(0.5) * dt * p.internal_energy_rate[i]
+            p.internal_energy_predicted[i] = u_half + wp.max(change, real(-0.5) * u_half)
         if wp.static(predict_h):
             p.smoothing_length[i] = p.smoothing_length[i] * wp.exp(p.velocity_divergence[i] * dt / real(3.0))
 
@@ -71,7 +73,8 @@ def kick_kernel(real, evolve_u: bool):
         p.velocity[i] = p.velocity[i] + real(0.5) * dt * a
         p.velocity_predicted[i] = p.velocity[i]
         if wp.static(evolve_u):
-            p.internal_energy[i] = p.internal_energy[i] + real(0.5) * dt * p.internal_energy_rate[i]
+            u = p.internal_energy[i]
+            p.internal_energy[i] = u + wp.max(real(0.5) * dt * p.internal_energy_rate[i], real(-0.5) * u)
             p.internal_energy_predicted[i] = p.internal_energy[i]
 
     return kick

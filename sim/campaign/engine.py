@@ -155,10 +155,10 @@ def run_sweep(
                     write_table(folder.rows(), folder.directory)
                 done.add(point.name)
                 left = len(todo) - len(done)
+                bar.update(1)
                 bar.set_postfix_str(
                     f"{summary['complete']} done, {min(threads, left)} running, {summary['failed']} failed"
                 )
-                bar.update(1)
         write_table(folder.rows(), folder.directory)
         return summary
     finally:
