@@ -48,8 +48,14 @@ t_end = {t_end}
 
 
 def planetsim(*arguments, env) -> None:
-    subprocess.run([sys.executable, "-m", "sim", *map(str, arguments)], check=True, env=env, cwd=ROOT,
-                   stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)  # fmt: skip
+    subprocess.run(
+        [sys.executable, "-m", "sim", *map(str, arguments)],
+        check=True,
+        env=env,
+        cwd=ROOT,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
 
 
 def main() -> int:
@@ -69,19 +75,43 @@ def main() -> int:
     sweep = load_sweep(path)
     print(f"{machine()}; commit {commit()}; {args.points} points at {args.particles} particles to t = {args.t_end:g}")
     # the bodies settled once, for every way
-    planetsim("run", SCENE, "--out", work / "warm", "--steps", "0", "--no-recording", "--quiet",
-              *set_options(sweep.overrides(sweep.points[0])), env=env)  # fmt: skip
+    planetsim(
+        "run",
+        SCENE,
+        "--out",
+        work / "warm",
+        "--steps",
+        "0",
+        "--no-recording",
+        "--quiet",
+        *set_options(sweep.overrides(sweep.points[0])),
+        env=env,
+    )
     started = time.perf_counter()
     for k, point in enumerate(sweep.points):
         out = work / "by_hand" / f"p{k:03d}"
-        planetsim("run", SCENE, "--out", out, "--quiet", "--no-recording", "--t-end", repr(args.t_end),
-                  "--checkpoint-every", "10m", *set_options({**sweep.overrides(point), "run.threads": 1}), env=env)  # fmt: skip
+        planetsim(
+            "run",
+            SCENE,
+            "--out",
+            out,
+            "--quiet",
+            "--no-recording",
+            "--t-end",
+            repr(args.t_end),
+            "--checkpoint-every",
+            "10m",
+            *set_options({**sweep.overrides(point), "run.threads": 1}),
+            env=env,
+        )
         planetsim("analyse", out, "--quiet", env=env)
     by_hand = time.perf_counter() - started
     rows = [("one after another, by hand", 1, by_hand)]
     for workers in (1, 2):
         started = time.perf_counter()
-        planetsim("sweep", path, "--out", work / f"sweep_{workers}", "--workers", workers, "--quiet", "--no-report", env=env)
+        planetsim(
+            "sweep", path, "--out", work / f"sweep_{workers}", "--workers", workers, "--quiet", "--no-report", env=env
+        )
         rows.append((f"planetsim sweep --workers {workers}", workers, time.perf_counter() - started))
     table = [
         [name, str(workers), f"{seconds:.1f}", f"{seconds / by_hand:.3f}", f"{args.points / seconds * 3600:.0f}"]
@@ -89,8 +119,10 @@ def main() -> int:
     ]
     print_table(["way", "runs at a time", "wall [s]", "against by hand", "runs per hour"], table)
     overhead = rows[1][2] / by_hand - 1.0
-    print(f"\nsweep overhead on 1 worker: {100 * overhead:+.1f}% (goal <= 5%); 2 workers: "
-          f"{rows[1][2] / rows[2][2]:.2f}x the runs per hour of 1 ({datetime.now(timezone.utc):%Y-%m-%d})")  # fmt: skip
+    print(
+        f"\nsweep overhead on 1 worker: {100 * overhead:+.1f}% (goal <= 5%); 2 workers: "
+        f"{rows[1][2] / rows[2][2]:.2f}x the runs per hour of 1 ({datetime.now(timezone.utc):%Y-%m-%d})"
+    )
     return 0
 
 

@@ -72,6 +72,9 @@ def _parser() -> argparse.ArgumentParser:
     )
     run.add_argument("--quiet", action="store_true", help="no progress bar or run log")
     run.add_argument(
+        "--no-progress", action="store_true", help="the run log without the progress bar (for a log file)"
+    )
+    run.add_argument(
         "--overwrite",
         action="store_true",
         help="replace the run already in DIR: remove the files its run.json names (nothing else) first",
@@ -85,6 +88,7 @@ def _parser() -> argparse.ArgumentParser:
     resume.add_argument("--serve", nargs="?", const=9876, type=int, metavar="PORT")
     resume.add_argument("--connect", metavar="URL")
     resume.add_argument("--quiet", action="store_true")
+    resume.add_argument("--no-progress", action="store_true")
     resume.add_argument(
         "--checkpoint",
         metavar="NAME",
@@ -337,7 +341,7 @@ def _execute(simulation, folder, args, recording_name, run_options: dict, resume
                 )
         try:
             summary = run(
-                simulation, folder.directory, recording=recording, progress=not args.quiet, resumed=resumed,
+                simulation, folder.directory, recording=recording, progress=not (args.quiet or args.no_progress), resumed=resumed,
                 folder=folder, **run_options,
             )  # fmt: skip
         except StorageError:

@@ -36,9 +36,15 @@ def sweep_file(tmp_path: Path, body: str, name: str = "sweep.toml") -> Path:
 
 def planetsim(*arguments, timeout=600, **kwargs) -> subprocess.CompletedProcess:
     return subprocess.run(
-        [sys.executable, "-m", "sim", *map(str, arguments)], capture_output=True, text=True, cwd=ROOT, env=ENV,
-        timeout=timeout, **kwargs,
-    )  # fmt: skip
+        [sys.executable, "-m", "sim", *map(str, arguments)],
+        check=False,
+        capture_output=True,
+        text=True,
+        cwd=ROOT,
+        env=ENV,
+        timeout=timeout,
+        **kwargs,
+    )
 
 
 TWO_BY_TWO = f"""
@@ -61,28 +67,39 @@ def test_axes_from_lists_and_ranges():
     assert axis_values("a", {"from": 1.0, "to": 3.0, "count": 5}) == [1.0, 1.5, 2.0, 2.5, 3.0]
     assert axis_values("a", {"from": 0, "to": 60, "step": 15}) == [0, 15, 30, 45, 60]
     assert axis_values("a", {"from": 1e4, "to": 8e4, "count": 4, "scale": "log"}) == [1e4, 2e4, 4e4, 8e4]
+    assert axis_values("a", {"from": 1e4, "to": 8e4, "step": 2, "scale": "log"}) == [1e4, 2e4, 4e4, 8e4]
     assert axis_values("a", [3, 1]) == [3, 1]
 
 
 def test_points_are_the_product_or_the_zip(tmp_path):
     sweep = load_sweep(sweep_file(tmp_path, TWO_BY_TWO))
     assert [p.values for p in sweep.points] == [
-        {"initial_conditions.speed": s, "initial_conditions.impact_angle_deg": a} for s in (1.0, 2.0) for a in (30.0, 45.0)
+        {"initial_conditions.speed": s, "initial_conditions.impact_angle_deg": a}
+        for s in (1.0, 2.0)
+        for a in (30.0, 45.0)
     ]
     assert sweep.points[3].scene.initial_conditions.speed == 2.0
     assert sweep.points[3].scene.initial_conditions.particles == SMALL
     assert sweep.points[3].scene.run.t_end == 3.0
-    three = load_sweep(sweep_file(tmp_path, TWO_BY_TWO.replace("[axes]", '[axes]\n"run.record_every" = [1, 2]'), "3.toml"))
+    three = load_sweep(
+        sweep_file(tmp_path, TWO_BY_TWO.replace("[axes]", '[axes]\n"run.record_every" = [1, 2]'), "3.toml")
+    )
     assert len(three.points) == 8 and three.axes[0] == "run.record_every"
     zipped = load_sweep(sweep_file(tmp_path, 'combine = "zip"\n' + TWO_BY_TWO, "z.toml"))
     assert [tuple(p.values.values()) for p in zipped.points] == [(1.0, 30.0), (2.0, 45.0)]
-    explicit = load_sweep(sweep_file(tmp_path, """
+    explicit = load_sweep(
+        sweep_file(
+            tmp_path,
+            """
 [[points]]
 initial_conditions.speed = 1.5
 [[points]]
 initial_conditions.speed = 2.5
 initial_conditions.impactor.mass = 0.2
-""", "p.toml"))  # fmt: skip
+""",
+            "p.toml",
+        )
+    )
     assert [p.scene.initial_conditions.impactor["mass"] for p in explicit.points] == [0.1, 0.2]
     # --set applies to every run and wins over the file, also over the stop's t_end
     shrunk = load_sweep(sweep_file(tmp_path, TWO_BY_TWO), ["initial_conditions.particles=1000", "run.t_end=2"])
@@ -92,7 +109,10 @@ initial_conditions.impactor.mass = 0.2
 @pytest.mark.parametrize(
     "body, message",
     [
-        ("[axes]\ninitial_conditions.sped = [1.0, 2.0]\n", "initial_conditions.sped: unknown key (did you mean 'speed'?)"),
+        (
+            "[axes]\ninitial_conditions.sped = [1.0, 2.0]\n",
+            "initial_conditions.sped: unknown key (did you mean 'speed'?)",
+        ),
         ("[axes]\ninitial_conditions.speed = [1.0, -2.0]\n", "initial_conditions.speed = -2.0: must be > 0"),
         ("[axes]\ninitial_conditions.speed = []\n", "must hold at least one value"),
         ("[axes]\ninitial_conditions.speed = { from = 1, to = 2 }\n", "give count or step, not neither"),
@@ -103,7 +123,10 @@ initial_conditions.impactor.mass = 0.2
         ("[axes]\ninitial_conditions.speed = [1.0, 1.0]\n", "is given more than once"),
         ("[axes]\ninitial_conditions.speed = [1.0]\n[stop]\nlargest_remnant_change = 0.01\n", "stop.over: required"),
         ("[axes]\ninitial_conditions.speed = [1.0]\n[stop]\nt_end = -1.0\n", "stop.t_end = -1.0: must be > 0"),
-        ("combine = \"zip\"\n[axes]\ninitial_conditions.speed = [1.0]\nhydro.eta = [1.2, 1.3]\n", "needs axes of one length"),
+        (
+            'combine = "zip"\n[axes]\ninitial_conditions.speed = [1.0]\nhydro.eta = [1.2, 1.3]\n',
+            "needs axes of one length",
+        ),
     ],
 )
 def test_a_bad_sweep_file_is_one_line(tmp_path, body, message):
@@ -119,8 +142,9 @@ def test_a_bad_sweep_is_refused_before_anything_runs(tmp_path):
     lines = result.stderr.strip().splitlines()
     assert len(lines) == 1 and "point 2 of 2 (speed = 0.0): initial_conditions.speed = 0.0: must be > 0" in lines[0]
     assert not (tmp_path / "out").exists()
-    swept = planetsim("sweep", sweep_file(tmp_path, TWO_BY_TWO), "--out", tmp_path / "out",
-                      "--set", "initial_conditions.speed=3")  # fmt: skip
+    swept = planetsim(
+        "sweep", sweep_file(tmp_path, TWO_BY_TWO), "--out", tmp_path / "out", "--set", "initial_conditions.speed=3"
+    )
     assert swept.returncode == 2 and "a swept key cannot be set for every run" in swept.stderr
     assert not (tmp_path / "out").exists()
 
@@ -209,8 +233,13 @@ def test_a_two_by_two_sweep_on_two_workers_and_a_second_invocation(tmp_path):
     table = pd.read_parquet(out / "results.parquet")
     assert list(table["point"]) == ["p000", "p001", "p002", "p003"]
     assert set(table["status"]) == {"complete"}
-    assert list(table.columns[:5]) == ["point", "status", "error", "initial_conditions.speed",
-                                       "initial_conditions.impact_angle_deg"]  # fmt: skip
+    assert list(table.columns[:5]) == [
+        "point",
+        "status",
+        "error",
+        "initial_conditions.speed",
+        "initial_conditions.impact_angle_deg",
+    ]
     assert set(COLUMNS) <= set(table.columns)
     assert pq.read_schema(out / "results.parquet").field("largest_fraction").type == "double"
     assert pd.read_csv(out / "results.csv").shape == table.shape
@@ -220,7 +249,9 @@ def test_a_two_by_two_sweep_on_two_workers_and_a_second_invocation(tmp_path):
         assert row["time"] == pytest.approx(3.0) and row["steps"] > 0 and row["particles"] == SMALL
         assert row["total_mass"] == pytest.approx(1.1) and row["gamma"] == pytest.approx(0.1)
         assert row["speed_over_escape"] == pytest.approx(row["initial_conditions.speed"])
-        assert row["impact_parameter"] == pytest.approx(math.sin(math.radians(row["initial_conditions.impact_angle_deg"])))
+        assert row["impact_parameter"] == pytest.approx(
+            math.sin(math.radians(row["initial_conditions.impact_angle_deg"]))
+        )
         # Q_R from the table's own masses and speeds, in SI
         m_p, m_t = (row[k] * row["mass_unit_kg"] for k in ("impactor_mass", "target_mass"))
         assert row["q_r"] == pytest.approx(m_p * m_t / (m_p + m_t) * row["impact_speed"] ** 2 / (2 * (m_p + m_t)))
@@ -258,12 +289,29 @@ def processes_running(words: list[str], argument: str) -> list[int]:
 
 
 def test_a_worker_killed_mid_run_and_the_sweep_still_completes(tmp_path):
-    body = TWO_BY_TWO.replace("initial_conditions.impact_angle_deg = [30.0, 45.0]\n", "").replace("t_end = 3.0", "t_end = 6.0")
+    body = TWO_BY_TWO.replace("initial_conditions.impact_angle_deg = [30.0, 45.0]\n", "").replace(
+        "t_end = 3.0", "t_end = 6.0"
+    )
     out = tmp_path / "campaign"
     process = subprocess.Popen(
-        [sys.executable, "-m", "sim", "sweep", str(sweep_file(tmp_path, body)), "--out", str(out), "--workers", "2",
-         "--quiet"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=ROOT, env=ENV,
-    )  # fmt: skip
+        [
+            sys.executable,
+            "-m",
+            "sim",
+            "sweep",
+            str(sweep_file(tmp_path, body)),
+            "--out",
+            str(out),
+            "--workers",
+            "2",
+            "--quiet",
+        ],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        cwd=ROOT,
+        env=ENV,
+    )
     statistics = out / "runs" / "p000" / ".statistics.csv.partial"
     killed = None
     deadline = time.monotonic() + 300
@@ -291,15 +339,21 @@ def test_failed_runs_are_rows_and_convergence_stops_a_run(tmp_path):
 
     from sim.campaign.engine import run_sweep
 
-    failing = sweep_file(tmp_path, f"""
+    failing = sweep_file(
+        tmp_path,
+        f"""
 [set]
 initial_conditions.particles = {SMALL}
 [axes]
 guards.energy_tolerance = [1.0, 1e-12]  # the second stops at its first step
 [stop]
 t_end = 1.0
-""", "failing.toml")  # fmt: skip
-    converging = sweep_file(tmp_path, f"""
+""",
+        "failing.toml",
+    )
+    converging = sweep_file(
+        tmp_path,
+        f"""
 [set]
 initial_conditions.particles = {SMALL}
 [axes]
@@ -309,28 +363,98 @@ t_end = 4.0
 largest_remnant_change = 0.01
 over = 1.0
 after = 1.0
-""", "converging.toml")  # fmt: skip
+""",
+        "converging.toml",
+    )
     lines = []
-    with LocalCluster(n_workers=2, threads_per_worker=1, processes=True, memory_limit=0, dashboard_address=None) as cluster, \
-            Client(cluster) as client:  # fmt: skip
-        summary = run_sweep(load_sweep(failing), tmp_path / "f", command=["test"], client=client, progress=False,
-                            log=lines.append)  # fmt: skip
+    with (
+        LocalCluster(
+            n_workers=2, threads_per_worker=1, processes=True, memory_limit=0, dashboard_address=None
+        ) as cluster,
+        Client(cluster) as client,
+    ):
+        summary = run_sweep(
+            load_sweep(failing), tmp_path / "f", command=["test"], client=client, progress=False, log=lines.append
+        )
         assert summary == {"complete": 1, "failed": 1, "interrupted": 0, "skipped": 0}
         failed = [r for r in rows(tmp_path / "f") if r["status"] == "failed"]
         assert len(failed) == 1 and failed[0]["guards.energy_tolerance"] == 1e-12
         assert "exceeds guards.energy_tolerance = 1e-12" in failed[0]["error"]
         assert any("p001" in line and "failed:" in line for line in lines)
-        again = run_sweep(load_sweep(failing), tmp_path / "f", command=["test"], client=client, progress=False,
-                          log=lines.append)  # fmt: skip
+        again = run_sweep(
+            load_sweep(failing), tmp_path / "f", command=["test"], client=client, progress=False, log=lines.append
+        )
         assert again["skipped"] == 2  # failed points are not run again unless asked
-        retried = run_sweep(load_sweep(failing), tmp_path / "f", command=["test"], client=client, progress=False,
-                            log=lines.append, retry_failed=True)  # fmt: skip
+        retried = run_sweep(
+            load_sweep(failing),
+            tmp_path / "f",
+            command=["test"],
+            client=client,
+            progress=False,
+            log=lines.append,
+            retry_failed=True,
+        )
         assert retried == {"complete": 0, "failed": 1, "interrupted": 0, "skipped": 1}
         assert sessions(tmp_path / "f" / "runs" / "p001") == [("run", "failed")]  # run again from the start
 
-        summary = run_sweep(load_sweep(converging), tmp_path / "c", command=["test"], client=client, progress=False,
-                            log=lines.append)  # fmt: skip
+        summary = run_sweep(
+            load_sweep(converging), tmp_path / "c", command=["test"], client=client, progress=False, log=lines.append
+        )
     (row,) = rows(tmp_path / "c")
     # before contact (t = 4.47) the largest remnant does not change: settled at the first comparison
     assert row["status"] == "complete" and row["converged"] is True and row["time"] == pytest.approx(2.0)
     assert sessions(tmp_path / "c" / "runs" / "p000") == [("run", "complete"), ("resume", "complete")]
+
+
+def test_ctrl_c_stops_the_sweep_and_the_same_command_continues_it(tmp_path):
+    """SIGINT to the sweep's process group, as Ctrl-C at a terminal sends it: the runs
+    checkpoint and stop, the sweep exits 130; the same command again resumes them."""
+    body = TWO_BY_TWO.replace("initial_conditions.impact_angle_deg = [30.0, 45.0]\n", "").replace(
+        "t_end = 3.0", "t_end = 6.0"
+    )
+    path, out = sweep_file(tmp_path, body), tmp_path / "campaign"
+    arguments = [sys.executable, "-m", "sim", "sweep", str(path), "--out", str(out), "--workers", "2", "--quiet"]
+    process = subprocess.Popen(
+        arguments, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=ROOT, env=ENV, start_new_session=True
+    )
+    statistics = [out / "runs" / name / ".statistics.csv.partial" for name in ("p000", "p001")]
+    deadline = time.monotonic() + 300
+    while time.monotonic() < deadline and process.poll() is None:
+        time.sleep(0.2)
+        if all(s.exists() and len(s.read_text().splitlines()) > 20 for s in statistics):
+            os.killpg(process.pid, signal.SIGINT)
+            break
+    _, stderr = process.communicate(timeout=300)
+    assert process.returncode == 130, stderr
+    assert "Continue with the same command" in stderr
+    for name in ("p000", "p001"):
+        assert sessions(out / "runs" / name) == [("run", "interrupted")]
+        assert (out / "runs" / name / "checkpoint.hdf5").exists()
+    again = planetsim("sweep", path, "--out", out, "--workers", "2", "--quiet")
+    assert again.returncode == 0, again.stderr
+    assert [r["status"] for r in rows(out)] == ["complete", "complete"]
+    for name in ("p000", "p001"):
+        assert sessions(out / "runs" / name) == [("run", "interrupted"), ("resume", "complete")]
+
+
+def test_a_point_run_under_mpiexec(tmp_path):
+    """ranks = 2: each point is ``mpiexec -n 2 planetsim run``, its row as any other's."""
+    from distributed import Client, LocalCluster
+
+    from sim.campaign.engine import run_sweep
+
+    path = sweep_file(
+        tmp_path,
+        f"ranks = 2\n[set]\ninitial_conditions.particles = {SMALL}\n[axes]\ninitial_conditions.speed = [1.0]\n"
+        "[stop]\nt_end = 1.0\n",
+    )
+    with (
+        LocalCluster(n_workers=1, threads_per_worker=1, processes=True, memory_limit=0, dashboard_address=None) as cluster,
+        Client(cluster) as client,
+    ):
+        summary = run_sweep(load_sweep(path), tmp_path / "m", command=["test"], client=client, progress=False, log=print)
+    assert summary["complete"] == 1
+    (row,) = rows(tmp_path / "m")
+    assert row["status"] == "complete" and row["time"] == pytest.approx(1.0)
+    log = (tmp_path / "m" / "logs" / "p000.log").read_text()
+    assert "mpiexec -n 2 " in log and "MPI: 2 ranks" in log

@@ -16,14 +16,29 @@ def add_parsers(commands) -> None:
     )
     sweep.add_argument("sweep", metavar="SWEEP.toml", help="the sweep file")
     sweep.add_argument("--out", required=True, metavar="DIR", help="the sweep's folder")
-    sweep.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
-                       help="a scene key for every run, e.g. initial_conditions.particles=2000 (repeatable)")  # fmt: skip
-    sweep.add_argument("--scheduler", metavar="ADDRESS",
-                       help="join a running Dask scheduler (tcp://HOST:8786) instead of starting a local cluster")  # fmt: skip
-    sweep.add_argument("--workers", type=int, metavar="N",
-                       help="local cluster: N workers, one run each (default: cores / (threads x ranks) of a run)")  # fmt: skip
-    sweep.add_argument("--resume", action="store_true",
-                       help="continue the sweep in DIR (the default when DIR holds it: done points are skipped)")  # fmt: skip
+    sweep.add_argument(
+        "--set",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="a scene key for every run, e.g. initial_conditions.particles=2000 (repeatable)",
+    )
+    sweep.add_argument(
+        "--scheduler",
+        metavar="ADDRESS",
+        help="join a running Dask scheduler (tcp://HOST:8786) instead of starting a local cluster",
+    )
+    sweep.add_argument(
+        "--workers",
+        type=int,
+        metavar="N",
+        help="local cluster: N workers, one run each (default: cores / (threads x ranks) of a run)",
+    )
+    sweep.add_argument(
+        "--resume",
+        action="store_true",
+        help="continue the sweep in DIR (the default when DIR holds it: done points are skipped)",
+    )
     sweep.add_argument("--retry-failed", action="store_true", help="run the points that failed before again")
     sweep.add_argument("--no-report", action="store_true", help="do not write DIR/report/ at the end")
     sweep.add_argument("--quiet", action="store_true", help="no progress bar")
@@ -37,7 +52,9 @@ def sweep_command(args, argv: list[str]) -> int:
     from . import engine
     from .sweepfile import load_sweep
 
-    log = lambda line: print(f"planetsim: {line}", file=sys.stderr)  # noqa: E731
+    def log(line: str) -> None:
+        print(f"planetsim: {line}", file=sys.stderr)
+
     out = Path(args.out)
     try:
         engine.require_dask()
@@ -49,16 +66,24 @@ def sweep_command(args, argv: list[str]) -> int:
         if args.resume and not (out / "sweep.json").exists():
             raise SceneError(f"--resume: {out} holds no sweep to continue")
         summary = engine.run_sweep(
-            sweep, out, command=command_line(argv), scheduler=args.scheduler, workers=args.workers,
-            retry_failed=args.retry_failed, progress=not args.quiet, log=log,
-        )  # fmt: skip
+            sweep,
+            out,
+            command=command_line(argv),
+            scheduler=args.scheduler,
+            workers=args.workers,
+            retry_failed=args.retry_failed,
+            progress=not args.quiet,
+            log=log,
+        )
     except SceneError as error:
         return fail(str(error), 2)
     except StorageError as error:
         return fail(str(error), 1)
     except interrupts.Interrupted as stop:
-        print(f"planetsim: sweep {stop}; its runs checkpoint as they stop. Continue with the same command.",
-              file=sys.stderr)  # fmt: skip
+        print(
+            f"planetsim: sweep {stop}; its runs checkpoint as they stop. Continue with the same command.",
+            file=sys.stderr,
+        )
         return stop.exit_code
     written = ""
     if not args.no_report:

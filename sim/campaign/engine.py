@@ -58,9 +58,13 @@ def connect(scheduler: str | None, workers: int | None, threads_per_run: int):
             raise SceneError(f"--scheduler {scheduler}: cannot connect ({str(error).splitlines()[0]})") from None
     count = workers or max(1, cores() // threads_per_run)
     cluster = LocalCluster(
-        n_workers=count, threads_per_worker=1, processes=True, memory_limit=0, dashboard_address=":0",
+        n_workers=count,
+        threads_per_worker=1,
+        processes=True,
+        memory_limit=0,
+        dashboard_address=":0",
         silence_logs=50,
-    )  # fmt: skip
+    )
     return Client(cluster)
 
 
@@ -74,10 +78,15 @@ def _dashboard(client) -> str:
 
 def job_for(sweep: Sweep, folder: SweepFolder, point, retry: bool) -> dict:
     return {
-        "directory": str(folder.directory.resolve()), "name": point.name, "scene_path": str(sweep.scene_path),
-        "overrides": sweep.overrides(point), "values": point.values, "stop": dict(sweep.stop.__dict__),
-        "settings": sweep.settings, "retry": retry,
-    }  # fmt: skip
+        "directory": str(folder.directory.resolve()),
+        "name": point.name,
+        "scene_path": str(sweep.scene_path),
+        "overrides": sweep.overrides(point),
+        "values": point.values,
+        "stop": dict(sweep.stop.__dict__),
+        "settings": sweep.settings,
+        "retry": retry,
+    }
 
 
 def run_sweep(
@@ -130,12 +139,23 @@ def run_sweep(
                     tasks.prepare_bodies, {**job, "body_key": key}, key=f"bodies-{key}-{time.time_ns()}", pure=False
                 )
             future = client.submit(
-                tasks.run_point, job, prepared.get(key), key=f"run-{point.name}-{time.time_ns()}", pure=False,
+                tasks.run_point,
+                job,
+                prepared.get(key),
+                key=f"run-{point.name}-{time.time_ns()}",
+                pure=False,
                 retries=1,
-            )  # fmt: skip
+            )
             futures[future] = point
-        bar = tqdm(total=len(todo), desc="runs", unit="run", file=sys.stderr, disable=not progress, mininterval=1.0,
-                   bar_format="{desc}: {n}/{total} |{bar}| [{elapsed}<{remaining}{postfix}]")  # fmt: skip
+        bar = tqdm(
+            total=len(todo),
+            desc="runs",
+            unit="run",
+            file=sys.stderr,
+            disable=not progress,
+            mininterval=1.0,
+            bar_format="{desc}: {n}/{total} |{bar}| [{elapsed}<{remaining}{postfix}]",
+        )
         done = set()
         with bar:
             bar.set_postfix_str(f"0 done, {min(threads, len(todo))} running, 0 failed")
@@ -146,7 +166,7 @@ def run_sweep(
                 except tasks.PointInterrupted:
                     summary["interrupted"] += 1
                     row = None
-                except Exception as error:  # a task lost on too many workers, or one that raised
+                except Exception as error:  # noqa: BLE001 - a task lost on too many workers, or one that raised
                     row = tasks_failed_row(folder, point, error)
                 if row is not None:
                     summary["complete" if row["status"] == "complete" else "failed"] += 1

@@ -84,12 +84,22 @@ class SweepFolder:
                     known[point.identity] = name
                 point.name = known[point.identity]
             folder.manifest.update(
-                planetsim=version(), sweep_file=str(sweep.path), scene=str(sweep.scene_path), name=sweep.name,
-                description=sweep.description, settings=sweep.settings, updated=_now(),
-            )  # fmt: skip
+                planetsim=version(),
+                sweep_file=str(sweep.path),
+                scene=str(sweep.scene_path),
+                name=sweep.name,
+                description=sweep.description,
+                settings=sweep.settings,
+                updated=_now(),
+            )
             folder.manifest["sessions"].append(
-                {"command": command, "started": _now(), "host": socket.gethostname(), "pid": os.getpid(),
-                 "points": len(sweep.points)}  # fmt: skip
+                {
+                    "command": command,
+                    "started": _now(),
+                    "host": socket.gethostname(),
+                    "pid": os.getpid(),
+                    "points": len(sweep.points),
+                }
             )
             folder.save()
         except BaseException:

@@ -90,19 +90,30 @@ def write_report(directory: Path, log=print) -> list[Path]:
         ratio = energy_ratio(done, reference)
         figure, axes = plt.subplots(figsize=(7, 5))
         x = np.linspace(0.0, max(2.5, float(np.nanmax(ratio)) * 1.1), 300)
-        axes.plot(x, scaling.largest_remnant_fraction(x), "k-", label=f"LS12 universal law (c* = {reference.c_star:.3g})")
-        low, high = scaling.HYDRODYNAMIC.c_star - scaling.HYDRODYNAMIC.c_star_error, scaling.HYDRODYNAMIC.c_star + scaling.HYDRODYNAMIC.c_star_error
+        axes.plot(
+            x, scaling.largest_remnant_fraction(x), "k-", label=f"LS12 universal law (c* = {reference.c_star:.3g})"
+        )
+        low, high = (
+            scaling.HYDRODYNAMIC.c_star - scaling.HYDRODYNAMIC.c_star_error,
+            scaling.HYDRODYNAMIC.c_star + scaling.HYDRODYNAMIC.c_star_error,
+        )
         axes.fill_between(
-            x, scaling.largest_remnant_fraction(x * reference.c_star / high),
-            scaling.largest_remnant_fraction(x * reference.c_star / low), color="0.8", label="LS12 c* = 5 +- 2",
-        )  # fmt: skip
+            x,
+            scaling.largest_remnant_fraction(x * reference.c_star / high),
+            scaling.largest_remnant_fraction(x * reference.c_star / low),
+            color="0.8",
+            label="LS12 c* = 5 +- 2",
+        )
         if fit and math.isfinite(fit.law.c_star_error) and fit.law.c_star_error > 0:
             c, dc = fit.law.c_star, fit.law.c_star_error
             axes.fill_between(
-                x, scaling.largest_remnant_fraction(x * c / (c + dc)),
-                scaling.largest_remnant_fraction(x * c / max(c - dc, 1e-6)), color="tab:blue", alpha=0.25,
+                x,
+                scaling.largest_remnant_fraction(x * c / (c + dc)),
+                scaling.largest_remnant_fraction(x * c / max(c - dc, 1e-6)),
+                color="tab:blue",
+                alpha=0.25,
                 label=f"fit c* = {c:.3g} +- {dc:.2g}",
-            )  # fmt: skip
+            )
         for value, part in _groups(done.assign(ratio=ratio), angle_key):
             axes.plot(part["ratio"], part["largest_fraction"], "o", label=f"{value:g} deg" if value != "" else "runs")
         axes.set_xlabel("Q_R / Q'*_RD")
@@ -117,8 +128,12 @@ def write_report(directory: Path, log=print) -> list[Path]:
         figure, axes = plt.subplots(figsize=(7, 4.5))
         for value, part in _groups(done, angle_key):
             part = part.sort_values("speed_over_escape")
-            axes.plot(part["speed_over_escape"], part["largest_fraction"], "o-",
-                      label=f"{value:g} deg" if value != "" else "runs")  # fmt: skip
+            axes.plot(
+                part["speed_over_escape"],
+                part["largest_fraction"],
+                "o-",
+                label=f"{value:g} deg" if value != "" else "runs",
+            )
         axes.set_xlabel("V_i / v_esc")
         axes.set_ylabel("M_lr / M_tot")
         axes.grid(alpha=0.3)
@@ -137,11 +152,20 @@ def write_report(directory: Path, log=print) -> list[Path]:
         figure.tight_layout()
         save(figure, "disk_vs_angle.png", "disk mass against the impact angle, per speed")
     if PARTICLES_KEY in done and done[PARTICLES_KEY].nunique() > 1:
-        outputs = [("largest_fraction", "M_lr / M_tot"), ("disk_mass", "disk [code mass]"),
-                   ("largest_spin_period_h", "spin period [h]"), ("largest_impactor_fraction", "impactor in M_lr")]  # fmt: skip
+        outputs = [
+            ("largest_fraction", "M_lr / M_tot"),
+            ("disk_mass", "disk [code mass]"),
+            ("largest_spin_period_h", "spin period [h]"),
+            ("largest_impactor_fraction", "impactor in M_lr"),
+        ]
         figure, grid = plt.subplots(2, 2, figsize=(9, 7), sharex=True)
-        others = [c for c in table.columns if c.startswith(("initial_conditions.", "hydro.", "gravity.", "run."))
-                  and c != PARTICLES_KEY and done[c].nunique() > 1]  # fmt: skip
+        others = [
+            c
+            for c in table.columns
+            if c.startswith(("initial_conditions.", "hydro.", "gravity.", "run."))
+            and c != PARTICLES_KEY
+            and done[c].nunique() > 1
+        ]
         parts = done.groupby(others) if others else [("", done)]
         for (column, label), axes in zip(outputs, grid.flat):
             for value, part in parts:
@@ -154,13 +178,32 @@ def write_report(directory: Path, log=print) -> list[Path]:
             axes.set_xlabel("particles")
         figure.tight_layout()
         save(figure, "convergence.png", "each output against the particle count")
-    lines = [f"# Sweep report: {directory.name}", "", f"{len(table)} runs: {len(done)} complete, "
-             f"{int((table['status'] != 'complete').sum())} failed.", "", fit_text, ""]  # fmt: skip
+    lines = [
+        f"# Sweep report: {directory.name}",
+        "",
+        f"{len(table)} runs: {len(done)} complete, {int((table['status'] != 'complete').sum())} failed.",
+        "",
+        fit_text,
+        "",
+    ]
     for name, caption in figures:
         lines += [f"![{caption}]({name})", "", f"*{caption}*", ""]
-    shown = [c for c in ("point", "status", *[c for c in table.columns if "." in c], "speed_over_escape",
-                         "impact_angle_deg", "q_r_over_q_rd_star", "largest_fraction", "disk_mass",
-                         "largest_spin_period_h", "max_energy_error") if c in table]  # fmt: skip
+    shown = [
+        c
+        for c in (
+            "point",
+            "status",
+            *[c for c in table.columns if "." in c],
+            "speed_over_escape",
+            "impact_angle_deg",
+            "q_r_over_q_rd_star",
+            "largest_fraction",
+            "disk_mass",
+            "largest_spin_period_h",
+            "max_energy_error",
+        )
+        if c in table
+    ]
     lines += ["| " + " | ".join(shown) + " |", "|" + "---|" * len(shown)]
     for _, row in table.iterrows():
         lines.append("| " + " | ".join(_cell(row[c]) for c in shown) + " |")

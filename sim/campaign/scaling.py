@@ -99,11 +99,15 @@ class Fit:
 
     def as_dict(self) -> dict:
         return {
-            "c_star": self.law.c_star, "c_star_error": self.law.c_star_error,
-            "mu_bar": self.law.mu_bar, "mu_bar_error": self.law.mu_bar_error if self.fitted_mu_bar else None,
-            "mu_bar_fitted": self.fitted_mu_bar, "rows": self.rows, "rms_residual": self.rms_residual,
+            "c_star": self.law.c_star,
+            "c_star_error": self.law.c_star_error,
+            "mu_bar": self.law.mu_bar,
+            "mu_bar_error": self.law.mu_bar_error if self.fitted_mu_bar else None,
+            "mu_bar_fitted": self.fitted_mu_bar,
+            "rows": self.rows,
+            "rms_residual": self.rms_residual,
             "note": self.note,
-        }  # fmt: skip
+        }
 
     def describe(self) -> str:
         mu = (
@@ -113,8 +117,7 @@ class Fit:
         )
         return (
             f"LS12 fit to {self.rows} runs: c* = {self.law.c_star:.3g} +- {self.law.c_star_error:.2g}, {mu}; "
-            f"r.m.s. residual of M_lr/M_tot {self.rms_residual:.3f}"
-            + (f" ({self.note})" if self.note else "")
+            f"r.m.s. residual of M_lr/M_tot {self.rms_residual:.3f}" + (f" ({self.note})" if self.note else "")
         )
 
 
@@ -156,8 +159,10 @@ def fit_law(
     errors = np.sqrt(np.diag(covariance)) if np.all(np.isfinite(covariance)) else np.full(parameters, math.nan)
     residual = float(np.sqrt(np.mean((model(None, *values) - y) ** 2)))
     law = Law(
-        float(values[0]), float(values[1]) if fit_mu_bar else HYDRODYNAMIC.mu_bar,
-        float(errors[0]), float(errors[1]) if fit_mu_bar else 0.0,
-    )  # fmt: skip
+        float(values[0]),
+        float(values[1]) if fit_mu_bar else HYDRODYNAMIC.mu_bar,
+        float(errors[0]),
+        float(errors[1]) if fit_mu_bar else 0.0,
+    )
     note = "" if n > parameters else "as many runs as parameters: no uncertainty"
     return Fit(law, fit_mu_bar, n, residual, note)

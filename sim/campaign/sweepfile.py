@@ -40,21 +40,38 @@ SETTINGS = {
     "scene": Key("str", "", "the base scene file, relative to the sweep file"),
     "name": Key("str", "", "name of the campaign (default: the sweep file's name)"),
     "description": Key("str", "", "free text"),
-    "combine": Key("str", "product", "how the axes combine: product (every combination) or zip (k-th with k-th)",
-                   choices=("product", "zip")),  # fmt: skip
-    "threads": Key("int", 1, "kernel threads per run (run.threads); the cluster runs cores / (threads x ranks) "
-                   "runs at once", lambda v: None if v >= 1 else "must be >= 1"),  # fmt: skip
-    "ranks": Key("int", 1, "MPI ranks per run (mpiexec -n); 1: one process",
-                 lambda v: None if v >= 1 else "must be >= 1"),  # fmt: skip
+    "combine": Key(
+        "str",
+        "product",
+        "how the axes combine: product (every combination) or zip (k-th with k-th)",
+        choices=("product", "zip"),
+    ),
+    "threads": Key(
+        "int",
+        1,
+        "kernel threads per run (run.threads); the cluster runs cores / (threads x ranks) runs at once",
+        lambda v: None if v >= 1 else "must be >= 1",
+    ),
+    "ranks": Key(
+        "int", 1, "MPI ranks per run (mpiexec -n); 1: one process", lambda v: None if v >= 1 else "must be >= 1"
+    ),
     "recording": Key("bool", False, "write each run's recording.rrd (about 5 kB per particle and frame)"),
-    "checkpoint_every": Key("str", "10m", "each run's --checkpoint-every (N steps or N wall minutes, Nm): "
-                            "what a lost worker's run resumes from"),  # fmt: skip
+    "checkpoint_every": Key(
+        "str",
+        "10m",
+        "each run's --checkpoint-every (N steps or N wall minutes, Nm): what a lost worker's run resumes from",
+    ),
 }
 STOP = {
-    "t_end": Key("float", math.nan, "simulated time at which each run stops; with largest_remnant_change, the "
-                 "latest [time] (default: the scene's run.t_end)"),  # fmt: skip
-    "largest_remnant_change": Key("float", math.nan, "stop once the largest remnant's mass changes by less than "
-                                  "this fraction over `over` [1]"),  # fmt: skip
+    "t_end": Key(
+        "float",
+        math.nan,
+        "simulated time at which each run stops; with largest_remnant_change, the "
+        "latest [time] (default: the scene's run.t_end)",
+    ),
+    "largest_remnant_change": Key(
+        "float", math.nan, "stop once the largest remnant's mass changes by less than this fraction over `over` [1]"
+    ),
     "over": Key("float", math.nan, "the simulated time over which the change is measured [time]"),
     "after": Key("float", math.nan, "the first time the largest remnant is measured (default: `over`) [time]"),
 }
@@ -183,11 +200,14 @@ def axis_values(where: str, value: Any) -> list:
             raise SceneError(f"{where}.count = {_show(count)}: must be an integer >= 1")
         fractions = [k / (count - 1) if count > 1 else 0.0 for k in range(count)]
     else:
-        step = float(value["step"])
+        step = float(value["step"])  # with scale = "log", a factor
+        if scale == "log" and step <= 1:
+            raise SceneError(f"{where}.step = {_show(value['step'])}: a log range's step is a factor, > 1")
         span = math.log(stop / start) if scale == "log" else stop - start
+        step = math.log(step) if scale == "log" else step
         if step <= 0 or span < 0:
             raise SceneError(f"{where}.step = {_show(value['step'])}: must be > 0, with to >= from")
-        count = int(math.floor(span / step * (1 + 1e-12))) + 1
+        count = math.floor(span / step * (1 + 1e-12)) + 1
         fractions = [k * step / span if span > 0 else 0.0 for k in range(count)]
     if scale == "log":
         values = [start * (stop / start) ** f for f in fractions]
@@ -196,7 +216,7 @@ def axis_values(where: str, value: Any) -> list:
     values = [float(f"{v:.12g}") for v in values]  # 1.5, not 1.5000000000000002
     integral = all(isinstance(value[k], int) for k in ("from", "to") if k in value)
     if integral and "step" in value and isinstance(value["step"], int) and scale == "linear":
-        return [int(v) for v in values]
+        return [round(v) for v in values]
     return values
 
 
@@ -220,7 +240,7 @@ def _points(path: Path, raw: dict, combine: str) -> tuple[list[str], list[dict]]
         lengths = {key: len(values) for key, values in axes.items()}
         if len(set(lengths.values())) > 1:
             shown = ", ".join(f"{k} {n}" for k, n in lengths.items())
-            raise SceneError(f"{path}: combine = \"zip\" needs axes of one length; they have {shown}")
+            raise SceneError(f'{path}: combine = "zip" needs axes of one length; they have {shown}')
         return keys, [dict(zip(keys, row)) for row in zip(*axes.values())]
     points = [{}]
     for key in keys:
@@ -310,7 +330,14 @@ def load_sweep(path: str | Path, overrides: list[str] | None = None) -> Sweep:
     if stop.converging and stop.after >= stop.t_end:
         raise SceneError(f"{path}: stop.after = {stop.after:g}: must be before the end, t_end = {stop.t_end:g}")
     return Sweep(
-        path=path.resolve(), name=settings["name"] or path.stem, description=settings["description"],
-        scene_path=scene_path, common=common, axes=axes, points=points, stop=stop, settings=settings,
+        path=path.resolve(),
+        name=settings["name"] or path.stem,
+        description=settings["description"],
+        scene_path=scene_path,
+        common=common,
+        axes=axes,
+        points=points,
+        stop=stop,
+        settings=settings,
         base_raw=base_raw,
-    )  # fmt: skip
+    )

@@ -65,9 +65,23 @@ COLUMNS = {
     "length_unit_m": "code length [m]",
     "time_unit_s": "code time [s]",
 }
-INPUTS = ("particles", "target_mass", "impactor_mass", "target_radius", "impactor_radius", "total_mass", "gamma",
-          "escape_speed", "impact_speed", "speed_over_escape", "impact_parameter", "impact_angle_deg", "q_r",
-          "q_rd_star", "q_r_over_q_rd_star")  # fmt: skip
+INPUTS = (
+    "particles",
+    "target_mass",
+    "impactor_mass",
+    "target_radius",
+    "impactor_radius",
+    "total_mass",
+    "gamma",
+    "escape_speed",
+    "impact_speed",
+    "speed_over_escape",
+    "impact_parameter",
+    "impact_angle_deg",
+    "q_r",
+    "q_rd_star",
+    "q_r_over_q_rd_star",
+)
 
 
 def impact_inputs(scene, bodies: dict | None) -> dict:
@@ -94,12 +108,22 @@ def impact_inputs(scene, bodies: dict | None) -> dict:
     law = scaling.HYDRODYNAMIC
     q_star = float(scaling.disruption_energy(m_p, m_big, r_p, r_big, b, law.c_star, law.mu_bar))
     row.update(
-        particles=target["particles"] + impactor["particles"], target_mass=target["mass"],
-        impactor_mass=impactor["mass"], target_radius=target["radius"], impactor_radius=impactor["radius"],
-        total_mass=target["mass"] + impactor["mass"], gamma=m_p / m_big, escape_speed=v_esc, impact_speed=speed,
-        speed_over_escape=speed / v_esc, impact_parameter=b, impact_angle_deg=math.degrees(math.asin(b)),
-        q_r=q_r, q_rd_star=q_star, q_r_over_q_rd_star=q_r / q_star,
-    )  # fmt: skip
+        particles=target["particles"] + impactor["particles"],
+        target_mass=target["mass"],
+        impactor_mass=impactor["mass"],
+        target_radius=target["radius"],
+        impactor_radius=impactor["radius"],
+        total_mass=target["mass"] + impactor["mass"],
+        gamma=m_p / m_big,
+        escape_speed=v_esc,
+        impact_speed=speed,
+        speed_over_escape=speed / v_esc,
+        impact_parameter=b,
+        impact_angle_deg=math.degrees(math.asin(b)),
+        q_r=q_r,
+        q_rd_star=q_star,
+        q_r_over_q_rd_star=q_r / q_star,
+    )
     return row
 
 
@@ -191,7 +215,9 @@ def write_table(rows: list[dict], directory: Path) -> list[Path]:
     table = frame(sorted(rows, key=lambda r: r["point"]))
     arrow = pa.Table.from_pandas(table, preserve_index=False)
     described = {c: COLUMNS.get(c, "a swept scene key") for c in table.columns}
-    arrow = arrow.replace_schema_metadata({**(arrow.schema.metadata or {}), b"planetsim": json.dumps(described).encode()})
+    arrow = arrow.replace_schema_metadata(
+        {**(arrow.schema.metadata or {}), b"planetsim": json.dumps(described).encode()}
+    )
     parquet, csv_path = directory / "results.parquet", directory / "results.csv"
     with atomic_path(parquet) as temporary:
         pq.write_table(arrow, temporary)

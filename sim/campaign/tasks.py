@@ -59,7 +59,11 @@ def toml_value(value) -> str:
     if isinstance(value, bool):
         return "true" if value else "false"
     if isinstance(value, float):
-        return "nan" if math.isnan(value) else ("inf" if value == math.inf else "-inf" if value == -math.inf else repr(value))
+        return (
+            "nan"
+            if math.isnan(value)
+            else ("inf" if value == math.inf else "-inf" if value == -math.inf else repr(value))
+        )
     if isinstance(value, int):
         return str(value)
     if isinstance(value, str):
@@ -125,8 +129,15 @@ def prepare_bodies(job: dict) -> dict:
             files.discard(path)
     path.parent.mkdir(exist_ok=True)
     log = directory / "logs" / f"bodies-{job['body_key']}.log"
-    command = [sys.executable, "-m", "sim.campaign.bodies", job["scene_path"], *set_options(job["overrides"]),
-               "--json", str(path)]  # fmt: skip
+    command = [
+        sys.executable,
+        "-m",
+        "sim.campaign.bodies",
+        job["scene_path"],
+        *set_options(job["overrides"]),
+        "--json",
+        str(path),
+    ]
     code = _execute(command, log)
     if code in (130, 143):
         raise PointInterrupted(f"preparing the bodies was stopped (exit {code})")
@@ -170,21 +181,28 @@ def _reach(job: dict, folder: Path, t: float, log_path: Path) -> str | None:
             return None
         if manifest.get("status") == "failed" and not job.get("retry"):
             return error_line(log_path)
-    resumable = (
-        manifest is not None and manifest.get("status") != "failed" and (folder / "checkpoint.hdf5").exists()
-    )
+    resumable = manifest is not None and manifest.get("status") != "failed" and (folder / "checkpoint.hdf5").exists()
     if resumable:
-        command = _command(job, "resume", str(folder), "--quiet", "--t-end", repr(t))
+        command = _command(job, "resume", str(folder), "--no-progress", "--t-end", repr(t))
     else:
         overrides = dict(job["overrides"])
         overrides.setdefault("run.threads", settings["threads"])
         command = _command(
-            job, "run", job["scene_path"], "--out", str(folder), "--quiet", "--t-end", repr(t),
-            "--checkpoint-every", settings["checkpoint_every"], *set_options(overrides),
+            job,
+            "run",
+            job["scene_path"],
+            "--out",
+            str(folder),
+            "--no-progress",
+            "--t-end",
+            repr(t),
+            "--checkpoint-every",
+            settings["checkpoint_every"],
+            *set_options(overrides),
             *([] if settings["recording"] else ["--no-recording"]),
             *(["--checkpoint-at-end"] if stop.converging else []),
             *(["--overwrite"] if manifest is not None else []),
-        )  # fmt: skip
+        )
     code = _execute(command, log_path)
     if code == 0:
         return None
