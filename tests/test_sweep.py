@@ -449,12 +449,46 @@ def test_a_point_run_under_mpiexec(tmp_path):
         "[stop]\nt_end = 1.0\n",
     )
     with (
-        LocalCluster(n_workers=1, threads_per_worker=1, processes=True, memory_limit=0, dashboard_address=None) as cluster,
+        LocalCluster(
+            n_workers=1, threads_per_worker=1, processes=True, memory_limit=0, dashboard_address=None
+        ) as cluster,
         Client(cluster) as client,
     ):
-        summary = run_sweep(load_sweep(path), tmp_path / "m", command=["test"], client=client, progress=False, log=print)
+        summary = run_sweep(
+            load_sweep(path), tmp_path / "m", command=["test"], client=client, progress=False, log=print
+        )
     assert summary["complete"] == 1
     (row,) = rows(tmp_path / "m")
     assert row["status"] == "complete" and row["time"] == pytest.approx(1.0)
     log = (tmp_path / "m" / "logs" / "p000.log").read_text()
     assert "mpiexec -n 2 " in log and "MPI: 2 ranks" in log
+
+
+def test_a_sweep_joins_a_running_scheduler(tmp_path):
+    """--scheduler ADDRESS: the points run on that cluster's workers; nothing is started."""
+    from distributed import LocalCluster
+
+    path = sweep_file(
+        tmp_path,
+        f"[set]\ninitial_conditions.particles = {SMALL}\n[axes]\ninitial_conditions.speed = [1.0]\n[stop]\nt_end = 0.5\n",
+    )
+    with LocalCluster(
+        n_workers=1, threads_per_worker=1, processes=True, memory_limit=0, dashboard_address=None
+    ) as cluster:
+        result = planetsim("sweep", path, "--out", tmp_path / "s", "--scheduler", cluster.scheduler_address, "--quiet")
+        assert result.returncode == 0, result.stderr
+        assert "Dask: 1 worker(s), 1 run(s) at a time" in result.stderr
+        assert len(cluster.workers) == 1  # its own worker, still there
+    assert [r["status"] for r in rows(tmp_path / "s")] == ["complete"]
+    bad = planetsim("sweep", path, "--out", tmp_path / "t", "--scheduler", "tcp://127.0.0.1:9", timeout=120)
+    assert bad.returncode == 2 and "--scheduler tcp://127.0.0.1:9: cannot connect" in bad.stderr
+    assert len(bad.stderr.strip().splitlines()) == 1 and not (tmp_path / "t").exists()
+
+
+def test_the_readme_slurm_cluster_books_the_cores_of_one_run():
+    """The README's SLURMCluster: one Dask thread per job, the run's cores booked in Slurm."""
+    from dask_jobqueue import SLURMCluster
+
+    with SLURMCluster(cores=1, processes=1, job_cpu=8, memory="32GB", walltime="12:00:00") as cluster:
+        script = cluster.job_script()
+    assert "#SBATCH --cpus-per-task=8" in script and "--nthreads 1" in script

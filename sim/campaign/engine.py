@@ -53,7 +53,7 @@ def connect(scheduler: str | None, workers: int | None, threads_per_run: int):
     dask.config.set({"distributed.scheduler.allowed-failures": ALLOWED_FAILURES})
     if scheduler:
         try:
-            return Client(scheduler, timeout="20s")
+            return Client(scheduler, timeout="10s")
         except (OSError, TimeoutError) as error:
             raise SceneError(f"--scheduler {scheduler}: cannot connect ({str(error).splitlines()[0]})") from None
     count = workers or max(1, cores() // threads_per_run)
@@ -107,9 +107,16 @@ def run_sweep(
     from distributed import as_completed
     from tqdm import tqdm
 
-    folder = SweepFolder.claim(out, sweep, command)
-    summary = {"complete": 0, "failed": 0, "interrupted": 0, "skipped": 0}
     own_client = client is None
+    if client is None and scheduler:  # before anything is written: a wrong address is one line
+        client = connect(scheduler, None, 1)
+    try:
+        folder = SweepFolder.claim(out, sweep, command)
+    except BaseException:
+        if own_client and client is not None:
+            client.close()
+        raise
+    summary = {"complete": 0, "failed": 0, "interrupted": 0, "skipped": 0}
     try:
         todo = []
         for point in sweep.points:
@@ -119,7 +126,8 @@ def run_sweep(
             else:
                 summary["skipped"] += 1
         log(
-            f"{sweep.name}: {len(sweep.points)} points, {summary['skipped']} done before, {len(todo)} to run"
+            f"{sweep.name}: {len(sweep.points)} point{'s' if len(sweep.points) != 1 else ''}, "
+            f"{summary['skipped']} done before, {len(todo)} to run"
             f" ({sweep.settings['threads']} thread(s) x {sweep.settings['ranks']} rank(s) each); table: {out}/results.parquet"
         )
         if not todo:

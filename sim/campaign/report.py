@@ -102,7 +102,7 @@ def write_report(directory: Path, log=print) -> list[Path]:
             scaling.largest_remnant_fraction(x * reference.c_star / high),
             scaling.largest_remnant_fraction(x * reference.c_star / low),
             color="0.8",
-            label="LS12 c* = 5 +- 2",
+            label="LS12 hydrodynamic planets: c* = 5 +- 2",
         )
         if fit and math.isfinite(fit.law.c_star_error) and fit.law.c_star_error > 0:
             c, dc = fit.law.c_star, fit.law.c_star_error
@@ -116,7 +116,7 @@ def write_report(directory: Path, log=print) -> list[Path]:
             )
         for value, part in _groups(done.assign(ratio=ratio), angle_key):
             axes.plot(part["ratio"], part["largest_fraction"], "o", label=f"{value:g} deg" if value != "" else "runs")
-        axes.set_xlabel("Q_R / Q'*_RD")
+        axes.set_xlabel(f"Q_R / Q'*_RD (c* = {reference.c_star:.3g}, mu_bar = {reference.mu_bar:.3g})")
         axes.set_ylabel("M_lr / M_tot")
         axes.set_ylim(0, 1.05)
         axes.grid(alpha=0.3)
