@@ -101,16 +101,17 @@ def test_killed_recording_is_repaired_and_resume_writes_a_new_one(killed_and_res
 
 
 def test_failed_step_stops_with_one_line_and_a_checkpoint(tmp_path, capsys):
-    """A time step far too large (cfl 20) drives u negative in the rarefaction; after the
-    retries the run stops, names the step, the check and particles, and leaves a checkpoint
-    of the last good step."""
+    """A time step far too large (cfl 20) blows the rarefaction apart until a support
+    reaches half the periodic box (h_max lets it); after the retries the run stops, names
+    the step and the check, and leaves a checkpoint of the last good step."""
     out = tmp_path / "fail"
     code = main(["run", "scenes/verify/sod.toml", "--out", str(out), "--steps", "5", "--quiet",
                  "--set", "initial_conditions.spacing=0.05", "--set", "initial_conditions.width=0.6",
-                 "--set", "timestep.cfl=20", "--set", "timestep.acceleration_factor=50", "--set", "guards.retries=1"])  # fmt: skip
+                 "--set", "timestep.cfl=20", "--set", "timestep.acceleration_factor=50", "--set", "guards.retries=1",
+                 "--set", "hydro.h_max=2"])  # fmt: skip
     error = capsys.readouterr().err.strip().splitlines()
     assert code == 1 and len(error) == 1, error
-    failed = re.search(r"step (\d+): negative internal energy for \d+ particles: id \d+ at \[", error[0])
+    failed = re.search(r"step (\d+): support radius [\d.]+ reaches half of the periodic box", error[0])
     assert failed and "retries with smaller time steps failed" in error[0]
     assert read_checkpoint(out / "checkpoint.hdf5")["step"] == int(failed.group(1)) - 1
     # the checkpoint holds exactly the last good state: resumed, the same step fails the same way
@@ -396,3 +397,21 @@ def test_a_failed_write_leaves_both_checkpoints(tmp_path, state):
         assert sorted(p.name for p in folder.iterdir()) == [CHECKPOINT, PREVIOUS_CHECKPOINT]
         assert_holds(path, later(small))
         assert_holds(folder / PREVIOUS_CHECKPOINT, small)
+
+
+def test_the_guards_name_a_negative_internal_energy(backend):
+    """The device's summary counts a particle with u < 0, and the host's check names it,
+    in every backend (a kick cannot take u below zero, so the state is set by hand)."""
+    from sim.guards import GUARDED_ARRAYS, check_state, failing_particles, smoothing_length_range
+
+    scene = load_scene("scenes/verify/sod.toml", {"initial_conditions.spacing": 0.05, "initial_conditions.width": 0.6,
+                                                 "run.backend": backend})  # fmt: skip
+    simulation = Simulation(scene)
+    b = simulation.backend
+    u = b.get_arrays("internal_energy")["internal_energy"].copy()
+    u[7] = -1e-3
+    b.set_arrays(internal_energy=u)
+    summary = b.summarise(*smoothing_length_range(simulation.hydro))
+    assert failing_particles(summary, hydro=simulation.hydro, evolves_internal_energy=True) == 1
+    failure = check_state(b.get_arrays(*GUARDED_ARRAYS), hydro=simulation.hydro, evolves_internal_energy=True)
+    assert failure.message(1).startswith("step 1: negative internal energy for 1 particles: id ")

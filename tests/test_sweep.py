@@ -492,3 +492,13 @@ def test_the_readme_slurm_cluster_books_the_cores_of_one_run():
     with SLURMCluster(cores=1, processes=1, job_cpu=8, memory="32GB", walltime="12:00:00") as cluster:
         script = cluster.job_script()
     assert "#SBATCH --cpus-per-task=8" in script and "--nthreads 1" in script
+
+
+def test_without_the_cluster_extra_a_sweep_is_one_line(tmp_path, monkeypatch, capsys):
+    from sim.cli import main
+
+    monkeypatch.setitem(sys.modules, "distributed", None)  # as if Dask were not installed
+    assert main(["sweep", str(sweep_file(tmp_path, TWO_BY_TWO)), "--out", str(tmp_path / "out")]) == 2
+    error = capsys.readouterr().err.strip().splitlines()
+    assert len(error) == 1 and 'install the [cluster] extra (pip install -e ".[cluster]")' in error[0]
+    assert not (tmp_path / "out").exists()
