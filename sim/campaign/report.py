@@ -60,6 +60,7 @@ def write_report(directory: Path, log=print) -> list[Path]:
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+    import matplotlib.ticker
 
     directory = Path(directory)
     table = read_table(directory)
@@ -172,6 +173,9 @@ def write_report(directory: Path, log=print) -> list[Path]:
                 part = part.sort_values(PARTICLES_KEY)
                 axes.plot(part[PARTICLES_KEY], part[column], "o-", label=str(value) if others else None)
             axes.set_xscale("log")
+            counts = sorted(done[PARTICLES_KEY].unique())
+            axes.set_xticks(counts, [f"{c:.3g}" for c in counts])
+            axes.xaxis.set_minor_formatter(matplotlib.ticker.NullFormatter())
             axes.set_ylabel(label)
             axes.grid(alpha=0.3)
         for axes in grid[1]:
