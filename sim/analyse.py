@@ -470,9 +470,13 @@ def parse_body_ranges(text: str) -> list[tuple[int, int]]:
         try:
             start, stop = (int(v) for v in part.split(":"))
         except ValueError:
-            raise SceneError(f"--body-ranges {text}: {part!r} is not START:STOP (particle IDs, STOP excluded)") from None
+            raise SceneError(
+                f"--body-ranges {text}: {part!r} is not START:STOP (particle IDs, STOP excluded)"
+            ) from None
         if not 0 <= start < stop or (ranges and start < ranges[-1][1]):
-            raise SceneError(f"--body-ranges {text}: {part} must start at or after the range before it and end after it")
+            raise SceneError(
+                f"--body-ranges {text}: {part} must start at or after the range before it and end after it"
+            )
         ranges.append((start, stop))
     return ranges
 
@@ -641,8 +645,11 @@ def format_table(analysis: Analysis, units: SnapshotUnits, name: str = "") -> st
         cells = [f"{analysis.composition[c].get(material, 0.0):>15.6g}" for c in CLASS_NAMES]
         lines.append(f"  {material:<{first}}  " + "  ".join(cells))
     if not analysis.origin_from:
-        lines += ["", "by body of origin: unknown (the snapshot has no BodyIDs; give the bodies' particle IDs with "
-                  "--body-ranges START:STOP,START:STOP)"]  # fmt: skip
+        unknown = (
+            "by body of origin: unknown (the snapshot has no BodyIDs; give the bodies' particle IDs with "
+            "--body-ranges START:STOP,START:STOP)"
+        )
+        lines += ["", unknown]
     elif analysis.origin:
         lines += ["", f"by body of origin (mass; from {analysis.origin_from}):"]
         for body in sorted({b for masses in analysis.origin.values() for b in masses}):

@@ -71,9 +71,7 @@ def _parser() -> argparse.ArgumentParser:
         help="also write DIR/checkpoint.hdf5 at the last step, so that 'resume --t-end' can go on from there",
     )
     run.add_argument("--quiet", action="store_true", help="no progress bar or run log")
-    run.add_argument(
-        "--no-progress", action="store_true", help="the run log without the progress bar (for a log file)"
-    )
+    run.add_argument("--no-progress", action="store_true", help="the run log without the progress bar (for a log file)")
     run.add_argument(
         "--overwrite",
         action="store_true",
@@ -94,7 +92,9 @@ def _parser() -> argparse.ArgumentParser:
         metavar="NAME",
         help=f"resume from this checkpoint of DIR (default {CHECKPOINT}; {PREVIOUS_CHECKPOINT} is the one before it)",
     )
-    resume.add_argument("--force", action="store_true", help="resume even where the memory estimate exceeds what is free")
+    resume.add_argument(
+        "--force", action="store_true", help="resume even where the memory estimate exceeds what is free"
+    )
     resume.add_argument(
         "--set",
         action="append",
@@ -398,7 +398,9 @@ def _resume_target(args, state: dict, manifest: dict) -> None:
     if args.steps is None and args.t_end is None:
         end = f"step {info['steps']}" if info["steps"] is not None else f"t = {info['t_end']:g}"
         if manifest.get("status") == "complete" or (
-            reached_step >= info["steps"] if info["steps"] is not None else reached_time >= info["t_end"] * (1.0 - 1e-12)
+            reached_step >= info["steps"]
+            if info["steps"] is not None
+            else reached_time >= info["t_end"] * (1.0 - 1e-12)
         ):
             raise SceneError(
                 f"resume {args.out}: the run is complete, at its own end ({end}): {where}; give --steps or --t-end"
@@ -558,7 +560,12 @@ def crosscheck_command(args) -> int:
 
 def analyse_command(args) -> int:
     from .analyse import (
-        analyse_run, analyse_snapshot_file, format_table, parse_body_ranges, select_snapshots, time_table,
+        analyse_run,
+        analyse_snapshot_file,
+        format_table,
+        parse_body_ranges,
+        select_snapshots,
+        time_table,
     )  # fmt: skip
 
     log = (lambda line: None) if args.quiet else (lambda line: print(f"planetsim: {line}", file=sys.stderr))

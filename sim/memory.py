@@ -541,7 +541,12 @@ def measure_run(
         launcher = [sys.executable, "-c", _LAUNCHER, str(report), *command]
         started = time.perf_counter()
         child = subprocess.run(
-            launcher, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, cwd=cwd, env={**os.environ, **(env or {})}
+            launcher,
+            stdout=subprocess.PIPE,
+            stderr=subprocess.STDOUT,
+            cwd=cwd,
+            env={**os.environ, **(env or {})},
+            check=False,
         )
         output = child.stdout.decode(errors="replace")
         peak = int(report.read_text()) if report.exists() else 0

@@ -167,7 +167,9 @@ class Streams:
             else:
                 discard(final)  # older than the partial one, or (a new run) not there
             if resumed and partial.exists():
-                (truncate_statistics if name == "statistics.csv" else truncate_timesteps)(partial, simulation.step_count)
+                (truncate_statistics if name == "statistics.csv" else truncate_timesteps)(
+                    partial, simulation.step_count
+                )
             elif not resumed:
                 discard(partial)
             self.handles[name] = open(partial, "a", newline="")  # noqa: SIM115 - closed by publish()
@@ -250,7 +252,9 @@ def run(
     writes = mpi.is_root
     claimed_here = folder is None
     if folder is None:
-        folder = RunFolder.create(out_dir, simulation.scene, command_line(), False) if writes else RunFolder.inert(out_dir)
+        folder = (
+            RunFolder.create(out_dir, simulation.scene, command_line(), False) if writes else RunFolder.inert(out_dir)
+        )
     if mpi.size > 1 and mpi.comm.bcast(recording is not None) and recording is None:
         recording = OtherRanksRecording()
     scene_run = simulation.scene.run
@@ -431,7 +435,9 @@ def truncate_statistics(path: Path, last_step: int) -> None:
     """Drop the rows after last_step (written by a run that was killed after its checkpoint)."""
     with open(path, newline="") as f:
         rows = list(csv.reader(f))
-    kept = [rows[0]] + [row for row in rows[1:] if len(row) == len(rows[0]) and row[0].isdigit() and int(row[0]) <= last_step]
+    kept = [rows[0]] + [
+        row for row in rows[1:] if len(row) == len(rows[0]) and row[0].isdigit() and int(row[0]) <= last_step
+    ]
     with atomic_path(path) as temporary, open(temporary, "w", newline="") as f:
         csv.writer(f).writerows(kept)
 

@@ -207,6 +207,31 @@ def test_the_fit_recovers_c_star_and_mu_bar_from_a_synthetic_table():
 
 # --- sweeps on a LocalCluster ----------------------------------------------------------------
 
+# two points whose runs last long enough (t = 6, about 170 steps) to be stopped mid-run
+TWO_SPEEDS_TO_6 = TWO_BY_TWO.replace("initial_conditions.impact_angle_deg = [30.0, 45.0]\n", "").replace(
+    "t_end = 3.0", "t_end = 6.0"
+)
+
+
+@pytest.fixture(scope="module")
+def local_client():
+    """A LocalCluster of 2 workers, shared by the tests that drive run_sweep in-process."""
+    from distributed import Client, LocalCluster
+
+    with (
+        LocalCluster(
+            n_workers=2, threads_per_worker=1, processes=True, memory_limit=0, dashboard_address=None
+        ) as cluster,
+        Client(cluster) as client,
+    ):
+        yield client
+
+
+def run_on(client, path: Path, out: Path, **options) -> dict:
+    from sim.campaign.engine import run_sweep
+
+    return run_sweep(load_sweep(path), out, command=["test"], client=client, progress=False, **options)
+
 
 def rows(out: Path) -> list[dict]:
     import pandas as pd
@@ -289,9 +314,7 @@ def processes_running(words: list[str], argument: str) -> list[int]:
 
 
 def test_a_worker_killed_mid_run_and_the_sweep_still_completes(tmp_path):
-    body = TWO_BY_TWO.replace("initial_conditions.impact_angle_deg = [30.0, 45.0]\n", "").replace(
-        "t_end = 3.0", "t_end = 6.0"
-    )
+    body = TWO_SPEEDS_TO_6
     out = tmp_path / "campaign"
     process = subprocess.Popen(
         [
@@ -334,11 +357,7 @@ def test_a_worker_killed_mid_run_and_the_sweep_still_completes(tmp_path):
     assert table[0]["time"] == pytest.approx(6.0)
 
 
-def test_failed_runs_are_rows_and_convergence_stops_a_run(tmp_path):
-    from distributed import Client, LocalCluster
-
-    from sim.campaign.engine import run_sweep
-
+def test_failed_runs_are_rows_and_convergence_stops_a_run(tmp_path, local_client):
     failing = sweep_file(
         tmp_path,
         f"""
@@ -367,39 +386,19 @@ after = 1.0
         "converging.toml",
     )
     lines = []
-    with (
-        LocalCluster(
-            n_workers=2, threads_per_worker=1, processes=True, memory_limit=0, dashboard_address=None
-        ) as cluster,
-        Client(cluster) as client,
-    ):
-        summary = run_sweep(
-            load_sweep(failing), tmp_path / "f", command=["test"], client=client, progress=False, log=lines.append
-        )
-        assert summary == {"complete": 1, "failed": 1, "interrupted": 0, "skipped": 0}
-        failed = [r for r in rows(tmp_path / "f") if r["status"] == "failed"]
-        assert len(failed) == 1 and failed[0]["guards.energy_tolerance"] == 1e-12
-        assert "exceeds guards.energy_tolerance = 1e-12" in failed[0]["error"]
-        assert any("p001" in line and "failed:" in line for line in lines)
-        again = run_sweep(
-            load_sweep(failing), tmp_path / "f", command=["test"], client=client, progress=False, log=lines.append
-        )
-        assert again["skipped"] == 2  # failed points are not run again unless asked
-        retried = run_sweep(
-            load_sweep(failing),
-            tmp_path / "f",
-            command=["test"],
-            client=client,
-            progress=False,
-            log=lines.append,
-            retry_failed=True,
-        )
-        assert retried == {"complete": 0, "failed": 1, "interrupted": 0, "skipped": 1}
-        assert sessions(tmp_path / "f" / "runs" / "p001") == [("run", "failed")]  # run again from the start
+    summary = run_on(local_client, failing, tmp_path / "f", log=lines.append)
+    assert summary == {"complete": 1, "failed": 1, "interrupted": 0, "skipped": 0}
+    failed = [r for r in rows(tmp_path / "f") if r["status"] == "failed"]
+    assert len(failed) == 1 and failed[0]["guards.energy_tolerance"] == 1e-12
+    assert "exceeds guards.energy_tolerance = 1e-12" in failed[0]["error"]
+    assert any("p001" in line and "failed:" in line for line in lines)
+    again = run_on(local_client, failing, tmp_path / "f", log=lines.append)
+    assert again["skipped"] == 2  # failed points are not run again unless asked
+    retried = run_on(local_client, failing, tmp_path / "f", log=lines.append, retry_failed=True)
+    assert retried == {"complete": 0, "failed": 1, "interrupted": 0, "skipped": 1}
+    assert sessions(tmp_path / "f" / "runs" / "p001") == [("run", "failed")]  # run again from the start
 
-        summary = run_sweep(
-            load_sweep(converging), tmp_path / "c", command=["test"], client=client, progress=False, log=lines.append
-        )
+    run_on(local_client, converging, tmp_path / "c", log=lines.append)
     (row,) = rows(tmp_path / "c")
     # before contact (t = 4.47) the largest remnant does not change: settled at the first comparison
     assert row["status"] == "complete" and row["converged"] is True and row["time"] == pytest.approx(2.0)
@@ -409,9 +408,7 @@ after = 1.0
 def test_ctrl_c_stops_the_sweep_and_the_same_command_continues_it(tmp_path):
     """SIGINT to the sweep's process group, as Ctrl-C at a terminal sends it: the runs
     checkpoint and stop, the sweep exits 130; the same command again resumes them."""
-    body = TWO_BY_TWO.replace("initial_conditions.impact_angle_deg = [30.0, 45.0]\n", "").replace(
-        "t_end = 3.0", "t_end = 6.0"
-    )
+    body = TWO_SPEEDS_TO_6
     path, out = sweep_file(tmp_path, body), tmp_path / "campaign"
     arguments = [sys.executable, "-m", "sim", "sweep", str(path), "--out", str(out), "--workers", "2", "--quiet"]
     process = subprocess.Popen(
@@ -437,26 +434,14 @@ def test_ctrl_c_stops_the_sweep_and_the_same_command_continues_it(tmp_path):
         assert sessions(out / "runs" / name) == [("run", "interrupted"), ("resume", "complete")]
 
 
-def test_a_point_run_under_mpiexec(tmp_path):
+def test_a_point_run_under_mpiexec(tmp_path, local_client):
     """ranks = 2: each point is ``mpiexec -n 2 planetsim run``, its row as any other's."""
-    from distributed import Client, LocalCluster
-
-    from sim.campaign.engine import run_sweep
-
     path = sweep_file(
         tmp_path,
         f"ranks = 2\n[set]\ninitial_conditions.particles = {SMALL}\n[axes]\ninitial_conditions.speed = [1.0]\n"
         "[stop]\nt_end = 1.0\n",
     )
-    with (
-        LocalCluster(
-            n_workers=1, threads_per_worker=1, processes=True, memory_limit=0, dashboard_address=None
-        ) as cluster,
-        Client(cluster) as client,
-    ):
-        summary = run_sweep(
-            load_sweep(path), tmp_path / "m", command=["test"], client=client, progress=False, log=print
-        )
+    summary = run_on(local_client, path, tmp_path / "m", log=print)
     assert summary["complete"] == 1
     (row,) = rows(tmp_path / "m")
     assert row["status"] == "complete" and row["time"] == pytest.approx(1.0)

@@ -13,7 +13,6 @@ import numpy as np
 from ..equation_of_state import COUNTS as EOS_COUNTS
 from ..equation_of_state import MaterialTable
 from ..interface import (
-    limited_change,
     ALL_ARRAYS,
     INTEGER_ARRAYS,
     SOFTENING_SUPPORT,
@@ -23,6 +22,7 @@ from ..interface import (
     GravityParams,
     HydroParams,
     StageStats,
+    limited_change,
     particle_timesteps,
 )
 from ..interface_density import interface_densities

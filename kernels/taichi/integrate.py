@@ -125,7 +125,9 @@ def drift_particles(
         particles.velocity_predicted[i] = particles.velocity[i] + offset[i] * a
         if ti.static(evolve_u):
             u = particles.internal_energy[i]
-            particles.internal_energy_predicted[i] = u + limited_change(u, offset[i] * particles.internal_energy_rate[i])
+            particles.internal_energy_predicted[i] = u + limited_change(
+                u, offset[i] * particles.internal_energy_rate[i]
+            )
         if ti.static(hydro):
             divergence = particles.velocity_divergence[i]
             if ti.static(predict_h):

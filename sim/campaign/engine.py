@@ -164,7 +164,7 @@ def run_sweep(
             mininterval=1.0,
             bar_format="{desc}: {n}/{total} |{bar}| [{elapsed}<{remaining}{postfix}]",
         )
-        done = set()
+        finished = 0
         with bar:
             bar.set_postfix_str(f"0 done, {min(threads, len(todo))} running, 0 failed")
             for future in as_completed(futures):
@@ -181,8 +181,8 @@ def run_sweep(
                     if row["status"] != "complete":
                         log(f"{point.name} ({point.describe()}): failed: {row['error']}")
                     write_table(folder.rows(), folder.directory)
-                done.add(point.name)
-                left = len(todo) - len(done)
+                finished += 1
+                left = len(todo) - finished
                 bar.update(1)
                 bar.set_postfix_str(
                     f"{summary['complete']} done, {min(threads, left)} running, {summary['failed']} failed"

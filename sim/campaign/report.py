@@ -125,33 +125,41 @@ def write_report(directory: Path, log=print) -> list[Path]:
         axes.set_title("Largest remnant against the specific impact energy")
         figure.tight_layout()
         save(figure, "largest_remnant.png", "M_lr / M_tot against Q_R / Q'*_RD, with LS12's law and c* band")
+
+    def lines_per_group(x: str, y: str, group: str, label, axis_labels, title: str, name: str, caption: str):
+        figure, axes = plt.subplots(figsize=(7, 4.5))
+        for value, part in _groups(done, group):
+            part = part.sort_values(x)
+            axes.plot(part[x], part[y], "o-", label=label(value) if value != "" else "runs")
+        axes.set_xlabel(axis_labels[0])
+        axes.set_ylabel(axis_labels[1])
+        axes.grid(alpha=0.3)
+        axes.legend(fontsize=8, title=title)
+        figure.tight_layout()
+        save(figure, name, caption)
+
     if len(done) and done["speed_over_escape"].nunique() > 1:
-        figure, axes = plt.subplots(figsize=(7, 4.5))
-        for value, part in _groups(done, angle_key):
-            part = part.sort_values("speed_over_escape")
-            axes.plot(
-                part["speed_over_escape"],
-                part["largest_fraction"],
-                "o-",
-                label=f"{value:g} deg" if value != "" else "runs",
-            )
-        axes.set_xlabel("V_i / v_esc")
-        axes.set_ylabel("M_lr / M_tot")
-        axes.grid(alpha=0.3)
-        axes.legend(fontsize=8, title="impact angle")
-        figure.tight_layout()
-        save(figure, "largest_vs_speed.png", "M_lr / M_tot against the impact speed, per angle")
+        lines_per_group(
+            "speed_over_escape",
+            "largest_fraction",
+            angle_key,
+            lambda v: f"{v:g} deg",
+            ("V_i / v_esc", "M_lr / M_tot"),
+            "impact angle",
+            "largest_vs_speed.png",
+            "M_lr / M_tot against the impact speed, per angle",
+        )
     if len(done) and done[angle_key].nunique() > 1:
-        figure, axes = plt.subplots(figsize=(7, 4.5))
-        for value, part in _groups(done, "speed_over_escape"):
-            part = part.sort_values(angle_key)
-            axes.plot(part[angle_key], part["disk_mass"], "o-", label=f"{value:.3g} v_esc")
-        axes.set_xlabel("impact angle [deg]")
-        axes.set_ylabel("disk mass [code mass]")
-        axes.grid(alpha=0.3)
-        axes.legend(fontsize=8, title="speed")
-        figure.tight_layout()
-        save(figure, "disk_vs_angle.png", "disk mass against the impact angle, per speed")
+        lines_per_group(
+            angle_key,
+            "disk_mass",
+            "speed_over_escape",
+            lambda v: f"{v:.3g} v_esc",
+            ("impact angle [deg]", "disk mass [code mass]"),
+            "speed",
+            "disk_vs_angle.png",
+            "disk mass against the impact angle, per speed",
+        )
     if PARTICLES_KEY in done and done[PARTICLES_KEY].nunique() > 1:
         outputs = [
             ("largest_fraction", "M_lr / M_tot"),

@@ -269,9 +269,7 @@ def _stop(path: Path, raw: dict, scene_t_end: float) -> Stop:
         raise SceneError("stop.over: required with stop.largest_remnant_change (the time over which it changes)")
     over = values["over"]
     after = values["after"] if "after" in given else over
-    if after >= t_end:
-        raise SceneError(f"stop.after = {after:g}: must be before the end, t_end = {t_end:g}")
-    return Stop(t_end, change, over, after)
+    return Stop(t_end, change, over, after)  # after < t_end is checked once --set has had its say
 
 
 def load_sweep(path: str | Path, overrides: list[str] | None = None) -> Sweep:

@@ -16,8 +16,6 @@ import json
 import math
 from pathlib import Path
 
-import numpy as np
-
 from . import scaling
 
 IRON = ("Til_iron", "SESAME_iron", "ANEOS_iron", "ANEOS_Fe85Si15")  # the core materials
@@ -232,7 +230,3 @@ def read_table(directory: Path):
     import pandas as pd
 
     return pd.read_parquet(Path(directory) / "results.parquet")
-
-
-def finite(values) -> np.ndarray:
-    return np.isfinite(np.asarray(values, float))
