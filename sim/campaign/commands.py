@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import signal
 import sys
 from pathlib import Path
 
@@ -79,9 +80,10 @@ def sweep_command(args, argv: list[str]) -> int:
         return fail(str(error), 2)
     except StorageError as error:
         return fail(str(error), 1)
-    except interrupts.Interrupted as stop:
+    except interrupts.Interrupted as stop:  # its message speaks of a run's set-up; the sweep's runs checkpoint
+        name = signal.Signals(stop.signum).name
         print(
-            f"planetsim: sweep {stop}; its runs checkpoint as they stop. Continue with the same command.",
+            f"planetsim: sweep stopped by {name}; its runs checkpoint as they stop. Continue with the same command.",
             file=sys.stderr,
         )
         return stop.exit_code
