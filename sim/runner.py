@@ -4,7 +4,7 @@ run.json              the manifest: every file below, entered before it is writt
 recording.rrd         Rerun recording: particles every K-th step, conservation series
 statistics.csv        one row per step (the initial state is step 0)
 timesteps.txt         SWIFT-style per-step log: step, time, dt, updates, wall-clock ms
-snapshot_NNNN.hdf5    at the end, and every snapshot_every steps (SWIFT's format)
+snapshot_NNNN.hdf5    at the end, and with snapshot_every = K at step 0 and every K-th step (SWIFT's format)
 checkpoint.hdf5       on request, on SIGINT or SIGTERM, and before a failed step
                       (checkpoint_previous.hdf5: the one it replaced)
 
@@ -68,6 +68,7 @@ def write_state_snapshot(simulation: Simulation, directory: Path) -> Path:
     return write_snapshot(
         snapshot_path(directory, simulation.step_count), arrays, time=simulation.time, units=simulation.units,
         scene_text=json.dumps(simulation.scene.to_dict()), periodic_box=simulation.periodic_box,
+        open_box=simulation.scene.run.snapshot_box,
     )  # fmt: skip
 
 
@@ -326,6 +327,8 @@ def run(
                 log_frame(recording, simulation, first_step)
         else:
             record(0.0, 0.0, simulation.n)
+            if snapshot_every:  # the initial state too: the snapshot another code starts from
+                snapshot()
         total = steps if steps is not None else t_end
         bar = tqdm(
             total=total, initial=simulation.step_count if steps is not None else simulation.time,

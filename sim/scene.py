@@ -83,11 +83,16 @@ GENERAL = {
         "device": Key("str", "cpu", "device of the backend", choices=("cpu", "cuda")),
         "precision": Key("str", "f64", "floating-point precision of the particle arrays", choices=("f32", "f64")),
         "threads": Key(
-            "int", 0, "CPU threads for the kernels (per MPI rank); 0: all cores, or under MPI the node's cores "
-            "divided among its ranks", non_negative,
+            "int",
+            0,
+            "CPU threads for the kernels (per MPI rank); 0: all cores, or under MPI the node's cores "
+            "divided among its ranks",
+            non_negative,
         ),
         "decomposition": Key(
-            "str", "auto", "how MPI ranks (mpiexec -n P) share the work: domains (each rank owns the particles of a "
+            "str",
+            "auto",
+            "how MPI ranks (mpiexec -n P) share the work: domains (each rank owns the particles of a "
             "Morton domain cut by cost, imports SPH halos by cell and the locally essential tree of gravity; equal "
             "to one process), replicated (the seed paper's scheme: every rank holds every particle and builds the "
             "whole grid and tree, and evaluates the densities, forces and gravity of its piece of the Morton order; "
@@ -97,7 +102,20 @@ GENERAL = {
         "t_end": Key("float", 1.0, "simulated time at which the run stops [time]", positive),
         "max_steps": Key("int", 1_000_000, "the run stops after this many steps even before t_end", positive),
         "record_every": Key("int", 1, "log particles to the recording every K-th step", positive),
-        "snapshot_every": Key("int", 0, "write a snapshot every K-th step; 0: only at the end", non_negative),
+        "snapshot_every": Key(
+            "int",
+            0,
+            "write a snapshot every K-th step, and one of the initial state; 0: only at the end",
+            non_negative,
+        ),
+        "snapshot_box": Key(
+            "float",
+            0.0,
+            "side of the cube an open run's snapshots are written in, centred on the centre of mass, "
+            "at least the particles' extent plus 10% [length]; 0: that extent (SWIFT deletes particles that leave "
+            "its box: give a run to be continued in SWIFT room, e.g. 100 Earth radii for an impact)",
+            non_negative,
+        ),
     },
     "hydro": {
         "enabled": Key("bool", True, "SPH pressure forces (the neighbour grid is built only when on)"),
@@ -245,11 +263,14 @@ GENERAL = {
             "bool", False, "individual (block) time steps: each particle on a power-of-two fraction of the big step"
         ),
         "bins": Key(
-            "int", 8, "individual steps: a big step is at most 2^(bins-1) times the shortest particle step [1]",
+            "int",
+            8,
+            "individual steps: a big step is at most 2^(bins-1) times the shortest particle step [1]",
             at_least(1),
         ),
         "limiter": Key(
-            "int", 4,
+            "int",
+            4,
             "individual steps: no step longer than this times the shortest in the support; 0: off [1]",
             power_of_two_or_zero,
         ),
@@ -481,6 +502,11 @@ def _check_consistency(values: dict[str, dict[str, Any]]) -> None:
     if problem.periodic and gravity["enabled"]:
         raise SceneError(
             f"gravity.enabled = true: the {ic['type']} problem is in a periodic box, where gravity is not supported; set it to false"
+        )
+    if problem.periodic and values["run"]["snapshot_box"] > 0:
+        raise SceneError(
+            f"run.snapshot_box = {values['run']['snapshot_box']}: the {ic['type']} problem's snapshots are written in "
+            "its periodic box; leave it at 0"
         )
     if problem.check is not None:
         problem.check(values)

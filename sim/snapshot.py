@@ -87,10 +87,12 @@ def snapshot_path(directory: Path, step: int) -> Path:
     return Path(directory) / f"snapshot_{step:04d}.hdf5"
 
 
-def box_and_shift(position: np.ndarray, mass: np.ndarray, smoothing_length: np.ndarray | None = None):
+def box_and_shift(
+    position: np.ndarray, mass: np.ndarray, smoothing_length: np.ndarray | None = None, least_side: float = 0.0
+):
     """An open run's cube side L and the shift that puts the centre of mass at its centre:
     every particle lies in (0, L) after adding the shift (the margin: 10% of the largest
-    offset from the centre of mass, plus the largest h)."""
+    offset from the centre of mass, plus the largest h).  L is at least least_side."""
     position = np.asarray(position, dtype=np.float64)
     if len(position) == 0:
         return 1.0, np.full(3, 0.5)
@@ -106,7 +108,7 @@ def box_and_shift(position: np.ndarray, mass: np.ndarray, smoothing_length: np.n
             half += max(float(np.max(smoothing_length)), 0.0)
     if not half > 0 or not math.isfinite(half):
         half = 0.5
-    side = 2.0 * half
+    side = max(2.0 * half, float(least_side))
     return side, 0.5 * side - centre
 
 
@@ -138,16 +140,18 @@ def write_snapshot(
     units: Units,
     scene_text: str = "",
     periodic_box: tuple[float, float, float] | None = None,
+    open_box: float = 0.0,
 ) -> Path:
     """Write one snapshot (arrays in id order, names as in kernels.interface, in the code
-    units ``units``).  periodic_box: the box [0, L) of a periodic problem; None: open."""
+    units ``units``).  periodic_box: the box [0, L) of a periodic problem; None: open, in
+    a cube of side at least open_box (box_and_shift)."""
     path = Path(path)
     n = len(arrays["mass"])
     position = np.asarray(arrays["position"], dtype=np.float64)
     if periodic_box is not None:
         box, shift = np.asarray(periodic_box, dtype=np.float64), np.zeros(3)
     else:
-        side, shift = box_and_shift(position, arrays["mass"], arrays.get("smoothing_length"))
+        side, shift = box_and_shift(position, arrays["mass"], arrays.get("smoothing_length"), open_box)
         box = np.full(3, side)
     cgs = units.cgs()
     counts = np.zeros(PARTICLE_TYPES, dtype=np.uint64)

@@ -48,7 +48,7 @@ def test_manifest_names_every_file_the_run_wrote(earlier_run):
     assert written["command"][:2] == ["planetsim", "run"]
     on_disk = {p.name for p in earlier_run.iterdir()} - {MANIFEST, "notes.txt"}
     assert on_disk == set(written["files"])  # nothing unnamed, nothing named that is not there
-    assert {"snapshot_0002.hdf5", "snapshot_0004.hdf5", "snapshot_0006.hdf5", "checkpoint.hdf5",
+    assert {"snapshot_0000.hdf5", "snapshot_0002.hdf5", "snapshot_0004.hdf5", "snapshot_0006.hdf5", "checkpoint.hdf5",
             "checkpoint_previous.hdf5", "recording.rrd", "statistics.csv", "timesteps.txt"} == on_disk  # fmt: skip
     assert not any(p.name.endswith(".partial") for p in earlier_run.iterdir())
 
@@ -66,7 +66,13 @@ def test_overwrite_removes_the_earlier_runs_files_and_nothing_else(earlier_run, 
     assert main(["run", IMPACT, "--out", str(earlier_run), "--steps", "3", "--overwrite", *TINY]) == 0
     names = {p.name for p in earlier_run.iterdir()}
     assert "notes.txt" in names and (earlier_run / "notes.txt").read_text() == "the user's own file"
-    assert not names & {"snapshot_0002.hdf5", "snapshot_0004.hdf5", "snapshot_0006.hdf5", "checkpoint.hdf5"}
+    assert not names & {
+        "snapshot_0000.hdf5",
+        "snapshot_0002.hdf5",
+        "snapshot_0004.hdf5",
+        "snapshot_0006.hdf5",
+        "checkpoint.hdf5",
+    }
     assert manifest(earlier_run)["step"] == 3
     # analyse and resume see the new run only: its snapshot, and no checkpoint of the old one
     capsys.readouterr()

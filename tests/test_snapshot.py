@@ -94,6 +94,37 @@ def test_positions_in_the_box_with_the_centre_of_mass_at_its_centre(impact_run):
     assert np.allclose(x, expected["position"] + shift, rtol=0, atol=4e-16 * box[0])
 
 
+def test_snapshot_box_gives_the_cube_room_and_keeps_the_centre_of_mass_at_its_centre(tmp_path):
+    """run.snapshot_box: the cube SWIFT would run in (it deletes particles that leave it);
+    never smaller than the particles' extent; with --snapshot-every the initial state too."""
+    out = tmp_path / "run"
+    assert main(["run", IMPACT, "--out", str(out), "--steps", "2", "--snapshot-every", "2", "--no-progress",
+                 *(f"--set={k}={v}" for k, v in {**SMALL_IMPACT, "run.snapshot_box": 100.0}.items())]) == 0  # fmt: skip
+    for step in (0, 2):
+        with h5py.File(out / f"snapshot_{step:04d}.hdf5") as f:
+            box, shift = f["Header"].attrs["BoxSize"], f["Header"].attrs["Shift"]
+            x, m = f["PartType0/Coordinates"][()], f["PartType0/Masses"][()].astype(np.float64)
+            assert (f["Header"].attrs["Time"][0] == 0.0) == (step == 0)
+        assert np.array_equal(box, [100.0, 100.0, 100.0]), step
+        assert np.average(x, axis=0, weights=m) == pytest.approx(0.5 * box, abs=1e-12 * box[0])
+        assert np.all(x > 0.4 * box) and np.all(x < 0.6 * box)  # the bodies (about 10 across) in the middle
+    scene = load_scene(IMPACT, SMALL_IMPACT)
+    initial = read_snapshot(out / "snapshot_0000.hdf5", Units.from_scene(scene.units))
+    start = Simulation(scene).particles("position")["position"]
+    assert np.allclose(initial["position"], start, rtol=0, atol=1e-12)  # the state before the first step
+    # a box smaller than the particles' extent is widened to hold them
+    tight = write_snapshot(tmp_path / "tight.hdf5", {**initial, "id": np.arange(len(start))}, time=0.0,
+                           units=Units.from_scene(scene.units), open_box=1e-3)  # fmt: skip
+    with h5py.File(tight) as f:
+        assert 2 * np.max(np.abs(start)) < f["Header"].attrs["BoxSize"][0] < 40
+        assert np.all(f["PartType0/Coordinates"][()] > 0)
+
+
+def test_snapshot_box_of_a_periodic_problem_is_refused():
+    with pytest.raises(SceneError, match=r"run.snapshot_box = 2.0: .*periodic box"):
+        load_scene("scenes/verify/sedov.toml", {"run.snapshot_box": 2.0})
+
+
 def test_round_trip_gives_the_original_coordinates(impact_run):
     _, path, expected, units, time = impact_run
     data = read_snapshot(path, units)
