@@ -214,6 +214,9 @@ class GravityParams:
     group_size: int  # particles that share one tree walk (the largest nodes with at most this many)
     subgroup_size: int  # particles that share one evaluation of the near field (see gravity.evaluate_lists)
     method: str  # tree | fmm | direct (Backend.gravity_methods: what a backend has)
+    # > 0: the tree also opens a node whose estimated truncation error exceeds tolerance x the
+    # least |a| of the walk group at the previous evaluation (Backend.adaptive_opening: who has it)
+    tolerance: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -367,6 +370,7 @@ class Backend(abc.ABC):
     call for all would give them and leaves the others' outputs as they were, so the
     simulator need not give those back (sim.timebins.keep_inactive)."""
     gravity_methods: frozenset[str] = frozenset({"tree", "direct"})
+    adaptive_opening: bool = False  # the tree's adaptive criterion (GravityParams.tolerance > 0)
     """The values of GravityParams.method this backend computes."""
 
     def __init__(self, n: int, *, precision: str = "f64", device: str = "cpu", threads: int = 0, periodic_box=None):

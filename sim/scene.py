@@ -227,6 +227,16 @@ GENERAL = {
             non_negative,
             auto=True,
         ),
+        "tolerance": Key(
+            "float",
+            0.0,
+            "adaptive opening (tree, taichi backend): a node is used only where, as well as theta allows, "
+            "its estimated truncation error G M (b/d)^p / d^2 (b: its particles' reach from its centre of mass, p = 3 "
+            "with quadrupoles, 2 without) is at most tolerance times the least |a| of gravity among the walk group's "
+            "particles at the previous evaluation (GADGET-2's relative criterion; SWIFT's epsilon_fmm); the first "
+            "evaluation is walked twice, by theta alone and then adaptively; 0: theta alone [1]",
+            non_negative,
+        ),
         "leaf_size": Key("int", 16, "octree nodes with at most this many particles are not split", positive),
         "group_size": Key(
             "int",
@@ -502,6 +512,11 @@ def _check_consistency(values: dict[str, dict[str, Any]]) -> None:
     if problem.periodic and gravity["enabled"]:
         raise SceneError(
             f"gravity.enabled = true: the {ic['type']} problem is in a periodic box, where gravity is not supported; set it to false"
+        )
+    if gravity["enabled"] and gravity["tolerance"] > 0 and gravity["method"] != "tree":
+        raise SceneError(
+            f"gravity.tolerance = {gravity['tolerance']}: the adaptive opening criterion is the tree's; "
+            f'gravity.method = {gravity["method"]!r} has none (set gravity.method = "tree" or the tolerance to 0)'
         )
     if problem.periodic and values["run"]["snapshot_box"] > 0:
         raise SceneError(

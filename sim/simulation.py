@@ -214,6 +214,11 @@ class Simulation:
             raise SceneError(
                 f"gravity.method = {self.gravity.method!r}: the {run.backend} backend has {', '.join(sorted(methods))}"
             )
+        if self.gravity and self.gravity.tolerance > 0 and not backend_class(run.backend).adaptive_opening:
+            raise SceneError(
+                f"gravity.tolerance = {self.gravity.tolerance:g}: the {run.backend} backend has no adaptive opening "
+                "criterion (the taichi backend has); set it to 0"
+            )
         self.world = parallel.world()
         threads = self.world.threads(run.threads)
 
@@ -223,13 +228,23 @@ class Simulation:
             )
 
         self.decomposition = self._decomposition() if self.world.size > 1 else None
+        if self.decomposition == "domains" and self.gravity and self.gravity.tolerance > 0:
+            raise SceneError(
+                f"gravity.tolerance = {self.gravity.tolerance:g}: not yet under MPI domains (the locally essential "
+                'tree is cut by theta alone); set run.decomposition = "replicated" or the tolerance to 0'
+            )
         if self.decomposition == "domains":
             from kernels.mpi import DomainDecomposition
 
             try:
                 tree = self.gravity is not None and self.gravity.method != "direct"
                 self.backend = DomainDecomposition(
-                    local, self.world.comm, self.n, precision=run.precision, device=run.device, threads=threads,
+                    local,
+                    self.world.comm,
+                    self.n,
+                    precision=run.precision,
+                    device=run.device,
+                    threads=threads,
                     unit_size=max(self.gravity.group_size, self.gravity.leaf_size) if tree else 0,
                     periodic_box=periodic_box,
                 )
@@ -376,8 +391,11 @@ class Simulation:
         ]
         if self.world.size > 1:
             threads = self.world.threads(run.threads)
-            gravity = "the locally essential tree" if self.gravity and self.gravity.method == "tree" else (
-                "every particle's position and mass, gathered")
+            gravity = (
+                "the locally essential tree"
+                if self.gravity and self.gravity.method == "tree"
+                else ("every particle's position and mass, gathered")
+            )
             scheme = {
                 "replicated": "every rank holds every particle and evaluates the densities, forces and gravity of its "
                 "share",
@@ -397,7 +415,9 @@ class Simulation:
         if self.gravity:
             g = self.gravity
             method = {
-                "tree": f"tree (theta = {g.theta:g}, {'quadrupole' if g.quadrupole else 'monopole'}, leaf size "
+                "tree": f"tree (theta = {g.theta:g}"
+                + (f" and adaptive opening at tolerance {g.tolerance:g}" if g.tolerance > 0 else "")
+                + f", {'quadrupole' if g.quadrupole else 'monopole'}, leaf size "
                 f"{g.leaf_size}, walk groups of {g.group_size}, subgroups of {g.subgroup_size})",
                 "fmm": f"fast multipole (cell pairs used when (r_A + r_B)/d < theta = {g.theta:g}, expansion order "
                 f"{3 if g.quadrupole else 2}, leaf size {g.leaf_size})",
@@ -411,7 +431,9 @@ class Simulation:
         ts = self.scene.timestep
         if ts.individual:
             limiter = f"limiter {ts.limiter}x" if ts.limiter and self.hydro else "no limiter"
-            lines.append(f"time steps: individual, power-of-two bins (up to {ts.bins} at a big step's start), {limiter}")
+            lines.append(
+                f"time steps: individual, power-of-two bins (up to {ts.bins} at a big step's start), {limiter}"
+            )
         lines.append(
             f"units: length {self.units.length_m:g} m, mass {self.units.mass_kg:g} kg, time {self.units.time_s:.6g} s"
         )

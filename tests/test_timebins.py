@@ -110,7 +110,8 @@ def test_the_limiter_wakes_the_gas_ahead_of_the_blast(sedov_runs):
 
 def test_impact_conserves_with_individual_steps():
     scene = sim.load_scene(
-        "scenes/impact.toml", {"initial_conditions.particles": 3000, "timestep.individual": True, "run.precision": "f64"}
+        "scenes/impact.toml",
+        {"initial_conditions.particles": 3000, "timestep.individual": True, "run.precision": "f64"},
     )
     simulation = sim.Simulation(scene)
     start = simulation.diagnostics()
@@ -128,9 +129,12 @@ def test_impact_conserves_with_individual_steps():
     assert substeps > 3 and updates < substeps * simulation.n  # some particles slept
 
 
-def test_individual_steps_resume_bit_for_bit(tmp_path):
+@pytest.mark.parametrize("gravity", [[], ["--set", "gravity.tolerance=1e-4"]], ids=["theta", "adaptive"])
+def test_individual_steps_resume_bit_for_bit(tmp_path, gravity):
+    """Also with the adaptive opening criterion, whose scale (each group's least |a| at the
+    previous evaluation) a resumed run takes from the checkpoint's accelerations."""
     run = ["scenes/impact.toml", "--set", "initial_conditions.particles=600", "--set", "timestep.individual=true"]
-    run += ["--quiet"]
+    run += [*gravity, "--quiet"]
     cut, whole = tmp_path / "cut", tmp_path / "whole"
     assert main(["run", run[0], "--out", str(cut), "--steps", "3", *run[1:], "--checkpoint-every", "3"]) == 0
     assert main(["resume", str(cut), "--quiet", "--steps", "5"]) == 0
@@ -146,7 +150,8 @@ def test_backends_agree_with_individual_steps():
     """The same bins and the same limiter in both: the positions after two big steps agree
     to rounding (f64), as the global steps' do (tests/test_crosscheck.py)."""
     scene = sim.load_scene(
-        "scenes/impact.toml", {"initial_conditions.particles": 2000, "run.precision": "f64", "timestep.individual": True}
+        "scenes/impact.toml",
+        {"initial_conditions.particles": 2000, "run.precision": "f64", "timestep.individual": True},
     )
     _, final = crosscheck(scene, FAST_BACKENDS[:2], 2)
     for difference in final:

@@ -6,6 +6,7 @@ Arrays are Taichi ndarrays owned by the backend object; each stage is one module
 from __future__ import annotations
 
 import os
+from dataclasses import replace
 
 os.environ.setdefault("ENABLE_TAICHI_HEADER_PRINT", "0")  # the run log names the backend
 
@@ -58,6 +59,7 @@ class TaichiBackend(Backend):
     name = "taichi"
     active_stages = frozenset({"density", "sph_forces", "gravity"})
     gravity_methods = frozenset({"tree", "fmm", "direct"})
+    adaptive_opening = True
 
     def __init__(self, n: int, *, precision: str = "f64", device: str = "cpu", threads: int = 0, periodic_box=None):
         super().__init__(n, precision=precision, device=device, threads=threads, periodic_box=periodic_box)
@@ -68,6 +70,7 @@ class TaichiBackend(Backend):
         self._pair_total = ti.ndarray(ti.i32, 1)
         self._grid = NeighbourGrid()
         self._materials = None  # the material table's device arrays (set_materials)
+        self._gravity_known = False  # whether acceleration_gravity holds an evaluation (gravity())
         self._eos_counts = ti.ndarray(ti.i32, len(EOS_COUNTS))
         self._neighbour_list = None  # made by the first density pass (a backend for gravity alone has none)
         self._listed_active_only = False  # the list is fresh for the active particles alone
@@ -165,6 +168,8 @@ class TaichiBackend(Backend):
         for name, value in arrays.items():
             if name not in self._arrays:
                 raise KeyError(f"unknown particle array {name!r}")
+            if name == "acceleration_gravity":
+                self._gravity_known = True  # a previous evaluation's (a checkpoint's): the adaptive criterion's scale
             dtype = np.int32 if self._kind(name) == "id" else self.real
             shape = (self.n, 3) if self._kind(name) == "position" else (self.n,)
             value = np.ascontiguousarray(value, dtype=dtype)
@@ -486,10 +491,21 @@ class TaichiBackend(Backend):
         )
         if gravity.method == "fmm":
             return self._fast_multipole(gravity, output, active_only)
+        if gravity.tolerance > 0:  # the adaptive criterion's scale: each node's least |a| at the last evaluation
+            if not self._gravity_known:  # the first evaluation: theta alone gives that scale
+                self._tree_walk(replace(gravity, tolerance=0.0), output, False)
+            tree.set_least_accelerations(a["acceleration_gravity"], gravity.tolerance / gravity.constant)
+        stats = self._tree_walk(gravity, output, active_only)
+        self._gravity_known = True
+        return stats
+
+    def _tree_walk(self, gravity: GravityParams, output, active_only: bool) -> StageStats:
+        """The tree walk and evaluation of gravity (gravity.walk_and_evaluate)."""
+        a, tree = self._arrays, self._tree
         tree.walk_groups(gravity.group_size, a["active"].to_numpy() != 0 if active_only else None)
         if tree.n_groups == 0:
             return StageStats({"interactions_mean": 0.0})
-        nodes = tree.nodes()
+        nodes = tree.walk_nodes()
         threads = runtime.cpu_threads()  # scratch lists per CPU thread; on a GPU, per group of a launch
         while True:  # again with larger scratch lists if a group's did not fit (once per run, if at all)
             slots = threads or tree.scratch_slots()
@@ -513,6 +529,7 @@ class TaichiBackend(Backend):
                     self.key_box.size,
                     gravity.theta,
                     gravity.softening,
+                    gravity.tolerance > 0,
                     active_only,
                     a["active"],
                 )

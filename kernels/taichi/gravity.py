@@ -37,14 +37,16 @@ import collections
 import taichi as ti
 
 from ..interface import SOFTENING_SUPPORT
-from .tree import MULTIPOLE_NAMES, TreeNodes, WalkLists
+from .tree import MULTIPOLE_NAMES, WalkLists, WalkNodes
 from .types import Ints, Reals, Vectors
 
 GravityOutput = ti.types.argpack(acceleration=Vectors, potential=Reals, interactions=Ints)
 """What the walk writes per particle: acceleration, potential and interaction count."""
 
-WalkSettings = collections.namedtuple("WalkSettings", "box_size theta softening_support")
-"""The opening test's side of the root cell and theta, and the softening's support."""
+WalkSettings = collections.namedtuple("WalkSettings", "box_size theta softening_support adaptive use_quadrupole")
+"""The opening test's side of the root cell and theta, the softening's support, whether the
+adaptive test applies too, and whether the multipoles have quadrupoles (the order of that
+test's error estimate); the last two are compile-time constants."""
 
 
 @ti.func
@@ -118,16 +120,31 @@ OPEN, NEWTONIAN, SOFTENED = 0, 1, 2  # what the walk does with a node (accepts)
 
 
 @ti.func
-def accepts(node, group_lower, group_upper, tree: ti.template(), settings: ti.template()):
-    """Whether node may be used as a multipole for every particle in the box [group_lower,
-    group_upper], and which kind (see the module docstring): OPEN, NEWTONIAN or SOFTENED."""
+def accepts(node, group, group_lower, group_upper, tree: ti.template(), settings: ti.template()):
+    """Whether node may be used as a multipole for every particle of the tree node group
+    (in its box [group_lower, group_upper]), and which kind (see the module docstring):
+    OPEN, NEWTONIAN or SOFTENED.  With settings.adaptive, the node must also pass the
+    adaptive test: its truncation error, estimated as M (b/d)^p / d^2 (b: the largest
+    distance from its centre of mass to its particle box's corners, d: to the group's box;
+    p = 3 with quadrupoles, 2 without), at most the group's allowed error (the tree's
+    node_least_acceleration, set by tree.least_accelerations: the tolerance times the least
+    |a| / G of the group's particles at the previous evaluation; GADGET-2's relative
+    criterion, SWIFT's adaptive one)."""
     com = tree.node_com[node]
     nearest = ti.max(group_lower - com, 0.0, com - group_upper).norm()
     side = settings.box_size / ti.cast(1 << tree.node_depth[node], float)
     apart = any(tree.node_lower[node] > group_upper) or any(tree.node_upper[node] < group_lower)
     kind = OPEN
     if apart and side < settings.theta * (nearest - tree.node_offset[node]):
-        kind = ti.select(nearest >= settings.softening_support, NEWTONIAN, SOFTENED)
+        accurate = True
+        if ti.static(settings.adaptive):
+            reach = ti.max(tree.node_upper[node] - com, com - tree.node_lower[node]).norm() / nearest
+            error = tree.node_mass[node] * reach * reach / (nearest * nearest)
+            if ti.static(settings.use_quadrupole):
+                error *= reach
+            accurate = error <= tree.node_least_acceleration[group]
+        if accurate:
+            kind = ti.select(nearest >= settings.softening_support, NEWTONIAN, SOFTENED)
     return kind
 
 
@@ -161,7 +178,7 @@ def walk(
     leaves = 0
     node = 0
     while node >= 0:
-        kind = accepts(node, group_lower, group_upper, tree, settings)
+        kind = accepts(node, group, group_lower, group_upper, tree, settings)
         if kind != OPEN:
             if nodes < node_capacity:
                 slot = node_base + nodes - softened
@@ -335,7 +352,7 @@ def evaluate_group(
                     leaf = lists.leaf_node[l]
                     kind = OPEN  # the group's own box failed the test in the walk
                     if sub != group:
-                        kind = accepts(leaf, lower, upper, tree, settings)
+                        kind = accepts(leaf, sub, lower, upper, tree, settings)
                     if kind == NEWTONIAN:
                         copy_multipole(leaf, newtonian_stop, tree, leaves)
                         newtonian_stop += 1
@@ -420,12 +437,13 @@ def walk_and_evaluate(
     walk_lists: WalkLists,
     position: Vectors,
     mass: Reals,
-    tree: TreeNodes,
+    tree: WalkNodes,
     out: GravityOutput,
     constant: float,
     box_size: float,
     theta: float,
     softening: float,
+    adaptive: ti.template(),
     active_only: ti.template(),
     active: Ints,
 ):
@@ -438,9 +456,10 @@ def walk_and_evaluate(
     do not fit is skipped and its lengths raise needed[0:3] (an integer maximum: the same
     whatever the schedule); the caller grows the scratch and runs again.  Which scratch a
     group uses changes no number.  A thread id at or beyond slots (which Taichi does not
-    give on the CPU) would touch no scratch: it sets needed[3], and the caller raises."""
+    give on the CPU) would touch no scratch: it sets needed[3], and the caller raises.
+    adaptive: the adaptive opening test too (accepts)."""
     softening_support = SOFTENING_SUPPORT * softening
-    settings = ti.static(WalkSettings(box_size, theta, softening_support))
+    settings = ti.static(WalkSettings(box_size, theta, softening_support, adaptive, use_quadrupole))
     lists = ti.static(multipole_lists(walk_lists))
     for g in range(first_group, end_group):
         slot = g - first_group

@@ -37,12 +37,21 @@ TreeNodes = ti.types.argpack(
     node_upper=Vectors,
     node_offset=Reals,
     node_key=Keys,
+    node_least_acceleration=Reals,
 )
 """The octree's node arrays (Octree, without the prefix), as the moments and the walk take
 them (the prefix keeps the names of a kernel's arguments and locals apart): each node's
 particle range, child count, depth, first child, next node in depth-first order (-1 at the
 end), mass, centre of mass, quadrupole, trace, particle bounding box, centre-of-mass
-offset from its cell centre, and a Morton key inside its cell."""
+offset from its cell centre, a Morton key inside its cell, and the error the adaptive
+opening criterion allows a walk from it: the tolerance times the least |a| / G of gravity
+among its particles at the previous evaluation (least_accelerations; zero until then)."""
+
+WALK_NODE_ARRAYS = ("start", "count", "depth", "first_child", "next", "mass", "com", "quadrupole", "trace", "lower",
+                    "upper", "offset", "least_acceleration")  # fmt: skip
+WalkNodes = ti.types.argpack(**{f"node_{name}": TreeNodes.members[f"node_{name}"] for name in WALK_NODE_ARRAYS})
+"""The node arrays the gravity walk reads (TreeNodes less the child counts and keys: a
+kernel's arguments hold at most 64 elements on the CPU, and the walk's are near that)."""
 
 MULTIPOLE_NAMES = ("x", "y", "z", "m", "qxx", "qxy", "qxz", "qyy", "qyz", "qzz", "tr")  # MULTIPOLE_COMPONENTS
 
@@ -244,6 +253,26 @@ def node_moments(
 
 
 @ti.kernel
+def least_accelerations(acceleration: Vectors, factor: float, tree: TreeNodes, begin: ti.i32, end: ti.i32):
+    """Each node's least |a| among its particles times factor (acceleration: gravity's, at
+    the previous evaluation), for the nodes of one level (their children are done first);
+    a node of no particles (another MPI rank's) is never a walk group and keeps zero."""
+    for n in range(begin, end):
+        least = 0.0
+        if tree.node_count[n] > 0:
+            least = ti.math.inf
+            if tree.node_child_count[n] == 0:
+                for j in range(tree.node_start[n], tree.node_start[n] + tree.node_count[n]):
+                    least = ti.min(least, factor * acceleration[j].norm())
+            else:
+                first = tree.node_first_child[n]
+                for c in range(first, first + tree.node_child_count[n]):
+                    if tree.node_count[c] > 0:
+                        least = ti.min(least, tree.node_least_acceleration[c])
+        tree.node_least_acceleration[n] = least
+
+
+@ti.kernel
 def link_next(
     node_child_count: Ints,
     node_first_child: Ints,
@@ -263,7 +292,7 @@ class Octree:
     """Node arrays of one backend, rebuilt from the sorted keys every step."""
 
     NODE_ARRAYS = ("start", "count", "parent_count", "depth", "child_count", "first_child", "next", "mass", "com",
-                   "quadrupole", "trace", "lower", "upper", "offset", "key")  # fmt: skip
+                   "quadrupole", "trace", "lower", "upper", "offset", "key", "least_acceleration")  # fmt: skip
 
     def __init__(self, n_particles: int, real):
         self._real = real
@@ -294,7 +323,7 @@ class Octree:
         """Node arrays for capacity nodes, keeping the first self.capacity nodes' values."""
         real, old = self._real, {name: getattr(self, name, None) for name in self.NODE_ARRAYS}
         for name in self.NODE_ARRAYS:
-            if name in ("mass", "trace", "offset"):
+            if name in ("mass", "trace", "offset", "least_acceleration"):
                 array = ti.ndarray(real, capacity)
             elif name in ("com", "lower", "upper"):
                 array = ti.Vector.ndarray(3, real, capacity)
@@ -365,6 +394,10 @@ class Octree:
         """The TreeNodes argument pack of the node arrays."""
         return TreeNodes(**{name: getattr(self, name.removeprefix("node_")) for name in TreeNodes.members})
 
+    def walk_nodes(self):
+        """The WalkNodes argument pack of the node arrays the walk reads."""
+        return WalkNodes(**{f"node_{name}": getattr(self, name) for name in WALK_NODE_ARRAYS})
+
     def walk_lists(self, slots: int):
         """The WalkLists argument pack: the groups, and the scratch lists for slots groups
         at a time."""
@@ -412,6 +445,12 @@ class Octree:
         self.next.from_numpy(next_node)
         for begin, end in self.levels:
             link_next(self.child_count, self.first_child, self.next, begin, end)
+
+    def set_least_accelerations(self, acceleration, factor: float) -> None:
+        """node_least_acceleration of every node: factor times the least |a| of the
+        particles' gravity (sorted order) among its own."""
+        for begin, end in reversed(self.levels):
+            least_accelerations(acceleration, factor, self.nodes(), begin, end)
 
     def read(self, *names: str) -> dict[str, np.ndarray]:
         """The node arrays named (Octree.NODE_ARRAYS), for the nodes built."""
