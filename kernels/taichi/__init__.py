@@ -44,6 +44,7 @@ from .gravity import GravityOutput
 from .grid import NeighbourGrid, bounding_box, compute_keys, gather
 from .sph import SPHArrays
 from .tree import Octree
+from .types import packed
 
 # The density pass lists each particle's neighbours (up to NEIGHBOUR_LIST_CAPACITY: about
 # 56 in the impact scene) so that the force pass need not search the grid again, while the
@@ -243,7 +244,7 @@ class TaichiBackend(Backend):
             "neighbour_list": self._candidates if self._neighbour_list is None else self._neighbour_list,
         }
         sources = {**self._arrays, **work}
-        return SPHArrays(**{name: sources[name] for name in SPHArrays.members})
+        return packed(SPHArrays, self, **{name: sources[name] for name in SPHArrays.members})
 
     def build_grid(self, hydro: HydroParams) -> StageStats:
         runtime.check_generation(self._generation)
@@ -347,8 +348,10 @@ class TaichiBackend(Backend):
         if self._materials is None:
             raise RuntimeError("set_materials() must run before equation_of_state()")
         self._eos_counts.fill(0)
-        particles = eos_kernels.EOSParticles(**{name: self._arrays[name] for name in eos_kernels.EOSParticles.members})
-        table = eos_kernels.Materials(**self._materials)
+        particles = packed(
+            eos_kernels.EOSParticles, self, **{name: self._arrays[name] for name in eos_kernels.EOSParticles.members}
+        )
+        table = packed(eos_kernels.Materials, self, **self._materials)
         eos_kernels.equation_of_state(particles, table, density_floor, self._eos_counts)
         return StageStats(dict(zip(EOS_COUNTS, (int(c) for c in self._eos_counts.to_numpy()))))
 
@@ -486,8 +489,12 @@ class TaichiBackend(Backend):
         tree = self._tree
         if tree is None or not tree.levels:
             raise RuntimeError("build_tree() must run before gravity()")
-        output = GravityOutput(
-            acceleration=a["acceleration_gravity"], potential=a["potential"], interactions=self._interactions
+        output = packed(
+            GravityOutput,
+            self,
+            acceleration=a["acceleration_gravity"],
+            potential=a["potential"],
+            interactions=self._interactions,
         )
         if gravity.method == "fmm":
             return self._fast_multipole(gravity, output, active_only)
@@ -599,7 +606,7 @@ class TaichiBackend(Backend):
 
     def _particles(self):
         """The integrator's Particles argument pack of the current arrays (a sort swaps them)."""
-        return integrate.Particles(**{name: self._arrays[name] for name in integrate.Particles.members})
+        return packed(integrate.Particles, self, **{name: self._arrays[name] for name in integrate.Particles.members})
 
     def kick(self, dt: float, evolve_internal_energy: bool) -> None:
         runtime.check_generation(self._generation)

@@ -40,7 +40,7 @@ import taichi as ti
 from . import runtime
 from .gravity import GravityOutput, particle_sum, softened_derivatives, softened_pair
 from .tree import TreeNodes
-from .types import Ints, PairList, Reals, Vectors
+from .types import Ints, PairList, Reals, Vectors, packed
 
 Coefficients = ti.types.ndarray(ndim=2)  # (nodes, LOCAL_COMPONENTS)
 
@@ -468,7 +468,6 @@ class FastMultipole:
             self._near_shape = shape
         self._needed.fill(0)
         x, y, z, m, index = self._near
-        return NearLists(
-            near_x=x, near_y=y, near_z=z, near_m=m, near_index=index, near_capacity=self._near_capacity,
+        return packed(NearLists, self, near_x=x, near_y=y, near_z=z, near_m=m, near_index=index, near_capacity=self._near_capacity,
             near_slots=slots, near_needed=self._needed,
         )  # fmt: skip

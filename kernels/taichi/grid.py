@@ -16,7 +16,7 @@ import taichi as ti
 from ..keys import LATTICE_SIZE, KeyBox
 from ..layout import CELL_SIDE_FACTOR, LEVELS_METADATA_SIZE, grid_levels, table_layout
 from .blocks import BLOCK, block_count, block_end
-from .types import Doubles, Ints, Keys, Ranges, Reals, Vectors
+from .types import Doubles, Ints, Keys, Ranges, Reals, Vectors, packed
 
 EMPTY = 0xFFFFFFFFFFFFFFFF  # never a cell key: keys use 63 bits
 HASH_MULTIPLIER = 0x9E3779B97F4A7C15  # 2^64 / golden ratio (Fibonacci hashing)
@@ -333,7 +333,9 @@ class NeighbourGrid:
     def tables(self):
         """The GridTables argument pack of these tables."""
         x, y, z = self.coordinates
-        return GridTables(
+        return packed(
+            GridTables,
+            self,
             coordinate_x=x,
             coordinate_y=y,
             coordinate_z=z,

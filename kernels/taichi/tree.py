@@ -16,7 +16,7 @@ import taichi as ti
 from ..groups import MULTIPOLE_COMPONENTS, group_nodes
 from ..keys import BITS_PER_AXIS
 from .grid import unmorton
-from .types import Doubles, Ints, Keys, Matrices, Reals, Vectors
+from .types import Doubles, Ints, Keys, Matrices, Reals, Vectors, packed
 
 # The walk's scratch lists (gravity.walk_and_evaluate) hold one group at a time: their
 # first capacities, grown to what a group needs (at 1e6 particles, impact scene, the largest
@@ -392,11 +392,13 @@ class Octree:
 
     def nodes(self):
         """The TreeNodes argument pack of the node arrays."""
-        return TreeNodes(**{name: getattr(self, name.removeprefix("node_")) for name in TreeNodes.members})
+        return packed(
+            TreeNodes, self, **{name: getattr(self, name.removeprefix("node_")) for name in TreeNodes.members}
+        )
 
     def walk_nodes(self):
         """The WalkNodes argument pack of the node arrays the walk reads."""
-        return WalkNodes(**{f"node_{name}": getattr(self, name) for name in WALK_NODE_ARRAYS})
+        return packed(WalkNodes, self, **{f"node_{name}": getattr(self, name) for name in WALK_NODE_ARRAYS})
 
     def walk_lists(self, slots: int):
         """The WalkLists argument pack: the groups, and the scratch lists for slots groups
@@ -415,7 +417,7 @@ class Octree:
         lists.update((f"node_{name}", array) for name, array in zip(MULTIPOLE_NAMES, node_lists))
         lists.update((f"leaf_{name}", array) for name, array in zip(MULTIPOLE_NAMES, leaf_multipoles))
         lists.update(zip(("kept_x", "kept_y", "kept_z", "kept_m", "kept_index"), kept))
-        return WalkLists(**lists)
+        return packed(WalkLists, self, **lists)
 
     @property
     def node_count(self) -> int:
