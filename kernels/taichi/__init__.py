@@ -51,8 +51,18 @@ from .types import packed
 # list takes at most NEIGHBOUR_LIST_BYTES (64 per particle: up to 4.2e6 particles).
 NEIGHBOUR_LIST_CAPACITY = 64
 # With active_only, the force pass skips the particles whose support holds no cell of a grid
-# of this many cells a side over the active ones (it is built on the host: 1.1 MB).
+# over the active ones with an active particle: at most ACTIVE_CELLS cells a side (1.1 MB,
+# built on the host), fewer for fewer particles (active_cells_per_axis), since building
+# the table costs more than the filter saves below about 1e6 particles (head on at 1e4:
+# the force pass 16.5 against 9.2 ms a sub-step with 64 cells and 16).
 ACTIVE_CELLS = 64
+
+
+def active_cells_per_axis(n: int) -> int:
+    """Cells a side of the active-particle filter for n particles: 3/4 of n^(1/3), 8 to 64."""
+    return min(ACTIVE_CELLS, max(8, int(0.75 * n ** (1.0 / 3.0))))
+
+
 NEIGHBOUR_LIST_BYTES = 1 << 30
 
 
@@ -438,12 +448,13 @@ class TaichiBackend(Backend):
         origin = active.min(axis=0)
         extent = float((active.max(axis=0) - origin).max())
         floor = 1e-6 * (1.0 + float(np.abs(origin).max()))  # cells of some size, when the active ones coincide
-        size = max(extent / ACTIVE_CELLS, floor) * (1 + 1e-6)
-        cell = np.minimum(((active - origin) / size).astype(np.int64), ACTIVE_CELLS - 1)
-        side = ACTIVE_CELLS + 1  # a zero plane below each axis, for the table's differences
+        cells = active_cells_per_axis(self.n)
+        size = max(extent / cells, floor) * (1 + 1e-6)
+        cell = np.minimum(((active - origin) / size).astype(np.int64), cells - 1)
+        side = cells + 1  # a zero plane below each axis, for the table's differences
         flat = ((cell[:, 0] + 1) * side + cell[:, 1] + 1) * side + cell[:, 2] + 1
         counts = np.bincount(flat, minlength=side**3).reshape(side, side, side)
-        if self._active_table is None:
+        if self._active_table is None or self._active_table.shape != (side, side, side):
             self._active_table = ti.ndarray(ti.i32, (side, side, side))
         self._active_table.from_numpy(counts.cumsum(0).cumsum(1).cumsum(2).astype(np.int32))
         return self._active_table, origin, size
