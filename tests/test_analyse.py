@@ -232,7 +232,7 @@ def test_command_all_writes_csv_plot_and_recording(tiny_run, tmp_path):
     assert result.returncode == 0, result.stderr
     with open(run / "analysis.csv") as f:
         rows = list(csv.DictReader(f))
-    assert [int(r["step"]) for r in rows] == [1, 2, 3]
+    assert [int(r["step"]) for r in rows] == [0, 1, 2, 3]  # --snapshot-every writes the initial state too
     for row in rows:
         total = float(row["total_mass [code mass]"])
         assert total == pytest.approx(1.5, rel=1e-6)
@@ -253,7 +253,7 @@ def test_command_all_writes_csv_plot_and_recording(tiny_run, tmp_path):
         assert not (run / "analysis.png").exists()
     summary = read_recording(run / "analysis.rrd")
     assert summary.classes["particles"] == {1: "largest remnant", 2: "disk", 3: "second remnant", 4: "ejecta"}
-    assert sorted(summary.class_counts) == [1, 2, 3]
+    assert sorted(summary.class_counts) == [0, 1, 2, 3]
     assert all(counts == {LARGEST: 400, SECOND: 200} for counts in summary.class_counts.values())
     assert summary.series["analysis/largest/largest_remnant"][3] == pytest.approx(1.0, rel=1e-6)
     assert summary.series["analysis/others/second_remnant"][3] == pytest.approx(0.5, rel=1e-6)

@@ -8,6 +8,7 @@ Bound: RMS relative force error <= 2e-3 at theta = 0.7 with quadrupoles on 2e4 p
 from __future__ import annotations
 
 import dataclasses
+import itertools
 
 import numpy as np
 import pytest
@@ -51,14 +52,17 @@ def tree_errors(
             params = dataclasses.replace(params, subgroup_size=subgroup_size)
         b.build_tree(params)
         interactions = b.gravity(params)["interactions_mean"]
-        got = b.get_arrays("id", "acceleration_gravity")
-        acc = np.empty_like(got["acceleration_gravity"])
-        acc[got["id"]] = got["acceleration_gravity"]
-        err = np.linalg.norm(acc - exact["acceleration_gravity"], axis=1) / np.linalg.norm(
-            exact["acceleration_gravity"], axis=1
-        )
-        out[theta] = (float(np.sqrt(np.mean(err**2))), interactions)
+        out[theta] = (float(np.sqrt(np.mean(relative_errors(b, exact) ** 2))), interactions)
     return out
+
+
+def relative_errors(b, exact) -> np.ndarray:
+    """Each particle's |a - a_exact| / |a_exact| of the backend's last gravity, in id order."""
+    got = b.get_arrays("id", "acceleration_gravity")
+    acc = np.empty_like(got["acceleration_gravity"])
+    acc[got["id"]] = got["acceleration_gravity"]
+    exact = exact["acceleration_gravity"]
+    return np.linalg.norm(acc - exact, axis=1) / np.linalg.norm(exact, axis=1)
 
 
 def test_tree_error_at_theta_07_with_quadrupoles(backend, plummer):
@@ -283,12 +287,7 @@ def adaptive_errors(plummer, tolerance: float, theta: float = 0.7, precision: st
     for _ in range(2):  # the second walk takes its scale from the first's (adaptive) accelerations
         b.build_tree(params)
         interactions = b.gravity(params)["interactions_mean"]
-    got = b.get_arrays("id", "acceleration_gravity")
-    acc = np.empty_like(got["acceleration_gravity"])
-    acc[got["id"]] = got["acceleration_gravity"]
-    err = np.linalg.norm(acc - exact["acceleration_gravity"], axis=1) / np.linalg.norm(
-        exact["acceleration_gravity"], axis=1
-    )
+    err = relative_errors(b, exact)
     return float(np.sqrt(np.mean(err**2))), float(err.max()), interactions
 
 
@@ -299,8 +298,8 @@ def test_adaptive_opening_bounds_every_particles_relative_error(plummer):
     results = [adaptive_errors(plummer, tolerance) for tolerance in (1e-3, 1e-4, 1e-5)]
     for tolerance, (rms, largest, _) in zip((1e-3, 1e-4, 1e-5), results):
         assert largest <= 10 * tolerance and rms <= 2 * tolerance, (tolerance, rms, largest)
-    assert all(a[2] < b[2] for a, b in zip(results, results[1:])), results  # more interactions
-    assert all(a[0] > b[0] for a, b in zip(results, results[1:])), results
+    assert all(a[2] < b[2] for a, b in itertools.pairwise(results)), results  # more interactions
+    assert all(a[0] > b[0] for a, b in itertools.pairwise(results)), results
 
 
 def test_adaptive_opening_is_more_accurate_than_theta_at_lower_cost(plummer):

@@ -96,7 +96,7 @@ def test_readers_take_only_the_files_the_manifest_names(earlier_run, capsys):
     capsys.readouterr()
     assert main(["analyse", str(earlier_run), "--quiet"]) == 0
     assert capsys.readouterr().out.startswith("snapshot_0006.hdf5")
-    assert [step for step, _ in RunFolder.open(earlier_run).snapshots()] == [2, 4, 6]
+    assert [step for step, _ in RunFolder.open(earlier_run).snapshots()] == [0, 2, 4, 6]
     # and an overwrite leaves it where it is: the run did not write it
     assert main(["run", IMPACT, "--out", str(earlier_run), "--steps", "1", "--overwrite", *TINY]) == 0
     assert (earlier_run / "snapshot_9999.hdf5").exists()

@@ -102,7 +102,7 @@ def test_snapshot_box_gives_the_cube_room_and_keeps_the_centre_of_mass_at_its_ce
                  *(f"--set={k}={v}" for k, v in {**SMALL_IMPACT, "run.snapshot_box": 100.0}.items())]) == 0  # fmt: skip
     for step in (0, 2):
         with h5py.File(out / f"snapshot_{step:04d}.hdf5") as f:
-            box, shift = f["Header"].attrs["BoxSize"], f["Header"].attrs["Shift"]
+            box = f["Header"].attrs["BoxSize"]
             x, m = f["PartType0/Coordinates"][()], f["PartType0/Masses"][()].astype(np.float64)
             assert (f["Header"].attrs["Time"][0] == 0.0) == (step == 0)
         assert np.array_equal(box, [100.0, 100.0, 100.0]), step
