@@ -52,9 +52,8 @@ from .types import packed
 NEIGHBOUR_LIST_CAPACITY = 64
 # With active_only, the force pass skips the particles whose support holds no cell of a grid
 # over the active ones with an active particle: at most ACTIVE_CELLS cells a side (1.1 MB,
-# built on the host), fewer for fewer particles (active_cells_per_axis), since building
-# the table costs more than the filter saves below about 1e6 particles (head on at 1e4:
-# the force pass 16.5 against 9.2 ms a sub-step with 64 cells and 16).
+# built on the host), fewer for fewer particles (active_cells_per_axis): below about 1e6
+# particles a finer table costs more to build than its filter saves (RESULTS.md).
 ACTIVE_CELLS = 64
 
 

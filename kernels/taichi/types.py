@@ -16,8 +16,9 @@ Offsets = ti.types.ndarray(dtype=ti.i64, ndim=1)
 def packed(pack_type, owner, **members):
     """pack_type(**members), one pack per type and owner (the object whose arrays it holds,
     which keeps it), made once and then updated member by member: building an argument pack
-    costs about 0.6 ms of Python, more than many kernels it feeds at 1e4 particles, while a
-    sort swaps the owner's arrays with scratch ones at every step.  Arrays are compared by
+    costs more Python than many of the kernels it feeds take at 1e4 particles (RESULTS.md,
+    "planetsim against SWIFT"), and a sort swaps the owner's arrays with scratch ones at
+    every step, so a pack per set of arrays would be rebuilt every time.  Arrays are compared by
     identity, numbers by value.  A pack is valid until the owner's next call for that
     type."""
     packs = owner.__dict__.setdefault("_argument_packs", {})
