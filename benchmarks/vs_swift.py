@@ -105,7 +105,6 @@ def write_planetsim_scene(case: str, snapshot: Path, path: Path, overrides: list
         if section != "initial_conditions":
             raw.setdefault(section, {})[name] = value
     raw["initial_conditions"] = {"type": "snapshot", "file": str(snapshot.resolve())}
-    raw.setdefault("run", {})["threads"] = 0
     lines = []
     for section, table in raw.items():
         lines.append(f"[{section}]")

@@ -370,8 +370,9 @@ class Backend(abc.ABC):
     call for all would give them and leaves the others' outputs as they were, so the
     simulator need not give those back (sim.timebins.keep_inactive)."""
     gravity_methods: frozenset[str] = frozenset({"tree", "direct"})
-    adaptive_opening: bool = False  # the tree's adaptive criterion (GravityParams.tolerance > 0)
     """The values of GravityParams.method this backend computes."""
+    adaptive_opening: bool = False
+    """Whether its tree has the adaptive opening criterion (GravityParams.tolerance > 0)."""
 
     def __init__(self, n: int, *, precision: str = "f64", device: str = "cpu", threads: int = 0, periodic_box=None):
         """periodic_box: side of the box [0, L) along each axis that is periodic, 0 along open

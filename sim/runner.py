@@ -327,7 +327,7 @@ def run(
                 log_frame(recording, simulation, first_step)
         else:
             record(0.0, 0.0, simulation.n)
-            if snapshot_every:  # the initial state too: the snapshot another code starts from
+            if snapshot_every and not done():  # the initial state too (a run of no steps writes it at its end)
                 snapshot()
         total = steps if steps is not None else t_end
         bar = tqdm(

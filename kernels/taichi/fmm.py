@@ -468,6 +468,7 @@ class FastMultipole:
             self._near_shape = shape
         self._needed.fill(0)
         x, y, z, m, index = self._near
-        return packed(NearLists, self, near_x=x, near_y=y, near_z=z, near_m=m, near_index=index, near_capacity=self._near_capacity,
-            near_slots=slots, near_needed=self._needed,
+        return packed(
+            NearLists, self, near_x=x, near_y=y, near_z=z, near_m=m, near_index=index,
+            near_capacity=self._near_capacity, near_slots=slots, near_needed=self._needed,
         )  # fmt: skip
