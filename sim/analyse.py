@@ -373,6 +373,7 @@ class Analysis:
     composition: dict[int, dict[str, float]] = field(default_factory=dict)  # class -> material name -> mass
     origin: dict[int, dict[int, float]] = field(default_factory=dict)  # class -> body_id -> mass (if known)
     origin_from: str = ""  # where the bodies of origin come from; "": unknown
+    mixing: dict[int, dict[int, dict[str, float]]] = field(default_factory=dict)  # class -> body_id -> material -> mass
 
     @property
     def n(self) -> int:
@@ -384,6 +385,30 @@ class Analysis:
     @property
     def ejecta_mass(self) -> float:
         return self.class_mass(EJECTA)
+
+    def iron_fraction(self, label: int) -> float:
+        """The fraction of a class's mass in core materials (CORE_MATERIALS); NaN if it is empty."""
+        from .eos.materials import CORE_MATERIALS
+
+        total = self.class_mass(label)
+        iron = sum(mass for name, mass in self.composition.get(label, {}).items() if name in CORE_MATERIALS)
+        return iron / total if total > 0 else math.nan
+
+    def impactor_fraction(self, label: int, mantle: bool = False) -> float:
+        """The fraction of a class's mass that started in the impactor (body 1); with mantle,
+        of its mantle's mass (every material but the core ones): how much impactor rock
+        mixed into it.  NaN if the bodies of origin are unknown or there is no such mass."""
+        from .eos.materials import CORE_MATERIALS
+
+        if not self.origin_from:
+            return math.nan
+        by_body = self.mixing.get(label, {})
+        counted = {
+            body: sum(mass for name, mass in masses.items() if not (mantle and name in CORE_MATERIALS))
+            for body, masses in by_body.items()
+        }
+        total = sum(counted.values())
+        return counted.get(1, 0.0) / total if total > 0 else math.nan
 
 
 def classify(n: int, largest: Remnant | None, second: Remnant | None) -> np.ndarray:
@@ -453,10 +478,16 @@ def analyse(
     }
     bodies, origin_from = body_of_origin(data, body_ranges)
     origin = mass_by(labels, bodies, mass) if bodies is not None else {}
+    mixing = {}
+    if bodies is not None:
+        for body in np.unique(bodies):
+            from_body = bodies == body
+            for label, masses in mass_by(labels[from_body], material_id[from_body], mass[from_body]).items():
+                mixing.setdefault(label, {})[int(body)] = {material_name(k): v for k, v in sorted(masses.items())}
     return Analysis(
         time=float(data.get("time", 0.0)), G=G, total_mass=float(mass.sum()), largest=largest, second=second,
         labels=labels, potential_from=potential_from, composition=composition, origin=origin,
-        origin_from=origin_from,
+        origin_from=origin_from, mixing=mixing,
     )  # fmt: skip
 
 
@@ -655,6 +686,14 @@ def format_table(analysis: Analysis, units: SnapshotUnits, name: str = "") -> st
         for body in sorted({b for masses in analysis.origin.values() for b in masses}):
             cells = [f"{analysis.origin[c].get(body, 0.0):>15.6g}" for c in CLASS_NAMES]
             lines.append(f"  {_body_name(body):<{first}}  " + "  ".join(cells))
+    mixing = [("iron in the disk", analysis.iron_fraction(DISK))]
+    if analysis.origin_from:
+        mixing[:0] = [
+            ("impactor in the largest remnant's mantle", analysis.impactor_fraction(LARGEST, mantle=True)),
+            ("impactor in the disk", analysis.impactor_fraction(DISK)),
+        ]
+    lines += ["", "mixing (fractions of mass; nan: none of it):"]
+    lines += [f"  {name:<40}  {value:.4g}" for name, value in mixing]
     return "\n".join(lines)
 
 
@@ -695,6 +734,9 @@ def csv_row(step: int, analysis: Analysis, units: SnapshotUnits) -> dict[str, fl
     for label, masses in analysis.origin.items():
         for body, value in masses.items():
             row[f"{PREFIX[label]}_mass from {_body_name(body)} [code mass]"] = value
+    row["lr_mantle_impactor_fraction"] = analysis.impactor_fraction(LARGEST, mantle=True)
+    row["disk_impactor_fraction"] = analysis.impactor_fraction(DISK)
+    row["disk_iron_fraction"] = analysis.iron_fraction(DISK)
     return row
 
 

@@ -199,6 +199,30 @@ def test_composition_and_origin_add_up():
     assert sum(composition.values()) == pytest.approx(result.largest.mass, rel=1e-12)
 
 
+def test_mixing_fractions_count_each_body_and_material():
+    """The impactor's share of the remnant's mantle counts only the non-core materials from
+    body 1; the iron fraction the core materials; a class with no mass, or unknown bodies of
+    origin, give NaN rather than a number."""
+    rng = np.random.default_rng(6)
+    x, m, rho = uniform_sphere(rng, 800, 1.0, 1.0)
+    material = np.where(np.linalg.norm(x, axis=1) < 0.55, 401, 400)  # an iron core in forsterite
+    body = (rng.random(800) < 0.3).astype(np.int32)
+    body[material == 401] = 0  # the core is the target's alone
+    result = analyse(snapshot(x, np.zeros_like(x), m, rho, 1.0, material_id=material, body_id=body), 1.0)
+    mantle = material == 400
+    assert result.impactor_fraction(LARGEST, mantle=True) == pytest.approx(
+        m[mantle & (body == 1)].sum() / m[mantle].sum(), rel=1e-12
+    )
+    assert result.impactor_fraction(LARGEST) == pytest.approx(m[body == 1].sum() / m.sum(), rel=1e-12)
+    assert result.impactor_fraction(LARGEST, mantle=True) > result.impactor_fraction(LARGEST)  # the core dilutes it
+    assert result.iron_fraction(LARGEST) == pytest.approx(m[material == 401].sum() / m.sum(), rel=1e-12)
+    assert result.mixing[LARGEST][1].get("ANEOS_iron", 0.0) == 0.0 and result.mixing[LARGEST][0]["ANEOS_iron"] > 0
+    assert np.isnan(result.iron_fraction(DISK)) and np.isnan(result.impactor_fraction(DISK))  # nothing orbits
+    unknown = analyse(snapshot(x, np.zeros_like(x), m, rho, 1.0, material_id=material), 1.0)
+    assert np.isnan(unknown.impactor_fraction(LARGEST, mantle=True))
+    assert unknown.iron_fraction(LARGEST) == pytest.approx(result.iron_fraction(LARGEST), rel=1e-12)
+
+
 # -- the command end to end -----------------------------------------------------------------
 
 

@@ -48,3 +48,44 @@ def test_convergence_table_keeps_its_columns():
 
     assert cells(row) == cells(header) == 10
     assert "\\|r / r_s - 1\\|: 0.0005 / 6.25e-05" in row
+
+
+def test_results_json_has_one_record_per_row_and_point(tmp_path):
+    """report/results.json: every row and convergence point becomes a record with its metric,
+    value, particles and wall time; what was not measured (NaN) is null, so the file is strict
+    JSON that other programs read back."""
+    import json
+
+    from sim.problems.problem import Ladder
+    from sim.report.convergence import Point
+    from sim.report.results import records, write
+
+    gravity = [Row("gravity", "planetsim theta=0.7 quadrupole", 1e-3, 0.2, {"p99": 4e-3, "interactions": float("nan")})]
+    precision = [Row("precision", "f32: Sod L1 density", 2e-3, 1.5, {"steps": 40})]
+    verification = [Row("verify", "sedov", 0.05, 9.0, {"particles": 4096, "steps": 300, "measure": "|r / r_s - 1|"})]
+    ladder = Ladder("none.toml", ({},), ({},), lambda s: 0.0, "L1 density", secondary=("shock position", None))
+    points = [Point("sod", "plain", n, 1.0 + n / 1e4, 1.0 / n, 1e-6, 0.5 / n) for n in (1000, 8000)]
+    entries = records(
+        {"gravity": (gravity, 20000), "sph": ([], 5000)}, precision, verification, points, {"sod": ladder}
+    )
+    write(tmp_path / "results.json", entries)
+    back = json.loads((tmp_path / "results.json").read_text())["records"]
+
+    assert back == entries and len(back) == 1 + 1 + 1 + 2
+    first = back[0]
+    assert (first["section"], first["problem"], first["metric"]) == (
+        "gravity",
+        "Plummer sphere",
+        "RMS relative force error",
+    )
+    assert (first["value"], first["particles"], first["wall_time_s"]) == (1e-3, 20000, 0.2)
+    assert first["extra"] == {"p99": 4e-3, "interactions": None}
+    assert (back[1]["scheme"], back[1]["problem"], back[1]["particles"]) == ("f32", "Sod L1 density", None)
+    assert (back[2]["metric"], back[2]["particles"], back[2]["extra"]) == ("|r / r_s - 1|", 4096, {"steps": 300})
+    sod = [r for r in back if r["section"] == "convergence"]
+    assert [(r["scheme"], r["particles"], r["value"]) for r in sod] == [("plain", 1000, 1e-3), ("plain", 8000, 1.25e-4)]
+    assert sod[1]["metric"] == "L1 density" and sod[1]["extra"] == {
+        "max_abs_energy_error": 1e-6,
+        "shock position": 6.25e-05,
+    }
+    assert not list(tmp_path.glob(".*.partial"))  # written whole, under its final name only

@@ -18,8 +18,6 @@ from pathlib import Path
 
 from . import scaling
 
-IRON = ("Til_iron", "SESAME_iron", "ANEOS_iron", "ANEOS_Fe85Si15")  # the core materials
-
 COLUMNS = {
     "point": "the point's name (its run folder: runs/<point>)",
     "status": "complete, failed or interrupted",
@@ -56,6 +54,7 @@ COLUMNS = {
     "largest_iron_fraction": "iron (core materials) fraction of the largest remnant's mass [1]",
     "disk_iron_fraction": "iron fraction of the disk's mass [1]",
     "largest_impactor_fraction": "fraction of the largest remnant's mass that started in the impactor [1]",
+    "largest_mantle_impactor_fraction": "fraction of the largest remnant's mantle (all but its core materials) that started in the impactor [1]",
     "disk_impactor_fraction": "fraction of the disk's mass that started in the impactor [1]",
     "max_energy_error": "max over the steps of |E_tot(t) - E_tot(0)| / |E_tot(0)| [1]",
     "run_wall_s": "wall time of the run's steps, all sessions [s]",
@@ -132,17 +131,6 @@ def outcome(analysis, units) -> dict:
 
     largest, second = analysis.largest, analysis.second
     total = analysis.total_mass
-
-    def share(label: int, materials=None, body: int | None = None) -> float:
-        mass = (largest.mass if label == LARGEST else largest.orbiting_mass) if largest else 0.0
-        if mass <= 0:
-            return math.nan
-        if body is not None:
-            if not analysis.origin_from:
-                return math.nan  # no BodyIDs: the body of origin is unknown
-            return analysis.origin.get(label, {}).get(body, 0.0) / mass
-        return sum(m for name, m in analysis.composition.get(label, {}).items() if name in materials) / mass
-
     return {
         "time": analysis.time,
         "largest_mass": largest.mass if largest else 0.0,
@@ -154,10 +142,11 @@ def outcome(analysis, units) -> dict:
         "disk_above_roche_mass": largest.orbiting_above_roche if largest else 0.0,
         "ejecta_mass": analysis.ejecta_mass,
         "largest_spin_period_h": largest.period * units.time_s / 3600.0 if largest else math.nan,
-        "largest_iron_fraction": share(LARGEST, IRON),
-        "disk_iron_fraction": share(DISK, IRON),
-        "largest_impactor_fraction": share(LARGEST, body=1),
-        "disk_impactor_fraction": share(DISK, body=1),
+        "largest_iron_fraction": analysis.iron_fraction(LARGEST),
+        "disk_iron_fraction": analysis.iron_fraction(DISK),
+        "largest_impactor_fraction": analysis.impactor_fraction(LARGEST),
+        "largest_mantle_impactor_fraction": analysis.impactor_fraction(LARGEST, mantle=True),
+        "disk_impactor_fraction": analysis.impactor_fraction(DISK),
     }
 
 

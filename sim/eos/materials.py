@@ -62,6 +62,8 @@ MATERIALS: dict[int, Material] = {
     )
 }
 BY_NAME: dict[str, Material] = {m.name: m for m in MATERIALS.values()}
+CORE_MATERIALS = ("Til_iron", "SESAME_iron", "ANEOS_iron", "ANEOS_Fe85Si15")
+"""Iron and iron alloys, what planetary cores are made of; the rest of a body is its mantle."""
 IDEAL_GAS_ID = 0
 POLYTROPE_ID = 800
 

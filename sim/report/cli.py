@@ -1,4 +1,5 @@
-"""``planetsim report``: every sweep in one run, written to <out>/index.md and <out>/plots/."""
+"""``planetsim report``: every sweep in one run, written to <out>/index.md and <out>/plots/, and as
+records to <out>/results.json (sim/report/results.py)."""
 
 from __future__ import annotations
 
@@ -13,6 +14,8 @@ from .gravity import gravity_sweep
 from .integration import integration_sweep
 from .plots import error_time_plot
 from .precision import precision_rows
+from .results import records
+from .results import write as write_results
 from .sph import sph_sweep
 from .tables import pareto, table
 from .verification import VerificationRun, verification_problems, verification_table
@@ -66,11 +69,10 @@ def main(argv: list[str] | None = None) -> int:
         print(f"[{time.perf_counter() - started:7.1f} s] {line}", flush=True)
 
     quick = args.quick
-    gravity = gravity_sweep(20_000 if quick else 100_000, args.backend, "f64", log) if "gravity" in chosen else []
-    sph = sph_sweep(5000 if quick else 20000, args.backend, "f64", log) if "sph" in chosen else []
-    integration = (
-        integration_sweep(2000 if quick else 5000, args.backend, "f64", log) if "integration" in chosen else []
-    )
+    n_gravity, n_sph, n_integration = (20_000, 5000, 2000) if quick else (100_000, 20_000, 5000)
+    gravity = gravity_sweep(n_gravity, args.backend, "f64", log) if "gravity" in chosen else []
+    sph = sph_sweep(n_sph, args.backend, "f64", log) if "sph" in chosen else []
+    integration = integration_sweep(n_integration, args.backend, "f64", log) if "integration" in chosen else []
     precision = precision_rows(quick, args.backend, log) if "precision" in chosen else []
     verify = VerificationRun(quick, args.backend, "f64", plots, plt, recordings, log)
     if "verification" in chosen:
@@ -90,7 +92,6 @@ def main(argv: list[str] | None = None) -> int:
             path, xlabel, ylabel, split = plot
             error_time_plot(plt, rows_, path, xlabel, ylabel, split=split)
 
-    n_gravity = 20_000 if quick else 100_000
     convergence = rows(points)
     parts = {
         "gravity": [
@@ -142,5 +143,7 @@ def main(argv: list[str] | None = None) -> int:
         ),
     ]  # fmt: skip
     (out / "index.md").write_text("\n\n".join(sections) + "\n")
-    log(f"wrote {out / 'index.md'}")
+    sweeps = {"gravity": (gravity, n_gravity), "sph": (sph, n_sph), "integration": (integration, n_integration)}
+    write_results(out / "results.json", records(sweeps, precision, verify.rows, points, ladders))
+    log(f"wrote {out / 'index.md'} and {out / 'results.json'}")
     return 0
