@@ -17,8 +17,10 @@ from typing import TYPE_CHECKING, NamedTuple
 
 import numpy as np
 
+from ..eos import for_material
+from ..eos.ideal_gas import IdealGas
 from ..eos.materials import material_name
-from ..eos.tillotson import PARAMETERS, Tillotson
+from ..eos.tillotson import PARAMETERS
 from ..initial_conditions import InitialConditions, cubic_lattice
 from ..scene import AUTO, Key, SceneError, positive
 from ..units import Units
@@ -26,6 +28,9 @@ from .problem import Ladder, Problem
 
 if TYPE_CHECKING:
     from ..report.verification import VerificationRun
+
+
+NO_GAS = IdealGas(gamma=5.0 / 3.0, material_id=-1)  # matches no material: for_material returns a planetary one
 
 
 def _tillotson(value):
@@ -125,9 +130,10 @@ class Slabs(NamedTuple):
 
 
 def internal_energy_at(material_id: int, density: float, pressure: float, key: str) -> float:
-    """u [J/kg] with P(rho, u) = pressure [Pa] for a Tillotson material at density [kg/m^3]:
-    bisection on u (P rises with u at fixed rho)."""
-    eos = Tillotson(material_id)
+    """u [J/kg] with P(rho, u) = pressure [Pa] for a planetary material (Tillotson, HM80 or
+    a SESAME-style table) at density [kg/m^3]: bisection on u (P rises with u at fixed rho).
+    key: the scene key that set the pressure, for the error."""
+    eos = for_material(material_id, NO_GAS)
 
     def excess(u):
         return float(eos.pressure_sound_speed(density, u)[0][0]) - pressure
