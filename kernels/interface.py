@@ -48,6 +48,7 @@ Particle arrays (name: shape, meaning):
     velocity_divergence, velocity_curl (n,)   div v and |curl v| (for the Balsara switch)
     acceleration_hydro, acceleration_gravity, acceleration_external (n,3)
     internal_energy_rate (n,)             du/dt
+    density_rate (n,)                     d rho/dt of an evolved density (hydro.scheme = "remix"; zero otherwise)
     signal_speed (n,)                     max_j v_sig,ij
     potential (n,)                        gravitational potential per unit mass
     neighbour_count (n,) int              neighbours inside the support radius
@@ -97,6 +98,7 @@ SCALAR_ARRAYS = (
     "velocity_divergence",
     "velocity_curl",
     "internal_energy_rate",
+    "density_rate",
     "signal_speed",
     "potential",
     "alpha_viscosity",
@@ -174,6 +176,7 @@ class HydroParams:
     cells_per_support: int  # neighbour-grid cells per support radius (1 or 2; hydro.grid_cells_per_support)
     interface_density: bool  # the density at a material interface from each particle's own material
     interface_iterations: int  # fixed-point iterations of the interface density
+    scheme: str = "standard"  # "remix": evolved density, reproducing kernels (kernels/reference/remix.py)
 
 
 KICK_ARRAYS = (
@@ -373,6 +376,8 @@ class Backend(abc.ABC):
     """The values of GravityParams.method this backend computes."""
     adaptive_opening: bool = False
     """Whether its tree has the adaptive opening criterion (GravityParams.tolerance > 0)."""
+    hydro_schemes: frozenset[str] = frozenset({"standard"})
+    """The values of HydroParams.scheme its SPH passes compute."""
 
     def __init__(self, n: int, *, precision: str = "f64", device: str = "cpu", threads: int = 0, periodic_box=None):
         """periodic_box: side of the box [0, L) along each axis that is periodic, 0 along open

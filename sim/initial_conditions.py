@@ -26,6 +26,8 @@ class InitialConditions:
     info: list[str] = field(default_factory=list)  # lines for the run log
     periodic_box: tuple[float, float, float] | None = None  # box [0, L) of periodic problems
     body_id: np.ndarray | None = None  # the body each particle belongs to; None: one body (0)
+    density: np.ndarray | None = None  # the density each particle stands for, where the builder knows it: an
+    # evolved density (hydro.scheme = "remix") starts from it; None: from the first kernel sum
 
     @property
     def n(self) -> int:

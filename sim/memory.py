@@ -281,6 +281,11 @@ def particle_count(scene: Scene) -> tuple[int, str, str]:
         return _gresho_count(ic), "initial_conditions.resolution", _shown(ic.resolution)
     if kind == "kelvin_helmholtz":
         return _kelvin_helmholtz_count(ic), "initial_conditions.resolution", _shown(ic.resolution)
+    if kind == "kelvin_helmholtz_planetary":
+        from .problems import kelvin_helmholtz_planetary
+
+        count = kelvin_helmholtz_planetary.lattices(ic).particles
+        return count, "initial_conditions.resolution", _shown(ic.resolution)
     raise NotImplementedError(f"sim.memory.particle_count has no rule for initial_conditions.type = {kind!r}")
 
 

@@ -173,6 +173,14 @@ GENERAL = {
             positive,
         ),
         "grid_cells_per_support": Key("int", 1, "neighbour-grid cells per support radius (1 or 2)", choices=(1, 2)),
+        "scheme": Key(
+            "str",
+            "standard",
+            "SPH scheme: standard (summation density, the options above), or remix (Sandnes et al. 2025, SWIFT's "
+            "REMIX: evolved density, linear-order reproducing kernels, its own viscosity and diffusion; the reference "
+            "backend alone so far)",
+            choices=("standard", "remix"),
+        ),
         "internal_energy_floor": Key(
             "float",
             0.0,
@@ -501,6 +509,15 @@ def _check_consistency(values: dict[str, dict[str, Any]]) -> None:
         raise SceneError('external.linear_force = "auto": only defined for initial_conditions.type = "toy_star"')
     if not hydro["enabled"] and not gravity["enabled"] and not math.isfinite(values["timestep"]["dt_max"]):
         raise SceneError("timestep.dt_max = inf: must be finite when both hydro and gravity are off")
+    if hydro["enabled"] and hydro["scheme"] == "remix":
+        for option in ("viscosity_switch", "conduction", "interface_density"):
+            if hydro[option]:
+                raise SceneError(
+                    f'hydro.{option} = true: not with hydro.scheme = "remix", which has its own viscosity, diffusion '
+                    "and interface treatment; turn it off"
+                )
+        if values["timestep"]["individual"]:
+            raise SceneError('timestep.individual = true: not yet with hydro.scheme = "remix"; turn one of them off')
     if values["timestep"]["individual"] and hydro["enabled"]:
         for switch in ("viscosity_switch", "conduction"):
             if hydro[switch]:

@@ -168,6 +168,8 @@ class Simulation:
         )  # fmt: skip
         if "switches" in self.stages:
             self.backend.set_arrays(**initial_switches(self.hydro, self.n))
+        if self.hydro and self.hydro.scheme == "remix" and ic.density is not None:
+            self.backend.set_arrays(density=ic.density)  # the evolved density starts as the builder's
         self.time = 0.0
         self.step_count = 0
         for line in ic.info + self.describe():
@@ -218,6 +220,12 @@ class Simulation:
             raise SceneError(
                 f"gravity.tolerance = {self.gravity.tolerance:g}: the {run.backend} backend has no adaptive opening "
                 "criterion (the taichi backend has); set it to 0"
+            )
+        schemes = backend_class(run.backend).hydro_schemes
+        if self.hydro and self.hydro.scheme not in schemes:
+            raise SceneError(
+                f"hydro.scheme = {self.hydro.scheme!r}: the {run.backend} backend has {', '.join(sorted(schemes))} "
+                '(remix: run.backend = "reference" so far, a few thousand particles at most)'
             )
         self.world = parallel.world()
         threads = self.world.threads(run.threads)

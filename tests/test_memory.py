@@ -208,6 +208,10 @@ COUNT_CASES = {  # type -> (scene, overrides): each built here to compare its co
     "interface": ("scenes/verify/interface.toml", []),
     "gresho": ("scenes/verify/gresho.toml", ["initial_conditions.resolution=50"]),
     "kelvin_helmholtz": ("scenes/verify/kelvin_helmholtz.toml", ["initial_conditions.resolution=48"]),
+    "kelvin_helmholtz_planetary": (
+        "scenes/verify/kelvin_helmholtz_planetary.toml",
+        ["initial_conditions.resolution=20"],
+    ),
     "evrard": ("scenes/verify/evrard.toml", ["initial_conditions.particles=999"]),
     "particles": ("scenes/stress/planar.toml", []),
     "planets": (

@@ -26,13 +26,14 @@ from ..interface import (
     particle_timesteps,
 )
 from ..interface_density import interface_densities
-from . import eos
+from . import eos, remix
 
 CHUNK_ELEMENTS = 1_000_000  # pairs held in memory at once
 
 
 class ReferenceBackend(Backend):
     name = "reference"
+    hydro_schemes = frozenset({"standard", "remix"})
 
     def __init__(self, n: int, *, precision: str = "f64", device: str = "cpu", threads: int = 0, periodic_box=None):
         super().__init__(n, precision=precision, device=device, threads=threads, periodic_box=periodic_box)
@@ -45,6 +46,9 @@ class ReferenceBackend(Backend):
             else:
                 self._a[name] = np.zeros(n, dtype=np.int32 if name in INTEGER_ARRAYS else self.real)
         self._reach = np.zeros(n, dtype=self.real)
+        self._remix = None  # hydro.scheme = "remix": the kernel state of the last density pass
+        self._density_full = None  # remix: the evolved density at the last kick (a["density"] is the predicted one)
+        self._evolves_density = False  # remix: the kicks integrate density_rate (known from a checkpoint's rates too)
 
     def set_arrays(self, **arrays: np.ndarray) -> None:
         for name, value in arrays.items():
@@ -55,6 +59,10 @@ class ReferenceBackend(Backend):
             if value.shape != target.shape:
                 raise ValueError(f"array {name!r} has shape {value.shape}, expected {target.shape}")
             target[...] = value
+            if name == "density":  # an evolved density given (remix initial conditions, a checkpoint)
+                self._density_full = target.astype(np.float64)
+            if name == "density_rate" and np.any(target != 0):  # a remix run's checkpoint
+                self._evolves_density = True
 
     def get_arrays(self, *names: str) -> dict[str, np.ndarray]:
         return {name: self._a[name].copy() for name in names}
@@ -104,6 +112,7 @@ class ReferenceBackend(Backend):
         gamma = self.real(kernel.gamma)
         m = a["mass"]
         iterations = np.zeros(self.n, dtype=np.int64)
+        evolved = hydro.scheme == "remix" and self._density_full is not None  # else from the kernel sum
         for rows in self._chunks():
             _, r = self._separations(rows)
             h, iters = self._solve_smoothing_length(kernel, hydro, r, m, m[rows], a["smoothing_length"][rows])
@@ -114,13 +123,20 @@ class ReferenceBackend(Backend):
             sum_w = (m[None, :] * w).sum(axis=1)
             sum_q_dw = (m[None, :] * q_dw).sum(axis=1)
             a["smoothing_length"][rows] = h
-            a["density"][rows] = sum_w / support**3
+            if not evolved:
+                a["density"][rows] = sum_w / support**3
             at_bound = ((h >= hydro.h_max) | (h <= hydro.h_min)) & hydro.adaptive
             omega = np.where(at_bound | (not hydro.adaptive), 1.0, -sum_q_dw / (3.0 * sum_w))
             a["grad_h_term"][rows] = omega
             a["neighbour_count"][rows] = (r < support[:, None]).sum(axis=1)
             iterations[rows] = iters
         self.check_support(kernel.gamma * float(a["smoothing_length"].max()))
+        if hydro.scheme == "remix":
+            a["grad_h_term"][...] = 1.0
+            if self._density_full is None:  # the first pass: the evolved density starts as the kernel sum
+                self._density_full = a["density"].astype(np.float64)
+            self._evolves_density = True
+            self._remix = remix.kernel_state(self._pairs, kernel, kernel.gamma, self._state(), hydro.h_max)
         self._velocity_gradients(kernel)
         stats = {"neighbours_mean": float(a["neighbour_count"].mean()), "iterations_mean": float(iterations.mean())}
         if hydro.interface_density:
@@ -216,8 +232,38 @@ class ReferenceBackend(Backend):
             holds = r < support[None, :]
             self._reach[rows] = np.maximum(support[rows], np.where(holds, support[None, :], 0.0).max(axis=1))
 
+    def _pairs(self):
+        """(rows, dx, r) for every row chunk, in float64."""
+        for rows in self._chunks():
+            dx, r = self._separations(rows)
+            yield rows, dx.astype(np.float64), r.astype(np.float64)
+
+    def _state(self) -> dict:
+        names = ("position", "velocity_predicted", "internal_energy_predicted", "density", "mass",
+                 "smoothing_length", "material_id", "pressure", "sound_speed")  # fmt: skip
+        return {name: self._a[name].astype(np.float64) if name != "material_id" else self._a[name] for name in names}
+
+    def _remix_forces(self, hydro: HydroParams) -> StageStats:
+        a = self._a
+        acceleration, du_dt, drho_dt, signal = remix.forces(
+            self._pairs, hydro.kernel, hydro.kernel.gamma, self._state(), self._remix, hydro.eta
+        )
+        a["acceleration_hydro"][...] = acceleration
+        a["internal_energy_rate"][...] = du_dt
+        a["density_rate"][...] = drho_dt
+        a["signal_speed"][...] = signal
+        return StageStats({})
+
+    @staticmethod
+    def _evolve_density(rho, change):
+        """rho + change, taking at most half of rho (as SWIFT's REMIX kick; its further floor
+        at a particle's own kernel contribution m W(0) is left out)."""
+        return np.maximum(rho + change, 0.5 * rho)
+
     # -- forces ------------------------------------------------------------------------
     def sph_forces(self, hydro: HydroParams) -> StageStats:
+        if hydro.scheme == "remix":
+            return self._remix_forces(hydro)
         a = self._a
         kernel = hydro.kernel
         gamma = self.real(kernel.gamma)
@@ -321,6 +367,9 @@ class ReferenceBackend(Backend):
         a = self._a
         a["velocity"] += 0.5 * dt * self._total_acceleration()
         a["velocity_predicted"][...] = a["velocity"]
+        if self._evolves_density:
+            self._density_full = self._evolve_density(self._density_full, 0.5 * dt * a["density_rate"])
+            a["density"][...] = self._density_full
         if evolve_internal_energy:
             a["internal_energy"] += limited_change(a["internal_energy"], 0.5 * dt * a["internal_energy_rate"])
             a["internal_energy_predicted"][...] = a["internal_energy"]
@@ -340,6 +389,10 @@ class ReferenceBackend(Backend):
             a["internal_energy_predicted"][...] = a["internal_energy"] + limited_change(a["internal_energy"], change)
         if predict_smoothing_length:
             a["smoothing_length"] *= np.exp(a["velocity_divergence"] * dt / 3.0).astype(self.real)
+        if self._evolves_density:
+            half = 0.5 * dt * a["density_rate"]
+            self._density_full = self._evolve_density(self._density_full, half)
+            a["density"][...] = self._evolve_density(self._density_full, half)
 
 
 def softened_kernel(r: np.ndarray, support: float):

@@ -237,7 +237,7 @@ def build(scene, ic, eos, G, rng) -> InitialConditions:
         np.where(is_left, s.internal_energy_left, s.internal_energy_right),
         scene.hydro.eta * (mass / density) ** (1.0 / 3.0),
         material_id=np.where(is_left, ic.material_left, ic.material_right).astype(np.int32),
-        info=info, periodic_box=s.box,
+        info=info, periodic_box=s.box, density=s.eos_factor * density,
     )  # fmt: skip
 
 

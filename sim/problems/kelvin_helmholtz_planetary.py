@@ -122,31 +122,59 @@ class Bands(NamedTuple):
         return WAVENUMBER * 2.0 * self.speed * np.sqrt(rho1 * rho2) / (rho1 + rho2)
 
 
-def bands(scene) -> Bands:
-    """The lattices, densities and internal energies of the scene's bands."""
-    ic = scene.initial_conditions
-    units = Units.from_scene(scene.units)
+class Lattices(NamedTuple):
+    """The set-up's geometry in box sides (x side 1): what the keys alone fix."""
+
+    outer_spacing: float
+    inner_spacing: float
+    inner_row_spacing: float
+    outer_rows: int
+    inner_rows: int
+    inner_layers: int
+    depth: float
+
+    @property
+    def particles(self) -> int:
+        outer_x, outer_z = round(1.0 / self.outer_spacing), round(self.depth / self.outer_spacing)
+        return (
+            2 * outer_x * self.outer_rows * outer_z
+            + round(1.0 / self.inner_spacing) * self.inner_rows * self.inner_layers
+        )
+
+
+def lattices(ic) -> Lattices:
+    """The lattices of an initial_conditions section (bands() adds the thermodynamics)."""
     outer_spacing = 1.0 / ic.resolution
     across = max(4, round(ic.resolution * (ic.density_inner_kg_m3 / ic.density_outer_kg_m3) ** (1.0 / 3.0)))
     inner_spacing = 1.0 / across
     depth = ic.layers * outer_spacing
     inner_layers = max(1, round(depth / inner_spacing))
+    # equal masses: rho_inner s_in dz dy = rho_outer s_out^3
+    row_spacing = (
+        ic.density_outer_kg_m3 * outer_spacing**3 / (ic.density_inner_kg_m3 * inner_spacing * depth / inner_layers)
+    )
     outer_rows = max(1, round(0.25 / outer_spacing))
+    return Lattices(outer_spacing, inner_spacing, row_spacing, outer_rows, max(1, round(0.5 / row_spacing)),
+                    inner_layers, depth)  # fmt: skip
+
+
+def bands(scene) -> Bands:
+    """The lattices, densities and internal energies of the scene's bands."""
+    ic = scene.initial_conditions
+    units = Units.from_scene(scene.units)
+    g = lattices(ic)
     density_outer = ic.density_outer_kg_m3 / units.density_si
-    mass = density_outer * outer_spacing**3
     density_inner = ic.density_inner_kg_m3 / units.density_si
-    row_spacing = mass / (density_inner * inner_spacing * depth / inner_layers)
-    inner_rows = max(1, round(0.5 / row_spacing))
     factor = lattice_density_factor(scene.hydro)  # u solved at each lattice's SPH density: the bulk starts at P0
     u_outer, u_inner = (
         internal_energy_at(m, factor * rho * units.density_si, ic.pressure_Pa, "pressure_Pa") / units.specific_energy_si
         for m, rho in ((ic.material_outer, density_outer), (ic.material_inner, density_inner))
     )
-    box = (1.0, 2 * outer_rows * outer_spacing + inner_rows * row_spacing, depth)
+    box = (1.0, 2 * g.outer_rows * g.outer_spacing + g.inner_rows * g.inner_row_spacing, g.depth)
     speed = ic.shear_speed_m_s / units.speed_si
     return Bands(
-        outer_spacing, inner_spacing, row_spacing, outer_rows, inner_rows, inner_layers, density_outer, density_inner, u_outer,
-        u_inner, speed, box,
+        g.outer_spacing, g.inner_spacing, g.inner_row_spacing, g.outer_rows, g.inner_rows, g.inner_layers,
+        density_outer, density_inner, u_outer, u_inner, speed, box,
     )  # fmt: skip
 
 
@@ -207,7 +235,7 @@ def build(scene, ic, eos, G, rng) -> InitialConditions:
         position, velocity, mass, np.where(is_inner, b.internal_energy_inner, b.internal_energy_outer),
         scene.hydro.eta * (mass / density) ** (1.0 / 3.0),
         material_id=np.where(is_inner, ic.material_inner, ic.material_outer).astype(np.int32),
-        info=info, periodic_box=b.box,
+        info=info, periodic_box=b.box, density=lattice_density_factor(scene.hydro) * density,
     )  # fmt: skip
 
 

@@ -1,0 +1,141 @@
+"""REMIX (hydro.scheme = "remix", kernels/reference/remix.py) on the reference backend: the
+reproducing kernel's identities, exact conservation by the pair terms, the evolved
+density's resume, the interface at rest, and the refusals."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import sim
+from kernels.reference import remix
+from sim.problems import interface
+from sim.scene import SceneError
+
+INTERFACE = "scenes/verify/interface.toml"
+
+
+def remix_scene(**overrides):
+    values = {"run.backend": "reference", "hydro.scheme": "remix", "initial_conditions.resolution": 6}
+    return sim.load_scene(INTERFACE, {**values, **overrides})
+
+
+def shaken(simulation, seed: int, scale: float):
+    """Positions moved by up to scale spacings and random velocities, then the forces again."""
+    rng = np.random.default_rng(seed)
+    b = simulation.backend
+    x = b.get_arrays("position")["position"]
+    spacing = interface.slabs(simulation.scene).spacing_left
+    v = rng.normal(scale=0.1, size=x.shape)
+    b.set_arrays(position=x + rng.uniform(-scale, scale, x.shape) * spacing, velocity=v, velocity_predicted=v)
+    simulation._evaluate_forces()
+    return b
+
+
+def test_reproducing_kernel_and_its_gradient_are_exact_at_fixed_h():
+    """With every h equal (no grad-h terms), on a shaken lattice: sum_j V_j W~_ij = 1,
+    sum_j V_j x_ij W~_ij = 0, and the gradient reproduces a constant and a linear field
+    exactly, to rounding.  G is the gradient in the field point (the paper's and SWIFT's
+    reading), so particle i's own term W~_ii = A_i W(0) contributes V_i W(0) (grad A_i + A_i
+    B_i) to sum_j V_j G_ij = 0, and nothing to sum_j V_j (x_j - x_i) G_ij = identity."""
+    scene = remix_scene(**{"hydro.adaptive": False, "hydro.smoothing_length": 0.2})
+    simulation = sim.Simulation(scene)
+    b = shaken(simulation, 1, 0.05)
+    state, k = b._state(), b._remix
+    assert np.all(k.vacuum == 1.0)  # no free surface: the reproducing kernel alone
+    volume = state["mass"] / state["density"]
+    h = state["smoothing_length"]
+    kernel, gamma = simulation.hydro.kernel, simulation.hydro.kernel.gamma
+    worst = dict(zeroth=0.0, first=0.0, gradient=0.0, linear=0.0)
+    for rows, dx, r in b._pairs():
+        near = (r > 0) & (r < gamma * h[rows, None])
+        w_i = kernel.w(r / (gamma * h[rows, None])) / (gamma * h[rows, None]) ** 3
+        w_j = kernel.w(r / (gamma * h[None, :])) / (gamma * h[None, :]) ** 3
+        w_bar = np.where(near, 0.5 * (w_i + w_j), 0.0)
+        w_bar[np.arange(len(w_bar)), np.arange(rows.start, rows.stop)] = w_i[0, rows.start]  # the self term
+        reproducing = k.A[rows, None] * (1.0 + np.einsum("ib,ijb->ij", k.B[rows], dx)) * w_bar
+        zeroth = reproducing @ volume
+        first = np.einsum("ij,j,ijk->ik", reproducing, volume, dx)
+        pair, g_i, _, _ = remix.reproducing_gradients(kernel, gamma, h, k, rows, dx, r)
+        g_i = np.where(pair[..., None], g_i, 0.0)
+        own = volume[rows, None] * w_i[0, rows.start] * (k.grad_A[rows] + k.A[rows, None] * k.B[rows])
+        gradient = np.einsum("ija,j->ia", g_i, volume) + own
+        linear = np.einsum("ijb,ija,j->iba", -dx, g_i, volume)
+        worst["zeroth"] = max(worst["zeroth"], np.abs(zeroth - 1.0).max())
+        worst["first"] = max(worst["first"], np.abs(first).max() / h.max())
+        worst["gradient"] = max(worst["gradient"], np.abs(gradient).max() * h.max())
+        worst["linear"] = max(worst["linear"], np.abs(linear - np.eye(3)).max())
+    assert max(worst.values()) < 1e-10, worst
+
+
+def test_pair_terms_conserve_momentum_and_energy():
+    """On a shaken two-material lattice with adaptive h and random velocities (viscosity,
+    diffusion and the normalising term all acting): sum m a = 0 and sum m (v.a + du/dt) = 0
+    to rounding, the pair terms being antisymmetric."""
+    simulation = sim.Simulation(remix_scene())
+    b = shaken(simulation, 2, 0.3)
+    p = b.get_arrays("mass", "velocity_predicted", "acceleration_hydro", "internal_energy_rate", "density_rate")
+    m, v, a, du = p["mass"], p["velocity_predicted"], p["acceleration_hydro"], p["internal_energy_rate"]
+    assert np.abs(p["density_rate"]).max() > 0  # the density does evolve here
+    momentum = np.abs((m[:, None] * a).sum(axis=0)).max() / np.abs(m[:, None] * a).sum()
+    power = m * (np.einsum("ia,ia->i", v, a) + du)
+    assert momentum < 1e-13 and abs(power.sum()) / np.abs(power).sum() < 1e-13
+
+
+def test_interface_at_rest_keeps_its_pressure():
+    """Iron against granite at 10 GPa (560 particles), to t = 0.2: the evolved density starts
+    at each slab's own density, so the pressure near the interfaces starts at P0; the pair
+    terms are not zero there, and the slabs ring (r.m.s. P/P0 - 1 within 2 h of the
+    interfaces measured 0.0033 at t = 0.02, 0.085 at 0.2, 0.039 at 1).  The standard
+    scheme's kernel sum smooths the step: 0.55 at t = 0.2 (0.46 at 1).  Asserted at t = 0.2:
+    below 0.15 and below a quarter of the standard scheme's."""
+    results = {}
+    for scheme in ("remix", "standard"):
+        scene = remix_scene(**{"hydro.scheme": scheme, "run.t_end": 0.2})
+        simulation = sim.Simulation(scene)
+        while simulation.time < scene.run.t_end * (1 - 1e-12):
+            simulation.step(min(simulation.dt, scene.run.t_end - simulation.time))
+        results[scheme] = interface.measures(simulation).rms
+    assert results["remix"] < 0.15 and results["remix"] < 0.25 * results["standard"], results
+
+
+def test_resume_is_bit_for_bit(tmp_path):
+    """Two steps, a checkpoint, two more: the same evolved density, velocities and energies
+    as four steps straight."""
+    scene = remix_scene()
+    straight = sim.Simulation(scene)
+    shaken(straight, 3, 0.2)
+    resumed = sim.Simulation(scene)
+    shaken(resumed, 3, 0.2)
+    for _ in range(2):
+        straight.step()
+        resumed.step()
+    again = sim.Simulation(scene, checkpoint=resumed.checkpoint_state())
+    for _ in range(2):
+        straight.step()
+        again.step()
+    names = ("density", "velocity", "internal_energy", "position", "density_rate")
+    first, second = straight.particles(*names), again.particles(*names)
+    for name in names:
+        assert np.array_equal(first[name], second[name]), name
+
+
+def test_a_backend_without_remix_is_one_line():
+    with pytest.raises(SceneError) as error:
+        sim.Simulation(remix_scene(**{"run.backend": "taichi"}))
+    assert "hydro.scheme = 'remix': the taichi backend has standard" in str(error.value)
+    assert "\n" not in str(error.value)
+
+
+@pytest.mark.parametrize(
+    ("override", "message"),
+    [
+        ({"hydro.viscosity_switch": True}, "hydro.viscosity_switch = true"),
+        ({"hydro.interface_density": True}, "hydro.interface_density = true"),
+        ({"timestep.individual": True}, "timestep.individual = true"),
+    ],
+)
+def test_what_remix_does_not_take_yet_is_one_line(override, message):
+    with pytest.raises(SceneError) as error:
+        remix_scene(**override)
+    assert message in str(error.value) and "\n" not in str(error.value)
