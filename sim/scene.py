@@ -510,6 +510,12 @@ def _check_consistency(values: dict[str, dict[str, Any]]) -> None:
     if not hydro["enabled"] and not gravity["enabled"] and not math.isfinite(values["timestep"]["dt_max"]):
         raise SceneError("timestep.dt_max = inf: must be finite when both hydro and gravity are off")
     if hydro["enabled"] and hydro["scheme"] == "remix":
+        for name in ("viscosity_alpha", "viscosity_beta", "balsara"):
+            if hydro[name] != GENERAL["hydro"][name].default:
+                raise SceneError(
+                    f'hydro.{name} = {hydro[name]}: not used by hydro.scheme = "remix", whose viscosity has the '
+                    "paper's constants (alpha 1.5, beta 3, its own Balsara switch); leave it at its default"
+                )
         for option in ("viscosity_switch", "conduction", "interface_density"):
             if hydro[option]:
                 raise SceneError(

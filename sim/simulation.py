@@ -415,9 +415,15 @@ class Simulation:
             )
         if self.hydro:
             h = self.hydro
+            viscosity = (
+                "REMIX (evolved density, reproducing kernels, its own viscosity and diffusion)"
+                if h.scheme == "remix"
+                else f"viscosity alpha = {h.viscosity_alpha:g} beta = {h.viscosity_beta:g}, "
+                f"Balsara {'on' if h.balsara else 'off'}"
+            )
             lines.append(
                 f"hydro: {h.kernel.name} kernel, eta = {h.eta:g}, h {'adaptive' if h.adaptive else 'fixed'} in [{h.h_min:g}, {h.h_max:g}], "
-                f"viscosity alpha = {h.viscosity_alpha:g} beta = {h.viscosity_beta:g}, Balsara {'on' if h.balsara else 'off'}"
+                f"{viscosity}"
             )
             lines.append("materials: " + ", ".join(f"{i} {material_name(i)}" for i in self.materials.ids))
         if self.gravity:

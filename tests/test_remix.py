@@ -46,7 +46,7 @@ def test_reproducing_kernel_and_its_gradient_are_exact_at_fixed_h():
     volume = state["mass"] / state["density"]
     h = state["smoothing_length"]
     kernel, gamma = simulation.hydro.kernel, simulation.hydro.kernel.gamma
-    worst = dict(zeroth=0.0, first=0.0, gradient=0.0, linear=0.0)
+    worst = {"zeroth": 0.0, "first": 0.0, "gradient": 0.0, "linear": 0.0}
     for rows, dx, r in b._pairs():
         near = (r > 0) & (r < gamma * h[rows, None])
         w_i = kernel.w(r / (gamma * h[rows, None])) / (gamma * h[rows, None]) ** 3
@@ -133,6 +133,7 @@ def test_a_backend_without_remix_is_one_line():
         ({"hydro.viscosity_switch": True}, "hydro.viscosity_switch = true"),
         ({"hydro.interface_density": True}, "hydro.interface_density = true"),
         ({"timestep.individual": True}, "timestep.individual = true"),
+        ({"hydro.viscosity_alpha": 2.0}, "hydro.viscosity_alpha = 2.0: not used"),
     ],
 )
 def test_what_remix_does_not_take_yet_is_one_line(override, message):

@@ -309,7 +309,11 @@ def report(run: VerificationRun) -> None:
     curves = []
     for resolution in (32,) if run.quick else (32, 64):
         overrides = {"initial_conditions.resolution": resolution}
-        b = bands(load_scene(SCENES / SCENE, [f"initial_conditions.resolution={resolution}"]))
+        try:
+            b = bands(load_scene(SCENES / SCENE, [f"initial_conditions.resolution={resolution}"]))
+        except SceneError as error:  # the ANEOS tables come with the [planets] extra
+            run.log(f"verify: planetary Kelvin-Helmholtz not run: {error}")
+            return
         series = AmplitudeSeries(b)
         t_end = 0.8 * 2.0 * np.pi / b.growth_rate
         simulation, seconds, energy, _ = run.run(
