@@ -239,9 +239,11 @@ class ReferenceBackend(Backend):
             yield rows, dx.astype(np.float64), r.astype(np.float64)
 
     def _state(self) -> dict:
-        names = ("position", "velocity_predicted", "internal_energy_predicted", "density", "mass",
-                 "smoothing_length", "material_id", "pressure", "sound_speed")  # fmt: skip
-        return {name: self._a[name].astype(np.float64) if name != "material_id" else self._a[name] for name in names}
+        """The arrays REMIX reads, in float64 (material ids as they are)."""
+        names = ("position", "velocity_predicted", "internal_energy_predicted", "density", "mass", "smoothing_length")
+        state = {name: self._a[name].astype(np.float64) for name in (*names, "pressure", "sound_speed")}
+        state["material_id"] = self._a["material_id"]
+        return state
 
     def _remix_forces(self, hydro: HydroParams) -> StageStats:
         a = self._a
