@@ -8,7 +8,7 @@ import pytest
 
 import sim
 from sim.eos import for_material
-from sim.problems.interface import NO_GAS, lattice_density_factor
+from sim.problems.interface import lattice_density_factor
 from sim.problems.kelvin_helmholtz_planetary import WAVENUMBER, bands, growth, mode_amplitude
 from sim.scene import SceneError
 from sim.units import Units
@@ -34,21 +34,22 @@ def test_bands_have_one_mass_their_densities_and_one_pressure(state):
     assert np.all(ic.mass == ic.mass[0])
     inner = ic.material_id == 402
     volume = b.box[0] * b.box[1] * b.box[2]
-    inner_volume = b.inner_rows * b.inner_row_spacing * b.box[0] * b.box[2]
+    g = b.lattices
+    inner_volume = g.inner_rows * g.inner_row_spacing * b.box[0] * b.box[2]
     assert ic.mass[0] * inner.sum() / inner_volume * units.density_si == pytest.approx(10_000.0, rel=1e-12)
     outer_density = ic.mass[0] * (~inner).sum() / (volume - inner_volume) * units.density_si
     assert outer_density == pytest.approx(5000.0, rel=1e-12)
     factor = lattice_density_factor(scene.hydro)
     for material, rho in ((402, 10_000.0), (400, 5000.0)):
         u = ic.internal_energy[ic.material_id == material][0] * units.specific_energy_si
-        pressure = for_material(material, NO_GAS).pressure_sound_speed(np.array([factor * rho]), np.array([u]))[0][0]
+        pressure = for_material(material).pressure_sound_speed(np.array([factor * rho]), np.array([u]))[0][0]
         assert pressure == pytest.approx(ic_section.pressure_Pa, rel=1e-9)
     rows = np.unique(np.round(ic.position[:, 1], 12))
     gaps = np.diff(rows)
-    mean = 0.5 * (b.outer_spacing + b.inner_row_spacing)
+    mean = 0.5 * (g.outer_spacing + g.inner_row_spacing)
     assert np.isclose(gaps, mean, rtol=1e-9).sum() == 2  # the two interfaces
-    assert rows[0] + b.box[1] - rows[-1] == pytest.approx(b.outer_spacing, rel=1e-9)
-    lower, upper = b.interfaces
+    assert rows[0] + b.box[1] - rows[-1] == pytest.approx(g.outer_spacing, rel=1e-9)
+    lower, upper = g.interfaces
     y = ic.position[:, 1]
     assert np.array_equal(inner, (y > lower) & (y < upper))
 

@@ -91,14 +91,6 @@ def kernel_state(pairs, kernel, gamma: float, state: dict, h_max: float) -> Kern
 
     m0 = volume * w_self
     grad_m0 = np.zeros((n, 3))
-    for rows, dx, r in pairs():  # the density pass's extras: own kernel, own support
-        w, dw = _kernel(kernel, r, support[rows, None])
-        near = (r > 0) & (r < support[rows, None])
-        w, dw = np.where(near, w, 0.0), np.where(near, dw, 0.0)
-        unit = np.where(near[..., None], dx / np.where(r > 0, r, 1.0)[..., None], 0.0)
-        m0[rows] += w @ volume
-        grad_m0[rows] = np.einsum("ij,ijk->ik", dw * volume[None, :], unit)
-
     m0_bar = volume * w_self
     m1_bar = np.zeros((n, 3))
     m2_bar = np.zeros((n, 6))
@@ -109,11 +101,15 @@ def kernel_state(pairs, kernel, gamma: float, state: dict, h_max: float) -> Kern
     dh_term_m1 = np.zeros((n, 3))
     dh_term_m2 = np.zeros((n, 6))
     dh, dv, du, drho = np.zeros((n, 3)), np.zeros((n, 3, 3)), np.zeros((n, 3)), np.zeros((n, 3))
-    for rows, dx, r in pairs():  # the gradient pass: pairs within i's support
+    for rows, dx, r in pairs():  # pairs within i's support; a row chunk holds every j of its rows
         near = (r > 0) & (r < support[rows, None])
         w_i, dw_i = _kernel(kernel, r, support[rows, None])
         w_j, dw_j = _kernel(kernel, r, support[None, :])
         unit = np.where(near[..., None], dx / np.where(r > 0, r, 1.0)[..., None], 0.0)
+        # the density pass's extras (own kernel), which the normalised kernel below needs
+        m0[rows] += np.where(near, w_i, 0.0) @ volume
+        grad_m0[rows] = np.einsum("ij,ijk->ik", np.where(near, dw_i, 0.0) * volume[None, :], unit)
+        # the gradient pass
         vj = np.where(near, volume[None, :], 0.0)
         w_bar = 0.5 * (w_i + w_j) * vj
         dw_bar = 0.5 * (dw_i + dw_j)[..., None] * unit * vj[..., None]  # V_j grad_i Wbar

@@ -37,10 +37,11 @@ def create(eos) -> IdealGas | Polytrope:
     raise ValueError(f"unknown equation of state {eos.type!r}; available: ideal_gas, polytrope")
 
 
-def for_material(material_id: int, gas: IdealGas | Polytrope):
-    """The equation of state of one material id; gas: the scene's (for ids 0 and 800)."""
+def for_material(material_id: int, gas: IdealGas | Polytrope | None = None):
+    """The equation of state of one material id; gas: the scene's (for ids 0 and 800; None:
+    no scene gas, as for a planetary material alone)."""
     family = material(int(material_id)).family
-    if material_id == gas.material_id:
+    if gas is not None and material_id == gas.material_id:
         return gas
     if family == "ideal_gas":
         if material_id == 0:

@@ -18,7 +18,6 @@ from typing import TYPE_CHECKING, NamedTuple
 import numpy as np
 
 from ..eos import for_material
-from ..eos.ideal_gas import IdealGas
 from ..eos.materials import material_name
 from ..eos.tillotson import PARAMETERS
 from ..initial_conditions import InitialConditions, cubic_lattice
@@ -28,9 +27,6 @@ from .problem import Ladder, Problem
 
 if TYPE_CHECKING:
     from ..report.verification import VerificationRun
-
-
-NO_GAS = IdealGas(gamma=5.0 / 3.0, material_id=-1)  # matches no material: for_material returns a planetary one
 
 
 def _tillotson(value):
@@ -133,7 +129,7 @@ def internal_energy_at(material_id: int, density: float, pressure: float, key: s
     """u [J/kg] with P(rho, u) = pressure [Pa] for a planetary material (Tillotson, HM80 or
     a SESAME-style table) at density [kg/m^3]: bisection on u (P rises with u at fixed rho).
     key: the scene key that set the pressure, for the error."""
-    eos = for_material(material_id, NO_GAS)
+    eos = for_material(material_id)
 
     def excess(u):
         return float(eos.pressure_sound_speed(density, u)[0][0]) - pressure

@@ -89,8 +89,8 @@ WAVENUMBER = 4.0 * np.pi  # of the seeded mode, for a box side of 1: wavelength 
 FIT_WINDOW = (0.2, 0.7)  # the linear phase, in tau_KH, over which d ln M / dt is fitted
 
 
-class Bands(NamedTuple):
-    """The lattices of the set-up, in code units (box side 1 in x)."""
+class Lattices(NamedTuple):
+    """The set-up's geometry in box sides (x side 1): what the keys alone fix."""
 
     outer_spacing: float
     inner_spacing: float  # in x and, nearly, z
@@ -98,16 +98,11 @@ class Bands(NamedTuple):
     outer_rows: int  # rows of each outer band
     inner_rows: int
     inner_layers: int  # z layers of the inner lattice
-    density_outer: float
-    density_inner: float  # as its lattice has it at equal mass
-    internal_energy_outer: float
-    internal_energy_inner: float
-    speed: float  # U
-    box: tuple[float, float, float]
+    depth: float  # the box's z side
 
     @property
-    def mass(self) -> float:
-        return self.density_outer * self.outer_spacing**3
+    def box(self) -> tuple[float, float, float]:
+        return 1.0, 2 * self.outer_rows * self.outer_spacing + self.inner_rows * self.inner_row_spacing, self.depth
 
     @property
     def interfaces(self) -> tuple[float, float]:
@@ -116,30 +111,10 @@ class Bands(NamedTuple):
         return lower, lower + self.inner_rows * self.inner_row_spacing
 
     @property
-    def growth_rate(self) -> float:
-        """sigma of linear theory (the module docstring) [1/time]."""
-        rho1, rho2 = self.density_inner, self.density_outer
-        return WAVENUMBER * 2.0 * self.speed * np.sqrt(rho1 * rho2) / (rho1 + rho2)
-
-
-class Lattices(NamedTuple):
-    """The set-up's geometry in box sides (x side 1): what the keys alone fix."""
-
-    outer_spacing: float
-    inner_spacing: float
-    inner_row_spacing: float
-    outer_rows: int
-    inner_rows: int
-    inner_layers: int
-    depth: float
-
-    @property
     def particles(self) -> int:
         outer_x, outer_z = round(1.0 / self.outer_spacing), round(self.depth / self.outer_spacing)
-        return (
-            2 * outer_x * self.outer_rows * outer_z
-            + round(1.0 / self.inner_spacing) * self.inner_rows * self.inner_layers
-        )
+        inner_x = round(1.0 / self.inner_spacing)
+        return 2 * outer_x * self.outer_rows * outer_z + inner_x * self.inner_rows * self.inner_layers
 
 
 def lattices(ic) -> Lattices:
@@ -153,16 +128,40 @@ def lattices(ic) -> Lattices:
     row_spacing = (
         ic.density_outer_kg_m3 * outer_spacing**3 / (ic.density_inner_kg_m3 * inner_spacing * depth / inner_layers)
     )
+    inner_rows = max(1, round(0.5 / row_spacing))
     outer_rows = max(1, round(0.25 / outer_spacing))
-    return Lattices(outer_spacing, inner_spacing, row_spacing, outer_rows, max(1, round(0.5 / row_spacing)),
-                    inner_layers, depth)  # fmt: skip
+    return Lattices(outer_spacing, inner_spacing, row_spacing, outer_rows, inner_rows, inner_layers, depth)
+
+
+class Bands(NamedTuple):
+    """The set-up in code units: its lattices and each band's state."""
+
+    lattices: Lattices
+    density_outer: float
+    density_inner: float
+    internal_energy_outer: float
+    internal_energy_inner: float
+    speed: float  # U
+
+    @property
+    def box(self) -> tuple[float, float, float]:
+        return self.lattices.box
+
+    @property
+    def mass(self) -> float:
+        return self.density_outer * self.lattices.outer_spacing**3
+
+    @property
+    def growth_rate(self) -> float:
+        """sigma of linear theory (the module docstring) [1/time]."""
+        rho1, rho2 = self.density_inner, self.density_outer
+        return WAVENUMBER * 2.0 * self.speed * np.sqrt(rho1 * rho2) / (rho1 + rho2)
 
 
 def bands(scene) -> Bands:
     """The lattices, densities and internal energies of the scene's bands."""
     ic = scene.initial_conditions
     units = Units.from_scene(scene.units)
-    g = lattices(ic)
     density_outer = ic.density_outer_kg_m3 / units.density_si
     density_inner = ic.density_inner_kg_m3 / units.density_si
     factor = lattice_density_factor(scene.hydro)  # u solved at each lattice's SPH density: the bulk starts at P0
@@ -170,12 +169,7 @@ def bands(scene) -> Bands:
         internal_energy_at(m, factor * rho * units.density_si, ic.pressure_Pa, "pressure_Pa") / units.specific_energy_si
         for m, rho in ((ic.material_outer, density_outer), (ic.material_inner, density_inner))
     )
-    box = (1.0, 2 * g.outer_rows * g.outer_spacing + g.inner_rows * g.inner_row_spacing, g.depth)
-    speed = ic.shear_speed_m_s / units.speed_si
-    return Bands(
-        g.outer_spacing, g.inner_spacing, g.inner_row_spacing, g.outer_rows, g.inner_rows, g.inner_layers,
-        density_outer, density_inner, u_outer, u_inner, speed, box,
-    )  # fmt: skip
+    return Bands(lattices(ic), density_outer, density_inner, u_outer, u_inner, ic.shear_speed_m_s / units.speed_si)
 
 
 def check(values) -> None:
@@ -205,13 +199,13 @@ def _lattice(nx: int, ny: int, nz: int, row_spacing: float, depth: float, y0: fl
 
 def build(scene, ic, eos, G, rng) -> InitialConditions:
     b = bands(scene)
-    depth = b.box[2]
-    lower_y, upper_y = b.interfaces
-    outer_x, inner_x = round(1.0 / b.outer_spacing), round(1.0 / b.inner_spacing)
-    outer_z = round(depth / b.outer_spacing)
-    lower = _lattice(outer_x, b.outer_rows, outer_z, b.outer_spacing, depth, 0.0)
-    inner = _lattice(inner_x, b.inner_rows, b.inner_layers, b.inner_row_spacing, depth, lower_y)
-    upper = _lattice(outer_x, b.outer_rows, outer_z, b.outer_spacing, depth, upper_y)
+    g = b.lattices
+    lower_y, upper_y = g.interfaces
+    outer_x, inner_x = round(1.0 / g.outer_spacing), round(1.0 / g.inner_spacing)
+    outer_z = round(g.depth / g.outer_spacing)
+    lower = _lattice(outer_x, g.outer_rows, outer_z, g.outer_spacing, g.depth, 0.0)
+    inner = _lattice(inner_x, g.inner_rows, g.inner_layers, g.inner_row_spacing, g.depth, lower_y)
+    upper = _lattice(outer_x, g.outer_rows, outer_z, g.outer_spacing, g.depth, upper_y)
     position = np.concatenate([lower, inner, upper])
     n = len(position)
     is_inner = np.zeros(n, dtype=bool)
@@ -244,7 +238,7 @@ def mode_amplitude(b: Bands, position, velocity, volume) -> float:
     """McNally's M (the module docstring): each particle weighted by its volume and by
     exp(-k |y - y_interface|) about the nearer interface."""
     x, y = position[:, 0], np.mod(position[:, 1], b.box[1])
-    lower, upper = b.interfaces
+    lower, upper = b.lattices.interfaces
     distance = np.where(y < 0.5 * (lower + upper), np.abs(y - lower), np.abs(y - upper))
     weight = volume * np.exp(-WAVENUMBER * distance)
     d = weight.sum()
@@ -310,7 +304,7 @@ def report(run: VerificationRun) -> None:
     for resolution in (32,) if run.quick else (32, 64):
         overrides = {"initial_conditions.resolution": resolution}
         try:
-            b = bands(load_scene(SCENES / SCENE, [f"initial_conditions.resolution={resolution}"]))
+            b = bands(load_scene(SCENES / SCENE, overrides))
         except SceneError as error:  # the ANEOS tables come with the [planets] extra
             run.log(f"verify: planetary Kelvin-Helmholtz not run: {error}")
             return
