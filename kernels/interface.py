@@ -176,7 +176,7 @@ class HydroParams:
     cells_per_support: int  # neighbour-grid cells per support radius (1 or 2; hydro.grid_cells_per_support)
     interface_density: bool  # the density at a material interface from each particle's own material
     interface_iterations: int  # fixed-point iterations of the interface density
-    scheme: str = "standard"  # "remix": evolved density, reproducing kernels (kernels/reference/remix.py)
+    scheme: str = "standard"  # "remix": evolved density, reproducing kernels (kernels/remix.py)
 
 
 KICK_ARRAYS = (

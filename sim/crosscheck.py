@@ -16,13 +16,14 @@ import numpy as np
 from .scene import Scene, validate
 from .simulation import Simulation
 
-# (particle array, label); only those of active stages are compared
+# (particle array, label, stage); only those of active stages are compared (remix: its evolved density's rate)
 QUANTITIES = (
     ("smoothing_length", "smoothing length", "hydro"),
     ("density", "density", "hydro"),
     ("pressure", "pressure", "hydro"),
     ("acceleration_hydro", "SPH acceleration", "hydro"),
     ("internal_energy_rate", "du/dt", "hydro"),
+    ("density_rate", "d rho/dt", "remix"),
     ("acceleration_gravity", "gravity acceleration", "gravity"),
     ("potential", "potential", "gravity"),
 )
@@ -60,8 +61,11 @@ def crosscheck(scene: Scene, backends: list[str], steps: int) -> tuple[list[Diff
     ``steps`` steps taken with the first backend's time steps."""
     first = Simulation(_scene_for(scene, backends[0]))
     # the others start from the first's initial conditions (a settled body is settled once)
-    simulations = [first] + [Simulation(_scene_for(scene, name), initial=first.initial_conditions) for name in backends[1:]]
-    active = {"hydro": first.hydro is not None, "gravity": first.gravity is not None}
+    simulations = [first] + [
+        Simulation(_scene_for(scene, name), initial=first.initial_conditions) for name in backends[1:]
+    ]
+    remix = first.hydro is not None and first.hydro.scheme == "remix"
+    active = {"hydro": first.hydro is not None, "remix": remix, "gravity": first.gravity is not None}
     names = [q for q, _, stage in QUANTITIES if active[stage]]
     labels = {q: label for q, label, _ in QUANTITIES}
     reference = first.particles(*names)

@@ -38,10 +38,12 @@ from . import eos as eos_kernels
 from . import forces as force_kernels
 from . import gravity as gravity_kernels
 from . import integrate, limiter, runtime
+from . import remix as remix_kernels
 from .blocks import block_count
 from .fmm import FastMultipole
 from .gravity import GravityOutput
 from .grid import NeighbourGrid, bounding_box, compute_keys, gather
+from .remix import RemixArrays
 from .sph import SPHArrays
 from .tree import Octree
 from .types import packed
@@ -69,6 +71,7 @@ class TaichiBackend(Backend):
     name = "taichi"
     active_stages = frozenset({"density", "sph_forces", "gravity"})
     gravity_methods = frozenset({"tree", "fmm", "direct"})
+    hydro_schemes = frozenset({"standard", "remix"})
     adaptive_opening = True
 
     def __init__(self, n: int, *, precision: str = "f64", device: str = "cpu", threads: int = 0, periodic_box=None):
@@ -90,6 +93,11 @@ class TaichiBackend(Backend):
         self._tree: Octree | None = None  # built only when gravity uses it
         self._fmm: FastMultipole | None = None  # made only when gravity.method is fmm
         self._periodic_box = ti.math.vec3(*self.periodic_box)
+        # hydro.scheme = "remix": whether the kicks integrate density_rate (known from a
+        # checkpoint's rates too), and whether the density array holds a density to evolve
+        # (given by set_arrays) rather than one for the first density pass to sum
+        self._evolves_density = False
+        self._density_given = False
         self._allocate_particles()
         runtime.register(self)
 
@@ -126,6 +134,8 @@ class TaichiBackend(Backend):
         # sample of positions for the key box, and the device copies that roll a failed step back
         self._corrected_density = self._at_interface = None
         self._limiter_arrays = self._host_inputs = self._sample_order = self._backup = None
+        self._remix_state = None  # REMIX's RemixArrays (remix_arrays)
+        self._density_evolved = None  # REMIX's density at the half kick (integrate.kick_drift)
 
     def resize(self, n: int) -> None:
         """Hold n particles from now on, their arrays undefined until set_arrays (then sort).
@@ -180,6 +190,10 @@ class TaichiBackend(Backend):
                 raise KeyError(f"unknown particle array {name!r}")
             if name == "acceleration_gravity":
                 self._gravity_known = True  # a previous evaluation's (a checkpoint's): the adaptive criterion's scale
+            if name == "density":
+                self._density_given = True
+            if name == "density_rate" and np.any(np.asarray(value) != 0):
+                self._evolves_density = True  # a REMIX run's checkpoint
             dtype = np.int32 if self._kind(name) == "id" else self.real
             shape = (self.n, 3) if self._kind(name) == "position" else (self.n,)
             value = np.ascontiguousarray(value, dtype=dtype)
@@ -221,6 +235,9 @@ class TaichiBackend(Backend):
             kind = self._kind(name)
             gather(self._arrays[name], self._scratch[kind], self._order)
             self._arrays[name], self._scratch[kind] = self._scratch[kind], self._arrays[name]
+        if self._density_evolved is not None:  # a sort comes between kick_drift and kick
+            gather(self._density_evolved, self._scratch["mass"], self._order)
+            self._density_evolved, self._scratch["mass"] = self._scratch["mass"], self._density_evolved
 
     def _position_sample(self) -> np.ndarray:
         """Positions of every (n / SAMPLE_SIZE)-th particle, for the key box."""
@@ -278,11 +295,13 @@ class TaichiBackend(Backend):
         if self._neighbour_list is None and self._lists_fit:
             self._neighbour_list = ti.ndarray(ti.i32, self.n * NEIGHBOUR_LIST_CAPACITY)
         store = self._neighbour_list is not None
+        remix = hydro.scheme == "remix"
         density_kernels.solve_density(
             kind,
             hydro.adaptive,
             store,
             active_only,
+            remix and (self._evolves_density or self._density_given),
             self._sph_arrays(),
             self._grid.tables(),
             self._periodic_box,
@@ -298,6 +317,13 @@ class TaichiBackend(Backend):
         self._listed_active_only = active_only
         if self.periodic:
             self.check_support(constants[0] * float(a["smoothing_length"].to_numpy().max()))
+        if remix:
+            self._evolves_density = True
+            grid = (self._grid.tables(), self._periodic_box, NEIGHBOUR_LIST_CAPACITY, *constants)
+            state = self._remix_arrays()
+            remix_kernels.normalising_sums(kind, store, self._sph_arrays(), state, *grid)
+            sums_type = remix_kernels.moment_sums(self._ti_real)
+            remix_kernels.kernel_state(kind, store, sums_type, self._sph_arrays(), state, *grid, hydro.h_max)
         stats = density_stats(
             a["neighbour_count"].to_numpy(),
             self._candidates.to_numpy(),
@@ -307,6 +333,31 @@ class TaichiBackend(Backend):
         if hydro.interface_density:
             stats.values["interface_particles"] = self._interface_density(hydro, kind, constants)
         return stats
+
+    def _remix_arrays(self):
+        """The RemixArrays pack (made on first use); a pack of one-element arrays, which no
+        kernel reads, for the standard scheme."""
+        if self._remix_state is None:
+            self._remix_state = self._new_remix_arrays(self.n)
+        return packed(RemixArrays, self, **self._remix_state)
+
+    def _new_remix_arrays(self, n: int) -> dict:
+        real = self._ti_real
+        arrays = {
+            "scalars": ti.ndarray(real, (n, len(remix_kernels.SCALARS))),
+            "vectors": ti.Vector.ndarray(3, real, (n, len(remix_kernels.VECTORS))),
+            "matrices": ti.Matrix.ndarray(3, 3, real, (n, len(remix_kernels.MATRICES))),
+            "density_rate": self._arrays["density_rate"],
+        }
+        assert arrays.keys() == RemixArrays.members.keys()
+        return arrays
+
+    def _no_remix_arrays(self):
+        if self._remix_state is not None:
+            return self._remix_arrays()
+        if getattr(self, "_remix_placeholder", None) is None:
+            self._remix_placeholder = self._new_remix_arrays(1)
+        return packed(RemixArrays, self, **self._remix_placeholder)
 
     def density_search_support(self) -> np.ndarray:
         """The largest support radius each particle's smoothing-length solve searched in the
@@ -378,15 +429,21 @@ class TaichiBackend(Backend):
         runtime.check_generation(self._generation)
         a = self._arrays
         _, kind, constants = self._kernel_constants(hydro)
-        force_kernels.balsara_factor(
-            hydro.balsara,
-            a["velocity_divergence"],
-            a["velocity_curl"],
-            a["sound_speed"],
-            a["smoothing_length"],
-            self._balsara,
-        )
-        parameters = (*constants, hydro.viscosity_alpha, hydro.viscosity_beta)
+        remix = hydro.scheme == "remix"
+        if remix:
+            remix_state = self._remix_arrays()
+            remix_kernels.remix_balsara(self._sph_arrays(), remix_state)
+        else:
+            remix_state = self._no_remix_arrays()
+            force_kernels.balsara_factor(
+                hydro.balsara,
+                a["velocity_divergence"],
+                a["velocity_curl"],
+                a["sound_speed"],
+                a["smoothing_length"],
+                self._balsara,
+            )
+        parameters = (*constants, hydro.viscosity_alpha, hydro.viscosity_beta, 1.0 / hydro.eta)
         # the lists of an active_only density pass are fresh for the same active particles
         use_list = self._listed == constants[0] and (active_only or not self._listed_active_only)
         active_cells = self._active_cells(active_only)
@@ -398,8 +455,10 @@ class TaichiBackend(Backend):
                 use_list,
                 hydro.viscosity_switch,
                 hydro.conduction,
+                remix,
                 active_only,
                 self._sph_arrays(),
+                remix_state,
                 self._grid.tables(),
                 self._periodic_box,
                 NEIGHBOUR_LIST_CAPACITY,
@@ -423,8 +482,8 @@ class TaichiBackend(Backend):
             self._incoming,
         )
         force_kernels.partner_forces(
-            kind, hydro.viscosity_switch, hydro.conduction, active_only, self._sph_arrays(), self._periodic_box,
-            *parameters,
+            kind, hydro.viscosity_switch, hydro.conduction, remix, active_only, self._sph_arrays(), remix_state,
+            self._periodic_box, *parameters,
         )  # fmt: skip
         return StageStats({
             "candidates_mean": float(self._candidates.to_numpy().mean()),
@@ -616,11 +675,15 @@ class TaichiBackend(Backend):
 
     def _particles(self):
         """The integrator's Particles argument pack of the current arrays (a sort swaps them)."""
-        return packed(integrate.Particles, self, **{name: self._arrays[name] for name in integrate.Particles.members})
+        if self._evolves_density and self._density_evolved is None:
+            self._density_evolved = ti.ndarray(self._ti_real, self.n)
+        evolved = self._arrays["density"] if self._density_evolved is None else self._density_evolved
+        sources = {**self._arrays, "density_evolved": evolved}
+        return packed(integrate.Particles, self, **{name: sources[name] for name in integrate.Particles.members})
 
     def kick(self, dt: float, evolve_internal_energy: bool) -> None:
         runtime.check_generation(self._generation)
-        integrate.kick(evolve_internal_energy, self._particles(), dt)
+        integrate.kick(evolve_internal_energy, self._evolves_density, self._particles(), dt)
 
     def kick_particles(self, kicked, duration, closing: bool, evolve_internal_energy: bool) -> None:
         runtime.check_generation(self._generation)
@@ -651,4 +714,6 @@ class TaichiBackend(Backend):
         runtime.check_generation(self._generation)
         self._listed = None
         particles = self._particles()
-        integrate.kick_drift(evolve_internal_energy, predict_smoothing_length, particles, self._periodic_box, dt)
+        integrate.kick_drift(
+            evolve_internal_energy, predict_smoothing_length, self._evolves_density, particles, self._periodic_box, dt
+        )

@@ -58,6 +58,7 @@ def solve_density(
     adaptive: ti.template(),
     store: ti.template(),
     active_only: ti.template(),
+    keep_density: ti.template(),
     arrays: SPHArrays,
     tables: GridTables,
     periodic_box: ti.math.vec3,
@@ -74,8 +75,10 @@ def solve_density(
     """Solve each particle's smoothing length (the bracketed Newton iteration above) and
     store its density, Omega, div v and |curl v|, with the neighbour and candidate counts,
     the iterations, the outcome and the largest support searched; with store, list its
-    neighbours for the force pass.  With active_only, a particle that is not active keeps everything (and counts no
-    iterations or candidates)."""
+    neighbours for the force pass.  With active_only, a particle that is not active keeps
+    everything (and counts no iterations or candidates).  With keep_density (an evolved
+    density: REMIX), the density is not replaced by the kernel sum, which sets h alone, and
+    div v and |curl v| are those of the kept density."""
     grid = ti.static(Grid(tables, periodic_box))
     p = ti.static(DensityPass(kind, store, arrays, norm, alpha2, list_capacity))
     for i in arrays.position:
@@ -141,7 +144,10 @@ def solve_density(
         support = gamma * h
         arrays.smoothing_length[i] = h
         rho = sums[0] / (support * support * support)
-        arrays.density[i] = rho
+        if ti.static(keep_density):
+            rho = arrays.density[i]
+        else:
+            arrays.density[i] = rho
         # Omega = 1 + h/(3 rho) d rho/dh; exactly 1 where h does not follow rho.
         omega = 1.0
         if ti.static(adaptive):

@@ -14,8 +14,10 @@ pairs, times the mean Balsara factor (Balsara 1995), which switches viscosity of
 
 import taichi as ti
 
+from . import remix as remix_kernels
 from .grid import NEIGHBOUR_BATCH, GridTables, minimum_image
 from .neighbours import Grid, scan_list, search_grid
+from .remix import RemixArrays
 from .sph import ForcePass, SPHArrays, pair_terms
 from .types import Ints, PairList, Reals
 
@@ -166,7 +168,8 @@ def partner_pairs_and_signal(i, x_image, found: ti.template(), signal: ti.templa
 @ti.func
 def batch_terms(i, x_image, found: ti.template(), n_found, support_i, p: ti.template()):
     """Acceleration and du/dt (a vec4) summed over the first n_found neighbours in found
-    (the buffer of grid.NEIGHBOUR_BATCH), and their largest signal speed; their partner
+    (the buffer of grid.NEIGHBOUR_BATCH), their largest signal speed, and their del^2 u
+    terms and largest alpha_viscosity (conduction) or d rho/dt terms (REMIX); their partner
     pairs are appended on the way.  The first loop stores the signal speeds and the second
     takes their max, so that the first vectorises."""
     terms = ti.math.vec4(0.0)
@@ -175,10 +178,10 @@ def batch_terms(i, x_image, found: ti.template(), n_found, support_i, p: ti.temp
     signal = ti.Vector([0.0] * NEIGHBOUR_BATCH)
     for k in range(n_found):
         j = found[k]
-        a, d, s, switch_terms = pair_terms(i, j, x_image - p.arrays.position[j], support_i, p)
+        a, d, s, switch_terms = p.pair(i, j, x_image - p.arrays.position[j], support_i, p)
         terms += ti.math.vec4(a, d)
         signal[k] = s
-        if ti.static(p.conduction):
+        if ti.static(p.conduction or p.remix):
             laplacian += switch_terms[0]
             alpha_max = ti.max(alpha_max, switch_terms[1])
     v_sig = partner_pairs_and_signal(i, x_image, found, signal, n_found, p)
@@ -189,7 +192,8 @@ def batch_terms(i, x_image, found: ti.template(), n_found, support_i, p: ti.temp
 def force_batch(sums, i, x_image, support, found: ti.template(), n_found, before, p: ti.template()):
     """A batch's acceleration and du/dt added to sums[0:4], its largest signal speed taken
     into sums[4]; with p.conduction its del^2 u terms added to sums[5] and its largest
-    alpha_viscosity taken into sums[6]; its partner pairs appended (batch_terms)."""
+    alpha_viscosity taken into sums[6], under REMIX its d rho/dt added to sums[5]; its
+    partner pairs appended (batch_terms)."""
     terms, signal, switch_terms = batch_terms(i, x_image, found, n_found, support, p)
     return ti.Vector([
         sums[0] + terms[0], sums[1] + terms[1], sums[2] + terms[2], sums[3] + terms[3], ti.max(sums[4], signal),
@@ -234,14 +238,24 @@ def active_in_cube(counts: ti.template(), origin, cell_size, x, half_side):
     return total
 
 
+def force_pass(kind, switch, conduction, remix, arrays, remix_state, parameters):
+    """The ForcePass of a kernel's arguments (parameters: gamma, norm, alpha2, the
+    viscosity's alpha and beta, and REMIX's 1 / eta), evaluated with ti.static."""
+    pair = remix_kernels.pair_terms if remix else pair_terms
+    state = remix_state if remix else None
+    return ForcePass(kind, switch, conduction, arrays, *parameters[:5], pair, remix, state, parameters[5])
+
+
 @ti.kernel
 def sph_forces(
     kind: ti.template(),
     use_list: ti.template(),
     switch: ti.template(),
     conduction: ti.template(),
+    remix: ti.template(),
     active_only: ti.template(),
     arrays: SPHArrays,
+    remix_state: RemixArrays,
     tables: GridTables,
     periodic_box: ti.math.vec3,
     list_capacity: ti.i32,
@@ -253,6 +267,7 @@ def sph_forces(
     alpha2: float,
     viscosity_alpha: float,
     viscosity_beta: float,
+    eta_crit: float,
 ):
     """The pair terms of every neighbour inside i's own support, found in the grid.  A
     neighbour j whose support does not hold i (r_ij >= H_j) will not find i in its own
@@ -268,7 +283,8 @@ def sph_forces(
     active particles on a coarse grid, summed over every corner box, as a summed-area
     table; one cell holds every particle when the filter is off)."""
     grid = ti.static(Grid(tables, periodic_box))
-    p = ti.static(ForcePass(kind, switch, conduction, arrays, gamma, norm, alpha2, viscosity_alpha, viscosity_beta))
+    parameters = ti.static((gamma, norm, alpha2, viscosity_alpha, viscosity_beta, eta_crit))
+    p = ti.static(force_pass(kind, switch, conduction, remix, arrays, remix_state, parameters))
     for i in arrays.position:
         x = arrays.position[i]
         support_i = gamma * arrays.smoothing_length[i]
@@ -298,6 +314,8 @@ def sph_forces(
         if ti.static(conduction):
             arrays.internal_energy_laplacian[i] = sums[5]
             arrays.alpha_viscosity_neighbour_max[i] = ti.max(arrays.alpha_viscosity[i], sums[6])
+        if ti.static(remix):
+            remix_state.density_rate[i] = sums[5]
 
 
 @ti.kernel
@@ -305,19 +323,23 @@ def partner_forces(
     kind: ti.template(),
     switch: ti.template(),
     conduction: ti.template(),
+    remix: ti.template(),
     active_only: ti.template(),
     arrays: SPHArrays,
+    remix_state: RemixArrays,
     periodic_box: ti.math.vec3,
     gamma: float,
     norm: float,
     alpha2: float,
     viscosity_alpha: float,
     viscosity_beta: float,
+    eta_crit: float,
 ):
     """Add to each particle the pair terms of its listed partners (list_partners), whose
     larger support holds it, after those of its own neighbours (with active_only, to the
     active particles alone)."""
-    p = ti.static(ForcePass(kind, switch, conduction, arrays, gamma, norm, alpha2, viscosity_alpha, viscosity_beta))
+    parameters = ti.static((gamma, norm, alpha2, viscosity_alpha, viscosity_beta, eta_crit))
+    p = ti.static(force_pass(kind, switch, conduction, remix, arrays, remix_state, parameters))
     for i in arrays.position:
         if ti.static(active_only):
             if arrays.active[i] == 0:
@@ -325,21 +347,25 @@ def partner_forces(
         x = arrays.position[i]
         support_i = gamma * arrays.smoothing_length[i]
         acc = arrays.acceleration_hydro[i]
-        du = arrays.internal_energy_rate[i]
+        du_dt = arrays.internal_energy_rate[i]
         v_sig = arrays.signal_speed[i]
         alpha_max = 0.0
+        drho_dt = 0.0
         start = arrays.incoming_offset[i]
         for k in range(start, start + arrays.incoming_count[i]):
             partner = arrays.incoming[k]
             dx = minimum_image(x - arrays.position[partner], periodic_box)
-            a, d, s, switch_terms = pair_terms(i, partner, dx, support_i, p)
+            a, d, s, switch_terms = p.pair(i, partner, dx, support_i, p)
             acc += a
-            du += d
+            du_dt += d
             v_sig = ti.max(v_sig, s)
             alpha_max = ti.max(alpha_max, switch_terms[1])  # (a partner is outside H_i: no del^2 u term)
+            drho_dt += switch_terms[0]  # (REMIX's d rho/dt; zero otherwise)
         arrays.acceleration_hydro[i] = acc
-        arrays.internal_energy_rate[i] = du
+        arrays.internal_energy_rate[i] = du_dt
         arrays.signal_speed[i] = v_sig
+        if ti.static(remix):
+            remix_state.density_rate[i] += drho_dt
         if ti.static(conduction):
             arrays.alpha_viscosity_neighbour_max[i] = ti.max(arrays.alpha_viscosity_neighbour_max[i], alpha_max)
         arrays.candidate_count[i] += arrays.incoming_count[i]

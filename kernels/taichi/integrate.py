@@ -21,8 +21,12 @@ Particles = ti.types.argpack(
     signal_speed=Reals,
     potential=Reals,
     density=Reals,
+    density_rate=Reals,
+    density_evolved=Reals,
 )
-"""The particle arrays the integrator and the summary read and write."""
+"""The particle arrays the integrator and the summary read and write (density_evolved: an
+evolved density at the half kick, between kick_drift and kick; any real array when the
+density is not evolved)."""
 
 
 @ti.func
@@ -33,16 +37,25 @@ def limited_change(u, change):
     return ti.max(change, -0.5 * u)  # LIMITED_ENERGY_LOSS
 
 
+@ti.func
+def evolved_density(rho, change):
+    """rho + change, taking at most half of rho (as SWIFT's REMIX kick; its further floor at
+    a particle's own kernel contribution m W(0) is left out)."""
+    return ti.max(rho + change, 0.5 * rho)
+
+
 @ti.kernel
 def kick_drift(
     evolve_u: ti.template(),
     predict_h: ti.template(),
+    evolve_rho: ti.template(),
     particles: Particles,
     periodic_box: ti.math.vec3,
     dt: float,
 ):
     """v(t+dt/2) = v + a dt/2, x(t+dt) = x + v(t+dt/2) dt (wrapped into a periodic box),
-    and the predictions at t+dt (v + a dt, u + du/dt dt) used by the force evaluation."""
+    and the predictions at t+dt (v + a dt, u + du/dt dt, and with evolve_rho rho + d rho/dt
+    dt, the half-kicked rho kept in density_evolved) used by the force evaluation."""
     for i in particles.position:
         a = particles.acceleration_hydro[i] + particles.acceleration_gravity[i] + particles.acceleration_external[i]
         v_half = particles.velocity[i] + 0.5 * dt * a
@@ -61,14 +74,21 @@ def kick_drift(
             particles.internal_energy_predicted[i] = u_half + limited_change(u_half, change)
         if ti.static(predict_h):  # h ~ rho^(-1/3): dh/dt = h div(v) / 3; only a first guess
             particles.smoothing_length[i] *= ti.exp(particles.velocity_divergence[i] * dt / 3.0)
+        if ti.static(evolve_rho):
+            change = 0.5 * dt * particles.density_rate[i]
+            rho_half = evolved_density(particles.density[i], change)
+            particles.density_evolved[i] = rho_half
+            particles.density[i] = evolved_density(rho_half, change)
 
 
 @ti.kernel
 def kick(
     evolve_u: ti.template(),
+    evolve_rho: ti.template(),
     particles: Particles,
     dt: float,
 ):
+    """The closing half kick (with evolve_rho, of the evolved density kept by kick_drift)."""
     for i in particles.velocity:
         a = particles.acceleration_hydro[i] + particles.acceleration_gravity[i] + particles.acceleration_external[i]
         particles.velocity[i] += 0.5 * dt * a
@@ -77,6 +97,8 @@ def kick(
             u = particles.internal_energy[i]
             particles.internal_energy[i] = u + limited_change(u, 0.5 * dt * particles.internal_energy_rate[i])
             particles.internal_energy_predicted[i] = particles.internal_energy[i]
+        if ti.static(evolve_rho):
+            particles.density[i] = evolved_density(particles.density_evolved[i], 0.5 * dt * particles.density_rate[i])
 
 
 @ti.kernel

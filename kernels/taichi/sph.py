@@ -55,11 +55,14 @@ DensityPass = collections.namedtuple("DensityPass", "kind store arrays norm alph
 list_capacity each), the SPHArrays, the kernel's normalisation (and the Gaussian's alpha^2)."""
 
 ForcePass = collections.namedtuple(
-    "ForcePass", "kind switch conduction arrays gamma norm alpha2 viscosity_alpha viscosity_beta"
+    "ForcePass",
+    "kind switch conduction arrays gamma norm alpha2 viscosity_alpha viscosity_beta pair remix remix_state eta_crit",
 )
 """What the force pass's pair terms read: the kernel, whether viscosity is switched
 (alpha per particle) and whether heat is conducted, the SPHArrays, the kernel's support
-factor and normalisation (and the Gaussian's alpha^2), and the viscosity's parameters."""
+factor and normalisation (and the Gaussian's alpha^2), the viscosity's parameters, and the
+scheme: its pair function (pair_terms here, or kernels/taichi/remix.py's), whether it is
+REMIX, its RemixArrays (None otherwise) and 1 / eta, the slope limiter's close-pair scale."""
 
 
 @ti.func
