@@ -224,8 +224,7 @@ class Simulation:
         schemes = backend_class(run.backend).hydro_schemes
         if self.hydro and self.hydro.scheme not in schemes:
             raise SceneError(
-                f"hydro.scheme = {self.hydro.scheme!r}: the {run.backend} backend has {', '.join(sorted(schemes))} "
-                '(remix: run.backend = "reference" so far, a few thousand particles at most)'
+                f"hydro.scheme = {self.hydro.scheme!r}: the {run.backend} backend has {', '.join(sorted(schemes))}"
             )
         self.world = parallel.world()
         threads = self.world.threads(run.threads)
@@ -236,6 +235,11 @@ class Simulation:
             )
 
         self.decomposition = self._decomposition() if self.world.size > 1 else None
+        if self.decomposition is not None and self.hydro and self.hydro.scheme == "remix":
+            raise SceneError(
+                f'hydro.scheme = "remix": not yet under MPI ({self.world.size} ranks; its gradient passes have no halo '
+                "exchange); run it in one process"
+            )
         if self.decomposition == "domains" and self.gravity and self.gravity.tolerance > 0:
             raise SceneError(
                 f"gravity.tolerance = {self.gravity.tolerance:g}: not yet under MPI domains (the locally essential "

@@ -174,6 +174,15 @@ def test_bad_input_under_mpi_is_one_line_and_writes_nothing(tmp_path):
     assert not out.exists()
 
 
+def test_remix_under_mpi_is_one_line_and_writes_nothing(tmp_path):
+    out = tmp_path / "out"
+    result = mpirun(2, "run", SCENE, "--out", str(out), "--set", 'hydro.scheme="remix"', "--quiet")
+    assert result.returncode == 2
+    errors = [line for line in result.stderr.splitlines() if "error" in line]
+    assert len(errors) == 1 and 'hydro.scheme = "remix": not yet under MPI (2 ranks' in errors[0], result.stderr
+    assert not out.exists()
+
+
 def test_a_signal_to_mpiexec_stops_every_rank_at_one_step_with_a_checkpoint(one_process, tmp_path):
     """SIGINT to mpiexec (forwarded to every rank): the ranks agree on the step, write one
     checkpoint together and exit 130; resumed in one process, the run ends as the

@@ -1,7 +1,7 @@
 """REMIX (hydro.scheme = "remix", kernels/remix.py): on the reference backend the
 reproducing kernel's identities, exact conservation by the pair terms, the evolved
-density's resume, the interface at rest and the refusals; the Taichi backend against the
-reference, to rounding, and its resume."""
+density's resume, the interface at rest and the refusals; the Taichi and Warp backends
+against the reference, to rounding, and their resume."""
 
 from __future__ import annotations
 
@@ -127,52 +127,52 @@ def test_resume_is_bit_for_bit(tmp_path):
         assert np.array_equal(first[name], second[name]), name
 
 
-TAICHI_BOUNDS = {"f64": (1e-12, 1e-12), "f32": (2e-5, 1e-4)}
+BOUNDS = {"f64": (1e-12, 1e-12), "f32": (2e-5, 1e-4)}
 
 
 @pytest.mark.parametrize("precision", ["f64", "f32"])
-def test_taichi_agrees_with_the_reference(precision):
-    """The Taichi passes against the reference's, on the shaken two-material lattice with
-    random velocities (every term acting): h, the acceleration, du/dt, d rho/dt and the
-    signal speed per particle, relative to their r.m.s. (measured 1.5e-14 in f64, 5.2e-6
-    in f32, where the reference computes REMIX in float64); then 5 steps from the lattice
-    (velocities measured 8e-14 and 2.3e-5)."""
+def test_fast_backends_agree_with_the_reference(backend, precision):
+    """A fast backend's passes against the reference's, on the shaken two-material lattice
+    with random velocities (every term acting): h, the acceleration, du/dt, d rho/dt and
+    the signal speed per particle, relative to their r.m.s. (measured at most 1.5e-14 in
+    f64, 7.2e-6 in f32, where the reference computes REMIX in float64); then 5 steps from
+    the lattice (velocities measured 8e-14 and 2.3e-5)."""
     overrides = {"run.precision": precision}
     if precision == "f32":  # below the solve's stopping point, which would set the difference
         overrides["hydro.h_tolerance"] = 1e-6
     evaluations = {}
-    for backend in ("reference", "taichi"):
-        simulation = sim.Simulation(remix_scene(**overrides, **{"run.backend": backend}))
+    for name in ("reference", backend):
+        simulation = sim.Simulation(remix_scene(**overrides, **{"run.backend": name}))
         shaken(simulation, 4, 0.3)
         names = ("smoothing_length", "acceleration_hydro", "internal_energy_rate", "density_rate", "signal_speed")
-        evaluations[backend] = simulation.particles(*names)
-    force_bound, step_bound = TAICHI_BOUNDS[precision]
+        evaluations[name] = simulation.particles(*names)
+    force_bound, step_bound = BOUNDS[precision]
     for name, reference in evaluations["reference"].items():
-        assert relative_differences(evaluations["taichi"][name], reference)[0] < force_bound, name
-    initial, final = crosscheck(remix_scene(**overrides), ["reference", "taichi"], 5)
+        assert relative_differences(evaluations[backend][name], reference)[0] < force_bound, name
+    initial, final = crosscheck(remix_scene(**overrides), ["reference", backend], 5)
     assert {d.quantity for d in initial} >= {"density", "SPH acceleration", "d rho/dt"}
     for difference in final:
         assert difference.max_relative < step_bound, difference
 
 
-def test_taichi_agrees_across_a_periodic_planetary_interface():
+def test_backends_agree_across_a_periodic_planetary_interface():
     """SWIFT's Earth-like Kelvin-Helmholtz set-up at its coarsest (ANEOS iron alloy between
-    forsterite, periodic in every axis, so the grid search over the images instead of the
-    neighbour list): the force evaluation and 3 steps agree in f64 (measured 1.6e-13 and
-    2.8e-15 at resolution 16)."""
+    forsterite, periodic in every axis, so Taichi searches the grid over the images instead
+    of its neighbour list): every backend's force evaluation and 3 steps agree in f64
+    (measured 1.1e-13 and 1.3e-15)."""
     scene = sim.load_scene(
         "scenes/verify/kelvin_helmholtz_planetary.toml",
         {"hydro.scheme": "remix", "initial_conditions.resolution": 8, "run.precision": "f64"},
     )
-    initial, final = crosscheck(scene, ["taichi", "reference"], 3)
+    initial, final = crosscheck(scene, [*FAST_BACKENDS, "reference"], 3)
     for difference in initial + final:
         assert difference.max_relative < 1e-11, difference
 
 
-def test_taichi_resume_is_bit_for_bit(tmp_path):
-    """On Taichi the evolved density at the half kick is reordered by each step's sort:
-    two steps, a checkpoint, two more give what four steps straight give."""
-    scene = remix_scene(**{"run.backend": "taichi"})
+def test_fast_backend_resume_is_bit_for_bit(backend):
+    """On a fast backend the evolved density at the half kick is reordered by each step's
+    sort: two steps, a checkpoint, two more give what four steps straight give."""
+    scene = remix_scene(**{"run.backend": backend})
     straight = sim.Simulation(scene)
     shaken(straight, 5, 0.2)
     resumed = sim.Simulation(scene)
@@ -190,12 +190,13 @@ def test_taichi_resume_is_bit_for_bit(tmp_path):
         assert np.array_equal(first[name], second[name]), name
 
 
-@pytest.mark.skipif("warp" not in FAST_BACKENDS, reason="needs the warp backend")
-def test_a_backend_without_remix_is_one_line():
+def test_a_backend_without_remix_is_one_line(monkeypatch):
+    from kernels.taichi import TaichiBackend
+
+    monkeypatch.setattr(TaichiBackend, "hydro_schemes", frozenset({"standard"}))
     with pytest.raises(SceneError) as error:
-        sim.Simulation(remix_scene(**{"run.backend": "warp"}))
-    assert "hydro.scheme = 'remix': the warp backend has standard" in str(error.value)
-    assert "\n" not in str(error.value)
+        sim.Simulation(remix_scene(**{"run.backend": "taichi"}))
+    assert str(error.value) == "hydro.scheme = 'remix': the taichi backend has standard"
 
 
 @pytest.mark.parametrize(

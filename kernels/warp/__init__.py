@@ -35,6 +35,7 @@ from . import eos as eos_kernels
 from . import forces as force_kernels
 from . import gravity as gravity_kernels
 from . import grid, integrate, tree
+from . import remix as remix_kernels
 from .bundle import bundle
 from .sph import pass_structs
 
@@ -49,6 +50,7 @@ def available_devices() -> list[str]:
 
 class WarpBackend(Backend):
     name = "warp"
+    hydro_schemes = frozenset({"standard", "remix"})
 
     def __init__(self, n: int, *, precision: str = "f64", device: str = "cpu", threads: int = 0, periodic_box=None):
         super().__init__(n, precision=precision, device=device, threads=threads, periodic_box=periodic_box)
@@ -76,6 +78,13 @@ class WarpBackend(Backend):
         self._periodic_box = self._vec(*self.periodic_box)
         self._materials = None  # the material table's device arrays (set_materials)
         self._eos_counts = wp.zeros(len(EOS_COUNTS), dtype=int, device=self._device)
+        # hydro.scheme = "remix" (as the Taichi backend's): its state's arrays, made when first
+        # needed; whether the kicks integrate density_rate; whether the density array holds a
+        # density to evolve (given by set_arrays) rather than one for the first pass to sum
+        self._remix = None
+        self._density_evolved = None
+        self._evolves_density = False
+        self._density_given = False
 
     # -- arrays ------------------------------------------------------------------------
     def _kind(self, name: str) -> str:
@@ -100,6 +109,10 @@ class WarpBackend(Backend):
             if value.shape != shape:
                 raise ValueError(f"array {name!r} has shape {value.shape}, expected {shape}")
             wp.copy(self._arrays[name], wp.array(value, dtype=self._arrays[name].dtype, device=self._device))
+            if name == "density":
+                self._density_given = True
+            if name == "density_rate" and np.any(value != 0):
+                self._evolves_density = True  # a REMIX run's checkpoint
 
     def get_arrays(self, *names: str) -> dict[str, np.ndarray]:
         return {name: self._arrays[name].numpy().copy() for name in names}
@@ -152,6 +165,10 @@ class WarpBackend(Backend):
                 self._order,
             )
             self._arrays[name], self._scratch[kind] = self._scratch[kind], self._arrays[name]
+        if self._density_evolved is not None:  # a sort comes between kick_drift and kick
+            gather = grid.gather_kernel(self._density_evolved.dtype)
+            self._launch(gather, self.n, self._density_evolved, self._scratch["real"], self._order)
+            self._density_evolved, self._scratch["real"] = self._scratch["real"], self._density_evolved
 
     def _sph_sources(self, hydro: HydroParams) -> dict:
         """Everything an SPH pass's context may name: the particle arrays, the work arrays
@@ -173,7 +190,19 @@ class WarpBackend(Backend):
             "alpha2": kernel.gaussian_alpha**2,
             **{name: getattr(hydro, name) for name in ("eta", "h_min", "h_max", "h_tolerance", "h_max_iterations")},
             **{name: getattr(hydro, name) for name in ("viscosity_alpha", "viscosity_beta")},
+            **(self._remix or {}),
+            "eta_crit": 1.0 / hydro.eta,
         }
+
+    def _remix_arrays(self) -> dict:
+        """REMIX's state (kernels/warp/remix.py), one array each, made on first use."""
+        if self._remix is None:
+            mat = wp.types.matrix(shape=(3, 3), dtype=self._wp_real)
+            self._remix = {name: self._zeros("real") for name in remix_kernels.SCALARS}
+            self._remix |= {name: self._zeros("vector") for name in remix_kernels.VECTORS}
+            self._remix |= {name: wp.zeros(self.n, dtype=mat, device=self._device) for name in remix_kernels.MATRICES}
+            self._remix |= {name: self._zeros("int") for name in remix_kernels.FLAGS}
+        return self._remix
 
     def _grid_tables(self):
         return self._grid.tables(self._arrays["position"], self._periodic_box)
@@ -193,7 +222,11 @@ class WarpBackend(Backend):
         if not self._grid.built:
             raise RuntimeError("build_grid() must run before density()")
         kernel = hydro.kernel
-        passes = density_kernels.kernels(self._wp_real, kernel.id, hydro.adaptive)
+        remix = hydro.scheme == "remix"
+        keep_density = remix and (self._evolves_density or self._density_given)
+        passes = density_kernels.kernels(self._wp_real, kernel.id, hydro.adaptive, keep_density)
+        if remix:
+            self._remix_arrays()
         sources = self._sph_sources(hydro)
         structs = pass_structs(self._wp_real)
         tables = self._grid_tables()
@@ -201,6 +234,12 @@ class WarpBackend(Backend):
         self._incoming_count.zero_()
         self._launch(passes.velocity_gradients, self.n, bundle(structs.GradientContext, sources), tables)
         self._partners_counted = True
+        if remix:
+            self._evolves_density = True
+            remix_passes = remix_kernels.kernels(self._wp_real, kernel.id)
+            context = bundle(remix_kernels.remix_structs(self._wp_real).RemixContext, sources)
+            self._launch(remix_passes.normalising_sums, self.n, context, tables)
+            self._launch(remix_passes.kernel_state, self.n, context, tables)
         a = self._arrays
         if self.periodic:
             self.check_support(kernel.gamma * float(a["smoothing_length"].numpy().max()))
@@ -243,18 +282,24 @@ class WarpBackend(Backend):
     def sph_forces(self, hydro: HydroParams) -> StageStats:
         a = self._arrays
         kernel = hydro.kernel
+        remix = hydro.scheme == "remix"
         passes = force_kernels.kernels(
-            self._wp_real, kernel.id, hydro.balsara, hydro.viscosity_switch, hydro.conduction
+            self._wp_real, kernel.id, hydro.balsara, hydro.viscosity_switch, hydro.conduction, remix
         )
-        self._launch(
-            passes.balsara_factor,
-            self.n,
-            a["velocity_divergence"],
-            a["velocity_curl"],
-            a["sound_speed"],
-            a["smoothing_length"],
-            self._balsara,
-        )
+        if remix:
+            remix_passes = remix_kernels.kernels(self._wp_real, kernel.id)
+            context = bundle(remix_kernels.remix_structs(self._wp_real).RemixContext, self._sph_sources(hydro))
+            self._launch(remix_passes.balsara, self.n, context)
+        else:
+            self._launch(
+                passes.balsara_factor,
+                self.n,
+                a["velocity_divergence"],
+                a["velocity_curl"],
+                a["sound_speed"],
+                a["smoothing_length"],
+                self._balsara,
+            )
         if not self._partners_counted:
             self._incoming_count.zero_()
             counting = density_kernels.kernels(self._wp_real, kernel.id, hydro.adaptive).count_incoming
@@ -280,7 +325,8 @@ class WarpBackend(Backend):
             self._incoming,
             self._small["dropped"],
         )
-        self._launch(passes.sph_forces, self.n, bundle(structs.ForceContext, sources), tables)
+        force_context = remix_kernels.remix_structs(self._wp_real).ForceContext if remix else structs.ForceContext
+        self._launch(passes.sph_forces, self.n, bundle(force_context, sources), tables)
         return StageStats(
             {
                 "candidates_mean": float(self._candidates.numpy().mean()),
@@ -389,7 +435,11 @@ class WarpBackend(Backend):
 
     def _particles(self):
         """The integrator's struct of the particle arrays (after a sort, new arrays)."""
-        return bundle(integrate.particles_struct(self._wp_real), {**self._arrays, "periodic_box": self._periodic_box})
+        if self._evolves_density and self._density_evolved is None:
+            self._density_evolved = self._zeros("real")
+        evolved = self._arrays["density"] if self._density_evolved is None else self._density_evolved
+        sources = {**self._arrays, "periodic_box": self._periodic_box, "density_evolved": evolved}
+        return bundle(integrate.particles_struct(self._wp_real), sources)
 
     def max_timestep(self, *, cfl, acceleration_factor, hydro, softening, kernel_gamma=1.0) -> float:
         real = self._wp_real
@@ -408,9 +458,11 @@ class WarpBackend(Backend):
         return StateSummary.from_rows(sums.numpy(), counts.numpy())
 
     def kick(self, dt: float, evolve_internal_energy: bool) -> None:
-        kernel = integrate.kick_kernel(self._wp_real, evolve_internal_energy)
+        kernel = integrate.kick_kernel(self._wp_real, evolve_internal_energy, self._evolves_density)
         self._launch(kernel, self.n, self._particles(), self._wp_real(dt))
 
     def kick_drift(self, dt: float, evolve_internal_energy: bool, predict_smoothing_length: bool = False) -> None:
-        kernel = integrate.kick_drift_kernel(self._wp_real, evolve_internal_energy, predict_smoothing_length)
+        kernel = integrate.kick_drift_kernel(
+            self._wp_real, evolve_internal_energy, predict_smoothing_length, self._evolves_density
+        )
         self._launch(kernel, self.n, self._particles(), self._wp_real(dt))

@@ -20,7 +20,9 @@ DensityKernels = collections.namedtuple(
 
 
 @functools.cache
-def kernels(real, kind: int, adaptive: bool) -> DensityKernels:
+def kernels(real, kind: int, adaptive: bool, keep_density: bool = False) -> DensityKernels:
+    """The density passes; with keep_density (an evolved density: REMIX) the solve sets h
+    alone, and the velocity gradients take the kept density."""
     vec = wp.types.vector(3, real)
     w_dw = smoothing_kernel(real, kind)
     tables = grid_tables(real)
@@ -127,7 +129,8 @@ def kernels(real, kind: int, adaptive: bool) -> DensityKernels:
                     it += 1
         support = gamma * h
         c.smoothing_length[i] = h
-        c.density[i] = sum_w / (support * support * support)
+        if wp.static(not keep_density):
+            c.density[i] = sum_w / (support * support * support)
         omega = real(1.0)
         if wp.static(adaptive):
             if outcome == CONVERGED or outcome == NOT_CONVERGED:

@@ -6,6 +6,7 @@ import functools
 
 import warp as wp
 
+from . import remix as remix_kernels
 from .grid import periodic_functions
 from .neighbours import grid_tables, search_grid
 from .sph import pair_force_terms, pass_structs
@@ -46,14 +47,19 @@ ForceKernels = collections.namedtuple("ForceKernels", "balsara_factor collect_in
 
 
 @functools.cache
-def kernels(real, kind: int, balsara_on: bool, switch: bool, conduction: bool) -> ForceKernels:
+def kernels(real, kind: int, balsara_on: bool, switch: bool, conduction: bool, remix: bool = False) -> ForceKernels:
+    """The force pass's kernels; with remix, REMIX's pair terms (kernels/warp/remix.py) and
+    its context, and d rho/dt summed beside du/dt."""
     vec = wp.types.vector(3, real)
-    pair_terms = pair_force_terms(real, kind, switch, conduction)
     _, _, _, minimum_image = periodic_functions(real)
     tables = grid_tables(real)
     structs = pass_structs(real)
     PartnerContext, PartnerSums = structs.PartnerContext, structs.PartnerSums
     ForceContext, ForceSums = structs.ForceContext, structs.ForceSums
+    pair_terms = pair_force_terms(real, kind, switch, conduction)
+    if remix:
+        pair_terms = remix_kernels.pair_force_terms(real, kind)
+        ForceContext = remix_kernels.remix_structs(real).ForceContext
 
     @wp.kernel(module="unique")
     def balsara_factor(
@@ -92,14 +98,16 @@ def kernels(real, kind: int, balsara_on: bool, switch: bool, conduction: bool) -
 
     @wp.func
     def force_pair(sums: ForceSums, i: int, j: int, dx: vec, r2: real, support: real, c: ForceContext):
-        a, d, s, laplacian, alpha_j = pair_terms(i, j, dx, support, c)
+        a, d, s, extra, alpha_j = pair_terms(i, j, dx, support, c)  # extra: del^2 u term, or d rho/dt
         out = sums
         out.acceleration += a
         out.du += d
         out.signal = wp.max(out.signal, s)
         if wp.static(conduction):
-            out.laplacian += laplacian
+            out.laplacian += extra
             out.alpha_max = wp.max(out.alpha_max, alpha_j)
+        if wp.static(remix):
+            out.density_rate += extra
         return out
 
     search_forces = search_grid(real, force_pair, ForceSums, ForceContext, False)
@@ -116,15 +124,17 @@ def kernels(real, kind: int, balsara_on: bool, switch: bool, conduction: bool) -
         du = sums.du
         v_sig = sums.signal
         alpha_max = wp.max(c.alpha_viscosity[i], sums.alpha_max)
+        density_rate = sums.density_rate
         start = c.incoming_offset[i]
         for k in range(start, start + c.incoming_fill[i]):
             partner = c.incoming[k]
             dx = minimum_image(x - c.position[partner], c.periodic_box)
-            a, d, s, _, alpha_j = pair_terms(i, partner, dx, support_i, c)  # no del^2 u term: outside H_i
+            a, d, s, extra, alpha_j = pair_terms(i, partner, dx, support_i, c)  # no del^2 u term: outside H_i
             acc += a
             du += d
             v_sig = wp.max(v_sig, s)
             alpha_max = wp.max(alpha_max, alpha_j)
+            density_rate += extra
         c.acceleration_hydro[i] = acc
         c.internal_energy_rate[i] = du
         c.signal_speed[i] = v_sig
@@ -132,5 +142,7 @@ def kernels(real, kind: int, balsara_on: bool, switch: bool, conduction: bool) -
         if wp.static(conduction):
             c.internal_energy_laplacian[i] = sums.laplacian
             c.alpha_viscosity_neighbour_max[i] = alpha_max
+        if wp.static(remix):
+            c.density_rate[i] = density_rate
 
     return ForceKernels(balsara_factor, collect_incoming, sph_forces)

@@ -29,14 +29,29 @@ def particles_struct(real):
         signal_speed: reals
         potential: reals
         density: reals
+        density_rate: reals
+        density_evolved: reals  # REMIX's density at the half kick (any real array otherwise)
         periodic_box: vec
 
     return Particles
 
 
 @functools.cache
-def kick_drift_kernel(real, evolve_u: bool, predict_h: bool):
+def evolved_density_function(real):
+    @wp.func
+    def evolved_density(rho: real, change: real):
+        """rho + change, taking at most half of rho (as SWIFT's REMIX kick; kernels/taichi/integrate.py)."""
+        return wp.max(rho + change, real(0.5) * rho)
+
+    return evolved_density
+
+
+@functools.cache
+def kick_drift_kernel(real, evolve_u: bool, predict_h: bool, evolve_rho: bool = False):
+    """With evolve_rho, the evolved density too: its half kick kept in density_evolved,
+    its prediction in density."""
     Particles = particles_struct(real)
+    evolved_density = evolved_density_function(real)
 
     @wp.kernel(module="unique")
     def kick_drift(p: Particles, dt: real):
@@ -58,13 +73,19 @@ def kick_drift_kernel(real, evolve_u: bool, predict_h: bool):
             p.internal_energy_predicted[i] = u_half + wp.max(change, real(-0.5) * u_half)
         if wp.static(predict_h):
             p.smoothing_length[i] = p.smoothing_length[i] * wp.exp(p.velocity_divergence[i] * dt / real(3.0))
+        if wp.static(evolve_rho):
+            change = real(0.5) * dt * p.density_rate[i]
+            rho_half = evolved_density(p.density[i], change)
+            p.density_evolved[i] = rho_half
+            p.density[i] = evolved_density(rho_half, change)
 
     return kick_drift
 
 
 @functools.cache
-def kick_kernel(real, evolve_u: bool):
+def kick_kernel(real, evolve_u: bool, evolve_rho: bool = False):
     Particles = particles_struct(real)
+    evolved_density = evolved_density_function(real)
 
     @wp.kernel(module="unique")
     def kick(p: Particles, dt: real):
@@ -76,6 +97,8 @@ def kick_kernel(real, evolve_u: bool):
             u = p.internal_energy[i]
             p.internal_energy[i] = u + wp.max(real(0.5) * dt * p.internal_energy_rate[i], real(-0.5) * u)
             p.internal_energy_predicted[i] = p.internal_energy[i]
+        if wp.static(evolve_rho):
+            p.density[i] = evolved_density(p.density_evolved[i], real(0.5) * dt * p.density_rate[i])
 
     return kick
 

@@ -164,6 +164,7 @@ def pass_structs(real) -> "PassStructs":
         signal: real
         laplacian: real
         alpha_max: real
+        density_rate: real  # REMIX's d rho/dt
 
     return PassStructs(
         DensityContext, DensitySums, GradientContext, GradientSums, InterfaceContext, InterfaceSums,
