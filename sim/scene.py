@@ -177,8 +177,8 @@ GENERAL = {
             "str",
             "standard",
             "SPH scheme: standard (summation density, the options above), or remix (Sandnes et al. 2025, SWIFT's "
-            "REMIX: evolved density, linear-order reproducing kernels, its own viscosity and diffusion; the reference "
-            "backend alone so far)",
+            "REMIX: evolved density, linear-order reproducing kernels, its own viscosity and diffusion; one process, "
+            "global time steps)",
             choices=("standard", "remix"),
         ),
         "internal_energy_floor": Key(

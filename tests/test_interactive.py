@@ -101,6 +101,28 @@ def test_a_live_run_is_the_plain_simulation_bit_for_bit():
         np.testing.assert_array_equal(values, plain[name], err_msg=name)
 
 
+def test_remix_runs_live_as_it_runs_plain_and_keeps_its_own_viscosity():
+    """REMIX (the iron/granite interface on the Taichi backend) stepped in the thread and
+    streamed to the live server gives the plain simulation's numbers, bit for bit; its
+    viscosity is its own, so a change of hydro.viscosity_alpha is one line, and the run
+    goes on."""
+    scene = ("scenes/verify/interface.toml", {"hydro.scheme": "remix", "initial_conditions.resolution": 6})
+    run = live(scene, paused=True, serve=True)
+    try:
+        run.step(2)
+        with pytest.raises(SceneError) as caught:
+            run.set("hydro.viscosity_alpha", 0.5)
+        assert 'hydro.viscosity_alpha = 0.5: not used by hydro.scheme = "remix"' in str(caught.value)
+        assert "\n" not in str(caught.value)
+        run.step(2)
+        live_state = run.simulation.particles("position", "velocity", "internal_energy")
+    finally:
+        run.close()
+    plain = _stepped(scene, [], 4)
+    for name, values in live_state.items():
+        np.testing.assert_array_equal(values, plain[name], err_msg=name)
+
+
 def test_a_queued_change_is_applied_before_the_next_step_and_shows_in_the_result():
     run = live(SOD, paused=True)
     try:

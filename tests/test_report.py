@@ -62,7 +62,10 @@ def test_results_json_has_one_record_per_row_and_point(tmp_path):
 
     gravity = [Row("gravity", "planetsim theta=0.7 quadrupole", 1e-3, 0.2, {"p99": 4e-3, "interactions": float("nan")})]
     precision = [Row("precision", "f32: Sod L1 density", 2e-3, 1.5, {"steps": 40})]
-    verification = [Row("verify", "sedov", 0.05, 9.0, {"particles": 4096, "steps": 300, "measure": "|r / r_s - 1|"})]
+    verification = [
+        Row("verify", "sedov", 0.05, 9.0, {"particles": 4096, "steps": 300, "measure": "|r / r_s - 1|"}),
+        Row("verify", "kh", 0.4, 99.0, {"particles": 9152, "steps": 1076, "measure": "rate", "scheme": "remix"}),
+    ]
     ladder = Ladder("none.toml", ({},), ({},), lambda s: 0.0, "L1 density", secondary=("shock position", None))
     points = [Point("sod", "plain", n, 1.0 + n / 1e4, 1.0 / n, 1e-6, 0.5 / n) for n in (1000, 8000)]
     entries = records(
@@ -71,7 +74,7 @@ def test_results_json_has_one_record_per_row_and_point(tmp_path):
     write(tmp_path / "results.json", entries)
     back = json.loads((tmp_path / "results.json").read_text())["records"]
 
-    assert back == entries and len(back) == 1 + 1 + 1 + 2
+    assert back == entries and len(back) == 1 + 1 + 2 + 2
     first = back[0]
     assert (first["section"], first["problem"], first["metric"]) == (
         "gravity",
@@ -82,6 +85,7 @@ def test_results_json_has_one_record_per_row_and_point(tmp_path):
     assert first["extra"] == {"p99": 4e-3, "interactions": None}
     assert (back[1]["scheme"], back[1]["problem"], back[1]["particles"]) == ("f32", "Sod L1 density", None)
     assert (back[2]["metric"], back[2]["particles"], back[2]["extra"]) == ("|r / r_s - 1|", 4096, {"steps": 300})
+    assert (back[2]["scheme"], back[3]["scheme"], back[3]["extra"]) == ("", "remix", {"steps": 1076})
     sod = [r for r in back if r["section"] == "convergence"]
     assert [(r["scheme"], r["particles"], r["value"]) for r in sod] == [("plain", 1000, 1e-3), ("plain", 8000, 1.25e-4)]
     assert sod[1]["metric"] == "L1 density" and sod[1]["extra"] == {

@@ -110,7 +110,8 @@ def kernels(real, kind: int) -> RemixKernels:
     structs = remix_structs(real)
     RemixContext, NormalisingSums, MomentSums = structs.RemixContext, structs.NormalisingSums, structs.MomentSums
     packed_square, full_matrix = packed_square_functions(real)
-    # constants as values of the kernel's precision (a number written in a kernel is a float32)
+    # constants as values of the kernel's precision: Warp works out an expression of numbers in a kernel
+    # (2.0 * VACUUM_WIDTH**2, VISCOSITY_EPSILON**2) in float32
     vacuum_offset, at_h_max, balsara_floor = real(VACUUM_OFFSET), real(AT_H_MAX), real(1e-4)
     vacuum_denominator = real(2.0 * VACUUM_WIDTH**2)  # the vacuum switch's exp(-(h |B| - offset)^2 / this)
 
@@ -289,7 +290,8 @@ def pair_force_terms(real, kind: int):
     mat = wp.types.matrix(shape=(3, 3), dtype=real)
     w_dw = smoothing_kernel(real, kind)
     ForceContext = remix_structs(real).ForceContext
-    # constants as values of the kernel's precision (a number written in a kernel is a float32)
+    # constants as values of the kernel's precision: Warp works out an expression of numbers in a kernel
+    # (2.0 * VACUUM_WIDTH**2, VISCOSITY_EPSILON**2) in float32
     viscosity_a, viscosity_b = real(VISCOSITY_A), real(VISCOSITY_B)
     viscosity_alpha, viscosity_beta = real(VISCOSITY_ALPHA), real(VISCOSITY_BETA)
     epsilon2 = real(VISCOSITY_EPSILON**2)

@@ -292,38 +292,41 @@ class AmplitudeSeries:
 
 
 SCENE = "verify/kelvin_helmholtz_planetary.toml"
+REPORT_SCHEMES = {"plain": {}, "remix": {"hydro.scheme": "remix"}}
+"""The hydro schemes the report compares here: the scene keys each sets."""
 
 
 def report(run: VerificationRun) -> None:
     """SWIFT's Earth-like set-up at resolutions 32 and 64 (32 in the quick report) to 0.8
-    tau_KH; the figure shows M / M(0) against linear theory, log y."""
+    tau_KH, under the standard scheme and REMIX; the figure shows M / M(0) against linear
+    theory, log y."""
     from ..report.runs import SCENES
     from ..scene import load_scene
 
     curves = []
-    for resolution in (32,) if run.quick else (32, 64):
-        overrides = {"initial_conditions.resolution": resolution}
-        try:
-            b = bands(load_scene(SCENES / SCENE, overrides))
-        except SceneError as error:  # the ANEOS tables come with the [planets] extra
-            run.log(f"verify: planetary Kelvin-Helmholtz not run: {error}")
-            return
-        series = AmplitudeSeries(b)
-        t_end = 0.8 * 2.0 * np.pi / b.growth_rate
-        simulation, seconds, energy, _ = run.run(
-            SCENE, {**overrides, "run.t_end": t_end}, f"kelvin_helmholtz_planetary_{resolution}", observe=series
-        )
-        result = growth(b, series.times, series.amplitudes)
-        measure = (
-            f"abs(rate / sigma - 1): d ln M/dt over {FIT_WINDOW[0]:g}-{FIT_WINDOW[1]:g} tau_KH is {result.rate:.3f} "
-            f"sigma (sharp-interface linear theory); M/M0 at {result.time[-1]:.2f} tau_KH: {result.amplitude[-1]:.3g}; "
-            f"|dE/E| {energy:.1e}"
-        )
-        run.row(f"Kelvin-Helmholtz, planetary (SWIFT's Earth-like), resolution {resolution}", result.deviation,
-                seconds, simulation, measure)  # fmt: skip
-        run.log(f"verify: planetary Kelvin-Helmholtz, resolution {resolution}: rate {result.rate:.3f} sigma "
-                f"({simulation.n} particles, {seconds:.1f} s)")  # fmt: skip
-        curves.append((f"SPH, resolution {resolution} ({simulation.n} particles)", result))
+    for scheme, keys in REPORT_SCHEMES.items():
+        for resolution in (32,) if run.quick else (32, 64):
+            overrides = {"initial_conditions.resolution": resolution, **keys}
+            try:
+                b = bands(load_scene(SCENES / SCENE, overrides))
+            except SceneError as error:  # the ANEOS tables come with the [planets] extra
+                run.log(f"verify: planetary Kelvin-Helmholtz not run: {error}")
+                return
+            series = AmplitudeSeries(b)
+            t_end = 0.8 * 2.0 * np.pi / b.growth_rate
+            name = f"kelvin_helmholtz_planetary_{scheme}_{resolution}"
+            simulation, seconds, energy, _ = run.run(SCENE, {**overrides, "run.t_end": t_end}, name, observe=series)
+            result = growth(b, series.times, series.amplitudes)
+            measure = (
+                f"abs(rate / sigma - 1): d ln M/dt over {FIT_WINDOW[0]:g}-{FIT_WINDOW[1]:g} tau_KH is "
+                f"{result.rate:.3f} sigma (sharp-interface linear theory); M/M0 at {result.time[-1]:.2f} tau_KH: "
+                f"{result.amplitude[-1]:.3g}; |dE/E| {energy:.1e}"
+            )
+            setting = f"Kelvin-Helmholtz, planetary (SWIFT's Earth-like), {scheme}, resolution {resolution}"
+            run.row(setting, result.deviation, seconds, simulation, measure, scheme=scheme)
+            run.log(f"verify: planetary Kelvin-Helmholtz, {scheme}, resolution {resolution}: rate {result.rate:.3f} "
+                    f"sigma ({simulation.n} particles, {seconds:.1f} s)")  # fmt: skip
+            curves.append((f"{scheme}, resolution {resolution} ({simulation.n} particles)", result))
     fine = np.linspace(0.0, 0.8, 81)
 
     def draw(ax):

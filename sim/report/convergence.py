@@ -18,6 +18,7 @@ SCHEMES: dict[str, dict[str, Any]] = {
     "plain": {},
     "switch": {"hydro.viscosity_switch": True},
     "switch + conduction": {"hydro.viscosity_switch": True, "hydro.conduction": True},
+    "remix": {"hydro.scheme": "remix"},
 }
 """The hydro schemes compared: the scene keys each sets (the plain scheme: the defaults)."""
 

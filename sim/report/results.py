@@ -65,9 +65,9 @@ def records(
         scheme, _, problem = r.setting.partition(": ")
         out.append(_record("precision", problem, scheme, problem, r.error, None, r.seconds, r.extra))
     for r in verification:
-        extra = {key: item for key, item in r.extra.items() if key not in ("measure", "particles")}
-        particles = r.extra["particles"]
-        out.append(_record("verification", r.setting, "", r.extra["measure"], r.error, particles, r.seconds, extra))
+        extra = {key: item for key, item in r.extra.items() if key not in ("measure", "particles", "scheme")}
+        particles, scheme = r.extra["particles"], r.extra.get("scheme", "")
+        out.append(_record("verification", r.setting, scheme, r.extra["measure"], r.error, particles, r.seconds, extra))
     for p in points:
         ladder = ladders[p.problem]
         extra = {"max_abs_energy_error": p.energy}

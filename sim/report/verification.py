@@ -36,10 +36,13 @@ class VerificationRun:
         common = {"run.backend": self.backend, "run.precision": self.precision}
         return run_scene(SCENES / scene, {**common, **overrides}, name, self.recordings, observe)
 
-    def row(self, setting: str, error: float, seconds: float, simulation, measure: str, particles=None) -> None:
-        """Add a row of the verification table; particles: the run's count unless given."""
+    def row(
+        self, setting: str, error: float, seconds: float, simulation, measure: str, particles=None, scheme=""
+    ) -> None:
+        """Add a row of the verification table; particles: the run's count unless given;
+        scheme: the hydro scheme the row compares (its name in results.json)."""
         extra = {"particles": simulation.n if particles is None else particles, "steps": simulation.step_count}
-        self.rows.append(Row("verify", setting, error, seconds, {**extra, "measure": measure}))
+        self.rows.append(Row("verify", setting, error, seconds, {**extra, "measure": measure, "scheme": scheme}))
 
     def figure(self, name: str, draw, xlabel: str, ylabel: str, log_y: bool = False) -> None:
         """Draw plots/<name>.png with draw(ax)."""
