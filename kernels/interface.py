@@ -645,11 +645,21 @@ class Backend(abc.ABC):
         self.set_arrays(**changed)
 
     @abc.abstractmethod
-    def kick(self, dt: float, evolve_internal_energy: bool) -> None:
-        """Closing half kick: v += a dt/2, u += du/dt dt/2."""
+    def kick(self, dt: float, evolve_internal_energy: bool, density_floor: float = 0.0) -> None:
+        """Closing half kick: v += a dt/2, u += du/dt dt/2; an evolved density (REMIX) too,
+        by d rho/dt dt/2, taking at most half of it and kept at or above density_floor m /
+        h^3 (density_floor: the kernel's W(0) h^3, so the floor is a particle's own term of
+        its kernel sum, as in SWIFT's REMIX), its rate zeroed where the floor holds it."""
 
     @abc.abstractmethod
-    def kick_drift(self, dt: float, evolve_internal_energy: bool, predict_smoothing_length: bool = False) -> None:
+    def kick_drift(
+        self,
+        dt: float,
+        evolve_internal_energy: bool,
+        predict_smoothing_length: bool = False,
+        density_floor: float = 0.0,
+    ) -> None:
         """Opening half kick, drift x += v dt, and prediction of v and u to the end of the
         step (the force evaluation uses the predicted values).  With hydro the smoothing
-        length guess is advanced with dh/dt = h div(v)/3."""
+        length guess is advanced with dh/dt = h div(v)/3.  An evolved density is kicked as
+        kick() kicks it, and predicted, above the floor of the predicted h."""

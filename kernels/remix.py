@@ -28,9 +28,13 @@ What differs from the standard scheme (hydro.scheme = "remix"):
   Balsara_ij) |v~_ij|.
 
 A particle at h_max takes the standard kernel (A = 1, B = 0), and a pair with one has no
-viscosity, normalising or diffusion terms, as in SWIFT.  The constants are those of the paper and
-SWIFT's ``hydro_parameters.h``.  Pairs: the density and gradient sums of particle i take
-the j within i's support, the force sums the j within either support (SWIFT's loops).
+viscosity, normalising or diffusion terms, as in SWIFT.  The evolved density is kicked as
+SWIFT kicks it: by at most half of itself, and never below a particle's own term of its
+kernel sum, m W(0, h), where its rate is zeroed.  The constants are those of the paper and
+SWIFT's ``hydro_parameters.h``.  Pairs: the density sums of particle i (its h, m0 and grad
+m0) take the j within i's support; the gradient sums (the moments, whose mean kernel is not
+zero where j's support alone reaches i) and the force sums take the j within either
+support, as SWIFT's loops do (its gradient loop is of the force loop's kind).
 """
 
 VISCOSITY_ALPHA = 1.5

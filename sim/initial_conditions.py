@@ -167,7 +167,8 @@ def cubic_lattice(lower, upper, spacing: float) -> np.ndarray:
 
 def polytrope_body(n: int, profile: PolytropeProfile, eos, eta: float, placement: str, rng: np.random.Generator):
     """Equal-mass particles of a polytrope: a uniform ball stretched radially so that
-    the enclosed mass follows the profile; u from P(r) and rho(r)."""
+    the enclosed mass follows the profile; u from P(r) and rho(r).  Returns position,
+    mass, u, h and the profile's density at each particle."""
     ball = uniform_ball(n, placement, rng)
     r_ball = np.linalg.norm(ball, axis=1)
     fraction = np.minimum(r_ball, 1.0) ** 3
@@ -180,7 +181,7 @@ def polytrope_body(n: int, profile: PolytropeProfile, eos, eta: float, placement
     density = profile.density(r_eval)
     internal_energy = eos.internal_energy_of(density, profile.pressure(r_eval))
     smoothing_length = eta * (mass / density) ** (1.0 / 3.0)
-    return position, mass, internal_energy, smoothing_length
+    return position, mass, internal_energy, smoothing_length, density
 
 
 # -- the two-body orbit of an impact -------------------------------------------------------

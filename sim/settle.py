@@ -28,6 +28,13 @@ from .files import StorageError, atomic_path
 CACHE_VERSION = 1  # part of the hash: changing how settling works invalidates the cache
 DAMPING = 2.5  # the damping rate in units of 1 / t_cross
 ARRAYS = ("position", "velocity", "mass", "internal_energy", "smoothing_length", "material_id")
+EVOLVED = ("density",)  # also kept where the density is evolved (hydro.scheme = "remix"): the settled one
+
+
+def kept_arrays(scene) -> tuple[str, ...]:
+    """The arrays of a settled body: ARRAYS, and the evolved density under REMIX, which the
+    run then starts from (a kernel sum in its place would undo the settling)."""
+    return ARRAYS + (EVOLVED if scene.hydro.scheme == "remix" else ())
 
 
 def cache_folder() -> Path:
@@ -55,11 +62,12 @@ def settle_body(scene, role: str, body, radius: float, crossings: float):
     from .simulation import Simulation
 
     path = cache_folder() / f"{role}_{cache_key(scene, role, body, crossings)}.hdf5"
+    names = kept_arrays(scene)
     unreadable = []
     if path.is_file():
         try:
             with h5py.File(path, "r") as f:
-                arrays = {name: f[name][()] for name in ARRAYS}
+                arrays = {name: f[name][()] for name in names}
                 line = f"{role}: settled state from the cache {path} ({f.attrs['summary']})"
             return InitialConditions(**arrays), [line]
         except (OSError, KeyError, ValueError) as error:  # damaged: settled again and rewritten
@@ -83,7 +91,7 @@ def settle_body(scene, role: str, body, radius: float, crossings: float):
         while simulation.time < end:
             report = simulation.step(min(simulation.dt, end - simulation.time))
             bar.update(report.dt)
-    p = simulation.particles(*ARRAYS)
+    p = simulation.particles(*names)
     weights = p["mass"] / p["mass"].sum()
     v_rms = float(np.sqrt(weights @ np.sum(p["velocity"] ** 2, axis=1)))
     v_esc = (
@@ -100,7 +108,7 @@ def settle_body(scene, role: str, body, radius: float, crossings: float):
     try:  # the cache only saves time: a run goes on without it
         path.parent.mkdir(parents=True, exist_ok=True)
         with atomic_path(path) as temporary, h5py.File(temporary, "w") as f:
-            for name in ARRAYS:
+            for name in names:
                 f.create_dataset(name, data=p[name])
             f.attrs["summary"] = summary
     except (OSError, StorageError) as error:

@@ -535,6 +535,15 @@ class Simulation:
         return dt
 
     @property
+    def _density_floor(self) -> float:
+        """The evolved density's floor per unit m / h^3 (REMIX: the kernel's W(0) h^3, a
+        particle's own term of its kernel sum, as in SWIFT); 0 otherwise."""
+        if not (self.hydro and self.hydro.scheme == "remix"):
+            return 0.0
+        kernel = self.hydro.kernel
+        return float(kernel.w(np.zeros(1))[0]) / kernel.gamma**3
+
+    @property
     def evolves_internal_energy(self) -> bool:
         return bool(self.hydro) and not self.materials.barotropic and not self._fixed_internal_energy
 
@@ -544,9 +553,10 @@ class Simulation:
             self._last_big_step = self._block_steps.run(dt)
             return
         evolve_u = self.evolves_internal_energy
-        self._timed("integration", self.backend.kick_drift, dt, evolve_u, bool(self.hydro and self.hydro.adaptive))
+        adaptive, floor = bool(self.hydro and self.hydro.adaptive), self._density_floor
+        self._timed("integration", self.backend.kick_drift, dt, evolve_u, adaptive, floor)
         self._evaluate_forces(dt)
-        self._timed("integration", self.backend.kick, dt, evolve_u)
+        self._timed("integration", self.backend.kick, dt, evolve_u, floor)
         if self.scene.hydro.internal_energy_floor > 0 and self.hydro:
             self._apply_internal_energy_floor()
 

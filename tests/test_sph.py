@@ -29,7 +29,7 @@ def star_and_halo(n: int, seed: int):
     rng = np.random.default_rng(seed)
     n_halo = n // 5
     profile = PolytropeProfile(1.0, 1.0, 1.0, 1.0)
-    body, mass, _, _ = polytrope_body(n - n_halo, profile, IdealGas(2.0), 1.2, "lattice", rng)
+    body, mass, *_ = polytrope_body(n - n_halo, profile, IdealGas(2.0), 1.2, "lattice", rng)
     halo = rng.normal(size=(n_halo, 3)) * 1.5
     position = np.concatenate([body, halo])
     mass = np.concatenate([mass, np.full(n_halo, mass[0] * 0.5)])

@@ -874,11 +874,11 @@ class DomainDecomposition(Backend):
     def external(self, external, active_only: bool = False) -> None:
         self.own.external(external)
 
-    def kick(self, dt: float, evolve_internal_energy: bool) -> None:
-        self.own.kick(dt, evolve_internal_energy)
+    def kick(self, dt: float, evolve_internal_energy: bool, density_floor: float = 0.0) -> None:
+        self.own.kick(dt, evolve_internal_energy, density_floor)
 
-    def kick_drift(self, dt: float, evolve_internal_energy: bool, predict_smoothing_length: bool = False) -> None:
-        self.own.kick_drift(dt, evolve_internal_energy, predict_smoothing_length)
+    def kick_drift(self, dt, evolve_internal_energy, predict_smoothing_length=False, density_floor=0.0) -> None:
+        self.own.kick_drift(dt, evolve_internal_energy, predict_smoothing_length, density_floor)
 
     def max_timestep(self, **criteria) -> float:
         return float(min(self.comm.allgather(self.own.max_timestep(**criteria))))

@@ -147,11 +147,11 @@ class ReplicatedData(Backend):
     def drift_particles(self, dt, offset, evolve_internal_energy, hydro, predict_smoothing_length) -> None:
         self.local.drift_particles(dt, offset, evolve_internal_energy, hydro, predict_smoothing_length)
 
-    def kick(self, dt: float, evolve_internal_energy: bool) -> None:
-        self.local.kick(dt, evolve_internal_energy)
+    def kick(self, dt: float, evolve_internal_energy: bool, density_floor: float = 0.0) -> None:
+        self.local.kick(dt, evolve_internal_energy, density_floor)
 
-    def kick_drift(self, dt: float, evolve_internal_energy: bool, predict_smoothing_length: bool = False) -> None:
-        self.local.kick_drift(dt, evolve_internal_energy, predict_smoothing_length)
+    def kick_drift(self, dt, evolve_internal_energy, predict_smoothing_length=False, density_floor=0.0) -> None:
+        self.local.kick_drift(dt, evolve_internal_energy, predict_smoothing_length, density_floor)
 
     # -- the stages shared out ------------------------------------------------------------
     def density(self, hydro, active_only: bool = False) -> StageStats:

@@ -258,9 +258,22 @@ class ReferenceBackend(Backend):
 
     @staticmethod
     def _evolve_density(rho, change):
-        """rho + change, taking at most half of rho (as SWIFT's REMIX kick; its further floor
-        at a particle's own kernel contribution m W(0) is left out)."""
+        """rho + change, taking at most half of rho (as SWIFT's REMIX kick)."""
         return np.maximum(rho + change, 0.5 * rho)
+
+    def _density_floor(self, density_floor: float) -> np.ndarray:
+        """A particle's own term of its kernel sum, m W(0, h) (Backend.kick)."""
+        h = self._a["smoothing_length"].astype(np.float64)
+        return density_floor * self._a["mass"].astype(np.float64) / h**3
+
+    def _kick_density(self, rho, duration: float, density_floor: float):
+        """The evolved density kicked by density_rate over duration, kept above the floor
+        (where it holds the density, the rate is zeroed, as SWIFT's REMIX does)."""
+        floor = self._density_floor(density_floor)
+        kicked = self._evolve_density(rho, duration * self._a["density_rate"])
+        held = kicked < floor
+        self._a["density_rate"][held] = 0.0
+        return np.where(held, floor, kicked)
 
     # -- forces ------------------------------------------------------------------------
     def sph_forces(self, hydro: HydroParams) -> StageStats:
@@ -365,18 +378,18 @@ class ReferenceBackend(Backend):
         a = self._a
         return a["acceleration_hydro"] + a["acceleration_gravity"] + a["acceleration_external"]
 
-    def kick(self, dt: float, evolve_internal_energy: bool) -> None:
+    def kick(self, dt: float, evolve_internal_energy: bool, density_floor: float = 0.0) -> None:
         a = self._a
         a["velocity"] += 0.5 * dt * self._total_acceleration()
         a["velocity_predicted"][...] = a["velocity"]
         if self._evolves_density:
-            self._density_full = self._evolve_density(self._density_full, 0.5 * dt * a["density_rate"])
+            self._density_full = self._kick_density(self._density_full, 0.5 * dt, density_floor)
             a["density"][...] = self._density_full
         if evolve_internal_energy:
             a["internal_energy"] += limited_change(a["internal_energy"], 0.5 * dt * a["internal_energy_rate"])
             a["internal_energy_predicted"][...] = a["internal_energy"]
 
-    def kick_drift(self, dt: float, evolve_internal_energy: bool, predict_smoothing_length: bool = False) -> None:
+    def kick_drift(self, dt, evolve_internal_energy, predict_smoothing_length=False, density_floor=0.0) -> None:
         a = self._a
         acc = self._total_acceleration()
         a["velocity"] += 0.5 * dt * acc
@@ -389,12 +402,13 @@ class ReferenceBackend(Backend):
             change = 0.5 * dt * a["internal_energy_rate"]
             a["internal_energy"] += limited_change(a["internal_energy"], change)
             a["internal_energy_predicted"][...] = a["internal_energy"] + limited_change(a["internal_energy"], change)
+        if self._evolves_density:  # kicked with the h of the kick, predicted above the floor of the predicted h
+            self._density_full = self._kick_density(self._density_full, 0.5 * dt, density_floor)
         if predict_smoothing_length:
             a["smoothing_length"] *= np.exp(a["velocity_divergence"] * dt / 3.0).astype(self.real)
         if self._evolves_density:
-            half = 0.5 * dt * a["density_rate"]
-            self._density_full = self._evolve_density(self._density_full, half)
-            a["density"][...] = self._evolve_density(self._density_full, half)
+            predicted = self._evolve_density(self._density_full, 0.5 * dt * a["density_rate"])
+            a["density"][...] = np.maximum(predicted, self._density_floor(density_floor))
 
 
 def softened_kernel(r: np.ndarray, support: float):

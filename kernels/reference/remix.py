@@ -48,8 +48,9 @@ def _kernel(kernel, r, support):
 
 
 def kernel_state(pairs, kernel, gamma: float, state: dict, h_max: float) -> KernelState:
-    """The density pass's m0 and grad m0 and the gradient pass's moments, reproducing
-    kernel and gradients.  pairs() yields (rows, dx, r) for row chunks (dx = x_i - x_j,
+    """The density pass's m0 and grad m0 (the j within i's support) and the gradient
+    pass's moments, reproducing kernel and gradients (the j within either support, as
+    SWIFT's gradient loop takes them).  pairs() yields (rows, dx, r) for row chunks (dx = x_i - x_j,
     nearest image); state: the arrays (float64) position, velocity_predicted,
     internal_energy_predicted, density (the evolved one), mass, smoothing_length,
     material_id."""
@@ -72,7 +73,7 @@ def kernel_state(pairs, kernel, gamma: float, state: dict, h_max: float) -> Kern
     dh_term_m1 = np.zeros((n, 3))
     dh_term_m2 = np.zeros((n, 6))
     dh, dv, du, drho = np.zeros((n, 3)), np.zeros((n, 3, 3)), np.zeros((n, 3)), np.zeros((n, 3))
-    for rows, dx, r in pairs():  # pairs within i's support; a row chunk holds every j of its rows
+    for rows, dx, r in pairs():  # a row chunk holds every j of its rows
         near = (r > 0) & (r < support[rows, None])
         w_i, dw_i = _kernel(kernel, r, support[rows, None])
         w_j, dw_j = _kernel(kernel, r, support[None, :])
@@ -80,10 +81,13 @@ def kernel_state(pairs, kernel, gamma: float, state: dict, h_max: float) -> Kern
         # the density pass's extras (own kernel), which the normalised kernel below needs
         m0[rows] += np.where(near, w_i, 0.0) @ volume
         grad_m0[rows] = np.einsum("ij,ijk->ik", np.where(near, dw_i, 0.0) * volume[None, :], unit)
-        # the gradient pass
-        vj = np.where(near, volume[None, :], 0.0)
+        # the gradient pass: every j within either support (the mean kernel is not zero where j's
+        # alone reaches i; the terms of i's own kernel are)
+        either = (r > 0) & ((r < support[rows, None]) | (r < support[None, :]))
+        vj = np.where(either, volume[None, :], 0.0)
         w_bar = 0.5 * (w_i + w_j) * vj
-        dw_bar = 0.5 * (dw_i + dw_j)[..., None] * unit * vj[..., None]  # V_j grad_i Wbar
+        unit_either = np.where(either[..., None], dx / np.where(r > 0, r, 1.0)[..., None], 0.0)
+        dw_bar = 0.5 * (dw_i + dw_j)[..., None] * unit_either * vj[..., None]  # V_j grad_i Wbar
         dw_dh = 0.5 * (-(3.0 * w_i + r * dw_i) / h[rows, None]) * vj  # V_j dWbar/dh_i (W_j has no h_i)
         xx = np.stack([dx[..., a] * dx[..., b] for a, b in PAIRS], axis=-1)
         m0_bar[rows] += w_bar.sum(axis=1)

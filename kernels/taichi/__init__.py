@@ -37,7 +37,7 @@ from . import density as density_kernels
 from . import eos as eos_kernels
 from . import forces as force_kernels
 from . import gravity as gravity_kernels
-from . import integrate, limiter, runtime
+from . import integrate, limiter, partners, runtime
 from . import remix as remix_kernels
 from .blocks import block_count
 from .fmm import FastMultipole
@@ -321,7 +321,7 @@ class TaichiBackend(Backend):
             self._evolves_density = True
             grid = (self._grid.tables(), self._periodic_box, NEIGHBOUR_LIST_CAPACITY, *constants)
             state = self._remix_arrays()
-            remix_kernels.normalising_sums(kind, store, self._sph_arrays(), state, *grid)
+            self._partner_lists(lambda: remix_kernels.normalising_sums(kind, store, self._sph_arrays(), state, *grid))
             sums_type = remix_kernels.moment_sums(self._ti_real)
             remix_kernels.kernel_state(kind, store, sums_type, self._sph_arrays(), state, *grid, hydro.h_max)
         stats = density_stats(
@@ -447,10 +447,8 @@ class TaichiBackend(Backend):
         # the lists of an active_only density pass are fresh for the same active particles
         use_list = self._listed == constants[0] and (active_only or not self._listed_active_only)
         active_cells = self._active_cells(active_only)
-        while True:  # once, unless the pair list was too short (then it is grown and the pass rerun)
-            self._incoming_count.fill(0)
-            self._pair_total.fill(0)
-            force_kernels.sph_forces(
+        total = self._partner_lists(
+            lambda: force_kernels.sph_forces(
                 kind,
                 use_list,
                 hydro.viscosity_switch,
@@ -465,21 +463,6 @@ class TaichiBackend(Backend):
                 *active_cells,
                 *parameters,
             )
-            total = int(self._pair_total.to_numpy()[0])
-            if total <= self._partner_pairs.shape[0]:
-                break
-            self._partner_pairs = ti.Vector.ndarray(2, ti.i32, int(total * 1.25) + 1)
-        force_kernels.exclusive_scan(self._incoming_count, self._incoming_offset, self._pair_total)
-        if total > self._incoming.shape[0]:
-            self._incoming = ti.ndarray(ti.i32, int(total * 1.25) + 1)
-        self._incoming_fill.fill(0)
-        force_kernels.list_partners(
-            self._partner_pairs,
-            self._pair_total,
-            self._incoming_count,
-            self._incoming_offset,
-            self._incoming_fill,
-            self._incoming,
         )
         force_kernels.partner_forces(
             kind, hydro.viscosity_switch, hydro.conduction, remix, active_only, self._sph_arrays(), remix_state,
@@ -489,6 +472,32 @@ class TaichiBackend(Backend):
             "candidates_mean": float(self._candidates.to_numpy().mean()),
             "listed_partners_mean": total / self.n,
         })  # fmt: skip
+
+    def _partner_lists(self, search) -> int:
+        """Run search, a pass that appends partner pairs (kernels/taichi/partners.py), once,
+        or again with a longer pair list while its pairs did not fit; then sort them into
+        one list per particle.  Returns the number of pairs."""
+        while True:
+            self._incoming_count.fill(0)
+            self._pair_total.fill(0)
+            search()
+            total = int(self._pair_total.to_numpy()[0])
+            if total <= self._partner_pairs.shape[0]:
+                break
+            self._partner_pairs = ti.Vector.ndarray(2, ti.i32, int(total * 1.25) + 1)
+        partners.exclusive_scan(self._incoming_count, self._incoming_offset, self._pair_total)
+        if total > self._incoming.shape[0]:
+            self._incoming = ti.ndarray(ti.i32, int(total * 1.25) + 1)
+        self._incoming_fill.fill(0)
+        partners.list_partners(
+            self._partner_pairs,
+            self._pair_total,
+            self._incoming_count,
+            self._incoming_offset,
+            self._incoming_fill,
+            self._incoming,
+        )
+        return total
 
     def _active_cells(self, active_only: bool) -> tuple:
         """sph_forces' filter of the particles that are not active (forces.active_in_cube):
@@ -681,9 +690,9 @@ class TaichiBackend(Backend):
         sources = {**self._arrays, "density_evolved": evolved}
         return packed(integrate.Particles, self, **{name: sources[name] for name in integrate.Particles.members})
 
-    def kick(self, dt: float, evolve_internal_energy: bool) -> None:
+    def kick(self, dt: float, evolve_internal_energy: bool, density_floor: float = 0.0) -> None:
         runtime.check_generation(self._generation)
-        integrate.kick(evolve_internal_energy, self._evolves_density, self._particles(), dt)
+        integrate.kick(evolve_internal_energy, self._evolves_density, self._particles(), dt, density_floor)
 
     def kick_particles(self, kicked, duration, closing: bool, evolve_internal_energy: bool) -> None:
         runtime.check_generation(self._generation)
@@ -710,10 +719,16 @@ class TaichiBackend(Backend):
             self._host_inputs = (ti.ndarray(ti.i32, self.n), ti.ndarray(self._ti_real, self.n))
         return self._host_inputs
 
-    def kick_drift(self, dt: float, evolve_internal_energy: bool, predict_smoothing_length: bool = False) -> None:
+    def kick_drift(self, dt, evolve_internal_energy, predict_smoothing_length=False, density_floor=0.0) -> None:
         runtime.check_generation(self._generation)
         self._listed = None
         particles = self._particles()
         integrate.kick_drift(
-            evolve_internal_energy, predict_smoothing_length, self._evolves_density, particles, self._periodic_box, dt
+            evolve_internal_energy,
+            predict_smoothing_length,
+            self._evolves_density,
+            particles,
+            self._periodic_box,
+            dt,
+            density_floor,
         )

@@ -39,9 +39,27 @@ def limited_change(u, change):
 
 @ti.func
 def evolved_density(rho, change):
-    """rho + change, taking at most half of rho (as SWIFT's REMIX kick; its further floor at
-    a particle's own kernel contribution m W(0) is left out)."""
+    """rho + change, taking at most half of rho (as SWIFT's REMIX kick)."""
     return ti.max(rho + change, 0.5 * rho)
+
+
+@ti.func
+def density_floor_of(particles: ti.template(), i, density_floor):
+    """Particle i's own term of its kernel sum, m W(0, h) (kernels/interface.py, Backend.kick)."""
+    h = particles.smoothing_length[i]
+    return density_floor * particles.mass[i] / (h * h * h)
+
+
+@ti.func
+def kick_density(particles: ti.template(), i, rho, duration, density_floor):
+    """The evolved density rho kicked by density_rate over duration, kept above the floor
+    (where it holds the density, the rate is zeroed, as SWIFT's REMIX does)."""
+    kicked = evolved_density(rho, duration * particles.density_rate[i])
+    floor = density_floor_of(particles, i, density_floor)
+    if kicked < floor:
+        kicked = floor
+        particles.density_rate[i] = 0.0
+    return kicked
 
 
 @ti.kernel
@@ -52,10 +70,12 @@ def kick_drift(
     particles: Particles,
     periodic_box: ti.math.vec3,
     dt: float,
+    density_floor: float,
 ):
     """v(t+dt/2) = v + a dt/2, x(t+dt) = x + v(t+dt/2) dt (wrapped into a periodic box),
     and the predictions at t+dt (v + a dt, u + du/dt dt, and with evolve_rho rho + d rho/dt
-    dt, the half-kicked rho kept in density_evolved) used by the force evaluation."""
+    dt, the half-kicked rho kept in density_evolved, each above its floor: kick_density)
+    used by the force evaluation."""
     for i in particles.position:
         a = particles.acceleration_hydro[i] + particles.acceleration_gravity[i] + particles.acceleration_external[i]
         v_half = particles.velocity[i] + 0.5 * dt * a
@@ -72,13 +92,15 @@ def kick_drift(
             u_half = u + limited_change(u, change)
             particles.internal_energy[i] = u_half
             particles.internal_energy_predicted[i] = u_half + limited_change(u_half, change)
+        rho_half = 0.0
+        if ti.static(evolve_rho):  # kicked with the h of the kick, predicted above the floor of the predicted h
+            rho_half = kick_density(particles, i, particles.density[i], 0.5 * dt, density_floor)
+            particles.density_evolved[i] = rho_half
         if ti.static(predict_h):  # h ~ rho^(-1/3): dh/dt = h div(v) / 3; only a first guess
             particles.smoothing_length[i] *= ti.exp(particles.velocity_divergence[i] * dt / 3.0)
         if ti.static(evolve_rho):
-            change = 0.5 * dt * particles.density_rate[i]
-            rho_half = evolved_density(particles.density[i], change)
-            particles.density_evolved[i] = rho_half
-            particles.density[i] = evolved_density(rho_half, change)
+            predicted = evolved_density(rho_half, 0.5 * dt * particles.density_rate[i])
+            particles.density[i] = ti.max(predicted, density_floor_of(particles, i, density_floor))
 
 
 @ti.kernel
@@ -87,6 +109,7 @@ def kick(
     evolve_rho: ti.template(),
     particles: Particles,
     dt: float,
+    density_floor: float,
 ):
     """The closing half kick (with evolve_rho, of the evolved density kept by kick_drift)."""
     for i in particles.velocity:
@@ -98,7 +121,7 @@ def kick(
             particles.internal_energy[i] = u + limited_change(u, 0.5 * dt * particles.internal_energy_rate[i])
             particles.internal_energy_predicted[i] = particles.internal_energy[i]
         if ti.static(evolve_rho):
-            particles.density[i] = evolved_density(particles.density_evolved[i], 0.5 * dt * particles.density_rate[i])
+            particles.density[i] = kick_density(particles, i, particles.density_evolved[i], 0.5 * dt, density_floor)
 
 
 @ti.kernel

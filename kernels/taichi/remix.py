@@ -11,8 +11,10 @@ The passes mirror kernels/reference/remix.py, which they are checked against:
     remix_balsara      |div v| / (|div v| + |curl v| + 1e-4 c / h) from those gradients
     pair_terms         dv/dt, du/dt, d rho/dt and v_sig of one pair, within either support
 
-Both passes take the j within i's own support, as the reference does (the neighbour list of
-the density pass where it holds them all, else a search of the grid).
+The first pass takes the j within i's own support; the second every j within either
+support, as SWIFT's gradient loop does (its mean kernel is not zero where only j's support
+reaches i): i's own neighbours (the density pass's list where it holds them all, else a
+search of the grid) and the partners the first pass lists for it (kernels/taichi/partners.py).
 """
 
 import collections
@@ -35,8 +37,9 @@ from ..remix import (
     VISCOSITY_BETA,
     VISCOSITY_EPSILON,
 )
-from .grid import GridTables
+from .grid import NEIGHBOUR_BATCH, GridTables, minimum_image
 from .neighbours import Grid, scan_list, search_grid
+from .partners import append_partners
 from .sph import SPHArrays, kernel_w_dw
 from .types import Reals
 
@@ -110,7 +113,10 @@ def full_matrix(packed):
 
 @ti.func
 def normalising_batch(sums, i, x_image, support, found: ti.template(), n_found, before, p: ti.template()):
-    """A batch's terms of m0 (sums[0]) and grad m0 (sums[1:4]), own kernel."""
+    """A batch's terms of m0 (sums[0]) and grad m0 (sums[1:4]), own kernel; the batch's
+    neighbours whose support does not hold i get i as a partner (append_partners)."""
+    partners = ti.Vector([0] * NEIGHBOUR_BATCH, dt=ti.i32)
+    n_partners = 0
     for k in range(n_found):
         j = found[k]
         dx = x_image - p.arrays.position[j]
@@ -119,44 +125,52 @@ def normalising_batch(sums, i, x_image, support, found: ti.template(), n_found, 
         volume = p.arrays.mass[j] / p.arrays.density[j]
         gradient = volume * wd[1] * dx / r
         sums += ti.Vector([volume * wd[0], gradient[0], gradient[1], gradient[2]])
+        support_j = p.gamma * p.arrays.smoothing_length[j]
+        partners[n_partners] = j  # kept only if a partner: no branch
+        n_partners += ti.select(r >= support_j, 1, 0)
+    append_partners(i, partners, n_partners, p)
+    return sums
+
+
+@ti.func
+def moment_pair(sums, i, j, dx, support, p: ti.template()):
+    """j's terms (at separation dx = x_i - x_j, inside either support) of i's moment_sums."""
+    h_i = p.arrays.smoothing_length[i]
+    m0_i = p.state.scalars[i, M0]
+    r = dx.norm()
+    unit = dx / r
+    h_j = p.arrays.smoothing_length[j]
+    volume = p.arrays.mass[j] / p.arrays.density[j]
+    own = kernel_at(p.kind, r, support, p.norm, p.alpha2)  # zero beyond i's support, and so what follows from it
+    other = kernel_at(p.kind, r, p.gamma * h_j, p.norm, p.alpha2)
+    w_bar = 0.5 * (own[0] + other[0]) * volume
+    dw_bar = 0.5 * (own[1] + other[1]) * volume * unit
+    dw_dh = 0.5 * (-(3.0 * own[0] + r * own[1]) / h_i) * volume
+    square = packed_square(dx)
+    sums.m0_bar += w_bar
+    sums.m1_bar += w_bar * dx
+    sums.m2_bar += w_bar * square
+    sums.grad_m0_bar += dw_bar
+    sums.grad_m1_bar += dw_bar.outer_product(dx)
+    sums.grad_m2_bar += dw_bar.outer_product(square)
+    sums.dh_m0 += dw_dh
+    sums.dh_m1 += dw_dh * dx
+    sums.dh_m2 += dw_dh * square
+    normalised = (own[1] / m0_i * unit - own[0] / (m0_i * m0_i) * p.state.vectors[i, GRAD_M0]) * volume
+    same = ti.select(p.arrays.material_id[j] == p.arrays.material_id[i], 1.0, 0.0)
+    sums.dh += (h_j - h_i) * normalised
+    sums.du += same * (p.arrays.internal_energy_predicted[j] - p.arrays.internal_energy_predicted[i]) * normalised
+    sums.drho += same * (p.arrays.density[j] - p.arrays.density[i]) * normalised
+    sums.dv += normalised.outer_product(p.arrays.velocity_predicted[j] - p.arrays.velocity_predicted[i])
     return sums
 
 
 @ti.func
 def moment_batch(sums, i, x_image, support, found: ti.template(), n_found, before, p: ti.template()):
     """A batch's terms of the moment_sums."""
-    h_i = p.arrays.smoothing_length[i]
-    m0_i = p.state.scalars[i, M0]
-    grad_m0_i = p.state.vectors[i, GRAD_M0]
-    material = p.arrays.material_id[i]
     for k in range(n_found):
         j = found[k]
-        dx = x_image - p.arrays.position[j]
-        r = dx.norm()
-        unit = dx / r
-        h_j = p.arrays.smoothing_length[j]
-        volume = p.arrays.mass[j] / p.arrays.density[j]
-        own = kernel_at(p.kind, r, support, p.norm, p.alpha2)
-        other = kernel_at(p.kind, r, p.gamma * h_j, p.norm, p.alpha2)
-        w_bar = 0.5 * (own[0] + other[0]) * volume
-        dw_bar = 0.5 * (own[1] + other[1]) * volume * unit
-        dw_dh = 0.5 * (-(3.0 * own[0] + r * own[1]) / h_i) * volume
-        square = packed_square(dx)
-        sums.m0_bar += w_bar
-        sums.m1_bar += w_bar * dx
-        sums.m2_bar += w_bar * square
-        sums.grad_m0_bar += dw_bar
-        sums.grad_m1_bar += dw_bar.outer_product(dx)
-        sums.grad_m2_bar += dw_bar.outer_product(square)
-        sums.dh_m0 += dw_dh
-        sums.dh_m1 += dw_dh * dx
-        sums.dh_m2 += dw_dh * square
-        normalised = (own[1] / m0_i * unit - own[0] / (m0_i * m0_i) * grad_m0_i) * volume
-        same = ti.select(p.arrays.material_id[j] == material, 1.0, 0.0)
-        sums.dh += (h_j - h_i) * normalised
-        sums.du += same * (p.arrays.internal_energy_predicted[j] - p.arrays.internal_energy_predicted[i]) * normalised
-        sums.drho += same * (p.arrays.density[j] - p.arrays.density[i]) * normalised
-        sums.dv += normalised.outer_product(p.arrays.velocity_predicted[j] - p.arrays.velocity_predicted[i])
+        sums = moment_pair(sums, i, j, x_image - p.arrays.position[j], support, p)
     return sums
 
 
@@ -193,7 +207,9 @@ def normalising_sums(
     norm: float,
     alpha2: float,
 ):
-    """m0 and grad m0 of every particle, from the density in arrays.density (the evolved one)."""
+    """m0 and grad m0 of every particle, from the density in arrays.density (the evolved one),
+    and the partner pairs of the moments' pass (append_partners: partner_pairs, pair_total
+    and incoming_count zero on entry)."""
     grid = ti.static(Grid(tables, periodic_box))
     p = ti.static(RemixPass(kind, arrays, state, gamma, norm, alpha2))
     for i in arrays.position:
@@ -220,7 +236,8 @@ def kernel_state(
     alpha2: float,
     h_max: float,
 ):
-    """The moments and gradients of every particle (normalising_sums first; sums_type: the
+    """The moments and gradients of every particle over its own neighbours and its listed
+    partners (normalising_sums and partners.list_partners first; sums_type: the
     moment_sums of the runtime's reals), and from them
     A, B, grad A, grad B, the vacuum switch and the h_max flag; Omega set to 1 (REMIX
     has no grad-h factor of the standard kind)."""
@@ -232,6 +249,11 @@ def kernel_state(
         self_term = arrays.mass[i] / arrays.density[i] * kernel_w_dw(kind, 0.0, norm, alpha2)[0] / support**3
         sums = sums_type(m0_bar=self_term, dh_m0=-1.5 * self_term / h)
         sums = gather(i, moment_batch, sums, use_list, list_capacity, grid, p)
+        x = arrays.position[i]
+        start = arrays.incoming_offset[i]
+        for k in range(start, start + arrays.incoming_count[i]):  # the j whose support alone holds i
+            j = arrays.incoming[k]
+            sums = moment_pair(sums, i, j, minimum_image(x - arrays.position[j], periodic_box), support, p)
         grad_h = sums.dh
         # the grad-h parts of the moments' gradients, then d/dx_a of x_ij and x_ij x_ij
         d_m0 = sums.grad_m0_bar + sums.dh_m0 * grad_h

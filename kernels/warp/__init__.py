@@ -237,8 +237,11 @@ class WarpBackend(Backend):
         if remix:
             self._evolves_density = True
             remix_passes = remix_kernels.kernels(self._wp_real, kernel.id)
-            context = bundle(remix_kernels.remix_structs(self._wp_real).RemixContext, sources)
-            self._launch(remix_passes.normalising_sums, self.n, context, tables)
+            structs = remix_kernels.remix_structs(self._wp_real)
+            self._launch(remix_passes.normalising_sums, self.n, bundle(structs.RemixContext, sources), tables)
+            forces = force_kernels.kernels(self._wp_real, kernel.id, hydro.balsara, False, False, True)
+            self._partner_lists(hydro, forces)  # the moments take every j within either support
+            context = bundle(structs.RemixContext, self._sph_sources(hydro))  # (the lists may have grown)
             self._launch(remix_passes.kernel_state, self.n, context, tables)
         a = self._arrays
         if self.periodic:
@@ -300,6 +303,25 @@ class WarpBackend(Backend):
                 a["smoothing_length"],
                 self._balsara,
             )
+        total = self._partner_lists(hydro, passes)
+        sources = self._sph_sources(hydro)
+        structs = pass_structs(self._wp_real)
+        tables = self._grid_tables()
+        force_context = remix_kernels.remix_structs(self._wp_real).ForceContext if remix else structs.ForceContext
+        self._launch(passes.sph_forces, self.n, bundle(force_context, sources), tables)
+        return StageStats(
+            {
+                "candidates_mean": float(self._candidates.numpy().mean()),
+                "listed_partners_mean": total / self.n,
+                "boundary_pairs_dropped": int(self._small["dropped"].numpy()[0]),
+            }
+        )
+
+    def _partner_lists(self, hydro: HydroParams, passes) -> int:
+        """Each particle's list of the neighbours whose support alone holds it (counted by the
+        density pass, or again here), in increasing index; passes: the force kernels.
+        Returns the number of pairs."""
+        kernel = hydro.kernel
         if not self._partners_counted:
             self._incoming_count.zero_()
             counting = density_kernels.kernels(self._wp_real, kernel.id, hydro.adaptive).count_incoming
@@ -313,9 +335,8 @@ class WarpBackend(Backend):
         self._incoming_fill.zero_()
         self._small["dropped"].zero_()
         sources = self._sph_sources(hydro)
-        structs = pass_structs(self._wp_real)
         tables = self._grid_tables()
-        self._launch(passes.collect_incoming, self.n, bundle(structs.PartnerContext, sources), tables)
+        self._launch(passes.collect_incoming, self.n, bundle(pass_structs(self._wp_real).PartnerContext, sources), tables)
         self._launch(
             force_kernels.sort_partner_lists,
             self.n,
@@ -325,15 +346,7 @@ class WarpBackend(Backend):
             self._incoming,
             self._small["dropped"],
         )
-        force_context = remix_kernels.remix_structs(self._wp_real).ForceContext if remix else structs.ForceContext
-        self._launch(passes.sph_forces, self.n, bundle(force_context, sources), tables)
-        return StageStats(
-            {
-                "candidates_mean": float(self._candidates.numpy().mean()),
-                "listed_partners_mean": total / self.n,
-                "boundary_pairs_dropped": int(self._small["dropped"].numpy()[0]),
-            }
-        )
+        return total
 
     def build_tree(self, gravity: GravityParams) -> StageStats:
         if gravity.method == "direct":
@@ -457,12 +470,12 @@ class WarpBackend(Backend):
         self._launch(integrate.summary_kernel(self._wp_real), rows, self._particles(), *bounds, sums, counts)
         return StateSummary.from_rows(sums.numpy(), counts.numpy())
 
-    def kick(self, dt: float, evolve_internal_energy: bool) -> None:
+    def kick(self, dt: float, evolve_internal_energy: bool, density_floor: float = 0.0) -> None:
         kernel = integrate.kick_kernel(self._wp_real, evolve_internal_energy, self._evolves_density)
-        self._launch(kernel, self.n, self._particles(), self._wp_real(dt))
+        self._launch(kernel, self.n, self._particles(), self._wp_real(dt), self._wp_real(density_floor))
 
-    def kick_drift(self, dt: float, evolve_internal_energy: bool, predict_smoothing_length: bool = False) -> None:
+    def kick_drift(self, dt, evolve_internal_energy, predict_smoothing_length=False, density_floor=0.0) -> None:
         kernel = integrate.kick_drift_kernel(
             self._wp_real, evolve_internal_energy, predict_smoothing_length, self._evolves_density
         )
-        self._launch(kernel, self.n, self._particles(), self._wp_real(dt))
+        self._launch(kernel, self.n, self._particles(), self._wp_real(dt), self._wp_real(density_floor))

@@ -37,13 +37,31 @@ def particles_struct(real):
 
 
 @functools.cache
-def evolved_density_function(real):
+def density_functions(real):
+    """evolved_density(rho, change): rho + change, taking at most half of rho (as SWIFT's
+    REMIX kick); density_floor_of(p, i, floor) and kick_density(p, i, rho, duration,
+    floor): kernels/taichi/integrate.py's."""
+    Particles = particles_struct(real)
+
     @wp.func
     def evolved_density(rho: real, change: real):
-        """rho + change, taking at most half of rho (as SWIFT's REMIX kick; kernels/taichi/integrate.py)."""
         return wp.max(rho + change, real(0.5) * rho)
 
-    return evolved_density
+    @wp.func
+    def density_floor_of(p: Particles, i: int, density_floor: real):
+        h = p.smoothing_length[i]
+        return density_floor * p.mass[i] / (h * h * h)
+
+    @wp.func
+    def kick_density(p: Particles, i: int, rho: real, duration: real, density_floor: real):
+        kicked = evolved_density(rho, duration * p.density_rate[i])
+        floor = density_floor_of(p, i, density_floor)
+        if kicked < floor:
+            kicked = floor
+            p.density_rate[i] = real(0.0)
+        return kicked
+
+    return evolved_density, density_floor_of, kick_density
 
 
 @functools.cache
@@ -51,10 +69,10 @@ def kick_drift_kernel(real, evolve_u: bool, predict_h: bool, evolve_rho: bool = 
     """With evolve_rho, the evolved density too: its half kick kept in density_evolved,
     its prediction in density."""
     Particles = particles_struct(real)
-    evolved_density = evolved_density_function(real)
+    evolved_density, density_floor_of, kick_density = density_functions(real)
 
     @wp.kernel(module="unique")
-    def kick_drift(p: Particles, dt: real):
+    def kick_drift(p: Particles, dt: real, density_floor: real):
         i = wp.tid()
         a = p.acceleration_hydro[i] + p.acceleration_gravity[i] + p.acceleration_external[i]
         v_half = p.velocity[i] + real(0.5) * dt * a
@@ -71,13 +89,15 @@ def kick_drift_kernel(real, evolve_u: bool, predict_h: bool, evolve_rho: bool = 
             u_half = u + wp.max(change, real(-0.5) * u)  # at most half of u lost (kernels/interface.py)
             p.internal_energy[i] = u_half
             p.internal_energy_predicted[i] = u_half + wp.max(change, real(-0.5) * u_half)
+        rho_half = real(0.0)
+        if wp.static(evolve_rho):  # kicked with the h of the kick, predicted above the floor of the predicted h
+            rho_half = kick_density(p, i, p.density[i], real(0.5) * dt, density_floor)
+            p.density_evolved[i] = rho_half
         if wp.static(predict_h):
             p.smoothing_length[i] = p.smoothing_length[i] * wp.exp(p.velocity_divergence[i] * dt / real(3.0))
         if wp.static(evolve_rho):
-            change = real(0.5) * dt * p.density_rate[i]
-            rho_half = evolved_density(p.density[i], change)
-            p.density_evolved[i] = rho_half
-            p.density[i] = evolved_density(rho_half, change)
+            predicted = evolved_density(rho_half, real(0.5) * dt * p.density_rate[i])
+            p.density[i] = wp.max(predicted, density_floor_of(p, i, density_floor))
 
     return kick_drift
 
@@ -85,10 +105,10 @@ def kick_drift_kernel(real, evolve_u: bool, predict_h: bool, evolve_rho: bool = 
 @functools.cache
 def kick_kernel(real, evolve_u: bool, evolve_rho: bool = False):
     Particles = particles_struct(real)
-    evolved_density = evolved_density_function(real)
+    _, _, kick_density = density_functions(real)
 
     @wp.kernel(module="unique")
-    def kick(p: Particles, dt: real):
+    def kick(p: Particles, dt: real, density_floor: real):
         i = wp.tid()
         a = p.acceleration_hydro[i] + p.acceleration_gravity[i] + p.acceleration_external[i]
         p.velocity[i] = p.velocity[i] + real(0.5) * dt * a
@@ -98,7 +118,7 @@ def kick_kernel(real, evolve_u: bool, evolve_rho: bool = False):
             p.internal_energy[i] = u + wp.max(real(0.5) * dt * p.internal_energy_rate[i], real(-0.5) * u)
             p.internal_energy_predicted[i] = p.internal_energy[i]
         if wp.static(evolve_rho):
-            p.density[i] = evolved_density(p.density_evolved[i], real(0.5) * dt * p.density_rate[i])
+            p.density[i] = kick_density(p, i, p.density_evolved[i], real(0.5) * dt, density_floor)
 
     return kick
 

@@ -1,8 +1,9 @@
 """REMIX SPH (kernels/remix.py) in Warp, written from the reference (kernels/reference/remix.py)
 as kernels/taichi/remix.py is: the two gradient passes after the density pass (m0 and its
-gradient; the mean kernel's moments and their gradients, the normalised-kernel gradients,
-then A, B, grad A, grad B and the vacuum switch), the normalised-kernel Balsara switch, and
-the pair terms the force pass (kernels/warp/forces.py) sums within either support.
+gradient over i's own support; the mean kernel's moments and their gradients over either
+support, i's own neighbours and its partner list, the normalised-kernel gradients, then A,
+B, grad A, grad B and the vacuum switch), the normalised-kernel Balsara switch, and the pair
+terms the force pass (kernels/warp/forces.py) sums within either support.
 """
 
 import collections
@@ -24,6 +25,7 @@ from ..remix import (
     VISCOSITY_BETA,
     VISCOSITY_EPSILON,
 )
+from .grid import periodic_functions
 from .neighbours import grid_tables, search_grid
 from .sph import pass_structs, smoothing_kernel
 
@@ -59,7 +61,11 @@ def remix_structs(real) -> RemixStructs:
         "grad_h_term": reals,
         "sound_speed": reals,
         "balsara": reals,
+        "incoming_offset": ints,  # the partner lists (kernels/warp/forces.py's)
+        "incoming_fill": ints,
+        "incoming": ints,
         **state,
+        "periodic_box": vec,
         "gamma": real,
         "norm": real,
         "alpha2": real,
@@ -164,6 +170,7 @@ def kernels(real, kind: int) -> RemixKernels:
         return out
 
     search_moments = search_grid(real, moment_pair, MomentSums, RemixContext, False)
+    _, _, _, minimum_image = periodic_functions(real)
 
     @wp.kernel(module="unique")
     def normalising_sums(c: RemixContext, grid: tables):
@@ -179,7 +186,8 @@ def kernels(real, kind: int) -> RemixKernels:
 
     @wp.kernel(module="unique")
     def kernel_state(c: RemixContext, grid: tables):
-        """The moments and gradients of every particle (normalising_sums first), and from them
+        """The moments and gradients of every particle over its own neighbours and its partner
+        list (normalising_sums and the force pass's partner lists first), and from them
         A, B, grad A, grad B, the vacuum switch and the h_max flag; Omega set to 1."""
         i = wp.tid()
         h = c.smoothing_length[i]
@@ -189,7 +197,13 @@ def kernels(real, kind: int) -> RemixKernels:
         start = MomentSums()
         start.m0_bar = self_term
         start.dh_m0 = real(-1.5) * self_term / h
-        sums, _ = search_moments(i, grid.position[i], support, grid, start, c)
+        x = grid.position[i]
+        sums, _ = search_moments(i, x, support, grid, start, c)
+        first = c.incoming_offset[i]
+        for k in range(first, first + c.incoming_fill[i]):  # the j whose support alone holds i
+            j = c.incoming[k]
+            dx = minimum_image(x - grid.position[j], c.periodic_box)
+            sums = moment_pair(sums, i, j, dx, wp.dot(dx, dx), support, c)
         grad_h = sums.dh
         # the grad-h parts of the moments' gradients, then d/dx_a of x_ij and x_ij x_ij
         d_m0 = sums.grad_m0_bar + sums.dh_m0 * grad_h

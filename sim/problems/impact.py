@@ -62,7 +62,7 @@ def build(scene, ic, eos, G, rng) -> InitialConditions:
     )
     offsets = [(-ic.impactor_mass / total, 0), (ic.target_mass / total, 1)]
     position, velocity = [], []
-    for (fraction, _), (pos, mass, _, _) in zip(offsets, bodies):
+    for (fraction, _), (pos, mass, *_) in zip(offsets, bodies):
         position.append(pos + fraction * relative_x)
         velocity.append(np.tile(fraction * relative_v, (len(mass), 1)))
     return InitialConditions(
@@ -71,6 +71,7 @@ def build(scene, ic, eos, G, rng) -> InitialConditions:
         mass=np.concatenate([b[1] for b in bodies]),
         internal_energy=np.concatenate([b[2] for b in bodies]),
         smoothing_length=np.concatenate([b[3] for b in bodies]),
+        density=np.concatenate([b[4] for b in bodies]),
         body_id=np.concatenate([np.zeros(n_target, np.int32), np.ones(n_impactor, np.int32)]),
         info=[
             f"impact: target {n_target} particles (M = {ic.target_mass:g}, R = {ic.target_radius:g}), "

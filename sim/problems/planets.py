@@ -109,7 +109,7 @@ def build_bodies(scene, ic, rng) -> tuple[dict, list[str]]:
             data = read_particles(spec["file"], units, centre=True)
             body = InitialConditions(
                 data["position"], np.zeros_like(data["position"]), data["mass"], data["internal_energy"],
-                data["smoothing_length"], data.get("material_id"),
+                data["smoothing_length"], data.get("material_id"), density=data.get("density"),
             )  # fmt: skip
             radius = float(np.max(np.linalg.norm(body.position, axis=1)))
             info.append(f"{role}: {body.n} particles from {spec['file']}, M = {body.mass.sum():.6g}, R = {radius:.6g}")
@@ -124,7 +124,7 @@ def build_bodies(scene, ic, rng) -> tuple[dict, list[str]]:
             body = InitialConditions(
                 placed["position"] / units.length_m, np.zeros_like(placed["position"]), mass,
                 placed["internal_energy"] / units.specific_energy_si, scene.hydro.eta * (mass / density) ** (1.0 / 3.0),
-                placed["material_id"],
+                placed["material_id"], density=density,
             )  # fmt: skip
             body.position = body.position - body.mass @ body.position / body.mass.sum()  # its centre of mass at 0
             radius = profile.R / units.length_m
@@ -179,11 +179,13 @@ def build(scene, ic, eos, G, rng) -> InitialConditions:
             f"(R_t + R_i), contact at t = {t_contact:.4g} [time] = {t_contact * units.time_s:.4g} s"
         )
     parts = [bodies[role][0] for role in roles]
+    known = all(b.density is not None for b in parts)  # (an evolved density starts from it)
     return InitialConditions(
         np.concatenate([b.position for b in parts]), np.concatenate([b.velocity for b in parts]),
         np.concatenate([b.mass for b in parts]), np.concatenate([b.internal_energy for b in parts]),
         np.concatenate([b.smoothing_length for b in parts]), np.concatenate([b.material_id for b in parts]).astype(np.int32),
         info=info, body_id=np.concatenate([b.body_id for b in parts]),
+        density=np.concatenate([b.density for b in parts]) if known else None,
     )  # fmt: skip
 
 

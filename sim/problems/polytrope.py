@@ -34,7 +34,7 @@ SCHEMA = {
 
 def build(scene, ic, eos, G, rng) -> InitialConditions:
     profile = PolytropeProfile(ic.mass, ic.radius, ic.polytropic_index, G)
-    position, mass, u, h = polytrope_body(ic.particles, profile, eos, scene.hydro.eta, ic.placement, rng)
+    position, mass, u, h, density = polytrope_body(ic.particles, profile, eos, scene.hydro.eta, ic.placement, rng)
     velocity = np.zeros_like(position)
     info = [
         f"polytrope: n = {ic.polytropic_index:g}, K = {profile.polytrope_constant:.6g}, rho_c = {profile.central_density:.6g}"
@@ -43,8 +43,9 @@ def build(scene, ic, eos, G, rng) -> InitialConditions:
         position = np.vstack([position, [ic.escaper_distance, 0.0, 0.0]])
         velocity = np.vstack([velocity, [ic.escaper_speed, 0.0, 0.0]])
         mass, u, h = np.append(mass, mass[0]), np.append(u, u.min()), np.append(h, h.max())
+        density = np.append(density, density.min())
         info.append(f"polytrope: one escaping particle at {ic.escaper_distance:g}, speed {ic.escaper_speed:g}")
-    return InitialConditions(position, velocity, mass, u, h, info=info)
+    return InitialConditions(position, velocity, mass, u, h, info=info, density=density)
 
 
 # -- the measurement ----------------------------------------------------------------------

@@ -25,7 +25,7 @@ def sph_sweep(n: int, backend: str, precision: str, log) -> list[Row]:
         for eta in (1.0, 1.2348, 1.5):
             rng = np.random.default_rng(3)
             eos = IdealGas(2.0)
-            position, mass, u, h = polytrope_body(n, profile, eos, eta, "lattice", rng)
+            position, mass, u, h, _ = polytrope_body(n, profile, eos, eta, "lattice", rng)
             b = create_backend(backend, n, precision=precision)
             b.set_arrays(position=position, velocity=np.zeros((n, 3)), velocity_predicted=np.zeros((n, 3)), mass=mass,
                          internal_energy=u, internal_energy_predicted=u, smoothing_length=h, id=np.arange(n))  # fmt: skip
