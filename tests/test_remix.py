@@ -75,6 +75,59 @@ def test_reproducing_kernel_and_its_gradient_are_exact_at_fixed_h():
     assert max(worst.values()) < 1e-10, worst
 
 
+def test_reproducing_kernel_is_exact_over_either_support_with_adaptive_h():
+    """With h adapting to a two-material lattice (h jumps at the interfaces), W~ reproduces a
+    constant and a linear field exactly over the pairs the force pass takes, those within
+    either support: the moments take the j whose support alone reaches i, as SWIFT's
+    gradient loop does (i's own support alone, as planetsim first took, leaves
+    sum_j V_j W~_ij - 1 at 1e-3 here, and a spurious force of order P/(rho h) wherever h
+    jumps)."""
+    simulation = sim.Simulation(remix_scene())
+    b = shaken(simulation, 6, 0.1)
+    state, k = b._state(), b._remix
+    volume, h = state["mass"] / state["density"], state["smoothing_length"]
+    assert h.max() / h.min() > 1.15 and k.at_h_max.mean() < 0.5  # the supports differ across the interfaces
+    kernel, gamma = simulation.hydro.kernel, simulation.hydro.kernel.gamma
+    w_self = kernel.w(np.zeros(1))[0] / (gamma * h) ** 3
+    worst = 0.0
+    for rows, dx, r in b._pairs():
+        either = (r > 0) & ((r < gamma * h[rows, None]) | (r < gamma * h[None, :]))
+        w_i = kernel.w(r / (gamma * h[rows, None])) / (gamma * h[rows, None]) ** 3
+        w_j = kernel.w(r / (gamma * h[None, :])) / (gamma * h[None, :]) ** 3
+        w_bar = np.where(either, 0.5 * (w_i + w_j), 0.0)
+        reproducing = k.A[rows, None] * (1.0 + np.einsum("ib,ijb->ij", k.B[rows], dx)) * w_bar
+        zeroth = reproducing @ volume + k.A[rows] * volume[rows] * w_self[rows]
+        first = np.einsum("ij,j,ijk->ik", reproducing, volume, dx)
+        kept = ~k.at_h_max[rows]  # at h_max a particle takes the standard kernel (A = 1, B = 0)
+        worst = max(worst, np.abs(zeroth - 1.0)[kept].max(), np.abs(first[kept]).max() / h.max())
+    assert worst < 1e-10, worst
+
+
+@pytest.mark.parametrize("name", ["reference", *FAST_BACKENDS])
+def test_the_evolved_density_stops_at_its_floor(name):
+    """A kick that would take the evolved density below a particle's own term of its kernel
+    sum, m W(0, h), leaves it there and zeroes its rate (SWIFT's REMIX floor); the others take
+    the change, at most half of rho per kick.  Through a step's two kicks, at rest: rho 10,
+    10, 10, 1 with rates -1, 4, -30, -0.5 and the floor at 3."""
+    from kernels import create_backend
+
+    n = 4
+    b = create_backend(name, n, precision="f64")
+    zeros = np.zeros((n, 3))
+    b.set_arrays(position=zeros, velocity=zeros, velocity_predicted=zeros, mass=np.full(n, 2.0))
+    b.set_arrays(smoothing_length=np.ones(n), density=np.array([10.0, 10.0, 10.0, 1.0]))
+    b.set_arrays(density_rate=np.array([-1.0, 4.0, -30.0, -0.5]))
+    floor = 1.5  # W(0) h^3 of some kernel: the floor is 1.5 m / h^3 = 3
+    b.kick_drift(1.0, False, False, floor)  # to 9.5, 12, 5 and 3 (held) at the half kick
+    predicted = b.get_arrays("density", "density_rate")
+    np.testing.assert_allclose(predicted["density"], [9.0, 14.0, 3.0, 3.0], rtol=1e-15)
+    np.testing.assert_array_equal(predicted["density_rate"], [-1.0, 4.0, -30.0, 0.0])
+    b.kick(1.0, False, floor)
+    kicked = b.get_arrays("density", "density_rate")
+    np.testing.assert_allclose(kicked["density"], [9.0, 14.0, 3.0, 3.0], rtol=1e-15)
+    np.testing.assert_array_equal(kicked["density_rate"], [-1.0, 4.0, 0.0, 0.0])
+
+
 def test_pair_terms_conserve_momentum_and_energy():
     """On a shaken two-material lattice with adaptive h and random velocities (viscosity,
     diffusion and the normalising term all acting): sum m a = 0 and sum m (v.a + du/dt) = 0
