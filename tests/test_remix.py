@@ -159,10 +159,12 @@ def test_interface_at_rest_keeps_its_pressure():
     assert results["remix"] < 0.15 and results["remix"] < 0.25 * results["standard"], results
 
 
-def test_resume_is_bit_for_bit(tmp_path):
+@pytest.mark.parametrize("backend_name", ["reference", *FAST_BACKENDS])
+def test_resume_is_bit_for_bit(backend_name):
     """Two steps, a checkpoint, two more: the same evolved density, velocities and energies
-    as four steps straight."""
-    scene = remix_scene()
+    as four steps straight (on a fast backend the evolved density at the half kick is
+    reordered by each step's sort)."""
+    scene = remix_scene(**{"run.backend": backend_name})
     straight = sim.Simulation(scene)
     shaken(straight, 3, 0.2)
     resumed = sim.Simulation(scene)
@@ -220,27 +222,6 @@ def test_backends_agree_across_a_periodic_planetary_interface():
     initial, final = crosscheck(scene, [*FAST_BACKENDS, "reference"], 3)
     for difference in initial + final:
         assert difference.max_relative < 1e-11, difference
-
-
-def test_fast_backend_resume_is_bit_for_bit(backend):
-    """On a fast backend the evolved density at the half kick is reordered by each step's
-    sort: two steps, a checkpoint, two more give what four steps straight give."""
-    scene = remix_scene(**{"run.backend": backend})
-    straight = sim.Simulation(scene)
-    shaken(straight, 5, 0.2)
-    resumed = sim.Simulation(scene)
-    shaken(resumed, 5, 0.2)
-    for _ in range(2):
-        straight.step()
-        resumed.step()
-    again = sim.Simulation(scene, checkpoint=resumed.checkpoint_state())
-    for _ in range(2):
-        straight.step()
-        again.step()
-    names = ("density", "velocity", "internal_energy", "position", "density_rate")
-    first, second = straight.particles(*names), again.particles(*names)
-    for name in names:
-        assert np.array_equal(first[name], second[name]), name
 
 
 def test_a_backend_without_remix_is_one_line(monkeypatch):
