@@ -14,7 +14,8 @@ change from the one before.  ``--json`` writes the rows too.
 
 The schemes are the hydro options of the report's convergence study
 (sim/report/convergence.py): the plain scheme, the viscosity switch, the switch with
-artificial conduction, and that with the interface density.
+artificial conduction, REMIX (whose bodies are settled under REMIX, sim/settle.py), and the
+switch with conduction and the interface density.
 """
 
 import argparse
