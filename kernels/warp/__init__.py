@@ -69,6 +69,7 @@ class WarpBackend(Backend):
         self._incoming_count, self._incoming_offset, self._incoming_fill = (self._zeros("int") for _ in range(3))
         self._incoming = wp.zeros(1, dtype=int, device=self._device)
         self._partners_counted = False  # whether incoming_count holds the current particles' partners
+        self._partners_listed = None  # the pair count of partner lists that hold for the current particles
         self._small = {name: wp.zeros(1, dtype=int, device=self._device) for name in ("total", "dropped")}
         self._keys = wp.zeros(2 * n, dtype=wp.uint64, device=self._device)  # radix sort needs 2n
         self._order = wp.zeros(2 * n, dtype=int, device=self._device)
@@ -99,6 +100,7 @@ class WarpBackend(Backend):
     def set_arrays(self, **arrays: np.ndarray) -> None:
         if {"position", "smoothing_length"} & set(arrays):
             self._partners_counted = False  # the density pass's partner counts no longer hold
+            self._partners_listed = None
         for name, value in arrays.items():
             if name not in self._arrays:
                 raise KeyError(f"unknown particle array {name!r}")
@@ -127,6 +129,7 @@ class WarpBackend(Backend):
 
     def restore_state(self, saved) -> None:
         self._partners_counted = False
+        self._partners_listed = None
         for name, array in self._arrays.items():
             wp.copy(array, self._backup[name])
         self.key_box = saved["key_box"]
@@ -138,6 +141,7 @@ class WarpBackend(Backend):
     # -- stages ------------------------------------------------------------------------
     def sort(self, key_box=None) -> None:
         self._partners_counted = False
+        self._partners_listed = None
         a = self._arrays
         position_kernels = grid.kernels(self._wp_real)
         if key_box is None:
@@ -232,6 +236,7 @@ class WarpBackend(Backend):
         tables = self._grid_tables()
         self._launch(passes.solve_density, self.n, bundle(structs.DensityContext, sources), tables)
         self._incoming_count.zero_()
+        self._partners_listed = None
         self._launch(passes.velocity_gradients, self.n, bundle(structs.GradientContext, sources), tables)
         self._partners_counted = True
         if remix:
@@ -320,7 +325,10 @@ class WarpBackend(Backend):
     def _partner_lists(self, hydro: HydroParams, passes) -> int:
         """Each particle's list of the neighbours whose support alone holds it (counted by the
         density pass, or again here), in increasing index; passes: the force kernels.
-        Returns the number of pairs."""
+        Returns the number of pairs.  Lists made for the current particles (by REMIX's
+        gradient pass, before the force pass) are kept."""
+        if self._partners_listed is not None:
+            return self._partners_listed
         kernel = hydro.kernel
         if not self._partners_counted:
             self._incoming_count.zero_()
@@ -346,6 +354,7 @@ class WarpBackend(Backend):
             self._incoming,
             self._small["dropped"],
         )
+        self._partners_listed = total
         return total
 
     def build_tree(self, gravity: GravityParams) -> StageStats:
