@@ -159,6 +159,57 @@ def test_interface_at_rest_keeps_its_pressure():
     assert results["remix"] < 0.15 and results["remix"] < 0.25 * results["standard"], results
 
 
+def surface_radii(simulation, profile) -> np.ndarray:
+    """The radii enclosing 99% and 99.9% of the body's mass, less the hydrostatic
+    profile's, in units of its radius."""
+    p = simulation.particles("position", "mass")
+    weights = p["mass"] / p["mass"].sum()
+    r = np.linalg.norm(p["position"] - weights @ p["position"], axis=1) * simulation.units.length_m
+    order = np.argsort(r)
+    enclosed = np.cumsum(weights[order])
+    fractions = np.array([0.99, 0.999])
+    measured = r[order][np.searchsorted(enclosed, fractions)]
+    expected = np.interp(fractions, profile.enclosed_mass / profile.M, profile.radius)
+    return (measured - expected) / profile.R
+
+
+def test_a_settled_planet_keeps_its_surface_closer_to_its_profile(tmp_path, monkeypatch):
+    """The vacuum boundary: the rocky impact's Earth alone (Tillotson iron and granite, 5000
+    particles), settled under each scheme for 3 crossing times, then free for about 3 more.
+    The standard scheme's kernel sum falls short at the surface, so its settled surface sits
+    inside the profile: the radius enclosing 99% of the mass 0.032 R inside, and there it
+    stays.  REMIX's evolved density has no such deficit: 0.013 R inside after settling,
+    within 0.013 R throughout.  Asserted: REMIX's largest offset over the run, at 99% and at
+    99.9% of the mass, below 0.6 of the standard scheme's.  (The same settled states in
+    SWIFT's REMIX and planetary SPH give the same radii to 0.002 R: benchmarks/RESULTS.md.)"""
+    from sim.planets import layer_specs, solve_profile
+    from sim.scene import validate
+
+    from .test_planets import rocky_scene
+
+    monkeypatch.setenv("PLANETSIM_CACHE", str(tmp_path))
+    worst = {}
+    for scheme in ("standard", "remix"):
+        changes = {
+            "initial_conditions.impactor": None, "initial_conditions.particles": 5000,
+            "initial_conditions.settle_crossings": 3.0, "run.precision": "f64", "hydro.scheme": scheme,
+        }  # fmt: skip
+        scene = validate(rocky_scene(**changes))
+        simulation = sim.Simulation(scene)
+        body = scene.initial_conditions.target
+        profile = solve_profile(
+            layer_specs(body, simulation.units), body["surface_pressure_Pa"], body["surface_temperature_K"]
+        )
+        offsets = [surface_radii(simulation, profile)]
+        while simulation.time < 3.0:
+            simulation.step()
+            if simulation.step_count % 10 == 0:
+                offsets.append(surface_radii(simulation, profile))
+        worst[scheme] = np.abs(offsets).max(axis=0)
+    assert np.all(worst["standard"] > 0.02), worst  # the deficit this guards against is there
+    assert np.all(worst["remix"] < 0.6 * worst["standard"]), worst
+
+
 @pytest.mark.parametrize("backend_name", ["reference", *FAST_BACKENDS])
 def test_resume_is_bit_for_bit(backend_name):
     """Two steps, a checkpoint, two more: the same evolved density, velocities and energies
