@@ -6,7 +6,7 @@ step on 1 thread).
     python benchmarks/seed_mode.py --n 1000000 --threads 2
     python benchmarks/seed_mode.py --neighbours 200        # a cheaper seed mode
 
-Seed mode (README: hydro.adaptive = false): the paper's Gaussian kernel (hydro.kernel =
+Seed mode (docs/methods.md: hydro.adaptive = false): the paper's Gaussian kernel (hydro.kernel =
 gaussian, support hydro.gaussian_cutoff x H_paper) with one fixed smoothing length for all
 particles (hydro.smoothing_length), chosen on the initial conditions so that the mean
 neighbour count is --neighbours (the paper's ~1850; less where the support is not small

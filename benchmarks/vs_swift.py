@@ -4,7 +4,7 @@
     python benchmarks/vs_swift.py --swift ~/swift/swift --swift-checks ~/swift-checks/swift --case head_on --n 10000
     python benchmarks/vs_swift.py --swift ~/swift/swift --case rocky --n 20000 --set timestep.individual=true
 
-SWIFT is the user's own build (how to build it: README, "Comparing with SWIFT"):
+SWIFT is the user's own build (how to build it: docs/performance.md, "Comparing with SWIFT"):
 ``--with-hydro=planetary --with-equation-of-state=planetary --with-kernel=wendland-C2
 --disable-mpi --with-gcc-arch=native``; ``--swift-checks`` is a second build configured
 with ``--enable-gravity-force-checks=100`` as well, which writes the exact forces of the

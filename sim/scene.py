@@ -3,8 +3,8 @@
 The schema is the single source of truth for every scene key: its type, default, unit and
 limits.  The general sections are below; the keys of each ``initial_conditions`` type are in
 that type's module under sim/problems.  ``python -m sim keys`` prints them all as the
-README's table.  A scene that
-breaks it raises :class:`SceneError` with one line naming the key and the value.
+table of docs/scenes.md.  A scene that breaks it raises :class:`SceneError` with one
+line naming the key and the value.
 
 Quantities are in the scene's code units: lengths in [length], masses in [mass], times in
 [time] (see the ``units`` section); [1] marks dimensionless numbers.
@@ -381,7 +381,7 @@ def _coerce_material(path: str, value: Any) -> int:
     if isinstance(value, str) and value in BY_NAME:
         return BY_NAME[value].id
     close = difflib.get_close_matches(str(value), list(BY_NAME), n=1)
-    hint = f" (did you mean '{close[0]}'?)" if close else "; see the README's table of materials"
+    hint = f" (did you mean '{close[0]}'?)" if close else "; see the table of materials in docs/planets.md"
     raise SceneError(f"{path} = {_show(value)}: unknown material{hint}")
 
 
@@ -606,7 +606,7 @@ def load_scene(path: str | Path, overrides: dict[str, Any] | list[str] | None = 
 
 
 def keys_table() -> str:
-    """The scene keys as a markdown table (the README's reference)."""
+    """The scene keys as a markdown table (docs/scenes.md, filled in when the site is built)."""
     lines = ["| key | default | meaning |", "|---|---|---|"]
 
     def row(path: str, key: Key):

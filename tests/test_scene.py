@@ -2,13 +2,12 @@
 
 from __future__ import annotations
 
-import re
 from pathlib import Path
 
 import pytest
 
 from sim.params import gravity_params
-from sim.scene import SceneError, apply_overrides, keys_table, load_scene, parse_override, validate
+from sim.scene import SceneError, apply_overrides, load_scene, parse_override, validate
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -76,9 +75,3 @@ def test_errors_name_key_and_value(raw, message):
 def test_override_of_a_non_table_is_an_error():
     with pytest.raises(SceneError):
         apply_overrides({"hydro": 1}, ["hydro.eta=1"])
-
-
-def test_readme_lists_every_scene_key():
-    readme = (ROOT / "README.md").read_text()
-    table = re.search(r"<!-- keys-table:start -->\n(.*?)\n<!-- keys-table:end -->", readme, re.S).group(1)
-    assert table == keys_table(), "README scene-key table is stale: run `python -m sim keys --update README.md`"
