@@ -185,7 +185,8 @@ def build(scene, ic, eos, G, rng) -> InitialConditions:
             f"periodic box 1 x 1 x {box[2]:g}"
         )
     ]
-    return InitialConditions(position, velocity, masses, u, h, info=info, periodic_box=box)
+    # an evolved density (REMIX) starts from the profile, not from its kernel sum
+    return InitialConditions(position, velocity, masses, u, h, info=info, periodic_box=box, density=density)
 
 
 # -- the reference ------------------------------------------------------------------------

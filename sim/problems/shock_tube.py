@@ -78,6 +78,7 @@ def build(scene, ic, eos, G, rng) -> InitialConditions:
     return InitialConditions(
         position, velocity, mass, eos.internal_energy_of(density, pressure),
         scene.hydro.eta * (mass / density) ** (1.0 / 3.0), info=info, periodic_box=box,
+        density=density,  # where an evolved density starts (REMIX): the two states, not their kernel sum
     )  # fmt: skip
 
 

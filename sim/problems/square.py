@@ -106,7 +106,7 @@ def lattices(ic) -> tuple[np.ndarray, np.ndarray]:
 
 
 def build(scene, ic, eos, G, rng) -> InitialConditions:
-    """The two lattices, u from each one's density at the common pressure."""
+    """The two lattices, u from each one's density at the common pressure, and that density."""
     g = geometry(ic)
     inner, outer = lattices(ic)
     position = np.concatenate([inner, outer])
@@ -122,6 +122,7 @@ def build(scene, ic, eos, G, rng) -> InitialConditions:
     return InitialConditions(
         position, np.zeros_like(position), mass, eos.internal_energy_of(density, np.full(n, ic.pressure)),
         scene.hydro.eta * (mass / density) ** (1.0 / 3.0), info=info, periodic_box=(ic.box_size,) * 3,
+        density=density,  # where an evolved density starts (REMIX): the step itself, as SWIFT's ICs give it
     )  # fmt: skip
 
 
