@@ -1,12 +1,14 @@
 """The demo's figures in the README and in docs/getting-started.md, from a run of the demo.
 
     python docs/figures.py            # runs the README's demo command, rewrites both blocks
+                                      # and the pictures docs/rocky_{start,contact,end}.png
     python docs/figures.py --check    # runs it and says whether the blocks still hold
 
 The README's first command installs planetsim and runs the demo; this runs its
 ``planetsim run`` part exactly (into a temporary folder, with an empty settling cache, as
 on a fresh machine), and writes what it made, the steps, the simulated time, the
-recording's size and the wall time, between the ``demo`` markers of both files. The tests
+recording's size and the wall time, between the ``demo`` markers of both files, and the
+native viewer's window (headless) at the start, at contact and at the end. The tests
 run the same demo and check the figures against it (tests/test_readme.py).
 """
 
@@ -117,12 +119,31 @@ def stated(page: Path) -> dict[str, float]:
     return {"steps": int(figures[1]), "t_end": float(figures[2]), "recording_mib": float(figures[3])}
 
 
+def pictures(out: Path) -> None:
+    """docs/rocky_start.png, rocky_contact.png and rocky_end.png: the viewer's window at the
+    first step, the first at or after contact and the last."""
+    from viewer.screenshots import screenshots
+
+    with open(out / "statistics.csv", newline="") as f:
+        rows = list(csv.DictReader(f))
+    contact_time = load_scene(ROOT / demo_arguments()[1]).initial_conditions.time_to_contact
+    contact = next(int(r["step"]) for r in rows if float(r["time"]) >= contact_time)
+    steps = {"start": 0, "contact": contact, "end": int(rows[-1]["step"])}
+    shots = screenshots(out / "recording.rrd", list(steps.values()), out / "shots")
+    for name, step in steps.items():
+        target = ROOT / "docs" / f"rocky_{name}.png"
+        target.write_bytes(shots["window", step].read_bytes())
+        print(f"wrote {target.relative_to(ROOT)} (step {step})")
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--check", action="store_true", help="compare, do not rewrite")
     args = parser.parse_args()
     with tempfile.TemporaryDirectory() as scratch:
         demo = run_demo(Path(scratch) / "rocky")
+        if not args.check:
+            pictures(Path(scratch) / "rocky")
     print(f"the demo: {demo}")
     stale = []
     for page in PAGES:

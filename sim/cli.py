@@ -61,6 +61,13 @@ def _parser() -> argparse.ArgumentParser:
     run.add_argument("--connect", metavar="URL", help="also send the recording to a running viewer at URL")
     run.add_argument("--no-recording", action="store_true", help="do not write recording.rrd")
     run.add_argument(
+        "--framing",
+        choices=("run", "first"),
+        default="run",
+        help="the viewer's framing: the bound mass of the whole run (default; widened as a live run spreads), "
+        "or fixed on the first frame",
+    )
+    run.add_argument(
         "--checkpoint-every",
         metavar="N|Nm",
         help="write DIR/checkpoint.hdf5 every N steps, or every N wall minutes (Nm)",
@@ -85,6 +92,7 @@ def _parser() -> argparse.ArgumentParser:
     end.add_argument("--t-end", type=float, help="run until simulated time T (default: the run's own end)")
     resume.add_argument("--serve", nargs="?", const=9876, type=int, metavar="PORT")
     resume.add_argument("--connect", metavar="URL")
+    resume.add_argument("--framing", choices=("run", "first"), default="run")
     resume.add_argument("--quiet", action="store_true")
     resume.add_argument("--no-progress", action="store_true")
     resume.add_argument(
@@ -333,6 +341,7 @@ def _execute(simulation, folder, args, recording_name, run_options: dict, resume
                 duration=None if run_options["steps"] is not None else t_end,
                 density_label="density [kg/m^3]",
                 density_scale=units.density_si,
+                framing=args.framing,
             )
             if recording.server_uri:
                 print(

@@ -17,6 +17,7 @@ import pytest
 from sim.cli import main
 from sim.diagnostics import STATISTICS_COLUMNS
 from viewer import read_recording
+from viewer.colormap import DENSITY_CLASS_OFFSET
 
 IMPACT = "scenes/impact.toml"
 TINY = ["--set", "initial_conditions.particles=400", "--quiet"]
@@ -42,7 +43,9 @@ def test_recording_has_expected_frames(impact_run):
     assert all(summary.point_counts[step] == 400 for step in (0, 2, 4, 6))
     assert summary.steps["stats/energy/total"] == list(range(7))
     assert summary.has_legend
-    assert summary.classes["particles"] == {0: "idg_def"}  # the material view: both planets are the scene's gas
+    materials = {i: label for i, label in summary.classes["particles"].items() if i < DENSITY_CLASS_OFFSET - 1}
+    assert materials == {0: "idg_def"}  # the material view: both planets are the scene's gas
+    assert len(summary.classes["particles"]) > 10  # and the density classes, which colour the density view
     assert summary.static_class_ids["particles"] == [0] * 400
     rows = read_statistics(impact_run / "statistics.csv")
     assert summary.series["stats/energy/total"][6] == pytest.approx(rows[6]["E_tot"], rel=1e-12)

@@ -1,5 +1,6 @@
-"""The README and the documentation site: the two commands are the ones CI runs, the demo's
-stated figures are what the demo makes today, and the site builds with every scene key."""
+"""The README and the documentation site: the two commands are the ones CI runs, the README
+stays short and links only to what exists, and the site builds with every scene key.  The
+demo's stated figures are checked against a run of it in tests/test_demo.py."""
 
 from __future__ import annotations
 
@@ -11,16 +12,16 @@ import subprocess
 import sys
 from pathlib import Path
 
-import pytest
-
 from sim.scene import keys_table
 
 ROOT = Path(__file__).resolve().parent.parent
 
 
 def figures_module():
+    """docs/figures.py (a script, not a package module) as a module."""
     spec = importlib.util.spec_from_file_location("docs_figures", ROOT / "docs" / "figures.py")
     module = importlib.util.module_from_spec(spec)
+    sys.modules[spec.name] = module  # its dataclass looks its module up there
     spec.loader.exec_module(module)
     return module
 
@@ -42,17 +43,6 @@ def test_the_readme_is_short_and_links_only_to_what_exists():
     for target in re.findall(r"\]\(([^)#]+)\)", text):
         if not target.startswith("https://"):
             assert (ROOT / target).exists(), target
-
-
-def test_the_demo_makes_what_the_readme_says(tmp_path):
-    """The README's demo command run as it stands (its own output folder, an empty settling
-    cache): the steps and the recording's size the README and docs/getting-started.md state."""
-    demo = figures.run_demo(tmp_path / "rocky")
-    for page in figures.PAGES:
-        stated = figures.stated(page)
-        assert stated["steps"] == demo.steps, (page, stated, demo)
-        assert stated["t_end"] == pytest.approx(demo.t_end, rel=1e-6), (page, stated, demo)
-        assert abs(stated["recording_mib"] - demo.recording_mib) <= 1.0, (page, stated, demo)
 
 
 def test_the_documentation_builds_strictly_with_every_scene_key(tmp_path):

@@ -129,7 +129,7 @@ def test_serving_gives_uri_and_listens() -> None:
 def test_materials_read_back_with_names_and_class_ids(tmp_path: Path) -> None:
     """The material view's data: each point's material id as its class id (logged once,
     static), and an AnnotationContext naming each material present with its colour."""
-    from viewer.colormap import material_rgb
+    from viewer.colormap import DENSITY_CLASS_OFFSET, material_rgb
     from viewer.recording import MATERIAL_LEGEND, PARTICLES
 
     path = tmp_path / "materials.rrd"
@@ -141,7 +141,8 @@ def test_materials_read_back_with_names_and_class_ids(tmp_path: Path) -> None:
         for step in (0, 1):
             rec.log_particles(step, 0.1 * step, rng.normal(size=(100, 3)), np.ones(100))
     summary = read_recording(path)
-    assert summary.classes[PARTICLES] == {100: "Til_iron", 400: "ANEOS_forsterite", 401: "ANEOS_iron"}
+    materials = {i: label for i, label in summary.classes[PARTICLES].items() if i < DENSITY_CLASS_OFFSET - 1}
+    assert materials == {100: "Til_iron", 400: "ANEOS_forsterite", 401: "ANEOS_iron"}
     assert summary.static_class_ids[PARTICLES] == ids.tolist()
     assert summary.point_counts == {0: 100, 1: 100}
     legend = [
@@ -242,7 +243,8 @@ def test_recording_is_written_in_few_chunks(two_bodies) -> None:
     path = two_bodies[0]
     batches = _chunks(path)
     assert sum(len(b) for b in batches.values()) <= 2 * len(batches)
-    assert all(b.num_rows == 20 for b in batches["particles"])
+    frames = [b for b in batches["particles"] if "step" in b.schema.names]
+    assert len(frames) == 1 and frames[0].num_rows == 20
 
 
 def test_timeline_plays_a_run_in_about_a_minute() -> None:
@@ -253,3 +255,129 @@ def test_timeline_plays_a_run_in_about_a_minute() -> None:
     assert 30 <= PLAYBACK_SECONDS <= 120
     for unknown in (None, float("nan"), 0.0):
         assert time_panel(unknown).timeline == "step"
+
+
+def test_a_step_outside_the_recording_is_one_line(recording_path: Path, tmp_path: Path, capsys) -> None:
+    """viewer.screenshots refuses a step beyond the recording's last (or before its first)
+    before it starts a viewer, in one line naming the step and the recording's range; a
+    step between two particle frames is one of the recording's (the viewer shows the
+    earlier frame)."""
+    from viewer.screenshots import main, unrecorded_steps
+
+    last = max(STAT_STEPS)
+    assert unrecorded_steps(recording_path, [0, last - 1, last]) is None
+    assert main([str(recording_path), "--steps", "0", str(last + 4), "--out", str(tmp_path / "shots")]) == 2
+    error = capsys.readouterr().err.strip().splitlines()
+    assert len(error) == 1 and f"--steps {last + 4}: not in" in error[0] and f"from 0 to {last}" in error[0]
+    assert not (tmp_path / "shots").exists()
+
+
+def _contrast(rgb: tuple[int, int, int], background: float) -> float:
+    """WCAG contrast ratio of a colour against a background of relative luminance 0 or 1."""
+    linear = [c / 12.92 if c <= 0.04045 else ((c + 0.055) / 1.055) ** 2.4 for c in np.asarray(rgb) / 255]
+    luminance = 0.2126 * linear[0] + 0.7152 * linear[1] + 0.0722 * linear[2]
+    light, dark = max(luminance, background), min(luminance, background)
+    return (light + 0.05) / (dark + 0.05)
+
+
+def test_series_colours_read_on_dark_and_light_themes() -> None:
+    from viewer.layout import OTHER_SERIES_RGB
+
+    for rgb in [rgb for _, _, rgb in STAT_SERIES.values()] + OTHER_SERIES_RGB:
+        assert _contrast(rgb, 0.0) >= 3 and _contrast(rgb, 1.0) >= 3, rgb
+
+
+def _last_context(path: Path, entity: str) -> dict[int, tuple[int, int, int]]:
+    """class id -> rgb of the last static AnnotationContext logged on ``entity``."""
+    last = None
+    for chunk in RrdReader(path).stream():
+        if chunk.entity_path.lstrip("/") == entity and chunk.is_static:
+            batch = chunk.to_record_batch()
+            if "AnnotationContext:context" in batch.schema.names:
+                last = batch.column("AnnotationContext:context").to_pylist()[-1]
+    colours = {}
+    for entry in (entry for context in last for entry in context):
+        packed = entry["class_description"]["info"]["color"]
+        colours[entry["class_id"]] = ((packed >> 24) & 255, (packed >> 16) & 255, (packed >> 8) & 255)
+    return colours
+
+
+def test_the_colour_range_covers_every_frame(tmp_path: Path) -> None:
+    """A run whose densities fall by three decades after its first frame (an impact's arm and
+    disk): the colour scale a file ends with spans the whole run (the first frame's top, the
+    last frame's bottom), so the last frame keeps its contrast. Points are coloured by their
+    density class through the annotation context, which the viewer applies to every frame."""
+    from viewer.colormap import density_class_rgb, density_classes
+    from viewer.recording import PARTICLES, SECTION
+
+    path = tmp_path / "spread.rrd"
+    rng = np.random.default_rng(4)
+    frames = [10.0 ** rng.uniform(3.0, 4.0, 500), 10.0 ** rng.uniform(0.0, 4.0, 500)]
+    with Recording(path) as rec:
+        for step, density in enumerate(frames):
+            rec.log_particles(step, float(step), rng.normal(size=(500, 3)), density)
+    colours = _last_context(path, PARTICLES)
+    assert colours == _last_context(path, SECTION)
+    last = density_classes(frames[1])
+    distinct = {colours[int(k)] for k in last}
+    assert len(distinct) > 100  # not one flat colour: the low densities are inside the scale
+    expected = density_class_rgb(last, (np.log10(np.percentile(frames[1], 1)), np.log10(np.percentile(frames[0], 99))))
+    assert all(colours[int(k)] == tuple(rgb) for k, rgb in zip(last, expected.tolist()))
+    scale = [
+        chunk.to_record_batch().column("TextDocument:text").to_pylist()[-1][0]
+        for chunk in RrdReader(path).stream()
+        if chunk.entity_path.lstrip("/") == SCALE_TEXT
+    ]
+    assert "every frame of steps 0 to 1" in scale[-1]
+
+
+def test_the_framing_holds_the_whole_run_and_the_large_points_are_capped(tmp_path: Path) -> None:
+    """Frames that spread to four times the first's radius: the layout a file ends with frames
+    the largest (the 3-D camera as far again, the sections' bounds as wide); framing
+    "first" keeps the first frame's. No 3-D point is larger than POINT_RADIUS_CAP times
+    the frame's median."""
+    from viewer.layout import Frame
+    from viewer.recording import POINT_RADIUS_CAP, POINT_RADIUS_H
+
+    rng = np.random.default_rng(5)
+    positions = [rng.normal(size=(400, 3)), 4.0 * rng.normal(size=(400, 3))]
+    h = np.full(400, 0.1)
+    h[:10] = 5.0  # ten large, diffuse particles
+    sent = {}
+    for framing in ("run", "first"):
+        with Recording(tmp_path / f"{framing}.rrd", framing=framing) as rec:
+            for step, x in enumerate(positions):
+                rec.log_particles(step, float(step), x, np.ones(400), smoothing_length=h)
+            sent[framing] = rec._frame
+    assert sent["run"].radius == pytest.approx(Frame.of(positions[1]).radius, rel=1e-6)  # sent as float32
+    assert sent["first"].radius == pytest.approx(Frame.of(positions[0]).radius, rel=1e-6)
+    radii = [
+        chunk.to_record_batch().column("Points3D:radii").to_pylist()[-1]
+        for chunk in RrdReader(tmp_path / "run.rrd").stream()
+        if chunk.entity_path.lstrip("/") == "particles" and "Points3D:radii" in chunk.to_record_batch().schema.names
+    ]
+    assert max(radii[-1]) == pytest.approx(POINT_RADIUS_H * POINT_RADIUS_CAP * 0.1, rel=1e-6)
+    with pytest.raises(ValueError, match="framing"):
+        Recording(tmp_path / "bad.rrd", framing="follow")
+
+
+def test_legends_go_where_the_curves_leave_room() -> None:
+    """A plot whose curves fill its top and its bottom left: the legend goes bottom right.
+    One whose curves run along its top and its bottom (an impact's energies): every corner
+    is taken, so the axis is stretched up by the legend's rows and the legend put top right,
+    above every curve."""
+    from rerun.blueprint.components import Corner2D
+
+    from viewer.layout import LEGEND_ROW_HEIGHT, LegendPlace, clear_corners
+
+    steps = range(100)
+    series = {
+        "stats/energy/total": [(s, 1.0) for s in steps],  # along the top
+        "stats/energy/kinetic": [(s, 0.0) for s in steps if s < 50],  # bottom, left half
+    }
+    assert clear_corners(series) == {"stats/energy": LegendPlace(Corner2D.RightBottom)}
+    series["stats/energy/kinetic"] = [(s, 0.0) for s in steps]  # the whole bottom
+    place = clear_corners(series)["stats/energy"]
+    assert place.corner == Corner2D.RightTop
+    low, top = place.axis_range
+    assert low == 0.0 and (top - 1.0) / (top - low) >= LEGEND_ROW_HEIGHT * 2  # room for two rows above 1.0

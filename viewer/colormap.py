@@ -108,3 +108,44 @@ _OKABE_ITO = [
 def material_rgb(material_id: int) -> tuple[int, int, int]:
     """The colour of a material in the material view (any id gets one, always the same)."""
     return MATERIAL_RGB.get(int(material_id), _OKABE_ITO[int(material_id) % len(_OKABE_ITO)])
+
+
+# Density classes: a particle's log10 density as a class id, which the views colour through
+# the annotation context. The colour scale then lives in that one static context: it is
+# re-logged when the run's range widens, and the viewer recolours every frame, the ones
+# already written included (a file's last context is the one shown).
+DENSITY_CLASS_OFFSET = 1000
+"""The first density class; the ids below are materials' (SWIFT/WoMa ids are below 1000)."""
+INVALID_DENSITY_CLASS = DENSITY_CLASS_OFFSET - 1
+"""The class of NaN and negative densities (grey)."""
+DENSITY_CLASS_DEX = 0.01
+"""The width of a density class in log10 density."""
+DENSITY_CLASS_ORIGIN = -300.0
+"""log10 of the density of class DENSITY_CLASS_OFFSET; the last class, 65535, is at +345."""
+LAST_DENSITY_CLASS = 65535
+
+
+def density_classes(density: np.ndarray) -> np.ndarray:
+    """The class of each density (uint16): log10 density in steps of DENSITY_CLASS_DEX,
+    zero in the first class and +inf in the last, NaN and negative densities invalid."""
+    with np.errstate(divide="ignore", invalid="ignore"):
+        x = (np.log10(np.asarray(density, dtype=np.float64)) - DENSITY_CLASS_ORIGIN) / DENSITY_CLASS_DEX
+    invalid = np.isnan(x)
+    x = np.clip(np.rint(np.where(invalid, 0.0, x)), 0, LAST_DENSITY_CLASS - DENSITY_CLASS_OFFSET)
+    classes = (x + DENSITY_CLASS_OFFSET).astype(np.uint16)
+    classes[invalid] = INVALID_DENSITY_CLASS
+    return classes
+
+
+def density_class_rgb(classes: np.ndarray, log10_range: tuple[float, float]) -> np.ndarray:
+    """(n, 3) uint8: the colour of each density class (its density's, density_colors)."""
+    classes = np.asarray(classes, dtype=np.int64)
+    log10 = DENSITY_CLASS_ORIGIN + (classes - DENSITY_CLASS_OFFSET) * DENSITY_CLASS_DEX
+    with np.errstate(over="ignore"):
+        packed = density_colors(np.where(classes == INVALID_DENSITY_CLASS, np.nan, 10.0**log10), log10_range)
+    return np.stack([(packed >> shift) & 0xFF for shift in (24, 16, 8)], axis=1).astype(np.uint8)
+
+
+def density_class_value(density_class: int) -> float:
+    """The density at the centre of a (valid) class."""
+    return 10.0 ** (DENSITY_CLASS_ORIGIN + (int(density_class) - DENSITY_CLASS_OFFSET) * DENSITY_CLASS_DEX)

@@ -20,6 +20,7 @@ import rerun.blueprint as rrb
 from rerun.blueprint.encodings import ComponentSourceKind, VisualizerComponentMapping
 
 PARTICLES = "particles"
+DENSITY_CLASS = "density_class"  # each point's density class, a component beside its class ids
 CENTRE = "particles/centre_of_mass"  # one point per frame: what the 3-D camera follows
 SECTION = "section"  # SECTION/xy and SECTION/xz: the particles of a slab, in the slab's plane
 SECTION_PLANES = {"xy": (0, 1, 2), "xz": (0, 2, 1)}  # plane -> (right axis, up axis, normal axis)
@@ -33,35 +34,43 @@ CLASS_KEY = "legend/class_key"
 PLAYBACK_SECONDS = 60.0
 """Wall-clock seconds in which the viewer's default play speed shows the whole run."""
 
-BOUND_MASS_FRACTION = 0.99
-"""The framing holds this fraction of the mass nearest the centre of mass (escapers left out)."""
+BOUND_MASS_FRACTION = 0.995
+"""The framing holds this fraction of the mass nearest the centre of mass: the bodies, and
+after an impact the arm and the disk, but not the few escapers (the rocky impact ejects
+0.3% of its mass)."""
+
+LEGEND_ROW_HEIGHT = 0.08
+"""The height of one series' row in a plot's legend, as a fraction of the plot's height."""
 
 # Statistics key -> (entity path, series name shown in the plot legend, colour). The colours
-# differ within each plot: x/y/z red/green/blue as the axes of the 3-D view.
+# differ within each plot (x/y/z red/green/blue as the axes of the 3-D view) and read on the
+# viewer's dark and light themes alike: each has a contrast ratio of at least 3 against both
+# black and white (WCAG relative luminance 0.1 to 0.3).
 STAT_SERIES: dict[str, tuple[str, str, tuple[int, int, int]]] = {
     "E_kin": ("stats/energy/kinetic", "kinetic E_kin", (230, 85, 13)),
-    "E_int": ("stats/energy/internal", "internal E_int", (240, 200, 40)),
+    "E_int": ("stats/energy/internal", "internal E_int", (190, 130, 0)),
     "E_pot": ("stats/energy/potential", "potential E_pot", (60, 120, 230)),
-    "E_tot": ("stats/energy/total", "total E_tot", (235, 235, 235)),
+    "E_tot": ("stats/energy/total", "total E_tot", (204, 121, 167)),
     "p_x": ("stats/momentum/x", "p_x", (230, 60, 60)),
-    "p_y": ("stats/momentum/y", "p_y", (70, 190, 70)),
+    "p_y": ("stats/momentum/y", "p_y", (40, 150, 40)),
     "p_z": ("stats/momentum/z", "p_z", (70, 130, 240)),
     "L_x": ("stats/angular_momentum/x", "L_x", (230, 60, 60)),
-    "L_y": ("stats/angular_momentum/y", "L_y", (70, 190, 70)),
+    "L_y": ("stats/angular_momentum/y", "L_y", (40, 150, 40)),
     "L_z": ("stats/angular_momentum/z", "L_z", (70, 130, 240)),
-    "dt": ("stats/dt", "time step dt", (200, 200, 200)),
+    "dt": ("stats/dt", "time step dt", (128, 128, 128)),
 }
 OTHER_STATS = "stats/other"
-# colours of the other series, in the order they first appear (Okabe-Ito, then greys)
+# colours of the other series, in the order they first appear (Okabe-Ito's darker ones, then
+# others of the same contrast)
 OTHER_SERIES_RGB = [
-    (230, 159, 0),
-    (86, 180, 233),
-    (0, 158, 115),
-    (240, 228, 66),
-    (0, 114, 178),
     (213, 94, 0),
+    (0, 114, 178),
+    (0, 158, 115),
     (204, 121, 167),
-    (170, 170, 170),
+    (190, 130, 0),
+    (160, 80, 200),
+    (150, 110, 60),
+    (128, 128, 128),
 ]
 
 
@@ -142,6 +151,70 @@ def annotation_colored(view, origin: str, name: str, **options):
     )
 
 
+def density_colored(view, origin: str, name: str, **options):
+    """A spatial view of the points at ``origin`` coloured by density: each point's class is
+    its density class (the recording's DENSITY_CLASS component, not its material), whose
+    colour the annotation context gives, in the range of the whole recording."""
+    archetype = rr.Points3D if view is rrb.Spatial3DView else rr.Points2D
+    name_of = archetype.__name__
+    mappings = [
+        VisualizerComponentMapping(
+            target=f"{name_of}:class_ids",
+            source_kind=ComponentSourceKind.SourceComponent,
+            source_component=DENSITY_CLASS,
+        ),
+        VisualizerComponentMapping(target=f"{name_of}:colors", source_kind=ComponentSourceKind.AnnotationContext),
+    ]
+    return view(
+        origin=origin,
+        name=name,
+        overrides={f"/{origin}": archetype.from_fields().visualizer(mappings=mappings)},
+        **options,
+    )
+
+
+@dataclass(frozen=True)
+class LegendPlace:
+    """Where a plot's legend goes: its corner and, where every corner holds curves, the
+    value range of the plot's axis, stretched upwards so that the top right is empty."""
+
+    corner: rrb.components.Corner2D
+    axis_range: tuple[float, float] | None = None
+
+
+def clear_corners(series: dict[str, list[tuple[int, float]]]) -> dict[str, LegendPlace]:
+    """For each plot of the run layout (the parent of its series' entities), a place for its
+    legend clear of its curves: the corner (a quarter of the plot wide, as high as the
+    legend's rows) with no sample of the curves, on the plot's own ranges; if every corner
+    holds some, the top right of an axis stretched up by the legend's height."""
+    plots: dict[str, dict[str, list[tuple[int, float]]]] = {}
+    for entity, samples in series.items():
+        plot = entity.rsplit("/", 1)[0] if entity.count("/") > 1 else entity
+        plots.setdefault(plot, {})[entity] = samples
+    places = {}
+    for plot, members in plots.items():
+        data = np.array([s for samples in members.values() for s in samples if np.isfinite(s[1])], dtype=np.float64)
+        if len(data) < 2:
+            continue
+        height = min(0.9, LEGEND_ROW_HEIGHT * (len(members) + 0.5))
+        low, span = data.min(axis=0), np.ptp(data, axis=0)
+        x, y = ((data - low) / np.where(span > 0, span, 1.0)).T
+        boxes = {
+            rrb.components.Corner2D.RightTop: (x > 0.75) & (y > 1 - height),
+            rrb.components.Corner2D.LeftTop: (x < 0.25) & (y > 1 - height),
+            rrb.components.Corner2D.RightBottom: (x > 0.75) & (y < height),
+            rrb.components.Corner2D.LeftBottom: (x < 0.25) & (y < height),
+        }
+        free = [corner for corner, inside in boxes.items() if not inside.any()]
+        if free:
+            places[plot] = LegendPlace(free[0])
+        else:
+            y_low, y_span = low[1], span[1] if span[1] > 0 else 1.0
+            top = y_low + y_span / (1 - height)
+            places[plot] = LegendPlace(rrb.components.Corner2D.RightTop, (float(y_low), float(top)))
+    return places
+
+
 def key_view(origin: str, name: str) -> rrb.Spatial2DView:
     """The view of a colour key: the unit square it is drawn in."""
     return rrb.Spatial2DView(
@@ -157,27 +230,42 @@ def time_panel(duration_s: float | None) -> rrb.TimePanel:
     return rrb.TimePanel(state="collapsed", timeline="step")
 
 
-def run_blueprint(frame: Frame | None, duration_s: float | None, density_unit: str) -> rrb.Blueprint:
+def run_blueprint(
+    frame: Frame | None,
+    duration_s: float | None,
+    density_unit: str,
+    legends: dict[str, LegendPlace] | None = None,
+) -> rrb.Blueprint:
     """The run recording's layout: the cross-sections (tabs: plane xy or xz, coloured by
-    density or material) beside the 3-D view (the same two colourings); a right column with
-    the colour bar, the material key, the conservation plots and the legends' text."""
+    density or material) beside the 3-D view (the same two colourings), framed on ``frame``;
+    a right column with the colour bar, the material key, the conservation plots (each
+    legend where ``legends`` puts it, by the plot's entity) and the legends' text."""
+    places = legends or {}
+
+    def plot(origin: str, name: str) -> rrb.TimeSeriesView:
+        place = places.get(origin)
+        if place is None:
+            return rrb.TimeSeriesView(origin=origin, name=name)
+        axis = None if place.axis_range is None else rrb.ScalarAxis(range=place.axis_range)
+        return rrb.TimeSeriesView(origin=origin, name=name, plot_legend=rrb.PlotLegend(place.corner), axis_y=axis)
+
     bounds = {} if frame is None else {"visual_bounds": section_bounds(frame)}
     eye = {} if frame is None else {"eye_controls": eye_controls(frame)}
     sections = []
     for plane in SECTION_PLANES:
         origin = f"{SECTION}/{plane}"
-        sections.append(rrb.Spatial2DView(origin=origin, name=f"Cross-section {plane}: density", **bounds))
+        sections.append(density_colored(rrb.Spatial2DView, origin, f"Cross-section {plane}: density", **bounds))
         sections.append(annotation_colored(rrb.Spatial2DView, origin, f"Cross-section {plane}: material", **bounds))
     three_d = [
-        rrb.Spatial3DView(origin=PARTICLES, name="3-D: density", **eye),
+        density_colored(rrb.Spatial3DView, PARTICLES, "3-D: density", **eye),
         annotation_colored(rrb.Spatial3DView, PARTICLES, "3-D: material", **eye),
     ]
     plots = rrb.Tabs(
-        rrb.TimeSeriesView(origin="stats/energy", name="Energy"),
-        rrb.TimeSeriesView(origin="stats/momentum", name="Momentum"),
-        rrb.TimeSeriesView(origin="stats/angular_momentum", name="Angular momentum"),
-        rrb.TimeSeriesView(origin="stats/dt", name="Time step"),
-        rrb.TimeSeriesView(origin=OTHER_STATS, name="Other"),
+        plot("stats/energy", "Energy"),
+        plot("stats/momentum", "Momentum"),
+        plot("stats/angular_momentum", "Angular momentum"),
+        plot("stats/dt", "Time step"),
+        plot(OTHER_STATS, "Other"),
     )
     legends = rrb.Tabs(
         rrb.TextDocumentView(origin=SCALE_TEXT, name="Density scale"),

@@ -28,12 +28,22 @@ from urllib.parse import urlsplit
 import numpy as np
 import rerun as rr
 
-from viewer.colormap import INVALID_RGB, N_COLORS, density_colors, material_rgb, viridis_rgb
+from viewer.colormap import (
+    INVALID_DENSITY_CLASS,
+    INVALID_RGB,
+    N_COLORS,
+    density_class_rgb,
+    density_class_value,
+    density_classes,
+    material_rgb,
+    viridis_rgb,
+)
 from viewer.layout import (
     CENTRE,
     CLASS_KEY,
     CLASS_LEGEND,
     COLORBAR,
+    DENSITY_CLASS,
     MATERIAL_KEY,
     MATERIAL_LEGEND,
     OTHER_SERIES_RGB,
@@ -46,12 +56,14 @@ from viewer.layout import (
     Frame,
     centre_of_mass,
     class_blueprint,
+    clear_corners,
     log_ticks,
     run_blueprint,
     tick_label,
 )
 
 MAX_CLASS_ID = 65535  # Rerun's ClassId is a uint16
+MAX_MATERIAL_ID = INVALID_DENSITY_CLASS - 1  # the class ids above are densities'
 
 RADIUS_PER_SPACING = 0.3
 """Point radius, without smoothing lengths, as a fraction of the estimated mean spacing."""
@@ -59,6 +71,17 @@ RADIUS_PER_SPACING = 0.3
 POINT_RADIUS_H = 0.25
 """3-D point radius in smoothing lengths: small beside the spacing (h ~ 1.2 spacings), so
 the points of the low-density outside stay apart and the inside shows between them."""
+
+POINT_RADIUS_CAP = 2.0
+"""No 3-D point is larger than this many times the frame's median point: the few large,
+diffuse particles of an arm or of ejecta (h up to 20 times the planet's) would cover it."""
+
+RANGE_STEP_DEX = 0.05
+"""The colour range widens in steps of at least this (log10 density), so that a live run's
+legend is not re-sent at every frame for a change too small to see."""
+
+REFRAME_FACTOR = 1.25
+"""A live run's framing is widened when the bound mass reaches this many times its radius."""
 
 SECTION_RADIUS_H = 0.5
 """Cross-section point radius in smoothing lengths: the discs of a slab about touch."""
@@ -101,6 +124,13 @@ def _log_key(stream: rr.RecordingStream, entity: str, classes: Mapping[int, tupl
     positions = [(0.05, (k + 0.5) / len(classes)) for k in range(len(classes))]
     key = rr.Points2D(positions, class_ids=list(classes), labels=labels, show_labels=True, radii=-6.0)  # UI points
     stream.log(entity, key, static=True)
+
+
+def _density_class_batch(classes: np.ndarray) -> rr.DescribedComponentBatch:
+    """Each point's density class, a component beside the archetype's fields (its class ids
+    are the materials'); the density views read their class ids from it."""
+    descriptor = rr.ComponentDescriptor(DENSITY_CLASS, component_type="rerun.components.ClassId")
+    return rr.components.ClassIdBatch(classes).described(descriptor)
 
 
 def _swatch(rgb: tuple[int, int, int]) -> str:
@@ -227,14 +257,22 @@ class _Stream:
         self._stream.log(entity, rr.SeriesLines(names=name, colors=[rgb]), static=True)
 
     def _log_sections(
-        self, positions: np.ndarray, centre: np.ndarray, h: np.ndarray | None, spacing: float, **colouring
+        self,
+        positions: np.ndarray,
+        centre: np.ndarray,
+        h: np.ndarray | None,
+        spacing: float,
+        *,
+        class_ids: np.ndarray | None = None,
+        density_class: np.ndarray | None = None,
     ) -> None:
         """The particles of a slab through ``centre`` for each plane of SECTION_PLANES, as
-        2-D points relative to the centre (up is up: the viewer's 2-D y axis points down).
-        ``colouring``: per-particle arrays (colors, class_ids) cut to the slab."""
+        2-D points relative to the centre (up is up: the viewer's 2-D y axis points down),
+        with their class ids and density classes cut to the slab."""
         if h is not None:
-            half = 0.5 * SECTION_THICKNESS_H * float(np.nanmedian(h))
-            radii = SECTION_RADIUS_H * np.asarray(h, dtype=np.float32)
+            median = float(np.nanmedian(h))
+            half = 0.5 * SECTION_THICKNESS_H * median
+            radii = SECTION_RADIUS_H * np.minimum(h, POINT_RADIUS_CAP * median).astype(np.float32)
         else:
             half = 0.5 * SECTION_THICKNESS_H * spacing
             radii = np.full(len(positions), 0.5 * spacing, np.float32)
@@ -245,8 +283,9 @@ class _Stream:
             # drawn far to near, so the particles nearest the plane lie on top
             order = np.flatnonzero(inside)[np.argsort(-np.abs(positions[inside, normal] - centre[normal]))]
             xy = np.stack([positions[order, right] - centre[right], centre[up] - positions[order, up]], axis=1)
-            cut = {key: value[order] for key, value in colouring.items() if value is not None}
-            self._stream.log(f"{SECTION}/{plane}", rr.Points2D(xy, radii=radii[order], **cut))
+            points = rr.Points2D(xy, radii=radii[order], class_ids=None if class_ids is None else class_ids[order])
+            extra = [] if density_class is None else [_density_class_batch(density_class[order])]
+            self._stream.log(f"{SECTION}/{plane}", points, extra)
 
     def _log_centre(self, centre: np.ndarray) -> None:
         self._stream.log(CENTRE, rr.Points3D([centre], radii=-3.0, colors=[(255, 255, 255)]))
@@ -351,12 +390,18 @@ class Recording(_Stream):
     density_scale:
         Factor from the density passed to ``log_particles`` to the one shown.
     density_range:
-        (low, high) shown density at the two ends of the colour scale. Default: 1st..99th
-        percentile of the first frame with a valid density. The scale is fixed for the whole
-        recording so colours are comparable between frames.
+        (low, high) shown density at the two ends of the colour scale, fixed. Default: the
+        run's, from the 1st to the 99th percentile of every frame: widened as frames come
+        (a live viewer recolours), and for a file the whole run's once it is closed. The
+        colours of all frames are on one scale, so they compare between frames.
     point_radius:
         3-D point radius in position units. Default: POINT_RADIUS_H smoothing lengths where
-        ``log_particles`` is given them, else 0.3 x the mean spacing of the first frame.
+        ``log_particles`` is given them (at most POINT_RADIUS_CAP times the frame's median),
+        else 0.3 x the mean spacing of the first frame.
+    framing:
+        "run" (default): the views frame the bound mass (BOUND_MASS_FRACTION of it, around
+        the centre of mass) of every frame: widened as a live run spreads, and the whole
+        run's extent once a file is closed; "first": fixed on the first frame.
 
     At least one of ``path``, ``serve_port``, ``connect_url`` is required.
     """
@@ -374,7 +419,10 @@ class Recording(_Stream):
         density_scale: float = 1.0,
         density_range: tuple[float, float] | None = None,
         point_radius: float | None = None,
+        framing: str = "run",
     ) -> None:
+        if framing not in ("run", "first"):
+            raise ValueError(f"framing must be 'run' or 'first', got {framing!r}")
         if path is None and serve_port is None and connect_url is None:
             raise ValueError("Recording needs at least one of path, serve_port, connect_url")
         if density_range is not None and not 0 < density_range[0] < density_range[1]:
@@ -390,9 +438,18 @@ class Recording(_Stream):
         self.density_scale = float(density_scale)
         self.duration_s = None if duration is None else float(duration) * self.time_unit_s
         self._point_radius = point_radius
+        self._framing = framing
         self._spacing = float("nan")
         self._log10_range: tuple[float, float] | None = None
+        self._range_fixed = density_range is not None
         self._material_ids: np.ndarray | None = None
+        self._material_classes: dict[int, tuple[str, tuple[int, int, int]]] = {}
+        self._density_classes = np.zeros(MAX_CLASS_ID + 1, dtype=bool)  # the classes of any frame so far
+        self._first_step: int | None = None
+        self._last_step: int | None = None
+        self._frame: Frame | None = None  # the framing of the layout last sent
+        self._extent: Frame | None = None  # the bound mass of every frame so far
+        self._series: dict[str, list[tuple[int, float]]] = {}  # entity -> (step, value), for the legends
         self._layout_sent = False
         if density_range is not None:
             lo, hi = np.log10(density_range)
@@ -419,33 +476,37 @@ class Recording(_Stream):
         density = _per_particle(density, n, "density") * self.density_scale
         h = _smoothing_lengths(smoothing_length, n)
         mass = _per_particle(mass, n, "mass")
-        if self._log10_range is None:
-            log10_range = _log10_range(density)
-            if log10_range is not None:
-                self._set_scale(log10_range, f"1st..99th percentile of the first frame (step {step})")
+        self._first_step = step if self._first_step is None else self._first_step
+        self._last_step = step
+        classes = density_classes(density)
+        present = np.bincount(classes, minlength=MAX_CLASS_ID + 1).astype(bool)
+        context_stale = bool((present & ~self._density_classes).any())
+        self._density_classes |= present
+        frame_range = None if self._range_fixed else _log10_range(density)
+        if frame_range is not None and self._widen_range(frame_range):
+            context_stale = True
+        if context_stale:
+            self._log_context()
         if n and not np.isfinite(self._spacing):
             self._spacing = _spacing(positions)
-        if not self._layout_sent:
-            self._send_layout(Frame.of(positions, mass))
+        self._track_extent(Frame.of(positions, mass))
         centre = centre_of_mass(positions, mass)
 
-        # Without a range no density is finite and positive, so any placeholder range gives
-        # the same colours (grey for NaN/negative, the end colours for 0 and inf).
-        colors = density_colors(density, self._log10_range or (0.0, 1.0))
         if self._point_radius is not None:
             radii = self._point_radius
         elif h is not None:
-            radii = POINT_RADIUS_H * h.astype(np.float32)
+            capped = np.minimum(h, POINT_RADIUS_CAP * np.nanmedian(h)) if n else h
+            radii = POINT_RADIUS_H * capped.astype(np.float32)
         elif np.isfinite(self._spacing):
             radii = RADIUS_PER_SPACING * self._spacing
         else:
             radii = -FALLBACK_RADIUS_UI_POINTS  # Rerun's convention for screen-size radii
         self._set_time(step, time)
-        self._stream.log(PARTICLES, rr.Points3D(positions, colors=colors, radii=radii))
+        self._stream.log(PARTICLES, rr.Points3D(positions, radii=radii), [_density_class_batch(classes)])
         if centre is not None:
             self._log_centre(centre)
             ids = self._material_ids if self._material_ids is not None and len(self._material_ids) == n else None
-            self._log_sections(positions, centre, h, self._spacing, colors=colors, class_ids=ids)
+            self._log_sections(positions, centre, h, self._spacing, class_ids=ids, density_class=classes)
 
     def log_materials(self, material_ids: np.ndarray, names: Mapping[int, str]) -> None:
         """Give every particle its material, for the material views: the ids (SWIFT/WoMa
@@ -457,13 +518,13 @@ class Recording(_Stream):
         their particle counts, and a key (``legend/material_key``) shows each one's colour."""
         self._check_open()
         ids = np.asarray(material_ids)
-        if ids.ndim != 1 or (ids.size and (ids.min() < 0 or ids.max() > MAX_CLASS_ID)):
-            raise ValueError(f"material ids must be a 1-D array of integers in 0..{MAX_CLASS_ID}")
+        if ids.ndim != 1 or (ids.size and (ids.min() < 0 or ids.max() > MAX_MATERIAL_ID)):
+            raise ValueError(f"material ids must be a 1-D array of integers in 0..{MAX_MATERIAL_ID}")
         self._material_ids = ids.astype(np.uint16)
         present, counts = np.unique(ids, return_counts=True)
         classes = {int(i): (names.get(int(i), f"material {int(i)}"), material_rgb(int(i))) for i in present}
-        for entity in (PARTICLES, SECTION):
-            self._stream.log(entity, _annotation_context(classes), static=True)
+        self._material_classes = classes
+        self._log_context()
         self._stream.log(PARTICLES, rr.Points3D.from_fields(class_ids=self._material_ids), static=True)
         _log_key(self._stream, MATERIAL_KEY, classes)
         rows = [
@@ -488,6 +549,7 @@ class Recording(_Stream):
             entity, name, rgb = STAT_SERIES.get(key, (f"{OTHER_STATS}/{key}", key, None))
             self._name_series(entity, name, rgb)
             self._stream.log(entity, rr.Scalars(float(value)))
+            self._series.setdefault(entity, []).append((int(step), float(value)))
 
     def flush(self) -> None:
         """Block until everything logged so far is written to the sinks (the file on disk);
@@ -497,15 +559,74 @@ class Recording(_Stream):
 
     # -- internals -----------------------------------------------------------------------
 
-    def _send_layout(self, frame: Frame | None) -> None:
-        """The default layout, framed on the first snapshot (sent once)."""
+    def _send_layout(self, frame: Frame | None, final: bool = False) -> None:
+        """The default layout, framed on ``frame``; the last one sent is the one a viewer
+        opens (final: the legends of the plots in their corners clear of the curves)."""
         self._layout_sent = True
-        unit = self.density_label.partition("[")[2].rstrip("]") or self.density_label
-        self._stream.send_blueprint(run_blueprint(frame, self.duration_s, unit), make_active=True, make_default=True)
+        self._frame = frame
+        legends = clear_corners(self._series) if final else None
+        blueprint = run_blueprint(frame, self.duration_s, self._density_unit, legends=legends)
+        self._stream.send_blueprint(blueprint, make_active=True, make_default=True)
+
+    @property
+    def _density_unit(self) -> str:
+        return self.density_label.partition("[")[2].rstrip("]") or self.density_label
+
+    def _track_extent(self, frame: Frame | None) -> None:
+        """The bound mass of every frame so far; the layout sent again when a live run has
+        spread past REFRAME_FACTOR of its framing."""
+        if frame is None:
+            return
+        if self._extent is None:
+            self._extent = frame
+        elif frame.radius > self._extent.radius:
+            self._extent = Frame(self._extent.centre, frame.radius)
+        if not self._layout_sent:
+            self._send_layout(frame)
+        elif self._framing == "run" and self._extent.radius > REFRAME_FACTOR * self._frame.radius:
+            self._send_layout(self._extent)
+
+    def _widen_range(self, frame_range: tuple[float, float]) -> bool:
+        """Take a frame's 1st..99th percentile into the colour range (in steps of at least
+        RANGE_STEP_DEX); whether the range changed."""
+        if self._log10_range is None:
+            self._set_scale(frame_range, "")
+            return True
+        lo, hi = self._log10_range
+        new_lo = frame_range[0] if frame_range[0] < lo - RANGE_STEP_DEX else lo
+        new_hi = frame_range[1] if frame_range[1] > hi + RANGE_STEP_DEX else hi
+        if (new_lo, new_hi) == (lo, hi):
+            return False
+        self._set_scale((new_lo, new_hi), "")
+        return True
+
+    def _log_context(self) -> None:
+        """The classes of the particles and the sections: the materials, and the density
+        classes of every frame so far in the colours of the current range (static: the last
+        one holds for the whole recording)."""
+        classes = dict(self._material_classes)
+        density = np.flatnonzero(self._density_classes)
+        if len(density) and self._log10_range is not None:
+            rgb = density_class_rgb(density, self._log10_range)
+            for k, colour in zip(density.tolist(), map(tuple, rgb.tolist())):
+                label = (
+                    "invalid density"
+                    if k == INVALID_DENSITY_CLASS
+                    else f"{density_class_value(k):.3g} {self._density_unit}"
+                )
+                classes[k] = (label, colour)
+        for entity in (PARTICLES, SECTION):
+            self._stream.log(entity, _annotation_context(classes), static=True)
 
     def _finish(self) -> None:
-        if not self._layout_sent:
-            self._send_layout(None)
+        if self._first_step is not None and not self._range_fixed and self._log10_range is not None:
+            self._set_scale(self._log10_range, "")  # the legend names the steps it covers
+        framing = self._extent if self._framing == "run" and self._extent is not None else self._frame
+        self._send_layout(framing, final=True)
+
+    def _range_source(self) -> str:
+        steps = "" if self._first_step is None else f" of steps {self._first_step} to {self._last_step}"
+        return f"1st..99th percentile of every frame{steps}"
 
     def _set_scale(self, log10_range: tuple[float, float], source: str) -> None:
         """Fix the colour scale and log the legend and the colour bar with its ticks (static:
@@ -523,7 +644,7 @@ class Recording(_Stream):
             f"| high (yellow, right of the colour bar) | {hi:.3f} | {10**hi:.4g} |\n\n"
             "Densities outside the range get the end colours; "
             f"grey ({grey}) marks NaN or negative density.\n\n"
-            f"The range is fixed for the whole recording ({source})."
+            f"The range holds for every frame of the recording ({source or self._range_source()})."
         )
         self._stream.log(SCALE_TEXT, rr.TextDocument(text, media_type=rr.MediaType.MARKDOWN), static=True)
         self._stream.log(COLORBAR, rr.Image(_colorbar_image()), static=True)

@@ -325,14 +325,32 @@ def run_recording(folder: Path) -> Path | None:
     return None
 
 
+def unrecorded_steps(recording: Path, steps: Sequence[int]) -> str | None:
+    """None if every step lies within the recording's steps; else what is wrong, in words.
+    Between two particle frames the viewer shows the earlier one, so any step from the
+    first to the last is a step of the recording."""
+    from viewer.inspect import read_recording
+
+    recorded = [step for entity in read_recording(recording).steps.values() for step in entity]
+    if not recorded:
+        return f"{' '.join(map(str, steps))}: {recording} holds no steps"
+    first, last = min(recorded), max(recorded)
+    outside = [step for step in steps if not first <= step <= last]
+    if outside:
+        return f"{' '.join(map(str, outside))}: not in {recording}, whose steps run from {first} to {last}"
+    return None
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m viewer.screenshots", description=__doc__.splitlines()[0])
     parser.add_argument("recording", type=Path, help=".rrd file, or a run folder (its run.json names the recording)")
-    parser.add_argument("--steps", type=int, nargs="+", default=[0], help="steps to show (default 0)")
+    parser.add_argument(
+        "--steps", type=int, nargs="+", help="steps to show (default 0; not with --web, which shows the end)"
+    )
     parser.add_argument("--out", type=Path, default=Path("."), help="folder for the PNGs")
     parser.add_argument("--stem", default="viewer", help="file name prefix (default viewer)")
     parser.add_argument("--view", action="append", default=[], help="also save this view alone (by name)")
-    parser.add_argument("--web", action="store_true", help="the web viewer in headless Chromium (the last step)")
+    parser.add_argument("--web", action="store_true", help="the web viewer in headless Chromium")
     args = parser.parse_args(argv)
     if args.recording.is_dir():
         found = run_recording(args.recording)
@@ -343,11 +361,18 @@ def main(argv: list[str] | None = None) -> int:
     if not args.recording.is_file():
         print(f"screenshots: error: {args.recording}: no such recording", file=sys.stderr)
         return 2
+    if args.web and args.steps is not None:  # the page plays the recording; its time cursor is not ours to move
+        print("screenshots: error: --steps with --web: the web viewer shows the recording's end only", file=sys.stderr)
+        return 2
+    unknown = None if args.steps is None else unrecorded_steps(args.recording, args.steps)
+    if unknown:
+        print(f"screenshots: error: --steps {unknown}", file=sys.stderr)
+        return 2
     try:
         if args.web:
             print(web_screenshot(args.recording, args.out / f"{args.stem}_web.png"))
             return 0
-        for path in screenshots(args.recording, args.steps, args.out, stem=args.stem, views=args.view).values():
+        for path in screenshots(args.recording, args.steps or [0], args.out, stem=args.stem, views=args.view).values():
             print(path)
     except (ViewerUnavailable, ValueError) as error:
         print(f"screenshots: error: {error}", file=sys.stderr)

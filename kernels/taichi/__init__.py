@@ -9,6 +9,9 @@ import os
 from dataclasses import replace
 
 os.environ.setdefault("ENABLE_TAICHI_HEADER_PRINT", "0")  # the run log names the backend
+# Taichi's info lines (in a notebook: "Graphical python shell detected", on stderr) say
+# nothing to a user; its warnings and errors still show
+os.environ.setdefault("TI_LOG_LEVEL", "warn")
 
 import numpy as np  # noqa: E402
 import taichi as ti  # noqa: E402

@@ -63,8 +63,7 @@ def init(device: str, precision: str, threads: int) -> int:
         default_fp=ti.f32 if precision == "f32" else ti.f64,
         default_ip=ti.i32,
         offline_cache=True,
-        log_level=ti.WARN,
-    )
+    )  # the log level is TI_LOG_LEVEL's (kernels/taichi/__init__.py: warn unless the user sets it)
     if device == "cpu":
         options["cpu_max_num_threads"] = _thread_count(threads)
     ti.init(**options)
