@@ -164,7 +164,7 @@ def _parser() -> argparse.ArgumentParser:
     analyse.add_argument("--quiet", action="store_true", help="no progress lines")
     keys = commands.add_parser("keys", help="print the scene keys as a markdown table")
     keys.add_argument(
-        "--update", metavar="FILE", help="rewrite the table between the keys-table markers of FILE (e.g. a page of the documentation)"
+        "--update", metavar="FILE", help="rewrite the table between the keys-table markers of FILE"
     )
     commands.add_parser(
         "report", help="error against run time for every accuracy knob (see planetsim report --help)", add_help=False
