@@ -32,6 +32,10 @@ with a StepInfo; while they run the simulation is between steps, so they may rea
 run is paused or ended.  An exception in a step or a callback ends the run; ``wait()``
 raises it.
 
+Sliders: ``slider_panel(function, controls)`` re-runs ``function(**values)`` when a
+control (an ipywidgets slider or dropdown, from the [notebook] extra) is moved, its prints
+and plots shown under the controls; the notebooks re-run their lessons this way.
+
 Notebook viewer offline: ``notebook_viewer`` (and ``use_local_viewer_assets``) set
 ``RERUN_NOTEBOOK_ASSET=serve-local`` before ``rerun.notebook`` is imported, so the widget
 loads its JavaScript from a server on 127.0.0.1 in this process instead of the internet.
@@ -55,7 +59,7 @@ from .simulation import RUNTIME_PARAMETERS, Simulation, StepReport
 NOTEBOOK_ASSET_VARIABLE = "RERUN_NOTEBOOK_ASSET"
 LOCAL_ASSETS = "serve-local"
 
-__all__ = ["RUNTIME_PARAMETERS", "LiveRun", "StepInfo", "notebook_viewer", "use_local_viewer_assets"]
+__all__ = ["RUNTIME_PARAMETERS", "LiveRun", "StepInfo", "notebook_viewer", "slider_panel", "use_local_viewer_assets"]
 
 
 @dataclass(frozen=True)
@@ -355,3 +359,28 @@ def notebook_viewer(source: LiveRun | str, *, width: int | str = "auto", height:
     if uri is None:
         raise ValueError("the live run has no server: build it with serve=True")
     return rerun.notebook.Viewer(url=uri, width=width, height=height)
+
+
+# -- sliders -------------------------------------------------------------------------------
+def slider_panel(function: Callable[..., object], controls: dict, rows: list[list[str]] | None = None):
+    """The controls (ipywidgets widgets by keyword name, from the [notebook] extra) laid out
+    in ``rows`` of names (one row by default) above an output area; moving one calls
+    ``function(**{name: control.value})`` and shows what it prints and plots there, the
+    previous call's output cleared.  Nothing runs until a control moves (headless, nothing
+    does), so a notebook calls its function once itself for the default setting."""
+    import ipywidgets as widgets
+
+    rows = rows if rows is not None else [list(controls)]
+    placed = [name for row in rows for name in row]
+    if sorted(placed) != sorted(controls):
+        raise ValueError(f"rows {rows} must name each control once: {sorted(controls)}")
+    output = widgets.Output()
+
+    def rerun(_change) -> None:
+        with output:
+            output.clear_output(wait=True)
+            function(**{name: control.value for name, control in controls.items()})
+
+    for control in controls.values():
+        control.observe(rerun, names="value")
+    return widgets.VBox([widgets.HBox([controls[name] for name in row]) for row in rows] + [output])

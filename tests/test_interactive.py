@@ -355,3 +355,24 @@ def test_the_local_viewer_setting_is_refused_after_rerun_notebook_was_imported()
     result = _python(LATE_SETTING_CHECK)
     assert result.returncode == 0, result.stderr[-2000:]
     assert "refused: rerun.notebook was imported before RERUN_NOTEBOOK_ASSET = serve-local" in result.stdout
+
+
+def test_a_slider_panel_reruns_its_function_with_every_controls_value():
+    widgets = pytest.importorskip("ipywidgets", reason="the [notebook] extra is not installed")
+    from sim.interactive import slider_panel
+
+    calls = []
+    controls = {
+        "alpha": widgets.FloatSlider(value=1.0, min=0.0, max=3.0),
+        "kernel": widgets.Dropdown(options=["wendland_c2", "cubic_spline"], value="wendland_c2"),
+    }
+    panel = slider_panel(lambda **values: calls.append(values), controls, rows=[["alpha"], ["kernel"]])
+    assert calls == [], "nothing runs until a control moves"
+    controls["alpha"].value = 0.5
+    controls["kernel"].value = "cubic_spline"
+    assert calls == [{"alpha": 0.5, "kernel": "wendland_c2"}, {"alpha": 0.5, "kernel": "cubic_spline"}]
+    rows, output = panel.children[:-1], panel.children[-1]
+    assert [list(row.children) for row in rows] == [[controls["alpha"]], [controls["kernel"]]]
+    assert isinstance(output, widgets.Output)
+    with pytest.raises(ValueError, match="must name each control once"):
+        slider_panel(print, controls, rows=[["alpha"]])

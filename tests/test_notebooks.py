@@ -7,6 +7,7 @@ The widgets' callbacks never fire headless; each notebook runs its default setti
 
 from __future__ import annotations
 
+import re
 from pathlib import Path
 
 import pytest
@@ -22,6 +23,25 @@ def test_the_lessons_are_there():
     names = [path.name for path in NOTEBOOKS]
     for lesson in ("01_kernels", "02_shock_tube", "03_star", "04_gravity", "05_two_planets", "06_swapping_backends"):
         assert any(name.startswith(lesson) for name in names), f"{lesson} missing from {names}"
+
+
+def test_each_lesson_ends_with_questions_answered_by_its_sliders():
+    """The last cell asks two or three questions; each question that moves a control names
+    it as the control is labelled (*eta*), and the notebook has such controls."""
+    for path in NOTEBOOKS:
+        notebook = nbformat.read(path, as_version=4)
+        code = "\n".join(cell.source for cell in notebook.cells if cell.cell_type == "code")
+        labels = re.findall(r'description="([^"]+)"', code)
+        assert labels and ("slider_panel(" in code or ".observe(" in code), f"{path.name} has no sliders"
+        last = notebook.cells[-1]
+        assert last.cell_type == "markdown" and last.source.startswith("## Questions"), path.name
+        questions = re.findall(r"^\d\. (.*(?:\n   .*)*)", last.source, flags=re.MULTILINE)
+        assert 2 <= len(questions) <= 3, (path.name, questions)
+        moving = [q for q in questions if re.match(r"(Move|Switch) \*", q)]
+        assert len(moving) >= 2, f"{path.name}: fewer than two questions move a slider"
+        for question in moving:
+            for name in re.findall(r"\*([^*]+)\*", question):
+                assert any(label.startswith(name) for label in labels), f"{path.name}: no control {name!r} in {labels}"
 
 
 def _errors(notebook) -> list[str]:

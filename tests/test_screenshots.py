@@ -17,17 +17,17 @@ import numpy as np
 import pytest
 
 from sim.cli import main
-from viewer.screenshots import ViewerUnavailable, screenshots, web_screenshot
+from viewer.screenshots import ViewerUnavailable, screenshots, web_screenshots
 
 SECTION_VIEW = "Cross-section xy: density"
+LAST_STEP = 120
 
 
 @pytest.fixture(scope="module")
 def recording(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    """The impact scene's initial state (step 0 only, so the web viewer, which plays the
-    recording to its end, shows it too)."""
+    """The impact scene's first LAST_STEP steps: the bodies approach, meet and merge."""
     run = tmp_path_factory.mktemp("shots") / "impact"
-    assert main(["run", "scenes/impact.toml", "--out", str(run), "--steps", "0", "--set", "initial_conditions.particles=2000", "--quiet"]) == 0  # fmt: skip
+    assert main(["run", "scenes/impact.toml", "--out", str(run), "--steps", str(LAST_STEP), "--set", "initial_conditions.particles=2000", "--quiet"]) == 0  # fmt: skip
     return run / "recording.rrd"
 
 
@@ -89,18 +89,35 @@ def test_cross_section_shows_two_bodies_apart(shots) -> None:
     assert a0 > 0 and b1 < section.shape[1]  # neither is cut by the view's edge
 
 
-def test_web_viewer_shows_the_layout_and_two_bodies(recording: Path) -> None:
+def test_web_viewer_shows_the_layout_and_the_bodies_at_each_step(recording: Path) -> None:
     """The web viewer, served by the rerun executable and opened in headless Chromium with no
-    network beyond 127.0.0.1: the page is not blank, and the cross-section holds two bodies.
-    The section is the leftmost view; the band of rows through the bodies' centres, across
-    the left 36% of the window, holds it whether or not the viewer has opened its side panel
+    network beyond 127.0.0.1, with its time cursor moved to step 0 and then to the last: the
+    page is not blank, the cross-section holds two bodies apart at step 0 and one merged
+    body at the last (contact is at step 21, t = 0.87): the cursor moved to each. The
+    section is the leftmost view; the band of rows through the bodies' centres, across the
+    left 36% of the window, holds it whether or not the viewer has opened its side panel
     (the blueprint folds it away, but the page may be captured before that: measured both)."""
     try:
-        window = _image(web_screenshot(recording, recording.parent / "web.png"))
+        paths = web_screenshots(recording, [0, LAST_STEP], recording.parent / "web")
     except ViewerUnavailable as why:
         _unavailable(why)
-    assert window.shape[:2] == (900, 1600)
-    assert window.std() > 10
-    height, width = window.shape[:2]
-    section = window[int(0.3 * height) : int(0.75 * height), : int(0.36 * width)]
-    assert len(_bodies_along_x(section)) == 2
+    bodies_at = {}
+    for step, path in paths.items():
+        window = _image(path)
+        assert path.name == f"viewer_web_step{step}.png"
+        assert window.shape[:2] == (900, 1600)
+        assert window.std() > 10
+        height, width = window.shape[:2]
+        section = window[int(0.3 * height) : int(0.75 * height), : int(0.36 * width)]
+        bodies_at[step] = _bodies_along_x(section)
+    assert len(bodies_at[0]) == 2 and len(bodies_at[LAST_STEP]) == 1, bodies_at
+
+
+def test_the_time_request_is_the_viewers_protobuf_message() -> None:
+    """The bytes that move the web viewer's time cursor, against a hand-decoded reference:
+    ViewerControlRequest.set_time_cursor (6) = {timeline (2) = {name (1) = "step"},
+    time (3) = {time (1) = 300}, play_state (5) = PAUSED (1)}; 300 is the varint ac 02."""
+    from viewer.screenshots import set_time_request
+
+    expected = bytes.fromhex("32 0f 12 06 0a 04 73746570 1a 03 08 ac02 28 01".replace(" ", ""))
+    assert set_time_request("step", 300) == expected

@@ -259,7 +259,7 @@ def test_timeline_plays_a_run_in_about_a_minute() -> None:
 
 def test_a_step_outside_the_recording_is_one_line(recording_path: Path, tmp_path: Path, capsys) -> None:
     """viewer.screenshots refuses a step beyond the recording's last (or before its first)
-    before it starts a viewer, in one line naming the step and the recording's range; a
+    before it starts a viewer (native or web), in one line naming the step and the recording's range; a
     step between two particle frames is one of the recording's (the viewer shows the
     earlier frame)."""
     from viewer.screenshots import main, unrecorded_steps
@@ -269,6 +269,13 @@ def test_a_step_outside_the_recording_is_one_line(recording_path: Path, tmp_path
     assert main([str(recording_path), "--steps", "0", str(last + 4), "--out", str(tmp_path / "shots")]) == 2
     error = capsys.readouterr().err.strip().splitlines()
     assert len(error) == 1 and f"--steps {last + 4}: not in" in error[0] and f"from 0 to {last}" in error[0]
+    assert not (tmp_path / "shots").exists()
+    assert main([str(recording_path), "--web", "--steps", str(last + 4), "--out", str(tmp_path / "shots")]) == 2
+    error = capsys.readouterr().err.strip().splitlines()
+    assert len(error) == 1 and f"--steps {last + 4}: not in" in error[0]
+    assert main([str(recording_path), "--web", "--view", "3-D: density", "--out", str(tmp_path / "shots")]) == 2
+    error = capsys.readouterr().err.strip().splitlines()
+    assert len(error) == 1 and "--view '3-D: density' with --web" in error[0]
     assert not (tmp_path / "shots").exists()
 
 

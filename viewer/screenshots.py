@@ -2,7 +2,7 @@
 (no window, no display), or in the web viewer in headless Chromium, both offline on 127.0.0.1.
 
     python -m viewer.screenshots out/rocky/recording.rrd --steps 0 300 1000 --out docs/
-    python -m viewer.screenshots out/rocky/recording.rrd --web --out docs/
+    python -m viewer.screenshots out/rocky/recording.rrd --web --steps 0 280 --out docs/
 
 The native viewer (``rerun --headless``) renders offscreen with whatever Vulkan adapter it
 finds; on a machine without a GPU that is Mesa's software rasteriser (Debian:
@@ -10,7 +10,8 @@ finds; on a machine without a GPU that is Mesa's software rasteriser (Debian:
 cursor and saves PNGs. The web viewer is the one the rerun executable hosts itself
 (``--serve-web``: its code comes from the executable, not the internet); Chromium renders it
 with its software WebGL (SwiftShader); the page is captured once the viewer has loaded and
-its frame has settled.
+its frame has settled, at the recording's end (the page plays it) or, with steps, with the
+time cursor moved to each (through the viewer-control handle of the page).
 """
 
 from __future__ import annotations
@@ -225,11 +226,117 @@ class _DevTools:
         _stop(self.process)
 
 
-def web_screenshot(recording: Path, path: Path, window_size: str = WINDOW_SIZE) -> Path:
-    """A PNG of the web viewer showing ``recording`` (at its end: the page plays it), from
-    headless Chromium with no network beyond 127.0.0.1, captured once the viewer has loaded
-    and its frame has settled. Needs Pillow (to tell a loading screen from the viewer)."""
-    import base64
+def web_screenshots(
+    recording: Path, steps: Sequence[int], out_dir: Path, *, stem: str = "viewer", window_size: str = WINDOW_SIZE
+) -> dict[int | None, Path]:
+    """PNGs of the web viewer showing ``recording``, from headless Chromium with no network
+    beyond 127.0.0.1, each captured once its frame has settled: at each step of ``steps``
+    (``{stem}_web_step{N}.png``, key N; the time cursor moved and the playback paused), or
+    with no steps at the recording's end (``{stem}_web.png``, key None: the page plays it).
+    Needs Pillow (to tell a loading screen from the viewer)."""
+    out_dir.mkdir(parents=True, exist_ok=True)
+    written = {}
+    with _web_viewer_page(recording, window_size) as page:
+        if not steps:
+            written[None] = page.settled_screenshot(out_dir / f"{stem}_web.png")
+        for step in steps:
+            page.set_step(int(step))
+            written[int(step)] = page.settled_screenshot(out_dir / f"{stem}_web_step{step}.png")
+    return written
+
+
+def _protobuf_varint(value: int) -> bytes:
+    out = bytearray()
+    while True:
+        byte, value = value & 0x7F, value >> 7
+        out.append(byte | (0x80 if value else 0))
+        if not value:
+            return bytes(out)
+
+
+def _protobuf_message(field: int, payload: bytes) -> bytes:
+    """One length-delimited field (wire type 2) of a protobuf message."""
+    return _protobuf_varint(field << 3 | 2) + _protobuf_varint(len(payload)) + payload
+
+
+def set_time_request(timeline: str, sequence: int) -> bytes:
+    """A rerun.viewer_control.v1alpha1.ViewerControlRequest, encoded, that moves the time
+    cursor to ``sequence`` on ``timeline`` and pauses: set_time_cursor (field 6), a
+    SetTimeCursorRequest of timeline (2, a Timeline: name 1), time (3, a TimelineTime:
+    time 1) and play_state (5, PAUSED = 1). The field numbers are those of the viewer the
+    pinned rerun-sdk serves (its notebook bundle carries the same schema); the Python
+    ViewerClient speaks to native viewers only, and the page takes these bytes directly."""
+    time_field = _protobuf_varint(1 << 3) + _protobuf_varint(sequence)
+    request = _protobuf_message(2, _protobuf_message(1, timeline.encode())) + _protobuf_message(3, time_field)
+    request += _protobuf_varint(5 << 3) + _protobuf_varint(1)
+    return _protobuf_message(6, request)
+
+
+class _WebPage:
+    """The web viewer's page in Chromium: captured when settled, its time cursor moved."""
+
+    def __init__(self, chromium: _DevTools, session: str) -> None:
+        self.chromium, self.session = chromium, session
+
+    def screenshot(self) -> bytes:
+        import base64
+
+        reply = self.chromium.call("Page.captureScreenshot", {"format": "png"}, self.session)
+        return base64.b64decode(reply["data"])
+
+    def wait_until_loaded(self) -> None:
+        started = time.monotonic()
+        while still_loading(self.screenshot()):
+            if time.monotonic() - started > WEB_LOAD_TIMEOUT_S:
+                raise ViewerUnavailable(f"the web viewer was still loading after {WEB_LOAD_TIMEOUT_S:g} s")
+            time.sleep(WEB_POLL_S)
+
+    def settled_screenshot(self, path: Path) -> Path:
+        """Writes the page to ``path`` once two polls in a row show the same frame (or
+        after WEB_SETTLE_S if it keeps changing)."""
+        started, previous = time.monotonic(), None
+        while True:
+            png = self.screenshot()
+            if png == previous or time.monotonic() - started > WEB_SETTLE_S:
+                path.write_bytes(png)
+                return path
+            previous = png
+            time.sleep(WEB_POLL_S)
+
+    def set_step(self, step: int) -> None:
+        """Moves the viewer's time cursor to ``step`` on the step timeline and pauses, through
+        the viewer-control handle the page's WebAssembly exposes. A page that shows the
+        viewer may still be receiving the recording (it refuses: no timelines yet), so the
+        request is repeated until WEB_LOAD_TIMEOUT_S; then ValueError with its last answer."""
+        request = ",".join(map(str, set_time_request("step", step)))
+        expression = f"window._handle.viewer_control(new Uint8Array([{request}])).then(r => Array.from(r))"
+        # The reply is a SetTimeCursorResponse whose last field is time (4): a TimelineTime of
+        # one varint, left out when it is 0 (proto3 writes no default values).
+        tail = _protobuf_message(4, _protobuf_varint(1 << 3) + _protobuf_varint(step) if step else b"")
+        started = time.monotonic()
+        while True:
+            reply = self.chromium.call(
+                "Runtime.evaluate",
+                {"expression": expression, "returnByValue": True, "awaitPromise": True},
+                self.session,
+            )
+            if "exceptionDetails" in reply:
+                detail = reply["exceptionDetails"].get("exception", {}).get("description", reply["exceptionDetails"])
+                problem = f"the web viewer refused step {step}: {str(detail).splitlines()[0]}"
+            else:
+                answer = bytes(reply["result"]["value"])
+                if answer.endswith(tail):
+                    return
+                problem = f"the web viewer did not move to step {step} (its answer: {answer.hex()})"
+            if time.monotonic() - started > WEB_LOAD_TIMEOUT_S:
+                raise ValueError(problem)
+            time.sleep(WEB_POLL_S)
+
+
+@contextmanager
+def _web_viewer_page(recording: Path, window_size: str) -> Iterator[_WebPage]:
+    """The rerun executable serving ``recording`` and its web viewer on 127.0.0.1, opened in
+    headless Chromium (offline) and loaded; both stopped on exit."""
     from urllib.parse import quote
 
     browser = chromium_executable()
@@ -238,7 +345,6 @@ def web_screenshot(recording: Path, path: Path, window_size: str = WINDOW_SIZE) 
     serve += ["--port", str(grpc_port), str(Path(recording).resolve())]
     url = f"http://127.0.0.1:{web_port}/?url=" + quote(f"rerun+http://127.0.0.1:{grpc_port}/proxy", safe="")
     width, height = (int(n) for n in window_size.split("x"))
-    path.parent.mkdir(parents=True, exist_ok=True)
     with tempfile.TemporaryFile("w+") as log, tempfile.TemporaryDirectory() as profile:
         server = subprocess.Popen(serve, stdout=log, stderr=subprocess.STDOUT, start_new_session=True)
         chromium = None
@@ -255,22 +361,9 @@ def web_screenshot(recording: Path, path: Path, window_size: str = WINDOW_SIZE) 
             session = session["sessionId"]
             metrics = {"width": width, "height": height, "deviceScaleFactor": 1, "mobile": False}
             chromium.call("Emulation.setDeviceMetricsOverride", metrics, session)
-            started = time.monotonic()
-            loaded_at, previous = None, None
-            while True:
-                png = base64.b64decode(chromium.call("Page.captureScreenshot", {"format": "png"}, session)["data"])
-                now = time.monotonic()
-                if still_loading(png):
-                    loaded_at, previous = None, None
-                    if now - started > WEB_LOAD_TIMEOUT_S:
-                        raise ViewerUnavailable(f"the web viewer was still loading after {WEB_LOAD_TIMEOUT_S:g} s")
-                else:
-                    loaded_at = loaded_at or now
-                    if png == previous or now - loaded_at > WEB_SETTLE_S:
-                        path.write_bytes(png)
-                        return path
-                    previous = png
-                time.sleep(WEB_POLL_S)
+            page = _WebPage(chromium, session)
+            page.wait_until_loaded()
+            yield page
         finally:
             if chromium is not None:
                 chromium.close()
@@ -345,7 +438,7 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m viewer.screenshots", description=__doc__.splitlines()[0])
     parser.add_argument("recording", type=Path, help=".rrd file, or a run folder (its run.json names the recording)")
     parser.add_argument(
-        "--steps", type=int, nargs="+", help="steps to show (default 0; not with --web, which shows the end)"
+        "--steps", type=int, nargs="+", help="steps to show (default 0; with --web, the recording's end)"
     )
     parser.add_argument("--out", type=Path, default=Path("."), help="folder for the PNGs")
     parser.add_argument("--stem", default="viewer", help="file name prefix (default viewer)")
@@ -361,8 +454,11 @@ def main(argv: list[str] | None = None) -> int:
     if not args.recording.is_file():
         print(f"screenshots: error: {args.recording}: no such recording", file=sys.stderr)
         return 2
-    if args.web and args.steps is not None:  # the page plays the recording; its time cursor is not ours to move
-        print("screenshots: error: --steps with --web: the web viewer shows the recording's end only", file=sys.stderr)
+    if args.web and args.view:
+        print(
+            f"screenshots: error: --view {args.view[0]!r} with --web: views alone are the native viewer's",
+            file=sys.stderr,
+        )
         return 2
     unknown = None if args.steps is None else unrecorded_steps(args.recording, args.steps)
     if unknown:
@@ -370,7 +466,8 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     try:
         if args.web:
-            print(web_screenshot(args.recording, args.out / f"{args.stem}_web.png"))
+            for path in web_screenshots(args.recording, args.steps or [], args.out, stem=args.stem).values():
+                print(path)
             return 0
         for path in screenshots(args.recording, args.steps or [0], args.out, stem=args.stem, views=args.view).values():
             print(path)
