@@ -164,7 +164,7 @@ def bound_to_seed(
     centre, centre_velocity, total = position[seed], velocity[seed], float(mass[seed])
     previous = before = None
     converged = False
-    for iteration in range(1, max_iterations + 1):
+    for iteration in range(1, max_iterations + 1):  # noqa: B007 (returned: the iterations taken)
         dx = x - centre
         dv = v - centre_velocity
         r = np.sqrt(np.einsum("ij,ij->i", dx, dx))

@@ -419,7 +419,7 @@ def _unknown(path: str, name: str, known) -> SceneError:
 
 def _validate_section(section: str, schema: dict[str, Key], given: dict[str, Any]) -> dict[str, Any]:
     out = {}
-    for name, value in given.items():
+    for name in given:
         if name not in schema:
             raise _unknown(f"{section}.{name}", name, schema)
     for name, key in schema.items():

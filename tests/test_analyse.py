@@ -371,7 +371,10 @@ def test_snapshot_without_body_ids(tiny_run, tmp_path, capsys):
     ranges = f"0:{first_impactor},{first_impactor}:{int(ids.max()) + 1}"
     assert main(["analyse", str(tmp_path), "--body-ranges", ranges]) == 0
     from_ranges = capsys.readouterr().out
-    table = lambda text: text.split("by body of origin")[1].splitlines()[1:]
+
+    def table(text):
+        return text.split("by body of origin")[1].splitlines()[1:]
+
     assert table(from_ranges) == table(with_ids) and "  impactor " in from_ranges
     assert main(["analyse", str(tmp_path), "--body-ranges", f"0:{first_impactor}"]) == 2
     error = capsys.readouterr().err.strip().splitlines()

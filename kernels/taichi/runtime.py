@@ -18,7 +18,7 @@ import taichi as ti
 
 _config: tuple[str, str, int] | None = None
 _generation = 0
-_owners: "weakref.WeakSet" = weakref.WeakSet()  # objects with a release() method
+_owners: weakref.WeakSet = weakref.WeakSet()  # objects with a release() method
 
 
 def register(owner) -> None:

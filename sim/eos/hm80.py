@@ -6,7 +6,7 @@ constant bulk modulus (ice, rock) or, for the gas, sqrt(gamma P / rho) with gamm
 from __future__ import annotations
 
 from dataclasses import dataclass
-from functools import lru_cache
+from functools import cache
 from pathlib import Path
 
 import numpy as np
@@ -38,7 +38,7 @@ class HM80Table:
     log_T: np.ndarray
 
 
-@lru_cache(maxsize=None)
+@cache
 def load(path: Path) -> HM80Table:
     """Read a table file: 12 header lines, the version date, the axes line, then P and T
     (num_rho x num_u each)."""

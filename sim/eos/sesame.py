@@ -17,7 +17,7 @@ outside the table are clamped to its edges (kernels/equation_of_state.py).
 from __future__ import annotations
 
 from dataclasses import dataclass
-from functools import lru_cache
+from functools import cache
 from pathlib import Path
 
 import numpy as np
@@ -71,7 +71,7 @@ def read_raw(path: Path):
     return rho, T, grid[..., 0].copy(), grid[..., 1].copy(), grid[..., 2].copy(), grid[..., 3].copy(), version_date
 
 
-@lru_cache(maxsize=None)
+@cache
 def load(path: Path) -> SesameTable:
     rho, T, u, P, c, entropy, version_date = read_raw(path)
     for axis in (rho, T):  # a zero first density or temperature: SWIFT uses 1e-5 of the next

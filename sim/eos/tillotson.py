@@ -9,7 +9,7 @@ Parameters are SI (kg/m^3, Pa, J/kg, J/(kg K)); ``pack`` converts them to code u
 from __future__ import annotations
 
 from dataclasses import dataclass
-from functools import lru_cache
+from functools import cache
 
 import numpy as np
 
@@ -47,7 +47,7 @@ PARAMETERS = {
 }
 
 
-@lru_cache(maxsize=None)
+@cache
 def row(p: TillotsonParameters, units: Units | None = None) -> np.ndarray:
     """The parameter slots of kernels.equation_of_state, in code units (SI when units is None)."""
     density = pressure = energy = 1.0
@@ -106,7 +106,7 @@ class Tillotson:
         return np.maximum(np.asarray(internal_energy) - self.cold_internal_energy(density), 0.0) / self.parameters.C_V
 
 
-@lru_cache(maxsize=None)
+@cache
 def cold_curve(material_id: int, points: int = 4000, steps: int = 400):
     """(ln rho, u_cold) on points log-spaced densities over 1e-3 .. 30 rho_0: du/drho =
     P(rho, u)/rho^2 along T = 0 from u(rho_0) = 0, by the midpoint rule in steps from rho_0
