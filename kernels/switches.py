@@ -33,7 +33,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 if TYPE_CHECKING:
-    from .interface import HydroParams
+    from .params import HydroParams
 
 INPUT_ARRAYS = (
     "smoothing_length",

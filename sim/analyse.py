@@ -494,7 +494,7 @@ def analyse(
 def parse_body_ranges(text: str) -> list[tuple[int, int]]:
     """'0:50000,50000:60000' -> [(0, 50000), (50000, 60000)]: the particle IDs of body 0, 1,
     ... as half-open ranges; SceneError (one line) unless they are ordered and apart."""
-    from .scene import SceneError
+    from .vocabulary import SceneError
 
     ranges = []
     for part in text.split(","):
@@ -517,7 +517,7 @@ def body_of_origin(data: dict, body_ranges: list[tuple[int, int]] | None = None)
     when given (body k holds the IDs of the k-th range), else the snapshot's BodyIDs;
     (None, "") when neither is there: the body of origin is unknown (SWIFT's own
     snapshots carry no BodyIDs)."""
-    from .scene import SceneError
+    from .vocabulary import SceneError
 
     if body_ranges:
         ids = np.asarray(data.get("id", np.arange(len(data["mass"]))))
@@ -561,7 +561,7 @@ def read_units(path: str | Path) -> SnapshotUnits:
     """The code units of a snapshot; SceneError when it has none."""
     import h5py
 
-    from .scene import SceneError
+    from .vocabulary import SceneError
 
     try:
         with h5py.File(path, "r") as f:
@@ -583,7 +583,7 @@ def check_snapshot(path: str | Path) -> None:
     otherwise): a run's snapshots are checked before the first is analysed."""
     import h5py
 
-    from .scene import SceneError
+    from .vocabulary import SceneError
 
     read_units(path)
     with h5py.File(path, "r") as f:
@@ -604,8 +604,8 @@ def snapshot_files(directory: str | Path) -> list[tuple[int, Path]]:
 def analyse_snapshot_file(path: str | Path, **options) -> tuple[Analysis, SnapshotUnits, dict]:
     """Read and analyse one snapshot: (analysis, units, the arrays read); SceneError if it
     does not read (or has no Potentials and more than MAX_DIRECT_POTENTIAL particles)."""
-    from .scene import SceneError
     from .snapshot import read_snapshot
+    from .vocabulary import SceneError
 
     data = read_snapshot(path)
     units = read_units(path)
@@ -813,7 +813,7 @@ def select_snapshots(directory: str | Path, snapshot: str | None = None, every: 
     """The snapshots to analyse: ``snapshot`` (a path, or a name in the directory), every
     snapshot_NNNN.hdf5 of the directory (of a run folder: those its manifest names), or the
     last one; SceneError when there is none."""
-    from .scene import SceneError
+    from .vocabulary import SceneError
 
     directory = Path(directory)
     if not directory.is_dir():

@@ -30,7 +30,7 @@ import numpy as np
 from kernels.keys import KeyBox
 
 from .files import atomic_path, discard, partial_path
-from .scene import SceneError
+from .vocabulary import SceneError
 
 CHECKPOINT = "checkpoint.hdf5"
 PREVIOUS_CHECKPOINT = "checkpoint_previous.hdf5"

@@ -20,10 +20,11 @@ from pathlib import Path
 from . import files, interrupts, rundir
 from .checkpoint import CHECKPOINT, PREVIOUS_CHECKPOINT
 from .files import StorageError
-from .parallel import abort_on_failure, world
+from .parallel import abort_on_failure, fail, world  # fail: also sim.cli's, as it was
 from .runner import Checkpointing
-from .scene import SceneError, keys_table, load_scene
+from .scene import keys_table, load_scene
 from .simulation import Simulation, SimulationError
+from .vocabulary import SceneError
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -189,14 +190,6 @@ def update_keys_table(path: Path) -> int:
     _, tail = rest.split(KEYS_END, 1)
     files.write_text(path, f"{head}{KEYS_START}\n{keys_table()}\n{KEYS_END}{tail}")
     return 0
-
-
-def fail(message: str, code: int) -> int:
-    """Report an error and return its exit code; under MPI, rank 0 reports an error that
-    every rank meets (sim.parallel)."""
-    if world().is_root:
-        print(f"planetsim: error: {message}", file=sys.stderr)
-    return code
 
 
 def _run_log(quiet: bool):

@@ -18,6 +18,10 @@ SHOWN = 3  # particles named in a failure message
 H_SLACK = 1e-6  # relative: an h solved to h_min or h_max in working precision is inside
 
 
+class SimulationError(RuntimeError):
+    """A run that cannot go on (non-finite state, collapsed time step)."""
+
+
 def smoothing_length_range(hydro) -> tuple[float, float]:
     """The accepted smoothing lengths [lo, hi] (any finite h without hydro)."""
     if hydro is None:

@@ -1,6 +1,7 @@
 """Initial conditions: the particle set every builder returns, the helpers the builders
 share (Lane-Emden polytropes, lattices and balls of particles, the two-body impact orbit)
-and the dispatch to the builder of the scene's type (one module per type in sim/problems).
+and the dispatch to the builder of the scene's type (one module per type in sim/problems,
+registered in sim/vocabulary.py).
 
 All quantities are in code units; G is passed in.  Particles are returned in id order.
 """
@@ -12,7 +13,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .scene import SceneError
+from .vocabulary import SceneError, problem_types
 
 
 @dataclass
@@ -254,12 +255,11 @@ def impact_orbit(
 
 # -- the scene's initial conditions -------------------------------------------------------
 def build(scene, eos, G: float) -> InitialConditions:
-    """The particles of the scene's initial conditions, built by its type's problem (sim/problems)."""
-    from .problems import PROBLEMS  # here, not above: the problems build on this module's helpers
-
+    """The particles of the scene's initial conditions, built by its type's problem (sim/problems,
+    found in the registry of sim/vocabulary.py: the problems build on this module's helpers)."""
     ic = scene.initial_conditions
     rng = np.random.default_rng(scene.scene.seed)
-    return with_defaults(PROBLEMS[ic.type].build(scene, ic, eos, G, rng), eos)
+    return with_defaults(problem_types()[ic.type].build(scene, ic, eos, G, rng), eos)
 
 
 def with_defaults(built: InitialConditions, eos) -> InitialConditions:

@@ -28,7 +28,8 @@ from pathlib import Path
 
 import numpy as np
 
-from .scene import Scene, SceneError
+from .scene import Scene
+from .vocabulary import SceneError
 
 GB = 1e9  # the unit of the figures in messages [bytes]
 

@@ -93,6 +93,14 @@ def world() -> World:
     return World(comm, comm.Get_rank(), comm.Get_size(), ranks_on_node)
 
 
+def fail(message: str, code: int) -> int:
+    """Report an error and return its exit code; under MPI, rank 0 reports an error that
+    every rank meets."""
+    if world().is_root:
+        print(f"planetsim: error: {message}", file=sys.stderr)
+    return code
+
+
 def abort_on_failure(main):
     """main() on this rank, whose collective failures it returns as exit codes.  Any
     exception that escapes it (but SystemExit) is a failure of this rank alone: print one

@@ -20,7 +20,8 @@ from typing import Any
 from kernels.interface import ExternalParams, GravityParams, HydroParams
 from kernels.smoothing_kernels import get_kernel
 
-from .scene import AUTO, GENERAL, _validate_section
+from .scene import GENERAL, _validate_section
+from .vocabulary import AUTO
 
 FIELD_KEYS = {"cells_per_support": "grid_cells_per_support"}
 """The scene key of each field named otherwise."""

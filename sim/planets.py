@@ -27,8 +27,8 @@ import numpy as np
 
 from .eos import IdealGas, for_material
 from .eos.materials import MATERIALS
-from .scene import SceneError
 from .units import G_SI
+from .vocabulary import SceneError
 
 STEPS = 2000  # radial steps of one integration from the surface to the centre (midpoint rule)
 PATH_NODES_PER_E_FOLD = 40  # RK4 nodes of an adiabat per e-fold of density

@@ -31,7 +31,7 @@ import sys
 from pathlib import Path
 
 from . import files
-from .scene import SceneError
+from .vocabulary import SceneError
 
 MANIFEST = "run.json"
 ERROR_LOG = "error.log"

@@ -112,7 +112,7 @@ class Checkpointing:
                 return cls(steps=int(text))
         except ValueError:
             pass
-        from .scene import SceneError
+        from .vocabulary import SceneError
 
         raise SceneError(f"--checkpoint-every = {text}: must be a positive step count N or wall minutes Nm")
 

@@ -14,8 +14,6 @@ from __future__ import annotations
 
 import difflib
 import math
-from collections.abc import Callable
-from dataclasses import dataclass
 from pathlib import Path
 from types import SimpleNamespace
 from typing import Any
@@ -25,47 +23,19 @@ import tomllib
 from kernels import BACKENDS
 from kernels.smoothing_kernels import KERNEL_NAMES
 
-REQUIRED = object()
-AUTO = "auto"
-
-
-class SceneError(ValueError):
-    """A scene that cannot be run; the message is one line naming the key and value."""
-
-
-@dataclass(frozen=True)
-class Key:
-    kind: str  # bool | int | float | str | vectors | numbers | material | table | tables
-    default: Any
-    help: str
-    check: Callable[[Any], str | None] | None = None
-    choices: tuple[str, ...] = ()
-    auto: bool = False  # accepts the string "auto"
-    schema: dict | None = None  # the keys of a table (kind table) or of each table of an array (tables)
-
-
-def positive(value):
-    return None if value > 0 else "must be > 0"
-
-
-def non_negative(value):
-    return None if value >= 0 else "must be >= 0"
-
-
-def power_of_two_or_zero(value):
-    return None if value == 0 or (value >= 2 and value & (value - 1) == 0) else "must be 0 or a power of two >= 2"
-
-
-def unit_interval_open(value):
-    return None if 0 <= value < 1 else "must be in [0, 1)"
-
-
-def at_least(limit):
-    def check(value):
-        return None if value >= limit else f"must be >= {limit}"
-
-    return check
-
+from .vocabulary import (  # the scene's words, re-exported for the users of sim.scene
+    AUTO,
+    REQUIRED,
+    Key,
+    SceneError,
+    at_least,
+    non_negative,
+    positive,
+    power_of_two_or_zero,
+    problem_types,
+    show_value,
+    unit_interval_open,  # noqa: F401 (re-exported)
+)
 
 GENERAL = {
     "scene": {
@@ -308,12 +278,9 @@ GENERAL = {
 }
 
 
-def _problems():
-    """The registry of initial-condition types (sim/problems), imported when first needed:
-    the problems' schemas are made of this module's Key and checks."""
-    from . import problems
-
-    return problems
+def type_key() -> Key:
+    """The key ``initial_conditions.type``: one of the registered problems (sim/vocabulary.py)."""
+    return Key("str", REQUIRED, "kind of initial conditions", choices=tuple(problem_types()))
 
 
 class Scene:
@@ -331,7 +298,7 @@ class Scene:
 
 def _coerce(path: str, key: Key, value: Any) -> Any:
     """Check the type of one value; returns it converted (ints from integral floats)."""
-    shown = _show(value)
+    shown = show_value(value)
     if key.auto and value == AUTO:
         return AUTO
     if key.kind == "bool":
@@ -382,11 +349,11 @@ def _coerce_material(path: str, value: Any) -> int:
         return BY_NAME[value].id
     close = difflib.get_close_matches(str(value), list(BY_NAME), n=1)
     hint = f" (did you mean '{close[0]}'?)" if close else "; see the table of materials in docs/planets.md"
-    raise SceneError(f"{path} = {_show(value)}: unknown material{hint}")
+    raise SceneError(f"{path} = {show_value(value)}: unknown material{hint}")
 
 
 def _coerce_array(path: str, kind: str, value: Any) -> list:
-    shown = _show(value)
+    shown = show_value(value)
     if not isinstance(value, list) or not value:
         raise SceneError(f"{path} = {shown}: must be a non-empty array")
     items = value if kind == "numbers" else [c for row in value for c in (row if isinstance(row, list) else [None])]
@@ -398,12 +365,6 @@ def _coerce_array(path: str, kind: str, value: Any) -> list:
         if not math.isfinite(number):
             raise SceneError(f"{path} = {shown}: contains a non-finite number ({number})")
     return [list(map(float, row)) for row in value] if kind == "vectors" else [float(v) for v in value]
-
-
-def _show(value: Any) -> str:
-    text = repr(value) if isinstance(value, str) else str(value).replace("True", "true").replace("False", "false")
-    text = text.replace("\n", "\\n").replace("\r", "\\r")
-    return text if len(text) <= 60 else text[:57] + "..."
 
 
 def _printable(name: str) -> str:
@@ -433,11 +394,11 @@ def _validate_section(section: str, schema: dict[str, Key], given: dict[str, Any
         else:
             value = key.default
         if key.choices and value is not None and value not in key.choices:
-            raise SceneError(f"{path} = {_show(value)}: must be one of {', '.join(map(str, key.choices))}")
+            raise SceneError(f"{path} = {show_value(value)}: must be one of {', '.join(map(str, key.choices))}")
         if key.check is not None and value is not REQUIRED and value is not None and value != AUTO:
             problem = key.check(value)
             if problem:
-                raise SceneError(f"{path} = {_show(value)}: {problem}")
+                raise SceneError(f"{path} = {show_value(value)}: {problem}")
         out[name] = value
     return out
 
@@ -449,19 +410,19 @@ def validate(raw: dict[str, Any], source: str = "<scene>") -> Scene:
         if section not in GENERAL and section != "initial_conditions":
             raise _unknown(section, section, [*GENERAL, "initial_conditions"])
         if not isinstance(given, dict):
-            raise SceneError(f"{_printable(section)} = {_show(given)}: must be a table ([{section}])")
+            raise SceneError(f"{_printable(section)} = {show_value(given)}: must be a table ([{section}])")
     for section, schema in GENERAL.items():
         values[section] = _validate_section(section, schema, raw.get(section, {}))
-    problems = _problems()
+    problems = problem_types()
     ic = dict(raw.get("initial_conditions", {}))
     if "type" not in ic:
-        raise SceneError("initial_conditions.type: required key is missing; one of " + ", ".join(problems.PROBLEMS))
-    ic_type = _coerce("initial_conditions.type", problems.TYPE_KEY, ic.pop("type"))
-    if ic_type not in problems.PROBLEMS:
-        raise SceneError(f"initial_conditions.type = {_show(ic_type)}: must be one of {', '.join(problems.PROBLEMS)}")
+        raise SceneError("initial_conditions.type: required key is missing; one of " + ", ".join(problems))
+    ic_type = _coerce("initial_conditions.type", type_key(), ic.pop("type"))
+    if ic_type not in problems:
+        raise SceneError(f"initial_conditions.type = {show_value(ic_type)}: must be one of {', '.join(problems)}")
     values["initial_conditions"] = {
         "type": ic_type,
-        **_validate_section("initial_conditions", problems.PROBLEMS[ic_type].schema, ic),
+        **_validate_section("initial_conditions", problems[ic_type].schema, ic),
     }
     _check_consistency(values)
     return Scene(values, source)
@@ -531,7 +492,7 @@ def _check_consistency(values: dict[str, dict[str, Any]]) -> None:
                     f"hydro.{switch} = true: not yet with timestep.individual = true "
                     "(the switch advances with one time step for every particle); turn one of them off"
                 )
-    problem = _problems().PROBLEMS[ic["type"]]
+    problem = problem_types()[ic["type"]]
     if problem.periodic and gravity["enabled"]:
         raise SceneError(
             f"gravity.enabled = true: the {ic['type']} problem is in a periodic box, where gravity is not supported; set it to false"
@@ -610,19 +571,19 @@ def keys_table() -> str:
     lines = ["| key | default | meaning |", "|---|---|---|"]
 
     def row(path: str, key: Key):
-        default = "required" if key.default is REQUIRED else _show(key.default)
+        default = "required" if key.default is REQUIRED else show_value(key.default)
         choices = f" (one of: {', '.join(map(str, key.choices))})" if key.choices else ""
         lines.append(f"| `{path}` | `{default}` | {key.help}{choices} |")
 
     for section, schema in GENERAL.items():
         for name, key in schema.items():
             row(f"{section}.{name}", key)
-    problems = _problems()
-    row("initial_conditions.type", problems.TYPE_KEY)
-    for ic_type, problem in problems.PROBLEMS.items():
+    problems = problem_types()
+    row("initial_conditions.type", type_key())
+    for ic_type, problem in problems.items():
         for name, key in problem.schema.items():
             row(f"initial_conditions.{name} ({ic_type})", key)
-    for problem in problems.PROBLEMS.values():
+    for problem in problems.values():
         for path, note, schema in problem.key_tables:
             for name, key in schema.items():
                 row(f"{path}.{name} ({note})", key)

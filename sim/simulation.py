@@ -28,12 +28,20 @@ from . import eos as eos_module
 from . import initial_conditions, parallel
 from .diagnostics import conserved_quantities
 from .eos.materials import material_name
-from .guards import GUARDED_ARRAYS, Failure, check_state, failing_particles, smoothing_length_range
+from .guards import (  # SimulationError: also sim.simulation's, as it was
+    GUARDED_ARRAYS,
+    Failure,
+    SimulationError,
+    check_state,
+    failing_particles,
+    smoothing_length_range,
+)
 from .params import external_params, from_record, gravity_params, hydro_params, hydro_record, resolved_theta
 from .problems.toy_star import toy_star_linear_force
-from .scene import AUTO, Scene, SceneError, validate, validate_change
+from .scene import Scene, validate, validate_change
 from .timebins import BigStep, BlockSteps, big_step_span, keep_inactive
-from .units import Units
+from .units import Units, gravitational_constant  # (also sim.simulation's, as it was)
+from .vocabulary import AUTO, SceneError
 
 # the equation of state's counts (kernels/equation_of_state.COUNTS): their floor_counts key and log text
 EOS_FLOOR_KEYS = {
@@ -83,10 +91,6 @@ FIXED_PARAMETER_REASONS = (
     ("gravity.softening", "the softening is fixed from the initial smoothing lengths"),
     ("gravity.constant", "the code units are fixed when the run starts"),
 )
-
-
-class SimulationError(RuntimeError):
-    """A run that cannot go on (non-finite state, collapsed time step)."""
 
 
 class StepFailed(SimulationError):
@@ -675,13 +679,6 @@ def in_id_order(arrays: dict[str, np.ndarray], names) -> dict[str, np.ndarray]:
         ordered[name] = np.empty_like(arrays[name])
         ordered[name][ids] = arrays[name]
     return ordered
-
-
-def gravitational_constant(scene: Scene) -> float:
-    """G in the scene's code units: gravity.constant, or from the units section when auto."""
-    if scene.gravity.constant == AUTO:
-        return Units.from_scene(scene.units).gravitational_constant
-    return scene.gravity.constant
 
 
 def softening_length(scene: Scene, smoothing_length: np.ndarray) -> float:

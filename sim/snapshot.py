@@ -41,8 +41,8 @@ import h5py
 import numpy as np
 
 from .files import atomic_path
-from .scene import SceneError
 from .units import Units
+from .vocabulary import SceneError
 
 
 @dataclass(frozen=True)

@@ -38,6 +38,8 @@ import numpy as np
 
 from kernels.interface import ACTIVE_STAGE_OUTPUTS, TIMESTEP_ARRAYS, particle_timesteps
 
+from .guards import SimulationError
+
 DEPTH = 24
 TICKS = 1 << DEPTH
 """Ticks per big step: the shortest step a particle may take is span / TICKS."""
@@ -172,8 +174,6 @@ class BlockSteps:
     def _check_collapse(self, own: np.ndarray, tick: float) -> None:
         """SimulationError if a particle's own step is below timestep.dt_min, or below one
         tick (tick 0: the first check alone)."""
-        from .simulation import SimulationError
-
         s = self.simulation
         shortest = float(own.min()) if own.size else np.inf
         if shortest < s.scene.timestep.dt_min:

@@ -6,6 +6,8 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+from .vocabulary import AUTO
+
 G_SI = 6.67430e-11  # m^3 kg^-1 s^-2 (CODATA 2018)
 
 
@@ -56,3 +58,10 @@ class Units:
             "Unit current in cgs (U_I)": 1.0,
             "Unit temperature in cgs (U_T)": 1.0,
         }
+
+
+def gravitational_constant(scene) -> float:
+    """G in the scene's code units: gravity.constant, or from the units section when auto."""
+    if scene.gravity.constant == AUTO:
+        return Units.from_scene(scene.units).gravitational_constant
+    return scene.gravity.constant

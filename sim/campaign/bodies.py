@@ -28,7 +28,8 @@ def body_summary(scene) -> dict:
 
 
 def main(argv: list[str] | None = None) -> int:
-    from ..scene import SceneError, load_scene
+    from ..scene import load_scene
+    from ..vocabulary import SceneError
 
     parser = argparse.ArgumentParser(prog="python -m sim.campaign.bodies")
     parser.add_argument("scene")

@@ -8,7 +8,7 @@ from pathlib import Path
 
 from .. import interrupts
 from ..files import StorageError
-from ..scene import SceneError
+from ..vocabulary import SceneError
 
 
 def add_parsers(commands) -> None:
@@ -48,7 +48,7 @@ def add_parsers(commands) -> None:
 
 
 def sweep_command(args, argv: list[str]) -> int:
-    from ..cli import fail
+    from ..parallel import fail
     from ..rundir import command_line
     from . import engine
     from .sweepfile import load_sweep
@@ -105,7 +105,7 @@ def sweep_command(args, argv: list[str]) -> int:
 
 
 def sweep_report_command(args) -> int:
-    from ..cli import fail
+    from ..parallel import fail
 
     directory = Path(args.dir)
     if not (directory / "results.parquet").exists():

@@ -19,7 +19,7 @@ import sys
 import time
 from pathlib import Path
 
-from ..scene import SceneError
+from ..vocabulary import SceneError
 from . import tasks
 from .folder import SweepFolder
 from .sweepfile import Sweep

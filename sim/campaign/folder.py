@@ -17,7 +17,7 @@ from pathlib import Path
 
 from .. import files
 from ..rundir import version
-from ..scene import SceneError
+from ..vocabulary import SceneError
 from .sweepfile import Sweep, canonical
 
 FORMAT = "planetsim sweep folder 1"

@@ -34,7 +34,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from ..scene import Key, SceneError, _show, _validate_section, apply_overrides, parse_override, read_toml, validate
+from ..scene import _validate_section, apply_overrides, parse_override, read_toml, validate
+from ..vocabulary import Key, SceneError, show_value
 
 SETTINGS = {
     "scene": Key("str", "", "the base scene file, relative to the sweep file"),
@@ -118,7 +119,7 @@ class Point:
         return canonical(self.values)
 
     def describe(self) -> str:
-        return ", ".join(f"{key.rsplit('.', 1)[-1]} = {_show(value)}" for key, value in self.values.items())
+        return ", ".join(f"{key.rsplit('.', 1)[-1]} = {show_value(value)}" for key, value in self.values.items())
 
 
 @dataclass
@@ -180,16 +181,16 @@ def axis_values(where: str, value: Any) -> list:
         return value
     if not isinstance(value, dict) or not _is_range(value):
         raise SceneError(
-            f"{where} = {_show(value)}: must be a list or a range {{from, to, count}} or {{from, to, step}}"
+            f"{where} = {show_value(value)}: must be a list or a range {{from, to, count}} or {{from, to, step}}"
         )
     numbers = {k: value[k] for k in ("from", "to", "count", "step") if k in value}
     for name, number in numbers.items():
         if isinstance(number, bool) or not isinstance(number, (int, float)) or not math.isfinite(number):
-            raise SceneError(f"{where}.{name} = {_show(number)}: must be a finite number")
+            raise SceneError(f"{where}.{name} = {show_value(number)}: must be a finite number")
     start, stop = float(value["from"]), float(value["to"])
     scale = value.get("scale", "linear")
     if scale not in ("linear", "log"):
-        raise SceneError(f"{where}.scale = {_show(scale)}: must be linear or log")
+        raise SceneError(f"{where}.scale = {show_value(scale)}: must be linear or log")
     if ("count" in value) == ("step" in value):
         raise SceneError(f"{where}: give count or step, not {'both' if 'count' in value else 'neither'}")
     if scale == "log" and (start <= 0 or stop <= 0):
@@ -197,16 +198,16 @@ def axis_values(where: str, value: Any) -> list:
     if "count" in value:
         count = value["count"]
         if not isinstance(count, int) or count < 1:
-            raise SceneError(f"{where}.count = {_show(count)}: must be an integer >= 1")
+            raise SceneError(f"{where}.count = {show_value(count)}: must be an integer >= 1")
         fractions = [k / (count - 1) if count > 1 else 0.0 for k in range(count)]
     else:
         step = float(value["step"])  # with scale = "log", a factor
         if scale == "log" and step <= 1:
-            raise SceneError(f"{where}.step = {_show(value['step'])}: a log range's step is a factor, > 1")
+            raise SceneError(f"{where}.step = {show_value(value['step'])}: a log range's step is a factor, > 1")
         span = math.log(stop / start) if scale == "log" else stop - start
         step = math.log(step) if scale == "log" else step
         if step <= 0 or span < 0:
-            raise SceneError(f"{where}.step = {_show(value['step'])}: must be > 0, with to >= from")
+            raise SceneError(f"{where}.step = {show_value(value['step'])}: must be > 0, with to >= from")
         count = math.floor(span / step * (1 + 1e-12)) + 1
         fractions = [k * step / span if span > 0 else 0.0 for k in range(count)]
     if scale == "log":
@@ -255,7 +256,7 @@ def _stop(path: Path, raw: dict, scene_t_end: float) -> Stop:
     values = _validate_section("stop", STOP, given)
     for name, value in values.items():
         if name in given and not value > 0:
-            raise SceneError(f"stop.{name} = {_show(value)}: must be > 0")
+            raise SceneError(f"stop.{name} = {show_value(value)}: must be > 0")
     t_end = values["t_end"] if "t_end" in given else scene_t_end
     change = values["largest_remnant_change"] if "largest_remnant_change" in given else None
     if change is None:
@@ -264,7 +265,7 @@ def _stop(path: Path, raw: dict, scene_t_end: float) -> Stop:
                 raise SceneError(f"stop.{name}: only with stop.largest_remnant_change")
         return Stop(t_end)
     if not change < 1:
-        raise SceneError(f"stop.largest_remnant_change = {_show(change)}: must be in (0, 1)")
+        raise SceneError(f"stop.largest_remnant_change = {show_value(change)}: must be in (0, 1)")
     if "over" not in given:
         raise SceneError("stop.over: required with stop.largest_remnant_change (the time over which it changes)")
     over = values["over"]

@@ -15,8 +15,8 @@ import numpy as np
 
 from kernels import equation_of_state as layout
 
-from ..scene import SceneError
 from ..units import Units
+from ..vocabulary import SceneError
 from .hm80 import HM80
 from .ideal_gas import IdealGas
 from .materials import MATERIALS, material

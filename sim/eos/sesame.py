@@ -25,8 +25,8 @@ import numpy as np
 from kernels import equation_of_state as layout
 from kernels.reference import eos as reference
 
-from ..scene import SceneError
 from ..units import Units
+from ..vocabulary import SceneError
 from .materials import MATERIALS
 from .woma_data import table_path
 

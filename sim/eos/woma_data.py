@@ -7,7 +7,7 @@ from __future__ import annotations
 import importlib.util
 from pathlib import Path
 
-from ..scene import SceneError
+from ..vocabulary import SceneError
 from .materials import Material
 
 EXTRA = 'pip install -e ".[planets]"'

@@ -3,15 +3,17 @@ given as ``initial_conditions.type`` to its problem.
 
 A problem's module holds it whole: the keys of its ``initial_conditions`` section, its
 builder and, for the verification problems, the exact or analytic answer and the
-measurement against it that the report and the tests both call.  ``sim/scene.py`` takes
-the per-type schemas from here and ``sim/initial_conditions.py`` dispatches the building
-through it, and the report's verification section runs each problem's report piece.
-A new problem is one new module, listed below.
+measurement against it that the report and the tests both call.  Importing this package
+enters every problem in the registry of sim/vocabulary.py, in the order of PROBLEMS below
+(sim/__init__.py imports it first); ``sim/scene.py`` takes the per-type schemas from that
+registry and ``sim/initial_conditions.py`` dispatches the building through it, neither
+importing this package, and the report's verification section runs each problem's report
+piece.  A new problem is one new module, listed below.
 """
 
 from __future__ import annotations
 
-from ..scene import REQUIRED, Key
+from ..vocabulary import REQUIRED, Key, register_problem
 from . import (
     evrard,
     gresho,
@@ -55,6 +57,8 @@ PROBLEMS: dict[str, Problem] = {
         planets.PROBLEM,
     )
 }
+for _problem in PROBLEMS.values():
+    register_problem(_problem)
 INITIAL_CONDITIONS = {name: problem.schema for name, problem in PROBLEMS.items()}  # the keys of each type
 TYPE_KEY = Key("str", REQUIRED, "kind of initial conditions", choices=tuple(PROBLEMS))
 

@@ -9,11 +9,11 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from ..initial_conditions import InitialConditions, uniform_ball
-from ..scene import AUTO, Key, positive
+from ..vocabulary import AUTO, Key, positive
 from .problem import Problem
 
 if TYPE_CHECKING:
-    from ..report.verification import VerificationRun
+    from .problem import VerificationRun
 
 SCHEMA = {
     "particles": Key("int", 10000, "particle count", positive),

@@ -19,11 +19,11 @@ import numpy as np
 from kernels.smoothing_kernels import get_kernel
 
 from ..initial_conditions import InitialConditions, cubic_lattice
-from ..scene import Key, SceneError, positive
+from ..vocabulary import Key, SceneError, positive
 from .problem import Ladder, Problem
 
 if TYPE_CHECKING:
-    from ..report.verification import VerificationRun
+    from .problem import VerificationRun
 
 SCHEMA = {
     "resolution": Key("int", 64, "lattice particles per side of the unit box in x and y", positive),

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..initial_conditions import InitialConditions, PolytropeProfile, impact_orbit, polytrope_body
-from ..scene import Key, SceneError, positive, unit_interval_open
+from ..vocabulary import Key, SceneError, positive, unit_interval_open
 from .problem import Problem
 
 SCHEMA = {

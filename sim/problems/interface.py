@@ -21,12 +21,12 @@ from ..eos import for_material
 from ..eos.materials import material_name
 from ..eos.tillotson import PARAMETERS
 from ..initial_conditions import InitialConditions, cubic_lattice
-from ..scene import AUTO, Key, SceneError, positive
 from ..units import Units
+from ..vocabulary import AUTO, Key, SceneError, positive
 from .problem import Ladder, Problem
 
 if TYPE_CHECKING:
-    from ..report.verification import VerificationRun
+    from .problem import VerificationRun
 
 
 def _tillotson(value):

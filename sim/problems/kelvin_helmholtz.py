@@ -42,12 +42,12 @@ from typing import TYPE_CHECKING, NamedTuple
 import numpy as np
 
 from ..initial_conditions import InitialConditions
-from ..scene import Key, SceneError, at_least, non_negative, positive
+from ..vocabulary import Key, SceneError, at_least, non_negative, positive
 from .gresho import thin_box_check
 from .problem import Ladder, Problem
 
 if TYPE_CHECKING:
-    from ..report.verification import VerificationRun
+    from .problem import VerificationRun
 
 SCHEMA = {
     "resolution": Key(

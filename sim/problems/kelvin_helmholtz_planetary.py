@@ -38,14 +38,14 @@ import numpy as np
 
 from ..eos.materials import material, material_name
 from ..initial_conditions import InitialConditions
-from ..scene import Key, SceneError, at_least, positive
 from ..units import Units
+from ..vocabulary import Key, SceneError, at_least, positive
 from .gresho import thin_box_check
 from .interface import internal_energy_at, lattice_density_factor
 from .problem import Problem
 
 if TYPE_CHECKING:
-    from ..report.verification import VerificationRun
+    from .problem import VerificationRun
 
 PLANETARY_FAMILIES = ("tillotson", "hm80", "sesame", "aneos")
 
@@ -300,15 +300,12 @@ def report(run: VerificationRun) -> None:
     """SWIFT's Earth-like set-up at resolutions 32 and 64 (32 in the quick report) to 0.8
     tau_KH, under the standard scheme and REMIX; the figure shows M / M(0) against linear
     theory, log y."""
-    from ..report.runs import SCENES
-    from ..scene import load_scene
-
     curves = []
     for scheme, keys in REPORT_SCHEMES.items():
         for resolution in (32,) if run.quick else (32, 64):
             overrides = {"initial_conditions.resolution": resolution, **keys}
             try:
-                b = bands(load_scene(SCENES / SCENE, overrides))
+                b = bands(run.scene(SCENE, overrides))
             except SceneError as error:  # the ANEOS tables come with the [planets] extra
                 run.log(f"verify: planetary Kelvin-Helmholtz not run: {error}")
                 return

@@ -9,11 +9,11 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from ..initial_conditions import InitialConditions, cubic_lattice
-from ..scene import Key, positive
+from ..vocabulary import Key, positive
 from .problem import Ladder, Problem
 
 if TYPE_CHECKING:
-    from ..report.verification import VerificationRun
+    from .problem import VerificationRun
 
 SCHEMA = {
     "radius": Key("float", 1.0, "radius of the gas sphere (open boundary) [length]", positive),

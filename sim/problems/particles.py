@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..initial_conditions import InitialConditions
-from ..scene import AUTO, REQUIRED, Key, SceneError
+from ..vocabulary import AUTO, REQUIRED, Key, SceneError
 from .problem import Problem
 
 SCHEMA = {

@@ -1,6 +1,7 @@
 """Layered planets on a collision orbit (``type = "planets"``): bodies in hydrostatic
 equilibrium built from their materials (sim/planets.py) or read from WoMa/SWIFT files,
-optionally settled alone (sim/settle.py), then set on their orbit to contact."""
+optionally settled alone (sim/settle.py, plugged in: see use_settling), then set on their
+orbit to contact."""
 
 from __future__ import annotations
 
@@ -10,7 +11,7 @@ import numpy as np
 
 from ..eos.materials import material_name
 from ..initial_conditions import InitialConditions, impact_orbit
-from ..scene import AUTO, REQUIRED, Key, SceneError, _show, non_negative, positive, unit_interval_open
+from ..vocabulary import AUTO, REQUIRED, Key, SceneError, non_negative, positive, show_value, unit_interval_open
 from .problem import Problem
 
 
@@ -88,13 +89,25 @@ SCHEMA = {
 }
 
 
+_settle = None  # how a body is settled: plugged in by use_settling
+
+
+def use_settling(settle) -> None:
+    """Plug in how a built body is settled alone: ``settle(scene, role, body, radius,
+    crossings) -> (body, lines for the run log)``.  That runs a Simulation, a layer above the
+    problems (which it builds from), so it is handed down: sim/__init__.py, the package's
+    composition root, plugs in sim.settle.settle_body before any scene is built."""
+    global _settle
+    _settle = settle
+
+
 def build_bodies(scene, ic, rng) -> tuple[dict, list[str]]:
     """The bodies of the scene, each at rest about its centre of mass: {role: (particles,
     radius)} for target and impactor (the impactor where there is one), built from their
     layers (sim/planets.py) or read from WoMa/SWIFT files, and settled alone
-    (sim/settle.py, cached) where settle_crossings asks for it; and lines for the run log."""
+    (sim/settle.py, cached; see use_settling) where settle_crossings asks for it; and lines
+    for the run log."""
     from .. import planets
-    from ..settle import settle_body
     from ..snapshot import read_particles
     from ..units import Units
 
@@ -137,7 +150,9 @@ def build_bodies(scene, ic, rng) -> tuple[dict, list[str]]:
                 *profile.info,
             ]
             if ic.settle_crossings > 0:
-                body, lines = settle_body(scene, role, body, radius, ic.settle_crossings)
+                if _settle is None:
+                    raise RuntimeError("initial_conditions.settle_crossings: no settling plugged in (use_settling)")
+                body, lines = _settle(scene, role, body, radius, ic.settle_crossings)
                 info += lines
         if spec["spin_period"] > 0:
             omega = 2.0 * math.pi / spec["spin_period"]
@@ -198,7 +213,9 @@ def check(values) -> None:
             continue
         path = f"initial_conditions.{role}"
         if body["file"] and (body["layers"] != AUTO or body["mass"] != AUTO):
-            raise SceneError(f"{path}.file = {_show(body['file'])}: give either a file or mass and layers, not both")
+            raise SceneError(
+                f"{path}.file = {show_value(body['file'])}: give either a file or mass and layers, not both"
+            )
         if not body["file"] and (body["layers"] == AUTO or body["mass"] == AUTO):
             missing = "layers" if body["layers"] == AUTO else "mass"
             raise SceneError(f"{path}.{missing}: required key is missing (or give {path}.file)")

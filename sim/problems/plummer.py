@@ -9,11 +9,11 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from ..initial_conditions import InitialConditions
-from ..scene import Key, positive
+from ..vocabulary import Key, positive
 from .problem import Problem
 
 if TYPE_CHECKING:
-    from ..report.verification import VerificationRun
+    from .problem import VerificationRun
 
 SCHEMA = {
     "particles": Key("int", 10000, "particle count", positive),

@@ -8,11 +8,12 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from ..initial_conditions import InitialConditions, PolytropeProfile, polytrope_body
-from ..scene import Key, non_negative, positive
+from ..units import gravitational_constant
+from ..vocabulary import Key, non_negative, positive
 from .problem import Problem
 
 if TYPE_CHECKING:
-    from ..report.verification import VerificationRun
+    from .problem import VerificationRun
 
 SCHEMA = {
     "particles": Key("int", 10000, "particle count", positive),
@@ -51,8 +52,6 @@ def build(scene, ic, eos, G, rng) -> InitialConditions:
 # -- the measurement ----------------------------------------------------------------------
 def profile(scene) -> PolytropeProfile:
     """The Lane-Emden polytrope the scene starts from."""
-    from ..simulation import gravitational_constant  # here: sim.simulation builds through this package
-
     ic = scene.initial_conditions
     return PolytropeProfile(ic.mass, ic.radius, ic.polytropic_index, gravitational_constant(scene))
 

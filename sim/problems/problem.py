@@ -4,9 +4,9 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, Protocol
 
-from ..scene import Key
+from ..vocabulary import Key
 
 
 @dataclass(frozen=True)
@@ -43,3 +43,33 @@ class Ladder:
     materials: int = 1  # more than one: the interface density is compared too
     secondary: tuple[str, Callable[[Any], float]] | None = None
     """A second figure of each finished run, shown beside the error: (what it measures, its function)."""
+
+
+class VerificationRun(Protocol):
+    """What a verification problem's report piece (its ``report(run)``) is given: the report's
+    size, its log, a way to read and to run a scene under scenes/ with the report's settings,
+    and the rows and figures it adds to.  sim.report.verification.VerificationRun is the one
+    the report makes; declared here, where the problems are, so that they do not import the
+    report, which runs them."""
+
+    quick: bool
+    log: Callable[[str], None]
+
+    def scene(self, scene: str, overrides: dict) -> Any:
+        """scenes/<scene> read and validated with these overrides (sim.scene.Scene)."""
+
+    def run(self, scene: str, overrides: dict, name: str, observe=None) -> tuple:
+        """(simulation, wall seconds, max |dE/E|, the energy series) of a run to its end."""
+
+    def row(
+        self, setting: str, error: float, seconds: float, simulation, measure: str, particles=None, scheme=""
+    ) -> None:
+        """Add a row of the verification table."""
+
+    def figure(self, name: str, draw, xlabel: str, ylabel: str, log_y: bool = False) -> None:
+        """Draw plots/<name>.png with draw(ax)."""
+
+    def density_figure(
+        self, name: str, x, density, label: str, exact_x, exact, exact_label: str, xlabel: str, log_y=False
+    ) -> None:
+        """Draw plots/<name>.png: the particles' density and the exact one."""

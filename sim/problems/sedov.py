@@ -11,11 +11,11 @@ from typing import TYPE_CHECKING, NamedTuple
 import numpy as np
 
 from ..initial_conditions import InitialConditions, cubic_lattice
-from ..scene import AUTO, Key, SceneError, positive
+from ..vocabulary import AUTO, Key, SceneError, positive
 from .problem import Ladder, Problem
 
 if TYPE_CHECKING:
-    from ..report.verification import VerificationRun
+    from .problem import VerificationRun
 
 SCHEMA = {
     "box_size": Key("float", 1.0, "side of the periodic cube [length]", positive),

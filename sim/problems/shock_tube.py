@@ -10,11 +10,11 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from ..initial_conditions import InitialConditions, cubic_lattice
-from ..scene import Key, SceneError, positive
+from ..vocabulary import Key, SceneError, positive
 from .problem import Ladder, Problem
 
 if TYPE_CHECKING:
-    from ..report.verification import VerificationRun
+    from .problem import VerificationRun
 
 SCHEMA = {
     "left_density": Key("float", 1.0, "density for 0 <= x < half_length [mass/length^3]", positive),

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from ..initial_conditions import InitialConditions
-from ..scene import REQUIRED, Key
+from ..vocabulary import REQUIRED, Key
 from .problem import Problem
 
 SCHEMA = {

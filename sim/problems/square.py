@@ -16,11 +16,11 @@ from typing import TYPE_CHECKING, NamedTuple
 import numpy as np
 
 from ..initial_conditions import InitialConditions, cubic_lattice
-from ..scene import Key, SceneError, positive
+from ..vocabulary import Key, SceneError, positive
 from .problem import Ladder, Problem
 
 if TYPE_CHECKING:
-    from ..report.verification import VerificationRun
+    from .problem import VerificationRun
 
 SCHEMA = {
     "box_size": Key("float", 1.0, "side of the periodic box [length]", positive),

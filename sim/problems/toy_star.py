@@ -10,11 +10,11 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from ..initial_conditions import InitialConditions
-from ..scene import Key, SceneError, positive
+from ..vocabulary import Key, SceneError, positive
 from .problem import Problem
 
 if TYPE_CHECKING:
-    from ..report.verification import VerificationRun
+    from .problem import VerificationRun
 
 SCHEMA = {
     "particles": Key("int", 1000, "particle count", positive),

@@ -9,6 +9,7 @@ from pathlib import Path
 from typing import Any
 
 from ..problems import VERIFICATIONS
+from ..scene import load_scene
 from .plots import figure
 from .runs import SCENES, run_scene
 from .tables import Row
@@ -17,7 +18,8 @@ from .tables import Row
 @dataclass
 class VerificationRun:
     """What a problem's report piece is given: the report's size, a way to run a scene with
-    the report's backend and precision, and the rows and figures it adds to."""
+    the report's backend and precision, and the rows and figures it adds to (the protocol
+    sim.problems.problem.VerificationRun)."""
 
     quick: bool
     backend: str
@@ -28,6 +30,10 @@ class VerificationRun:
     log: Callable[[str], None]
     rows: list[Row] = field(default_factory=list)
     figures: list[str] = field(default_factory=list)  # names of the plots drawn, in order
+
+    def scene(self, scene: str, overrides: dict):
+        """scenes/<scene> read and validated with these overrides (sim.scene.Scene)."""
+        return load_scene(SCENES / scene, overrides)
 
     def run(self, scene: str, overrides: dict, name: str, observe=None):
         """Run scenes/<scene> to its end with these overrides, recorded as <name>.rrd:
