@@ -139,6 +139,7 @@ def main() -> None:
     have_pytreegrav = importlib.util.find_spec("pytreegrav") is not None
     if not have_pytreegrav:
         log("pytreegrav is not installed (pip install pytreegrav): its rows are left out")
+
     def planetsim_rows(method, theta, offset_guard):
         criterion = "(r_A + r_B)/d" if method == "fmm" else "s/(d - delta)" if offset_guard else "s/d"
         for precision in args.precision:

@@ -20,7 +20,7 @@ import math
 import sys
 import tempfile
 import time
-from datetime import datetime, timezone
+from datetime import UTC, datetime
 
 from common import ROOT, commit, log, machine, print_table
 
@@ -99,7 +99,7 @@ def main() -> None:
                 name, what, estimated.particles, round(measured.peak_bytes / 1e6), round(estimated.peak_bytes / 1e6),
                 round(estimated.peak_bytes / measured.peak_bytes, 2), round(measured.wall_s, 1),
             ])  # fmt: skip
-    date = datetime.now(timezone.utc).strftime("%Y-%m-%d")
+    date = datetime.now(UTC).strftime("%Y-%m-%d")
     cache = "an empty Taichi kernel cache in each run" if args.cold else "Taichi's kernel cache as it was"
     print(f"`{command}` ({date}, commit {commit()}, {machine()}, {cache}; {time.perf_counter() - started:.0f} s)\n")
     print_table(

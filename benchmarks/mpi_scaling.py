@@ -395,10 +395,7 @@ def plot_model(curves: dict, path: Path, measured: dict[str, float]) -> None:
 
 def heading(results: list[dict], text: str) -> str:
     r = results[0]
-    return (
-        f"{text}; {r['precision']}, {r['steps_timed']} timed steps; "
-        f"{r['machine']}, commit {r['commit']}"
-    )
+    return f"{text}; {r['precision']}, {r['steps_timed']} timed steps; {r['machine']}, commit {r['commit']}"
 
 
 def main() -> None:

@@ -33,7 +33,7 @@ def main() -> None:
     parser.add_argument("--settings", nargs="+", default=["0.7:1", "0.65:0"], help="THETA:GUARD[:METHOD]")
     parser.add_argument("--repeats", type=int, default=5)
     args = parser.parse_args()
-    scene = sim.load_scene(IMPACT_SCENE, [f"initial_conditions.particles={args.n}", "run.precision=\"f32\""])
+    scene = sim.load_scene(IMPACT_SCENE, [f"initial_conditions.particles={args.n}", 'run.precision="f32"'])
     simulation = sim.Simulation(scene)
     backend = simulation.backend
     settings = []

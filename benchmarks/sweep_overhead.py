@@ -23,7 +23,7 @@ import subprocess
 import sys
 import tempfile
 import time
-from datetime import datetime, timezone
+from datetime import UTC, datetime
 from pathlib import Path
 
 from common import ROOT, commit, machine, print_table
@@ -128,7 +128,7 @@ def main() -> int:
     print_table(["way", "runs at a time", "wall [s]", "against the mean by hand", "runs per hour"], table)
     print(
         f"\nsweep overhead on 1 worker against the mean by hand: {100 * (one / by_hand_s - 1.0):+.1f}% "
-        f"(goal <= 5%); 2 workers: {one / two:.2f}x the runs per hour of 1 ({datetime.now(timezone.utc):%Y-%m-%d})"
+        f"(goal <= 5%); 2 workers: {one / two:.2f}x the runs per hour of 1 ({datetime.now(UTC):%Y-%m-%d})"
     )
     return 0
 

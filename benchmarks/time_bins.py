@@ -56,7 +56,9 @@ def main() -> None:
             simulation.step(min(simulation.dt, stop - simulation.time))
         rows.append(spread(simulation))
         print(f"  t = {simulation.time:.4g}: update ratio {rows[-1][-1]}", file=sys.stderr)
-    print(f"Own time steps, {args.scene} with {args.n} particles {' '.join(args.set)}; {machine()}, commit {commit()}\n")
+    print(
+        f"Own time steps, {args.scene} with {args.n} particles {' '.join(args.set)}; {machine()}, commit {commit()}\n"
+    )
     header = ["t", "global steps", "shortest step", "particles per bin (shortest first)", "update ratio"]
     print(markdown_table(header, rows))
 

@@ -40,8 +40,23 @@ MAX_MATERIAL_ID = 999  # ids index a lookup of MAX_MATERIAL_ID + 1 rows
 # parameter slots
 GAMMA = 0  # IDEAL_GAS
 POLYTROPE_K, POLYTROPE_N = 0, 1
-(TIL_RHO_0, TIL_A, TIL_B, TIL_BULK_A, TIL_BULK_B, TIL_U_0, TIL_U_IV, TIL_U_CV, TIL_ALPHA, TIL_BETA,
- TIL_ETA_MIN, TIL_ETA_ZERO, TIL_P_MIN, TIL_C2_MIN, TIL_A_MINUS_B) = range(15)  # fmt: skip
+(
+    TIL_RHO_0,
+    TIL_A,
+    TIL_B,
+    TIL_BULK_A,
+    TIL_BULK_B,
+    TIL_U_0,
+    TIL_U_IV,
+    TIL_U_CV,
+    TIL_ALPHA,
+    TIL_BETA,
+    TIL_ETA_MIN,
+    TIL_ETA_ZERO,
+    TIL_P_MIN,
+    TIL_C2_MIN,
+    TIL_A_MINUS_B,
+) = range(15)
 HM80_LOG_RHO_MIN, HM80_LOG_RHO_STEP, HM80_LOG_U_MIN, HM80_LOG_U_STEP, HM80_BULK_MODULUS, HM80_P_C_MIN, HM80_GAMMA = (
     range(7)
 )

@@ -111,11 +111,18 @@ INTEGER_ARRAYS = ("id", "material_id", "body_id", "neighbour_count", "active")
 ALL_ARRAYS = VECTOR_ARRAYS + SCALAR_ARRAYS + INTEGER_ARRAYS
 
 ACTIVE_STAGE_OUTPUTS = {
-    "density": ("smoothing_length", "density", "grad_h_term", "velocity_divergence", "velocity_curl", "neighbour_count"),
+    "density": (
+        "smoothing_length",
+        "density",
+        "grad_h_term",
+        "velocity_divergence",
+        "velocity_curl",
+        "neighbour_count",
+    ),
     "sph_forces": ("acceleration_hydro", "internal_energy_rate", "signal_speed"),
     "gravity": ("acceleration_gravity", "potential"),
     "external": ("acceleration_external",),
-}  # fmt: skip
+}
 """What each stage writes per particle, which a particle that is not active keeps from its
 last evaluation (its density and smoothing length as drifted since: sim/timebins.py)."""
 
@@ -150,9 +157,15 @@ PERSISTENT_ARRAYS = (
 
 
 KICK_ARRAYS = (
-    "velocity", "velocity_predicted", "internal_energy", "internal_energy_predicted", "internal_energy_rate",
-    "acceleration_hydro", "acceleration_gravity", "acceleration_external",
-)  # fmt: skip
+    "velocity",
+    "velocity_predicted",
+    "internal_energy",
+    "internal_energy_predicted",
+    "internal_energy_rate",
+    "acceleration_hydro",
+    "acceleration_gravity",
+    "acceleration_external",
+)
 DRIFT_ARRAYS = KICK_ARRAYS + ("position", "smoothing_length", "density", "velocity_divergence")
 """What Backend.kick_particles and drift_particles read."""
 
@@ -189,15 +202,17 @@ def density_stats(
     neighbours: np.ndarray, candidates: np.ndarray, iterations: np.ndarray, status: np.ndarray
 ) -> StageStats:
     """The counters density() reports, from its per-particle arrays."""
-    return StageStats({
-        "neighbours_mean": float(neighbours.mean()),
-        "candidates_per_neighbour": float(candidates.sum() / max(neighbours.sum(), 1)),
-        "iterations_mean": float(iterations.mean()),
-        "iterations_max": int(iterations.max()),
-        "h_at_min": int(np.count_nonzero(status == AT_H_MIN)),
-        "h_at_max": int(np.count_nonzero(status == AT_H_MAX)),
-        "h_not_converged": int(np.count_nonzero(status == NOT_CONVERGED)),
-    })  # fmt: skip
+    return StageStats(
+        {
+            "neighbours_mean": float(neighbours.mean()),
+            "candidates_per_neighbour": float(candidates.sum() / max(neighbours.sum(), 1)),
+            "iterations_mean": float(iterations.mean()),
+            "iterations_max": int(iterations.max()),
+            "h_at_min": int(np.count_nonzero(status == AT_H_MIN)),
+            "h_at_max": int(np.count_nonzero(status == AT_H_MAX)),
+            "h_not_converged": int(np.count_nonzero(status == NOT_CONVERGED)),
+        }
+    )
 
 
 # summarise(): the arrays it reads, and the layout of the per-block rows the kernels write
@@ -235,9 +250,11 @@ class StateSummary:
         total = np.asarray(sums, dtype=np.float64).sum(axis=0)
         count = np.asarray(counts, dtype=np.int64).sum(axis=0)
         return cls(
-            total[0:3].copy(), total[3:12].reshape(3, 3).copy(), *(float(value) for value in total[12:16]),
+            total[0:3].copy(),
+            total[3:12].reshape(3, 3).copy(),
+            *(float(value) for value in total[12:16]),
             dict(zip(SUMMARY_COUNTS, (int(c) for c in count))),
-        )  # fmt: skip
+        )
 
 
 def finite_range(lo: float, hi: float) -> tuple[float, float]:
@@ -265,21 +282,32 @@ def summarise_arrays(arrays: dict[str, np.ndarray], h_lo: float, h_hi: float) ->
             finite = np.isfinite(x).all(axis=1) & np.isfinite(v).all(axis=1) & np.isfinite(u) & np.isfinite(phi)
             rho, h = chunk["density"], chunk["smoothing_length"]
             counts[row] = (
-                np.count_nonzero(~finite), np.count_nonzero(~(np.isfinite(rho) & (rho > 0))),
-                np.count_nonzero(~((h >= h_lo) & (h <= h_hi))), np.count_nonzero(u < 0),
-            )  # fmt: skip
+                np.count_nonzero(~finite),
+                np.count_nonzero(~(np.isfinite(rho) & (rho > 0))),
+                np.count_nonzero(~((h >= h_lo) & (h <= h_hi))),
+                np.count_nonzero(u < 0),
+            )
     return StateSummary.from_rows(sums, counts)
 
 
 TIMESTEP_ARRAYS = (
-    "acceleration_hydro", "acceleration_gravity", "acceleration_external", "smoothing_length", "signal_speed",
-)  # fmt: skip
+    "acceleration_hydro",
+    "acceleration_gravity",
+    "acceleration_external",
+    "smoothing_length",
+    "signal_speed",
+)
 
 
 def particle_timesteps(
-    arrays: dict[str, np.ndarray], *, cfl: float, acceleration_factor: float, hydro: bool, softening: float,
+    arrays: dict[str, np.ndarray],
+    *,
+    cfl: float,
+    acceleration_factor: float,
+    hydro: bool,
+    softening: float,
     kernel_gamma: float = 1.0,
-) -> np.ndarray:  # fmt: skip
+) -> np.ndarray:
     """Each particle's own time step from host arrays (TIMESTEP_ARRAYS): the smaller of the
     CFL step 2 cfl H / v_sig (with hydro; H = kernel_gamma h) and acceleration_factor
     sqrt(length / |a|), length = min(h, softening) (h without gravity or with zero softening,

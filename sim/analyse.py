@@ -337,12 +337,25 @@ def split_orbiting(
     all_r_eq = np.full(len(mass), np.nan)
     all_r_eq[index] = r_eq
     return Remnant(
-        bound=bound.copy(), body=body_mask, seed=seed, mass=float(m[body].sum()), bound_mass=float(m.sum()),
-        radius=radius, radius_from=radius_from, centre=centre, velocity=centre_velocity, spin=L, inertia=inertia,
-        period=period, roche_radius=roche, orbiting_mass=float(m[~body].sum()),
-        orbiting_above_roche=float(m[~body & (r_eq > roche)].sum()), r_eq=all_r_eq, iterations=iterations,
+        bound=bound.copy(),
+        body=body_mask,
+        seed=seed,
+        mass=float(m[body].sum()),
+        bound_mass=float(m.sum()),
+        radius=radius,
+        radius_from=radius_from,
+        centre=centre,
+        velocity=centre_velocity,
+        spin=L,
+        inertia=inertia,
+        period=period,
+        roche_radius=roche,
+        orbiting_mass=float(m[~body].sum()),
+        orbiting_above_roche=float(m[~body & (r_eq > roche)].sum()),
+        r_eq=all_r_eq,
+        iterations=iterations,
         converged=converged and split,
-    )  # fmt: skip
+    )
 
 
 def equivalent_circular_orbit(dx: np.ndarray, dv: np.ndarray, mass: np.ndarray, GM: float) -> np.ndarray:
@@ -464,9 +477,18 @@ def analyse(
             return None
         bound, seed, iterations, converged = found
         return split_orbiting(
-            position, velocity, mass, density, bound, G, seed=seed, iterations=iterations, converged=converged,
-            satellite_density=satellite_density, planet_density=planet_density,
-        )  # fmt: skip
+            position,
+            velocity,
+            mass,
+            density,
+            bound,
+            G,
+            seed=seed,
+            iterations=iterations,
+            converged=converged,
+            satellite_density=satellite_density,
+            planet_density=planet_density,
+        )
 
     largest = remnant(None)
     second = remnant(~largest.bound) if largest is not None else None
@@ -485,10 +507,18 @@ def analyse(
             for label, masses in mass_by(labels[from_body], material_id[from_body], mass[from_body]).items():
                 mixing.setdefault(label, {})[int(body)] = {material_name(k): v for k, v in sorted(masses.items())}
     return Analysis(
-        time=float(data.get("time", 0.0)), G=G, total_mass=float(mass.sum()), largest=largest, second=second,
-        labels=labels, potential_from=potential_from, composition=composition, origin=origin,
-        origin_from=origin_from, mixing=mixing,
-    )  # fmt: skip
+        time=float(data.get("time", 0.0)),
+        G=G,
+        total_mass=float(mass.sum()),
+        largest=largest,
+        second=second,
+        labels=labels,
+        potential_from=potential_from,
+        composition=composition,
+        origin=origin,
+        origin_from=origin_from,
+        mixing=mixing,
+    )
 
 
 def parse_body_ranges(text: str) -> list[tuple[int, int]]:
@@ -912,10 +942,14 @@ def analyse_run(
             analysis, units, data = analyse_snapshot_file(path, **options)
             if recording is None:
                 recording = ClassRecording(
-                    temporary["analysis.rrd"], classes, recording_name=f"{directory.name} analysis",
-                    time_unit_s=units.time_s, title="What each particle belongs to", legend=legend,
+                    temporary["analysis.rrd"],
+                    classes,
+                    recording_name=f"{directory.name} analysis",
+                    time_unit_s=units.time_s,
+                    title="What each particle belongs to",
+                    legend=legend,
                     plots=RECORDING_PLOTS,
-                )  # fmt: skip
+                )
             rows.append(csv_row(step, analysis, units))
             recording.log_frame(step, analysis.time, data["position"], analysis.labels)
             recording.log_scalars(step, analysis.time, series_values(analysis, units))

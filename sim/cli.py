@@ -142,31 +142,38 @@ def _parser() -> argparse.ArgumentParser:
         "--snapshot", metavar="FILE", help="analyse this snapshot (a path, or a name in DIR) instead of the last"
     )
     which.add_argument(
-        "--all", action="store_true",
+        "--all",
+        action="store_true",
         help="analyse every snapshot_NNNN.hdf5 and write DIR/analysis.csv, analysis.png and analysis.rrd",
-    )  # fmt: skip
+    )
     analyse.add_argument(
-        "--satellite-density", type=float, metavar="RHO",
+        "--satellite-density",
+        type=float,
+        metavar="RHO",
         help="density of a satellite for the Roche radius [code units] (default: the remnant's mean density)",
-    )  # fmt: skip
+    )
     analyse.add_argument(
-        "--planet-density", type=float, metavar="RHO",
+        "--planet-density",
+        type=float,
+        metavar="RHO",
         help="the remnant's radius from its mass and this mean density [code units], as Canup (2004) does "
         "(default: its mass-weighted mean SPH density)",
-    )  # fmt: skip
+    )
     analyse.add_argument(
-        "--min-particles", type=int, default=10, metavar="N",
+        "--min-particles",
+        type=int,
+        default=10,
+        metavar="N",
         help="fewest particles of a remnant; a seed binding fewer is skipped (default 10)",
-    )  # fmt: skip
+    )
     analyse.add_argument(
-        "--body-ranges", metavar="START:STOP,...",
+        "--body-ranges",
+        metavar="START:STOP,...",
         help="the particle IDs of each body (target first), half-open, for snapshots without BodyIDs (SWIFT's own)",
-    )  # fmt: skip
+    )
     analyse.add_argument("--quiet", action="store_true", help="no progress lines")
     keys = commands.add_parser("keys", help="print the scene keys as a markdown table")
-    keys.add_argument(
-        "--update", metavar="FILE", help="rewrite the table between the keys-table markers of FILE"
-    )
+    keys.add_argument("--update", metavar="FILE", help="rewrite the table between the keys-table markers of FILE")
     commands.add_parser(
         "report", help="error against run time for every accuracy knob (see planetsim report --help)", add_help=False
     )
@@ -303,8 +310,13 @@ def run_command(args, argv: list[str]) -> int:
             return fail(str(error), 2)
         every = args.every or scene.run.record_every
         snapshot_every = scene.run.snapshot_every if args.snapshot_every is None else args.snapshot_every
-        options = {"steps": args.steps, "t_end": args.t_end, "record_every": every, "snapshot_every": snapshot_every,
-                   "checkpointing": checkpointing}  # fmt: skip
+        options = {
+            "steps": args.steps,
+            "t_end": args.t_end,
+            "record_every": every,
+            "snapshot_every": snapshot_every,
+            "checkpointing": checkpointing,
+        }
         return _execute(simulation, folder, args, None if args.no_recording else "recording.rrd", options)
 
 
@@ -343,9 +355,14 @@ def _execute(simulation, folder, args, recording_name, run_options: dict, resume
                 )
         try:
             summary = run(
-                simulation, folder.directory, recording=recording, progress=not (args.quiet or args.no_progress), resumed=resumed,
-                folder=folder, **run_options,
-            )  # fmt: skip
+                simulation,
+                folder.directory,
+                recording=recording,
+                progress=not (args.quiet or args.no_progress),
+                resumed=resumed,
+                folder=folder,
+                **run_options,
+            )
         except StorageError:
             if recording is not None:
                 recording.abandon()  # left under its temporary name: resume repairs it
@@ -492,10 +509,14 @@ def _resume(simulation, folder, args, argv, state: dict, log) -> int:
     info = state["run"]
     steps = args.steps if args.steps is not None else (info["steps"] if args.t_end is None else None)
     options = dict(
-        steps=steps, t_end=args.t_end if args.t_end is not None else info["t_end"], record_every=info["record_every"],
+        steps=steps,
+        t_end=args.t_end if args.t_end is not None else info["t_end"],
+        record_every=info["record_every"],
         snapshot_every=info["snapshot_every"],
-        checkpointing=Checkpointing(info["checkpoint_steps"], info["checkpoint_minutes"], info.get("checkpoint_at_end", False)),
-    )  # fmt: skip
+        checkpointing=Checkpointing(
+            info["checkpoint_steps"], info["checkpoint_minutes"], info.get("checkpoint_at_end", False)
+        ),
+    )
     return _execute(simulation, folder, args, folder.next_recording_name(), options, resumed=True)
 
 
@@ -555,8 +576,10 @@ def crosscheck_command(args) -> int:
     worst = max((d.max_relative for d in initial), default=0.0)
     worst_steps = max((d.max_relative for d in final), default=0.0)
     ok = worst <= tolerance and worst_steps <= step_tolerance
-    print(f"{'agree' if ok else 'DISAGREE'}: worst {worst:.2e} at t = 0 (tolerance {tolerance:.0e}), "
-          f"{worst_steps:.2e} after {args.steps} steps (tolerance {step_tolerance:.0e})")  # fmt: skip
+    print(
+        f"{'agree' if ok else 'DISAGREE'}: worst {worst:.2e} at t = 0 (tolerance {tolerance:.0e}), "
+        f"{worst_steps:.2e} after {args.steps} steps (tolerance {step_tolerance:.0e})"
+    )
     return 0 if ok else 1
 
 
@@ -568,7 +591,7 @@ def analyse_command(args) -> int:
         parse_body_ranges,
         select_snapshots,
         time_table,
-    )  # fmt: skip
+    )
 
     log = (lambda line: None) if args.quiet else (lambda line: print(f"planetsim: {line}", file=sys.stderr))
     try:
@@ -581,9 +604,12 @@ def analyse_command(args) -> int:
         snapshots = select_snapshots(args.dir, args.snapshot, args.all)
         if args.all:  # it writes DIR/analysis.*: said before the work, not after it
             files.check_writable(Path(args.dir))
-        options = dict(satellite_density=args.satellite_density, planet_density=args.planet_density,
-                       min_particles=args.min_particles,
-                       body_ranges=parse_body_ranges(args.body_ranges) if args.body_ranges else None)  # fmt: skip
+        options = dict(
+            satellite_density=args.satellite_density,
+            planet_density=args.planet_density,
+            min_particles=args.min_particles,
+            body_ranges=parse_body_ranges(args.body_ranges) if args.body_ranges else None,
+        )
         if args.all:
             rows, analysis, units, plotted = analyse_run(args.dir, snapshots, log=log, **options)
         else:

@@ -35,10 +35,17 @@ def conserved_quantities(summary: StateSummary, *, gravity: bool, linear_force: 
     moments, p = summary.moments, summary.momentum  # moments[a, b] = sum m x_a v_b
     L = (moments[1, 2] - moments[2, 1], moments[2, 0] - moments[0, 2], moments[0, 1] - moments[1, 0])
     return {
-        "E_kin": e_kin, "E_int": summary.internal, "E_pot": e_pot, "E_tot": e_kin + summary.internal + e_pot,
-        "p_x": float(p[0]), "p_y": float(p[1]), "p_z": float(p[2]),
-        "L_x": float(L[0]), "L_y": float(L[1]), "L_z": float(L[2]),
-    }  # fmt: skip
+        "E_kin": e_kin,
+        "E_int": summary.internal,
+        "E_pot": e_pot,
+        "E_tot": e_kin + summary.internal + e_pot,
+        "p_x": float(p[0]),
+        "p_y": float(p[1]),
+        "p_z": float(p[2]),
+        "L_x": float(L[0]),
+        "L_y": float(L[1]),
+        "L_z": float(L[2]),
+    }
 
 
 def momentum_scale(arrays: dict[str, np.ndarray]) -> float:

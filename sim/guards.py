@@ -66,9 +66,12 @@ def _failure(check: str, bad: np.ndarray, arrays, values) -> Failure | None:
         return None
     first = np.flatnonzero(bad)[:SHOWN]
     return Failure(
-        check, int(bad.sum()), [int(arrays["id"][k]) for k in first], [arrays["position"][k].tolist() for k in first],
+        check,
+        int(bad.sum()),
+        [int(arrays["id"][k]) for k in first],
+        [arrays["position"][k].tolist() for k in first],
         [values[k].tolist() if hasattr(values[k], "tolist") else values[k] for k in first],
-    )  # fmt: skip
+    )
 
 
 def check_state(arrays: dict[str, np.ndarray], *, hydro, evolves_internal_energy: bool) -> Failure | None:

@@ -141,9 +141,11 @@ def _adiabat(eos, x_start: float, x_end: float, u_start: float, x_out: np.ndarra
     i = np.clip(((x_out - x_start) / h).astype(np.int64), 0, nodes - 2)
     t = (x_out - x[i]) / h
     return (
-        (2 * t**3 - 3 * t**2 + 1) * u[i] + (t**3 - 2 * t**2 + t) * h * slope[i]
-        + (-2 * t**3 + 3 * t**2) * u[i + 1] + (t**3 - t**2) * h * slope[i + 1]
-    )  # fmt: skip
+        (2 * t**3 - 3 * t**2 + 1) * u[i]
+        + (t**3 - 2 * t**2 + t) * h * slope[i]
+        + (-2 * t**3 + 3 * t**2) * u[i + 1]
+        + (t**3 - t**2) * h * slope[i + 1]
+    )
 
 
 def pressure(eos, rho: float, u: float) -> float:
@@ -268,9 +270,20 @@ def solve_profile(layers: list[LayerSpec], P_s: float, T_s: float, G: float = G_
         T[s] = eos.temperature(rho[s], u[s])
     layer_radii = [boundaries[k] for k in range(len(layers) - 1)] + [lo]
     return Profile(
-        r, m, rho, P, u, T, mat, layer_radii, [layer.mass for layer in layers], "planetsim",
-        [f"profile (planetsim): R = {lo:.6g} m, central rho = {rho[0]:.5g} kg/m^3, P = {P[0]:.4g} Pa, mass left at the centre {remaining:.1e} M"],
-    )  # fmt: skip
+        r,
+        m,
+        rho,
+        P,
+        u,
+        T,
+        mat,
+        layer_radii,
+        [layer.mass for layer in layers],
+        "planetsim",
+        [
+            f"profile (planetsim): R = {lo:.6g} m, central rho = {rho[0]:.5g} kg/m^3, P = {P[0]:.4g} Pa, mass left at the centre {remaining:.1e} M"
+        ],
+    )
 
 
 # -- particles -----------------------------------------------------------------------------
@@ -295,16 +308,22 @@ def place_particles(profile: Profile, n: int, placement: str, rng: np.random.Gen
             ) from None
         keep = profile.radius > 0
         particles = seagen.GenSphere(
-            n, profile.radius[keep], profile.density[keep], profile.material_id[keep], profile.internal_energy[keep],
-            verbosity=0, seed=int(rng.integers(2**31)),
-        )  # fmt: skip
+            n,
+            profile.radius[keep],
+            profile.density[keep],
+            profile.material_id[keep],
+            profile.internal_energy[keep],
+            verbosity=0,
+            seed=int(rng.integers(2**31)),
+        )
         position = np.stack([particles.A1_x, particles.A1_y, particles.A1_z], axis=1)
         return {
-            "position": position, "mass": np.asarray(particles.A1_m, dtype=np.float64),
+            "position": position,
+            "mass": np.asarray(particles.A1_m, dtype=np.float64),
             "density": np.asarray(particles.A1_rho, dtype=np.float64),
             "internal_energy": np.asarray(particles.A1_u, dtype=np.float64),
             "material_id": np.asarray(particles.A1_mat, dtype=np.int32),
-        }  # fmt: skip
+        }
     from .initial_conditions import uniform_ball
 
     ball = uniform_ball(n, "lattice", rng)
@@ -323,6 +342,9 @@ def place_particles(profile: Profile, n: int, placement: str, rng: np.random.Gen
         density[s] = np.interp(r[s], profile.radius[rows], profile.density[rows])
         energy[s] = np.interp(r[s], profile.radius[rows], profile.internal_energy[rows])
     return {
-        "position": position, "mass": np.full(n, profile.M / n), "density": density, "internal_energy": energy,
+        "position": position,
+        "mass": np.full(n, profile.M / n),
+        "density": density,
+        "internal_energy": energy,
         "material_id": np.array(materials, dtype=np.int32)[layer],
-    }  # fmt: skip
+    }

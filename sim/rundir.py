@@ -62,7 +62,7 @@ def scene_digest(scene) -> str:
 
 
 def now() -> str:
-    return datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds")
+    return datetime.datetime.now(datetime.UTC).isoformat(timespec="seconds")
 
 
 def _read_manifest(path: Path) -> dict:
@@ -124,9 +124,7 @@ def check_new(out: Path, overwrite: bool, locked_by_us: bool = False) -> None:
         if holder:
             raise SceneError(f"--out {out}: a run is writing this folder now ({holder}; {describe(manifest)})")
         if not overwrite:
-            resumable = any(
-                name.startswith("checkpoint") and (out / name).exists() for name in manifest["files"]
-            )  # fmt: skip
+            resumable = any(name.startswith("checkpoint") and (out / name).exists() for name in manifest["files"])
             continuing = f"continue it with 'planetsim resume {out}', or " if resumable else "choose another --out, or "
             raise SceneError(
                 f"--out {out} holds another run ({describe(manifest)}): {continuing}"

@@ -66,10 +66,14 @@ def write_state_snapshot(simulation: Simulation, directory: Path) -> Path:
         return snapshot_path(directory, simulation.step_count)
     arrays["id"] = np.arange(simulation.n)
     return write_snapshot(
-        snapshot_path(directory, simulation.step_count), arrays, time=simulation.time, units=simulation.units,
-        scene_text=json.dumps(simulation.scene.to_dict()), periodic_box=simulation.periodic_box,
+        snapshot_path(directory, simulation.step_count),
+        arrays,
+        time=simulation.time,
+        units=simulation.units,
+        scene_text=json.dumps(simulation.scene.to_dict()),
+        periodic_box=simulation.periodic_box,
         open_box=simulation.scene.run.snapshot_box,
-    )  # fmt: skip
+    )
 
 
 def timesteps_header(simulation: Simulation) -> str:
@@ -263,9 +267,15 @@ def run(
     max_steps = steps if steps is not None else scene_run.max_steps
     snapshots: list[Path] = []
     started = time.perf_counter()
-    run_info = {"steps": steps, "t_end": t_end, "record_every": record_every, "snapshot_every": snapshot_every,
-                "checkpoint_steps": checkpointing.steps, "checkpoint_minutes": checkpointing.minutes,
-                "checkpoint_at_end": checkpointing.at_end}  # fmt: skip
+    run_info = {
+        "steps": steps,
+        "t_end": t_end,
+        "record_every": record_every,
+        "snapshot_every": snapshot_every,
+        "checkpoint_steps": checkpointing.steps,
+        "checkpoint_minutes": checkpointing.minutes,
+        "checkpoint_at_end": checkpointing.at_end,
+    }
     last_checkpoint = time.perf_counter()
     checkpoint_step = None
     folder.own(CHECKPOINT, PREVIOUS_CHECKPOINT)
@@ -331,11 +341,14 @@ def run(
                 snapshot()
         total = steps if steps is not None else t_end
         bar = tqdm(
-            total=total, initial=simulation.step_count if steps is not None else simulation.time,
+            total=total,
+            initial=simulation.step_count if steps is not None else simulation.time,
             disable=not (progress and writes),
-            file=sys.stderr, unit="step" if steps is not None else "t", mininterval=0.5,
+            file=sys.stderr,
+            unit="step" if steps is not None else "t",
+            mininterval=0.5,
             bar_format="{l_bar}{bar}| {n:.4g}/{total:.4g} [{elapsed}<{remaining}{postfix}]",
-        )  # fmt: skip
+        )
         with bar, interrupts.deferred():
             while not done():
                 dt = simulation.dt if steps is not None else min(simulation.dt, t_end - simulation.time)

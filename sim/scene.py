@@ -14,11 +14,10 @@ from __future__ import annotations
 
 import difflib
 import math
+import tomllib
 from pathlib import Path
 from types import SimpleNamespace
 from typing import Any
-
-import tomllib
 
 from kernels import BACKENDS
 from kernels.smoothing_kernels import KERNEL_NAMES

@@ -45,10 +45,13 @@ def cache_key(scene, role: str, body, crossings: float) -> str:
     """Hash of the scene sections and the body's particles that decide the settled state."""
     h = hashlib.sha256()
     recipe = {
-        "version": CACHE_VERSION, "role": role, "crossings": crossings, "damping": DAMPING,
+        "version": CACHE_VERSION,
+        "role": role,
+        "crossings": crossings,
+        "damping": DAMPING,
         **{section: scene.values[section] for section in ("units", "hydro", "gravity", "timestep", "eos")},
         "run": {k: scene.run.__dict__[k] for k in ("backend", "precision", "device")},
-    }  # fmt: skip
+    }
     h.update(json.dumps(recipe, sort_keys=True, default=str).encode())
     for name in ARRAYS:
         h.update(np.ascontiguousarray(getattr(body, name)).tobytes())

@@ -45,9 +45,12 @@ from .vocabulary import AUTO, SceneError
 
 # the equation of state's counts (kernels/equation_of_state.COUNTS): their floor_counts key and log text
 EOS_FLOOR_KEYS = {
-    "density_floor": "density", "below_table": "below_table", "above_table": "above_table",
-    "pressure_floor": "pressure", "sound_speed_floor": "sound_speed",
-}  # fmt: skip
+    "density_floor": "density",
+    "below_table": "below_table",
+    "above_table": "above_table",
+    "pressure_floor": "pressure",
+    "sound_speed_floor": "sound_speed",
+}
 EOS_EVENTS = {
     "below_table": "below the range of their material's table (clamped to its edge)",
     "above_table": "above the range of their material's table (clamped to its edge)",
@@ -166,10 +169,17 @@ class Simulation:
         if self.hydro and not self.hydro.adaptive and scene.hydro.smoothing_length != AUTO:
             h = np.full(self.n, scene.hydro.smoothing_length)
         self.backend.set_arrays(
-            position=ic.position, velocity=ic.velocity, velocity_predicted=ic.velocity, mass=ic.mass,
-            internal_energy=ic.internal_energy, internal_energy_predicted=ic.internal_energy,
-            smoothing_length=h, id=np.arange(self.n), material_id=ic.material_id, body_id=ic.body_id,
-        )  # fmt: skip
+            position=ic.position,
+            velocity=ic.velocity,
+            velocity_predicted=ic.velocity,
+            mass=ic.mass,
+            internal_energy=ic.internal_energy,
+            internal_energy_predicted=ic.internal_energy,
+            smoothing_length=h,
+            id=np.arange(self.n),
+            material_id=ic.material_id,
+            body_id=ic.body_id,
+        )
         if "switches" in self.stages:
             self.backend.set_arrays(**initial_switches(self.hydro, self.n))
         if self.hydro and self.hydro.scheme == "remix" and ic.density is not None:
@@ -526,9 +536,12 @@ class Simulation:
             dt = big_step_span(own, ts.dt_max, ts.bins)
         else:
             dt = self.backend.max_timestep(
-                cfl=ts.cfl, acceleration_factor=ts.acceleration_factor, hydro=self.hydro is not None,
-                softening=self.gravity.softening if self.gravity else 0.0, kernel_gamma=self.kernel_gamma,
-            )  # fmt: skip
+                cfl=ts.cfl,
+                acceleration_factor=ts.acceleration_factor,
+                hydro=self.hydro is not None,
+                softening=self.gravity.softening if self.gravity else 0.0,
+                kernel_gamma=self.kernel_gamma,
+            )
         dt = min(dt, ts.dt_max)
         if not (dt > 0.0 and math.isfinite(dt)):
             raise SimulationError(f"step {self.step_count}: no usable time step (dt = {dt}); set timestep.dt_max")

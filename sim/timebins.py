@@ -112,9 +112,13 @@ class BlockSteps:
         ts = s.scene.timestep
         arrays = s.backend.get_arrays(*TIMESTEP_ARRAYS)
         return particle_timesteps(
-            arrays, cfl=ts.cfl, acceleration_factor=ts.acceleration_factor, hydro=s.hydro is not None,
-            softening=s.gravity.softening if s.gravity else 0.0, kernel_gamma=s.kernel_gamma,
-        )  # fmt: skip
+            arrays,
+            cfl=ts.cfl,
+            acceleration_factor=ts.acceleration_factor,
+            hydro=s.hydro is not None,
+            softening=s.gravity.softening if s.gravity else 0.0,
+            kernel_gamma=s.kernel_gamma,
+        )
 
     def _ids(self) -> np.ndarray:
         return self.simulation.backend.get_arrays("id")["id"].astype(np.int64)
@@ -255,8 +259,10 @@ def keep_inactive(backend, stage: str, active: np.ndarray, call, *args):
     before = backend.get_arrays(*names)
     result = call(*args)
     after = backend.get_arrays(*names)
-    backend.set_arrays(**{
-        name: np.where(active[:, None] if after[name].ndim == 2 else active, after[name], before[name])
-        for name in names
-    })  # fmt: skip
+    backend.set_arrays(
+        **{
+            name: np.where(active[:, None] if after[name].ndim == 2 else active, after[name], before[name])
+            for name in names
+        }
+    )
     return result

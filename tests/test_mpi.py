@@ -55,7 +55,9 @@ def watched_run(path: Path, method: str, record: str, arguments: list[str], prel
     """``planetsim ARGUMENTS`` under ``mpiexec -n 2`` with DomainDecomposition.method
     wrapped to record the expression record (of self) after each call; rank 0's records,
     once the run has exited 0.  prelude: one line run first (a setting changed)."""
-    result = mpirun_script(path, f"""
+    result = mpirun_script(
+        path,
+        f"""
         import sys
         from mpi4py import MPI
         from kernels.mpi import decomposed
@@ -75,7 +77,8 @@ def watched_run(path: Path, method: str, record: str, arguments: list[str], prel
         if MPI.COMM_WORLD.Get_rank() == 0:
             print("records", records)
         sys.exit(code)
-    """)
+    """,
+    )
     assert result.returncode == 0, result.stderr
     return ast.literal_eval(result.stdout.split("records", 1)[1].strip())
 
@@ -219,7 +222,9 @@ def test_commands_of_one_process_are_refused_under_mpi():
 def test_a_rank_that_fails_stops_the_job_with_one_line(tmp_path):
     """Rank 1's gravity raises at its third call; the job ends (no rank waits for it
     forever), non-zero, with one line naming the rank and the reason."""
-    result = mpirun_script(tmp_path / "fail_on_rank_1.py", f"""
+    result = mpirun_script(
+        tmp_path / "fail_on_rank_1.py",
+        f"""
         import sys
         from mpi4py import MPI
         from kernels.taichi import TaichiBackend
@@ -237,7 +242,8 @@ def test_a_rank_that_fails_stops_the_job_with_one_line(tmp_path):
 
             TaichiBackend.gravity = failing
         sys.exit(main(["run", {SCENE!r}, "--out", {str(tmp_path / "out")!r}, "--steps", "10", *{SETTINGS!r}]))
-    """)
+    """,
+    )
     assert result.returncode != 0
     lines = [line for line in result.stderr.splitlines() if line.startswith("planetsim: error")]
     assert lines == ["planetsim: error: rank 1 of 2 failed: MemoryError: out of memory (injected by the test)"]
@@ -292,7 +298,9 @@ def test_outputs_are_gathered_on_rank_0_alone(tmp_path):
     """An output's arrays (gather_arrays: snapshots, checkpoints, recording frames) come to
     rank 0, equal to what every rank's get_arrays gives; the other ranks get None and
     receive nothing for them."""
-    result = mpirun_script(tmp_path / "gather.py", f"""
+    result = mpirun_script(
+        tmp_path / "gather.py",
+        f"""
         import numpy as np
         import sim
         from sim.parallel import world
@@ -316,7 +324,8 @@ def test_outputs_are_gathered_on_rank_0_alone(tmp_path):
                                   simulation.particles("position")["position"])
         else:
             simulation.particles("position")
-    """)
+    """,
+    )
     assert result.returncode == 0, result.stderr
     assert "gathered on rank 0" in result.stdout
 

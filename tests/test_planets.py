@@ -301,8 +301,12 @@ def test_a_body_from_a_file_keeps_its_particles(tmp_path):
 
 
 def test_a_body_key_can_be_set_from_the_command_line():
-    scene = sim.load_scene("scenes/rocky_impact.toml", ["initial_conditions.impactor.mass=0.2", "initial_conditions.target.spin_period=10"])
+    scene = sim.load_scene(
+        "scenes/rocky_impact.toml", ["initial_conditions.impactor.mass=0.2", "initial_conditions.target.spin_period=10"]
+    )
     assert scene.initial_conditions.impactor["mass"] == 0.2 and scene.initial_conditions.target["spin_period"] == 10.0
     assert read_toml("scenes/rocky_impact.toml")["initial_conditions"]["impactor"]["mass"] == 0.1
-    with pytest.raises(SceneError, match=r"--set initial_conditions\.particles\.x: initial_conditions\.particles is not a table"):
+    with pytest.raises(
+        SceneError, match=r"--set initial_conditions\.particles\.x: initial_conditions\.particles is not a table"
+    ):
         sim.load_scene("scenes/rocky_impact.toml", ["initial_conditions.particles.x=1"])

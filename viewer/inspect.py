@@ -126,7 +126,17 @@ def repair_recording(source: str | Path, destination: str | Path) -> bool:
     import subprocess
     import sys
 
-    command = [sys.executable, "-m", "rerun", "rrd", "merge", "--continue-on-error", str(source), "-o", str(destination)]
+    command = [
+        sys.executable,
+        "-m",
+        "rerun",
+        "rrd",
+        "merge",
+        "--continue-on-error",
+        str(source),
+        "-o",
+        str(destination),
+    ]
     try:
         done = subprocess.run(command, capture_output=True, timeout=600)
     except (OSError, subprocess.TimeoutExpired):

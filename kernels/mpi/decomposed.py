@@ -110,9 +110,16 @@ cut moves the particles of the units it hands over, through the host."""
 
 DENSITY_HALO_ARRAYS = ("position", "velocity_predicted", "mass", "smoothing_length", "material_id", "id")
 FORCE_VALUE_ARRAYS = (
-    "internal_energy_predicted", "smoothing_length", "density", "pressure", "sound_speed", "grad_h_term",
-    "velocity_divergence", "velocity_curl", *SWITCH_ARRAYS,
-)  # fmt: skip
+    "internal_energy_predicted",
+    "smoothing_length",
+    "density",
+    "pressure",
+    "sound_speed",
+    "grad_h_term",
+    "velocity_divergence",
+    "velocity_curl",
+    *SWITCH_ARRAYS,
+)
 """What a halo particle brings: what the density pass reads of a neighbour (and its id,
 h and material), then what has changed since for the force pass (its solved state, as its
 owner computed it)."""
@@ -155,8 +162,18 @@ class DomainDecomposition(Backend):
     interface (module docstring).  make_local(n) makes a local backend for n particles
     (every local backend of this rank has the same settings)."""
 
-    def __init__(self, make_local: Callable[[int], Backend], comm, n: int, *, precision: str, device: str,
-                 threads: int, unit_size: int = 0, periodic_box=None):  # fmt: skip
+    def __init__(
+        self,
+        make_local: Callable[[int], Backend],
+        comm,
+        n: int,
+        *,
+        precision: str,
+        device: str,
+        threads: int,
+        unit_size: int = 0,
+        periodic_box=None,
+    ):
         """unit_size: the most particles of a unit (kernels/mpi/let.py): the gravity tree's
         larger of group and leaf size, 0 without one.  periodic_box: as the local backends'."""
         super().__init__(n, precision=precision, device=device, threads=threads, periodic_box=periodic_box)
@@ -170,8 +187,10 @@ class DomainDecomposition(Backend):
         self.gravity_methods = probe.gravity_methods
         self.active_stages = probe.active_stages & {"density", "sph_forces", "gravity"}
         if probe.density_search_support.__func__ is Backend.density_search_support:
-            raise ValueError(f"run.decomposition = domains needs a backend that records its density search "
-                             f"(taichi); the {probe.name} backend does not")  # fmt: skip
+            raise ValueError(
+                f"run.decomposition = domains needs a backend that records its density search "
+                f"(taichi); the {probe.name} backend does not"
+            )
         self.own: Backend | None = None  # this rank's particles, in the global order
         self.counts = np.zeros(self.ranks, dtype=np.int64)  # particles per rank
         self.table = None  # the material table, for every local backend made
@@ -269,8 +288,13 @@ class DomainDecomposition(Backend):
                 local.set_materials(table)
 
     def save_state(self):
-        return {"own": self.own, "saved": self.own.save_state(), "counts": self.counts.copy(), "key_box": self.key_box,
-                "keys": self.keys}  # fmt: skip
+        return {
+            "own": self.own,
+            "saved": self.own.save_state(),
+            "counts": self.counts.copy(),
+            "key_box": self.key_box,
+            "keys": self.keys,
+        }
 
     def restore_state(self, saved) -> None:
         self.own, self.counts, self.key_box, self.keys = saved["own"], saved["counts"], saved["key_box"], saved["keys"]
@@ -286,8 +310,13 @@ class DomainDecomposition(Backend):
         shift = np.uint64(3 * (BITS_PER_AXIS - self.top_level))
         cost = self._particle_cost()
         prefixes, inverse = np.unique(keys >> shift, return_inverse=True)
-        mine = np.stack([np.bincount(inverse, weights=cost, minlength=len(prefixes)),
-                         np.bincount(inverse, minlength=len(prefixes)).astype(np.float64)], axis=1)  # fmt: skip
+        mine = np.stack(
+            [
+                np.bincount(inverse, weights=cost, minlength=len(prefixes)),
+                np.bincount(inverse, minlength=len(prefixes)).astype(np.float64),
+            ],
+            axis=1,
+        )
         all_prefixes = np.concatenate(self.comm.allgather(prefixes))
         all_weights = np.concatenate(self.comm.allgather(mine))
         top, where = np.unique(all_prefixes, return_inverse=True)
@@ -296,8 +325,9 @@ class DomainDecomposition(Backend):
         unit, self.unit_level, self.unit_prefix = units_of(top, top_count, self.top_level, self.unit_size)
         self.unit_count = np.bincount(unit, weights=top_count).astype(np.int64)
         if len(self.unit_count) < self.ranks:
-            raise RuntimeError(f"domain decomposition: {len(self.unit_count)} units of the top cells for {self.ranks} "
-                               "ranks")  # fmt: skip
+            raise RuntimeError(
+                f"domain decomposition: {len(self.unit_count)} units of the top cells for {self.ranks} ranks"
+            )
         first_top = top[np.flatnonzero(np.diff(unit, prepend=-1))]  # each unit's first top cell
         self.unit_domain = self._cut(first_top, np.bincount(unit, weights=top_cost))
         self.top_prefixes = top
@@ -317,8 +347,10 @@ class DomainDecomposition(Backend):
         arrays["gravity_interactions"] = self._gravity_interactions
         arrived = self._send_rows(arrays, order, sent)
         below = int(self._received_counts[: self.rank].sum())  # from lower ranks: before the staying ones
-        received = {name: np.concatenate([arrived[name][:below], values[staying], arrived[name][below:]])
-                    for name, values in arrays.items()}  # fmt: skip
+        received = {
+            name: np.concatenate([arrived[name][:below], values[staying], arrived[name][below:]])
+            for name, values in arrays.items()
+        }
         keys = received.pop("key")
         self._gravity_interactions = received.pop("gravity_interactions")
         order = np.argsort(keys, kind="stable")
@@ -336,7 +368,10 @@ class DomainDecomposition(Backend):
         if self._cut_prefixes is not None:
             kept = np.searchsorted(self._cut_prefixes, first_top, side="right") - 1
             cost = np.bincount(kept, weights=unit_cost, minlength=self.ranks)
-            if np.all(np.bincount(kept, minlength=self.ranks) > 0) and cost.max() <= (1 + REBALANCE_TOLERANCE) * cost.mean():
+            if (
+                np.all(np.bincount(kept, minlength=self.ranks) > 0)
+                and cost.max() <= (1 + REBALANCE_TOLERANCE) * cost.mean()
+            ):
                 return kept
         bounds = nonempty_bounds(unit_cost, self.ranks)
         self._cut_prefixes = first_top[bounds[:-1]]
@@ -435,7 +470,7 @@ class DomainDecomposition(Backend):
         shift = np.uint64(3 * (BITS_PER_AXIS - self.cell_level))
         prefix, first, count = np.unique(self.keys >> shift, return_index=True, return_counts=True)
         position = self._own_arrays(("position",))["position"].astype(np.float64)
-        coords = (lattice_coordinates(position[first], self.key_box) >> np.uint64(BITS_PER_AXIS - self.cell_level))
+        coords = lattice_coordinates(position[first], self.key_box) >> np.uint64(BITS_PER_AXIS - self.cell_level)
         return coords.astype(np.int64), first, count, np.maximum.reduceat(support, first)
 
     def _choose_cell_level(self, support: np.ndarray) -> None:
@@ -499,8 +534,9 @@ class DomainDecomposition(Backend):
         published = everything[gap_to_tops(everything, self.top_domain != self.rank) < reach]
 
         def reached_by(their_coords: np.ndarray, their_reach: np.ndarray) -> np.ndarray:
-            theirs = nearest_periodic_gap(cell_lo, side, origin + their_coords * side, side, self.periodic_box,
-                                          their_reach)  # fmt: skip
+            theirs = nearest_periodic_gap(
+                cell_lo, side, origin + their_coords * side, side, self.periodic_box, their_reach
+            )
             return theirs < 0
 
         self._set_halo_rows(published, reach, gap_to_tops, reached_by)
@@ -535,7 +571,9 @@ class DomainDecomposition(Backend):
         """Own and halo arrays in the local backend's order: the halo of lower ranks, the
         own particles, the halo of higher ranks (the global order)."""
         before = self._work_own.start
-        return {name: np.concatenate([halo[name][:before], values, halo[name][before:]]) for name, values in own.items()}
+        return {
+            name: np.concatenate([halo[name][:before], values, halo[name][before:]]) for name, values in own.items()
+        }
 
     def _make_work(self, solving: np.ndarray) -> None:
         """The local backend of the own particles and the selected halo, in the global order
@@ -601,8 +639,10 @@ class DomainDecomposition(Backend):
         theirs, bit for bit (Backend.active_stages)."""
         if not evaluated.all():
             current = self._own_arrays(outputs)
-            outputs = {name: np.where(evaluated.reshape(-1, *([1] * (values.ndim - 1))), values, current[name])
-                       for name, values in outputs.items()}  # fmt: skip
+            outputs = {
+                name: np.where(evaluated.reshape(-1, *([1] * (values.ndim - 1))), values, current[name])
+                for name, values in outputs.items()
+            }
         self.own.set_arrays(**outputs)
 
     def density(self, hydro, active_only: bool = False) -> StageStats:
@@ -713,16 +753,21 @@ class DomainDecomposition(Backend):
         self._set_own_outputs({name: values[lo:hi] for name, values in result.items()}, evaluated)
         return StageStats({})
 
-    def _node_arrays(self, table: NodeTable, numbering, count: np.ndarray, start: np.ndarray,
-                     given: np.ndarray | None = None) -> dict[str, np.ndarray]:  # fmt: skip
+    def _node_arrays(
+        self, table: NodeTable, numbering, count: np.ndarray, start: np.ndarray, given: np.ndarray | None = None
+    ) -> dict[str, np.ndarray]:
         """The backend's node arrays of a numbered table (count and start per table node;
         given: moment rows for the nodes of count 0, else zeros)."""
         new, _, first_child, child_count = numbering
         order = np.argsort(new)
         arrays = {
-            "start": start[order], "count": count[order], "parent_count": table.parent_count[order],
-            "depth": table.depth[order], "child_count": child_count, "first_child": first_child,
-        }  # fmt: skip
+            "start": start[order],
+            "count": count[order],
+            "parent_count": table.parent_count[order],
+            "depth": table.depth[order],
+            "child_count": child_count,
+            "first_child": first_child,
+        }
         arrays = {name: np.minimum(values, 2**31 - 1).astype(np.int32) for name, values in arrays.items()}
         arrays["key"] = table.key[order]
         if given is not None:
@@ -783,11 +828,34 @@ class DomainDecomposition(Backend):
         sent_particles = np.array([len(index) for index in particles], dtype=np.int64)
         own_particles = {**self._own_arrays(("position", "mass")), "key": self.keys}
         imported_particles = self._send_rows(own_particles, np.concatenate(particles), sent_particles)
-        self._assemble_and_walk(gravity, table, unit_rows, own_nodes, foreign_rows, unit_moments, imported,
-                                received_rows, own_particles, imported_particles, evaluated)  # fmt: skip
+        self._assemble_and_walk(
+            gravity,
+            table,
+            unit_rows,
+            own_nodes,
+            foreign_rows,
+            unit_moments,
+            imported,
+            received_rows,
+            own_particles,
+            imported_particles,
+            evaluated,
+        )
 
-    def _assemble_and_walk(self, gravity, table, unit_rows, own_nodes, foreign_rows, unit_moments, imported,
-                           received_rows, own_particles, imported_particles, evaluated) -> None:  # fmt: skip
+    def _assemble_and_walk(
+        self,
+        gravity,
+        table,
+        unit_rows,
+        own_nodes,
+        foreign_rows,
+        unit_moments,
+        imported,
+        received_rows,
+        own_particles,
+        imported_particles,
+        evaluated,
+    ) -> None:
         """The locally essential tree (the top tree, the own subtrees, the imported ones),
         its particles (own and imported, in key order) and the walk of the own groups that
         hold an evaluated particle."""
@@ -803,12 +871,19 @@ class DomainDecomposition(Backend):
         n_below = int(below.sum())
         raw[below] = n_table + np.arange(n_below)
         parent = raw[source_first[below] + rows["parent"][below]]
-        table.extend(NodeTable(
-            parent=parent, sibling=rows["sibling"][below],
-            level=table.level[unit_rows[rows["unit"][below]]] + rows["round"][below],
-            start=np.zeros(n_below, np.int64), count=rows["count"][below], parent_count=np.zeros(n_below, np.int64),
-            depth=rows["depth"][below], key=rows["key"][below], unit=np.full(n_below, -1, np.int64),
-        ))  # fmt: skip
+        table.extend(
+            NodeTable(
+                parent=parent,
+                sibling=rows["sibling"][below],
+                level=table.level[unit_rows[rows["unit"][below]]] + rows["round"][below],
+                start=np.zeros(n_below, np.int64),
+                count=rows["count"][below],
+                parent_count=np.zeros(n_below, np.int64),
+                depth=rows["depth"][below],
+                key=rows["key"][below],
+                unit=np.full(n_below, -1, np.int64),
+            )
+        )
         table.parent_count[n_table:] = table.count[parent]  # a parent may be one of these nodes
 
         # the particles: own and imported, in key order (the own ones stay one range)
@@ -847,8 +922,10 @@ class DomainDecomposition(Backend):
         groups = own_new[is_group][np.argsort(start[own_nodes][is_group], kind="stable")]
 
         n_local = len(order)
-        particles = {name: np.concatenate([own_particles[name], imported_particles[name]])[order]
-                     for name in ("position", "mass")}  # fmt: skip
+        particles = {
+            name: np.concatenate([own_particles[name], imported_particles[name]])[order]
+            for name in ("position", "mass")
+        }
         active = np.zeros(n_local, dtype=np.int32)
         active[before : before + n_own] = evaluated
         self.imported_tree = {"nodes": int(np.count_nonzero(~is_root)), "particles": int(n_local - n_own)}
@@ -899,10 +976,10 @@ class DomainDecomposition(Backend):
         mine = self._own_slice()
         self.own.kick_particles(kicked[mine], duration[mine], closing, evolve_internal_energy)
 
-    def drift_particles(self, dt: float, offset, evolve_internal_energy: bool, hydro: bool,
-                        predict_smoothing_length: bool) -> None:  # fmt: skip
-        self.own.drift_particles(dt, offset[self._own_slice()], evolve_internal_energy, hydro,
-                                 predict_smoothing_length)  # fmt: skip
+    def drift_particles(
+        self, dt: float, offset, evolve_internal_energy: bool, hydro: bool, predict_smoothing_length: bool
+    ) -> None:
+        self.own.drift_particles(dt, offset[self._own_slice()], evolve_internal_energy, hydro, predict_smoothing_length)
 
     def neighbour_min(self, values, kernel_gamma: float, only_above: int = -1) -> np.ndarray:
         """Every particle's least value within its support (the time-step limiter), in the
@@ -916,4 +993,3 @@ class DomainDecomposition(Backend):
         least = agreed(self.comm, lambda: self._work.neighbour_min(merged, kernel_gamma, only_above), self.seconds)
         self._work = None
         return self._gathered({"least": least[self._work_own]}, everywhere=True)["least"]
-

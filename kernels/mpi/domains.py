@@ -51,8 +51,9 @@ class Cells:
     @classmethod
     def of(cls, keys: np.ndarray, lattice: np.ndarray, level: int) -> Cells:
         """The cells at level of particles with sorted keys and lattice coordinates."""
-        prefix, first, count = np.unique(keys >> np.uint64(3 * (BITS_PER_AXIS - level)), return_index=True,
-                                         return_counts=True)  # fmt: skip
+        prefix, first, count = np.unique(
+            keys >> np.uint64(3 * (BITS_PER_AXIS - level)), return_index=True, return_counts=True
+        )
         coordinates = (lattice[first] >> np.uint64(BITS_PER_AXIS - level)).astype(np.int64)
         return cls(level, prefix, first, count, coordinates)
 
@@ -79,8 +80,15 @@ def box_distance(a: np.ndarray, b: np.ndarray, side: float) -> np.ndarray:
     return side * np.sqrt((gap * gap).sum(axis=-1))
 
 
-def nearest_periodic_gap(a_lo: np.ndarray, a_side: float, b_lo: np.ndarray, b_side: float, period: np.ndarray,
-                         b_reach: np.ndarray | None = None, chunk: int = 1 << 22) -> np.ndarray:  # fmt: skip
+def nearest_periodic_gap(
+    a_lo: np.ndarray,
+    a_side: float,
+    b_lo: np.ndarray,
+    b_side: float,
+    period: np.ndarray,
+    b_reach: np.ndarray | None = None,
+    chunk: int = 1 << 22,
+) -> np.ndarray:
     """For each cube a (lower corners a_lo, side a_side), the least over the cubes b of the
     distance between the two, less b_reach (0 without it), each pair taken between its
     nearest periodic images (period: the box's side per axis, 0 along open axes; the cubes
@@ -100,8 +108,15 @@ def nearest_periodic_gap(a_lo: np.ndarray, a_side: float, b_lo: np.ndarray, b_si
     return best
 
 
-def close_cell_pairs(a: np.ndarray, reach_a: np.ndarray, b: np.ndarray, reach_b: np.ndarray, side: float,
-                     level: int, symmetric: bool = True) -> tuple[np.ndarray, np.ndarray]:  # fmt: skip
+def close_cell_pairs(
+    a: np.ndarray,
+    reach_a: np.ndarray,
+    b: np.ndarray,
+    reach_b: np.ndarray,
+    side: float,
+    level: int,
+    symmetric: bool = True,
+) -> tuple[np.ndarray, np.ndarray]:
     """The pairs (i, j) of cells a[i], b[j] (integer lattice coordinates at level, cells of
     this side) closer than the larger of their reaches (symmetric: the pair criterion r <
     max(H_i, H_j)) or than reach_a[i] alone (a gather over a's supports).  A pair may be
@@ -113,8 +128,9 @@ def close_cell_pairs(a: np.ndarray, reach_a: np.ndarray, b: np.ndarray, reach_b:
     return i, j
 
 
-def cells_within_reach(a: np.ndarray, reach_a: np.ndarray, b: np.ndarray, side: float,
-                       level: int) -> tuple[np.ndarray, np.ndarray]:  # fmt: skip
+def cells_within_reach(
+    a: np.ndarray, reach_a: np.ndarray, b: np.ndarray, side: float, level: int
+) -> tuple[np.ndarray, np.ndarray]:
     """The pairs (i, j) of cells a[i], b[j] closer than reach_a[i]: each cell of a is
     paired with the cells of b within its reach's number of cells along each axis (up to
     ORDINARY_REACH; a cell of wider reach is tested against every cell of b)."""
@@ -180,9 +196,11 @@ class TreeLevels:
             if index.size == 0:
                 break
             prefix, first, inverse, count = np.unique(
-                keys[index] >> np.uint64(3 * (BITS_PER_AXIS - level)), return_index=True, return_inverse=True,
+                keys[index] >> np.uint64(3 * (BITS_PER_AXIS - level)),
+                return_index=True,
+                return_inverse=True,
                 return_counts=True,
-            )  # fmt: skip
+            )
             cell_mass = np.bincount(inverse, weights=mass[index])
             com = np.stack([np.bincount(inverse, weights=weighted[index, k]) for k in range(3)], axis=1)
             levels.append((prefix, count, cell_mass, com / cell_mass[:, None]))
@@ -210,8 +228,15 @@ class ImportedTree:
         return int(sum(c.sum() for _, _, c in self.opened))
 
 
-def imported_tree(tree: TreeLevels, box: KeyBox, top_domain: np.ndarray, top_coords: np.ndarray, d: int,
-                  theta: float, offset_guard: bool = True) -> ImportedTree:  # fmt: skip
+def imported_tree(
+    tree: TreeLevels,
+    box: KeyBox,
+    top_domain: np.ndarray,
+    top_coords: np.ndarray,
+    d: int,
+    theta: float,
+    offset_guard: bool = True,
+) -> ImportedTree:
     """What domain d imports from the others' parts of the tree (module docstring): from
     their top cells down, a node is accepted when s < theta (d_min - delta) for d_min the
     distance from its centre of mass to the nearest of d's top cells (so for every point
@@ -293,9 +318,18 @@ class DomainPlan:
     top_cells: int  # replicated on every rank
 
 
-def plan(position: np.ndarray, mass: np.ndarray, support: np.ndarray, ranks: int, *, theta: float = 0.7,
-         leaf_size: int = 16, cost: np.ndarray | None = None, top_level: int | None = None,
-         cell_level: int | None = None) -> DomainPlan:  # fmt: skip
+def plan(
+    position: np.ndarray,
+    mass: np.ndarray,
+    support: np.ndarray,
+    ranks: int,
+    *,
+    theta: float = 0.7,
+    leaf_size: int = 16,
+    cost: np.ndarray | None = None,
+    top_level: int | None = None,
+    cell_level: int | None = None,
+) -> DomainPlan:
     """The domain decomposition of these particles over ranks (module docstring).  support:
     each particle's H; cost: its weight (default 1).  top_level: default the coarsest with
     at least 32 occupied cells per rank; cell_level: default the one whose cells are at

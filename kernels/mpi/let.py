@@ -43,8 +43,9 @@ FRONTIER, LEAF, INTERNAL = 0, 1, 2  # what an exported node is: moments only, wi
 
 def digit(keys: np.ndarray, depth) -> np.ndarray:
     """Octal digit of keys at tree depth (0: the top three bits), as tree.digit."""
-    return ((keys >> (np.uint64(3) * (np.uint64(BITS_PER_AXIS - 1) - np.asarray(depth, dtype=np.uint64))))
-            & np.uint64(7)).astype(np.int64)  # fmt: skip
+    return (
+        (keys >> (np.uint64(3) * (np.uint64(BITS_PER_AXIS - 1) - np.asarray(depth, dtype=np.uint64)))) & np.uint64(7)
+    ).astype(np.int64)
 
 
 def offsets_within(lengths: np.ndarray) -> np.ndarray:
@@ -146,9 +147,17 @@ def top_tree(first_key: np.ndarray, last_key: np.ndarray, count: np.ndarray, lea
         for k in range(len(bounds) - 1):
             pending.append((int(bounds[k]), int(bounds[k + 1]), index, k, level + 1, depth + 1, total))
     parent, sibling, level, total, parent_count, depth, key, unit = (np.array(c) for c in zip(*rows))
-    return NodeTable(parent.astype(np.int64), sibling.astype(np.int64), level.astype(np.int64),
-                     np.zeros(len(rows), np.int64), total.astype(np.int64), parent_count.astype(np.int64),
-                     depth.astype(np.int64), key.astype(np.uint64), unit.astype(np.int64))  # fmt: skip
+    return NodeTable(
+        parent.astype(np.int64),
+        sibling.astype(np.int64),
+        level.astype(np.int64),
+        np.zeros(len(rows), np.int64),
+        total.astype(np.int64),
+        parent_count.astype(np.int64),
+        depth.astype(np.int64),
+        key.astype(np.uint64),
+        unit.astype(np.int64),
+    )
 
 
 def subtrees(keys: np.ndarray, roots: NodeTable, root_index: np.ndarray, leaf_size: int) -> NodeTable:
@@ -188,12 +197,16 @@ def subtrees(keys: np.ndarray, roots: NodeTable, root_index: np.ndarray, leaf_si
         sibling = offsets_within(np.diff(np.append(first_of_owner, len(child_owner))))
         parents = parent_in_table[child_owner] if is_root else first_index + child_owner
         children = NodeTable(
-            parent=parents.astype(np.int64), sibling=sibling.astype(np.int64),
-            level=(level[child_owner] + 1).astype(np.int64), start=child_start.astype(np.int64),
-            count=child_count.astype(np.int64), parent_count=count[child_owner].astype(np.int64),
-            depth=(depth[child_owner] + 1).astype(np.int64), key=keys[child_start],
+            parent=parents.astype(np.int64),
+            sibling=sibling.astype(np.int64),
+            level=(level[child_owner] + 1).astype(np.int64),
+            start=child_start.astype(np.int64),
+            count=child_count.astype(np.int64),
+            parent_count=count[child_owner].astype(np.int64),
+            depth=(depth[child_owner] + 1).astype(np.int64),
+            key=keys[child_start],
             unit=np.full(len(child_owner), -1, np.int64),
-        )  # fmt: skip
+        )
         if is_root:
             roots.depth[root_index] = depth
         first_index = len(table)
@@ -232,8 +245,9 @@ def numbered(table: NodeTable):
     return new, levels, first_child, child_count
 
 
-def accepted_for_boxes(com, depth, lower, upper, offset, box_lower, box_upper, box_size: float,
-                       theta: float) -> np.ndarray:  # fmt: skip
+def accepted_for_boxes(
+    com, depth, lower, upper, offset, box_lower, box_upper, box_size: float, theta: float
+) -> np.ndarray:
     """Whether each node (its centre of mass, depth, particle box and offset) would be used
     as a multipole by a walk from any box inside one of the given boxes (gravity.accepts,
     with ACCEPT_MARGIN): its particle box apart from every box, and its side below theta
@@ -276,8 +290,15 @@ def moments_of_rows(rows: np.ndarray, real) -> dict[str, np.ndarray]:
     return out
 
 
-def export(nodes: dict[str, np.ndarray], roots: np.ndarray, units: np.ndarray, box_lower: np.ndarray,
-           box_upper: np.ndarray, box_size: float, theta: float) -> dict[str, np.ndarray]:  # fmt: skip
+def export(
+    nodes: dict[str, np.ndarray],
+    roots: np.ndarray,
+    units: np.ndarray,
+    box_lower: np.ndarray,
+    box_upper: np.ndarray,
+    box_size: float,
+    theta: float,
+) -> dict[str, np.ndarray]:
     """What a domain with the unit boxes [box_lower, box_upper] needs of the subtrees below
     the nodes roots (the units units) of a numbered tree (nodes: the backend's arrays):
     breadth first from each root not accepted for every box, each child accepted (moments,
@@ -286,8 +307,9 @@ def export(nodes: dict[str, np.ndarray], roots: np.ndarray, units: np.ndarray, b
     key, kind, first particle (own index), moments; none for no roots."""
 
     def accepted(which):
-        com, lower, upper, offset = (nodes[name][which].astype(np.float64) for name in ("com", "lower", "upper",
-                                                                                      "offset"))  # fmt: skip
+        com, lower, upper, offset = (
+            nodes[name][which].astype(np.float64) for name in ("com", "lower", "upper", "offset")
+        )
         depth = nodes["depth"][which]
         return accepted_for_boxes(com, depth, lower, upper, offset, box_lower, box_upper, box_size, theta)
 
@@ -302,8 +324,9 @@ def export(nodes: dict[str, np.ndarray], roots: np.ndarray, units: np.ndarray, b
     row_base = 0
     while len(current):
         rounds = np.full(len(current), round_number)
-        pieces.append({"node": current, "unit": unit, "parent": parent_row, "round": rounds, "sibling": sibling,
-                       "kind": kind})  # fmt: skip
+        pieces.append(
+            {"node": current, "unit": unit, "parent": parent_row, "round": rounds, "sibling": sibling, "kind": kind}
+        )
         expand = np.flatnonzero(kind == INTERNAL)
         counts = nodes["child_count"][current[expand]]
         owner = np.repeat(expand, counts)
@@ -318,8 +341,9 @@ def export(nodes: dict[str, np.ndarray], roots: np.ndarray, units: np.ndarray, b
         current = children
         round_number += 1
     empty = np.zeros(0, np.int64)
-    pieces = pieces or [{"node": empty, "unit": empty, "parent": empty, "round": empty, "sibling": empty,
-                         "kind": empty}]  # fmt: skip
+    pieces = pieces or [
+        {"node": empty, "unit": empty, "parent": empty, "round": empty, "sibling": empty, "kind": empty}
+    ]
     rows = {name: np.concatenate([piece[name] for piece in pieces]) for name in pieces[0]}
     node = rows.pop("node")
     for name in ("depth", "count", "key", "start"):

@@ -75,9 +75,12 @@ class ReplicatedData(Backend):
 
     def __init__(self, local: Backend, comm):
         super().__init__(
-            local.n, precision=local.precision, device=local.device, threads=local.threads,
+            local.n,
+            precision=local.precision,
+            device=local.device,
+            threads=local.threads,
             periodic_box=local.periodic_box,
-        )  # fmt: skip
+        )
         self.local = local
         self.comm = comm
         self.rank = comm.Get_rank()

@@ -369,9 +369,13 @@ class ReferenceBackend(Backend):
 
     def max_timestep(self, *, cfl, acceleration_factor, hydro, softening, kernel_gamma=1.0) -> float:
         steps = particle_timesteps(
-            self._a, cfl=cfl, acceleration_factor=acceleration_factor, hydro=hydro, softening=softening,
+            self._a,
+            cfl=cfl,
+            acceleration_factor=acceleration_factor,
+            hydro=hydro,
+            softening=softening,
             kernel_gamma=kernel_gamma,
-        )  # fmt: skip
+        )
         return float(steps.min())
 
     def _total_acceleration(self):

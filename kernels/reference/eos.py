@@ -93,9 +93,10 @@ def tillotson(p, rho, u):
         P_c = np.where(eta < eta_zero, 0, np.where(eta < eta_min, P_c * (eta - eta_zero) / (eta_min - eta_zero), P_c))
         P_e = a * rho * u + (b * rho * u * w_inv + A * mu * exp_beta) * exp_alpha
         c2_c = (
-            P_c / rho * (one + a + b * w_inv) + b * (one - w_inv) * w_inv * (2 * u - P_c / rho)
+            P_c / rho * (one + a + b * w_inv)
+            + b * (one - w_inv) * w_inv * (2 * u - P_c / rho)
             + (A_minus_B + B * eta_sq) / rho
-        )  # fmt: skip
+        )
         w_times_nu = nu / w_inv
         correction = (
             b

@@ -283,10 +283,16 @@ def forces(pairs, kernel, gamma: float, state: dict, k: KernelState, eta: float)
         speed = np.linalg.norm(v[rows, None, :] - v[None, :, :], axis=2)
         drho += np.where(
             extra,
-            NORMALISING_ALPHA * mj * speed * k.vacuum[rows, None] * (k.m0[rows, None] - 1.0) * rho[rows, None]
-            * g_norm / mean_rho,
+            NORMALISING_ALPHA
+            * mj
+            * speed
+            * k.vacuum[rows, None]
+            * (k.m0[rows, None] - 1.0)
+            * rho[rows, None]
+            * g_norm
+            / mean_rho,
             0.0,
-        )  # fmt: skip
+        )
         same = extra & (material[rows, None] == material[None, :])
         mean_switch = 0.5 * (switch[rows, None] + switch[None, :])
         difn_speed = np.linalg.norm(v_tilde, axis=2)

@@ -380,9 +380,15 @@ class TaichiBackend(Backend):
             self._corrected_density = ti.ndarray(self._ti_real, self.n)
             self._at_interface = ti.ndarray(ti.i32, self.n)
         density_kernels.interface_density(
-            kind, first, self._sph_arrays(), self._grid.tables(), self._periodic_box, *constants,
-            self._corrected_density, self._at_interface,
-        )  # fmt: skip
+            kind,
+            first,
+            self._sph_arrays(),
+            self._grid.tables(),
+            self._periodic_box,
+            *constants,
+            self._corrected_density,
+            self._at_interface,
+        )
         self._arrays["density"].copy_from(self._corrected_density)
 
     def interface_density_iteration(self, hydro: HydroParams, first: bool) -> np.ndarray:
@@ -396,11 +402,12 @@ class TaichiBackend(Backend):
     def set_materials(self, table: MaterialTable) -> None:
         runtime.check_generation(self._generation)
         arrays = {
-            "rows": (table.rows(), ti.i32), "kinds": (table.kinds.astype(np.int32), ti.i32),
+            "rows": (table.rows(), ti.i32),
+            "kinds": (table.kinds.astype(np.int32), ti.i32),
             "parameters": (table.parameters.astype(self.real), self._ti_real),
             "layout": (table.layout.astype(np.int32), ti.i32),
             "values": (table.values.astype(self.real) if table.values.size else np.zeros(1, self.real), self._ti_real),
-        }  # fmt: skip
+        }
         self._materials = {}
         for name, (values, dtype) in arrays.items():
             self._materials[name] = ti.ndarray(dtype, values.shape)
@@ -421,10 +428,18 @@ class TaichiBackend(Backend):
     def update_switches(self, hydro: HydroParams, dt: float) -> None:
         runtime.check_generation(self._generation)
         force_kernels.update_switches(
-            hydro.viscosity_switch, hydro.conduction, self._sph_arrays(), dt, hydro.kernel.gamma,
-            hydro.viscosity_alpha_max, hydro.viscosity_alpha_min, hydro.viscosity_decay,
-            hydro.conduction_alpha_max, hydro.conduction_alpha_min, hydro.conduction_beta,
-        )  # fmt: skip
+            hydro.viscosity_switch,
+            hydro.conduction,
+            self._sph_arrays(),
+            dt,
+            hydro.kernel.gamma,
+            hydro.viscosity_alpha_max,
+            hydro.viscosity_alpha_min,
+            hydro.viscosity_decay,
+            hydro.conduction_alpha_max,
+            hydro.conduction_alpha_min,
+            hydro.conduction_beta,
+        )
 
     def sph_forces(self, hydro: HydroParams, active_only: bool = False) -> StageStats:
         """With active_only, only the active particles get forces; the others search only
@@ -468,13 +483,22 @@ class TaichiBackend(Backend):
             )
         )
         force_kernels.partner_forces(
-            kind, hydro.viscosity_switch, hydro.conduction, remix, active_only, self._sph_arrays(), remix_state,
-            self._periodic_box, *parameters,
-        )  # fmt: skip
-        return StageStats({
-            "candidates_mean": float(self._candidates.to_numpy().mean()),
-            "listed_partners_mean": total / self.n,
-        })  # fmt: skip
+            kind,
+            hydro.viscosity_switch,
+            hydro.conduction,
+            remix,
+            active_only,
+            self._sph_arrays(),
+            remix_state,
+            self._periodic_box,
+            *parameters,
+        )
+        return StageStats(
+            {
+                "candidates_mean": float(self._candidates.to_numpy().mean()),
+                "listed_partners_mean": total / self.n,
+            }
+        )
 
     def _partner_lists(self, search) -> int:
         """Run search, a pass that appends partner pairs (kernels/taichi/partners.py), once,
@@ -637,17 +661,26 @@ class TaichiBackend(Backend):
         a, support = self._arrays, SOFTENING_SUPPORT * gravity.softening
         self._fmm.walk(self._tree, a["position"], gravity.theta)
         self._fmm.evaluate(
-            gravity.quadrupole, self._tree, a["position"], a["mass"], a["active"], active_only, output,
-            gravity.constant, support,
-        )  # fmt: skip
+            gravity.quadrupole,
+            self._tree,
+            a["position"],
+            a["mass"],
+            a["active"],
+            active_only,
+            output,
+            gravity.constant,
+            support,
+        )
         interactions = self._interactions.to_numpy()
         if active_only:
             interactions = interactions[a["active"].to_numpy() != 0]
-        return StageStats({
-            "interactions_mean": float(interactions.mean()) if interactions.size else 0.0,
-            "fmm_far_pairs": self._fmm.far_pairs,
-            "fmm_near_pairs": self._fmm.near_pairs,
-        })  # fmt: skip
+        return StageStats(
+            {
+                "interactions_mean": float(interactions.mean()) if interactions.size else 0.0,
+                "fmm_far_pairs": self._fmm.far_pairs,
+                "fmm_near_pairs": self._fmm.near_pairs,
+            }
+        )
 
     def external(self, external: ExternalParams) -> None:
         runtime.check_generation(self._generation)
@@ -674,9 +707,15 @@ class TaichiBackend(Backend):
         given.from_numpy(np.ascontiguousarray(values, dtype=np.int32))
         a = self._arrays
         limiter.neighbour_min(
-            a["position"], a["smoothing_length"], given, least, self._grid.tables(), self._periodic_box, kernel_gamma,
+            a["position"],
+            a["smoothing_length"],
+            given,
+            least,
+            self._grid.tables(),
+            self._periodic_box,
+            kernel_gamma,
             only_above,
-        )  # fmt: skip
+        )
         return least.to_numpy()
 
     def summarise(self, h_lo: float, h_hi: float) -> StateSummary:
@@ -705,16 +744,22 @@ class TaichiBackend(Backend):
         particles = self._particles()
         integrate.kick_particles(evolve_internal_energy, closing, particles, kicked_on_device, duration_on_device)
 
-    def drift_particles(self, dt: float, offset, evolve_internal_energy: bool, hydro: bool,
-                        predict_smoothing_length: bool) -> None:  # fmt: skip
+    def drift_particles(
+        self, dt: float, offset, evolve_internal_energy: bool, hydro: bool, predict_smoothing_length: bool
+    ) -> None:
         runtime.check_generation(self._generation)
         self._listed = None
         _, offset_on_device = self._per_particle_inputs()
         offset_on_device.from_numpy(np.ascontiguousarray(offset, dtype=self.real))
         integrate.drift_particles(
-            evolve_internal_energy, hydro, predict_smoothing_length, self._particles(), self._periodic_box, dt,
+            evolve_internal_energy,
+            hydro,
+            predict_smoothing_length,
+            self._particles(),
+            self._periodic_box,
+            dt,
             offset_on_device,
-        )  # fmt: skip
+        )
 
     def _per_particle_inputs(self):
         """A device integer and a real array of n, for the host's per-particle inputs."""

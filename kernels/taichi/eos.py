@@ -68,9 +68,10 @@ def tillotson(parameters: ti.template(), row, rho, u, counts: ti.template()):
         P_c *= (eta - eta_zero) / (eta_min - eta_zero)
     P_e = a * rho * u + (b * rho * u * w_inv + A * mu * exp_beta) * exp_alpha
     c2_c = (
-        P_c / rho * (1.0 + a + b * w_inv) + b * (1.0 - w_inv) * w_inv * (2.0 * u - P_c / rho)
+        P_c / rho * (1.0 + a + b * w_inv)
+        + b * (1.0 - w_inv) * w_inv * (2.0 * u - P_c / rho)
         + (A_minus_B + B * eta_sq) / rho
-    )  # fmt: skip
+    )
     c2_e = P_e / rho * (1.0 + a + b * w_inv * exp_alpha)
     if exp_alpha > 0.0:
         c2_e += (

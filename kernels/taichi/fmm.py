@@ -45,9 +45,15 @@ from .types import Ints, PairList, Reals, Vectors, packed
 Coefficients = ti.types.ndarray(ndim=2)  # (nodes, LOCAL_COMPONENTS)
 
 NearLists = ti.types.argpack(
-    near_x=Reals, near_y=Reals, near_z=Reals, near_m=Reals, near_index=Ints, near_capacity=ti.i32,
-    near_slots=ti.i32, near_needed=Ints,
-)  # fmt: skip
+    near_x=Reals,
+    near_y=Reals,
+    near_z=Reals,
+    near_m=Reals,
+    near_index=Ints,
+    near_capacity=ti.i32,
+    near_slots=ti.i32,
+    near_needed=Ints,
+)
 """The leaves' scratch lists of near particles (capacity per slot, slots of them), and
 needed: the most a leaf that did not fit asked for, and a thread id out of range (the
 prefix keeps the names apart from a kernel's locals)."""
@@ -429,8 +435,18 @@ class FastMultipole:
             source = self._array(f"{name}_source", 2 * n_pairs + 1)
             by_target(pairs, n_pairs, start, source, n_nodes)
 
-    def evaluate(self, use_quadrupole: bool, tree, position, mass, active, active_only: bool, output, constant,
-                 softening_support: float) -> None:  # fmt: skip
+    def evaluate(
+        self,
+        use_quadrupole: bool,
+        tree,
+        position,
+        mass,
+        active,
+        active_only: bool,
+        output,
+        constant,
+        softening_support: float,
+    ) -> None:
         """Acceleration, potential and interaction counts of every (active) particle from
         the lists of the last walk."""
         n_nodes, nodes, lists = self._nodes, tree.nodes(), self._lists
@@ -447,10 +463,26 @@ class FastMultipole:
             per_launch = self.n_leaves if threads else slots
             for first in range(0, self.n_leaves, per_launch):
                 evaluate_leaves(
-                    use_quadrupole, bool(threads), first, min(self.n_leaves, first + per_launch), lists["leaves"],
-                    kept, position, mass, active, int(active_only), nodes, lists["parent"], coefficients,
-                    lists["near_start"], lists["near_source"], lists["far_start"], output, constant, softening_support,
-                )  # fmt: skip
+                    use_quadrupole,
+                    bool(threads),
+                    first,
+                    min(self.n_leaves, first + per_launch),
+                    lists["leaves"],
+                    kept,
+                    position,
+                    mass,
+                    active,
+                    int(active_only),
+                    nodes,
+                    lists["parent"],
+                    coefficients,
+                    lists["near_start"],
+                    lists["near_source"],
+                    lists["far_start"],
+                    output,
+                    constant,
+                    softening_support,
+                )
             needed = self._needed.to_numpy()
             if needed[1]:
                 raise RuntimeError(f"an fmm leaf ran on a CPU thread id beyond the {slots} configured threads")
@@ -469,6 +501,14 @@ class FastMultipole:
         self._needed.fill(0)
         x, y, z, m, index = self._near
         return packed(
-            NearLists, self, near_x=x, near_y=y, near_z=z, near_m=m, near_index=index,
-            near_capacity=self._near_capacity, near_slots=slots, near_needed=self._needed,
-        )  # fmt: skip
+            NearLists,
+            self,
+            near_x=x,
+            near_y=y,
+            near_z=z,
+            near_m=m,
+            near_index=index,
+            near_capacity=self._near_capacity,
+            near_slots=slots,
+            near_needed=self._needed,
+        )

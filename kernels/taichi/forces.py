@@ -144,10 +144,17 @@ def force_batch(sums, i, x_image, support, found: ti.template(), n_found, before
     alpha_viscosity taken into sums[6], under REMIX its d rho/dt added to sums[5]; its
     partner pairs appended (batch_terms)."""
     terms, signal, switch_terms = batch_terms(i, x_image, found, n_found, support, p)
-    return ti.Vector([
-        sums[0] + terms[0], sums[1] + terms[1], sums[2] + terms[2], sums[3] + terms[3], ti.max(sums[4], signal),
-        sums[5] + switch_terms[0], ti.max(sums[6], switch_terms[1]),
-    ])  # fmt: skip
+    return ti.Vector(
+        [
+            sums[0] + terms[0],
+            sums[1] + terms[1],
+            sums[2] + terms[2],
+            sums[3] + terms[3],
+            ti.max(sums[4], signal),
+            sums[5] + switch_terms[0],
+            ti.max(sums[6], switch_terms[1]),
+        ]
+    )
 
 
 @ti.func
@@ -180,10 +187,15 @@ def active_in_cube(counts: ti.template(), origin, cell_size, x, half_side):
         lo = ti.cast(ti.floor(ti.math.clamp(lo_cell, 0.0, cells - 1.0)), ti.i32)
         hi = ti.cast(ti.floor(ti.math.clamp(hi_cell, 0.0, cells - 1.0)), ti.i32) + 1
         total = (
-            counts[hi[0], hi[1], hi[2]] - counts[lo[0], hi[1], hi[2]] - counts[hi[0], lo[1], hi[2]]
-            - counts[hi[0], hi[1], lo[2]] + counts[lo[0], lo[1], hi[2]] + counts[lo[0], hi[1], lo[2]]
-            + counts[hi[0], lo[1], lo[2]] - counts[lo[0], lo[1], lo[2]]
-        )  # fmt: skip
+            counts[hi[0], hi[1], hi[2]]
+            - counts[lo[0], hi[1], hi[2]]
+            - counts[hi[0], lo[1], hi[2]]
+            - counts[hi[0], hi[1], lo[2]]
+            + counts[lo[0], lo[1], hi[2]]
+            + counts[lo[0], hi[1], lo[2]]
+            + counts[hi[0], lo[1], lo[2]]
+            - counts[lo[0], lo[1], lo[2]]
+        )
     return total
 
 

@@ -371,10 +371,24 @@ def evaluate_group(
                 for i in range(tree.node_start[sub], tree.node_start[sub] + tree.node_count[sub]):
                     if any_active(active_only, active, i, i + 1):
                         evaluate_particle(
-                            use_quadrupole, i, position, node_base, newtonian, node_end, softened, leaf_base,
-                            newtonian_stop, softened_start, leaf_end, kept_base, kept_stop, lists, out, constant,
+                            use_quadrupole,
+                            i,
+                            position,
+                            node_base,
+                            newtonian,
+                            node_end,
+                            softened,
+                            leaf_base,
+                            newtonian_stop,
+                            softened_start,
+                            leaf_end,
+                            kept_base,
+                            kept_stop,
+                            lists,
+                            out,
+                            constant,
                             softening_support,
-                        )  # fmt: skip
+                        )
             sub = tree.node_next[sub]
 
 
@@ -392,10 +406,24 @@ def any_active(active_only: ti.template(), active: ti.template(), begin, end):
 
 @ti.func
 def evaluate_particle(
-    use_quadrupole: ti.template(), i, position: ti.template(), node_base, newtonian, node_end, softened, leaf_base,
-    newtonian_stop, softened_start, leaf_end, kept_base, kept_stop, lists: ti.template(), out: ti.template(),
-    constant, softening_support,
-):  # fmt: skip
+    use_quadrupole: ti.template(),
+    i,
+    position: ti.template(),
+    node_base,
+    newtonian,
+    node_end,
+    softened,
+    leaf_base,
+    newtonian_stop,
+    softened_start,
+    leaf_end,
+    kept_base,
+    kept_stop,
+    lists: ti.template(),
+    out: ti.template(),
+    constant,
+    softening_support,
+):
     """Particle i's sums over its subgroup's lists (evaluate_group)."""
     nodes = ti.static(lists.nodes)
     leaves = ti.static(lists.leaves)

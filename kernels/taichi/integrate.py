@@ -268,10 +268,14 @@ def summarise(
             finite = is_finite(u) and is_finite(phi)
             for d in ti.static(range(3)):
                 finite = finite and is_finite(x[d]) and is_finite(v[d])
-            failed += ti.Vector([
-                ti.select(finite, 0, 1), ti.select(is_finite(rho) and rho > 0.0, 0, 1),
-                ti.select(h >= h_lo and h <= h_hi, 0, 1), ti.select(u < 0.0, 1, 0),
-            ])  # fmt: skip
+            failed += ti.Vector(
+                [
+                    ti.select(finite, 0, 1),
+                    ti.select(is_finite(rho) and rho > 0.0, 0, 1),
+                    ti.select(h >= h_lo and h <= h_hi, 0, 1),
+                    ti.select(u < 0.0, 1, 0),
+                ]
+            )
         for k in ti.static(range(3)):
             sums[block, k] = momentum[k]
         for a in ti.static(range(3)):

@@ -105,10 +105,16 @@ def packed_square(dx):
 def full_matrix(packed):
     """The symmetric 3x3 matrix of 6 components in PAIRS order."""
     return ti.math.mat3(
-        packed[0], packed[3], packed[4],
-        packed[3], packed[1], packed[5],
-        packed[4], packed[5], packed[2],
-    )  # fmt: skip
+        packed[0],
+        packed[3],
+        packed[4],
+        packed[3],
+        packed[1],
+        packed[5],
+        packed[4],
+        packed[5],
+        packed[2],
+    )
 
 
 @ti.func

@@ -47,8 +47,21 @@ offset from its cell centre, a Morton key inside its cell, and the error the ada
 opening criterion allows a walk from it: the tolerance times the least |a| / G of gravity
 among its particles at the previous evaluation (least_accelerations; zero until then)."""
 
-WALK_NODE_ARRAYS = ("start", "count", "depth", "first_child", "next", "mass", "com", "quadrupole", "trace", "lower",
-                    "upper", "offset", "least_acceleration")  # fmt: skip
+WALK_NODE_ARRAYS = (
+    "start",
+    "count",
+    "depth",
+    "first_child",
+    "next",
+    "mass",
+    "com",
+    "quadrupole",
+    "trace",
+    "lower",
+    "upper",
+    "offset",
+    "least_acceleration",
+)
 WalkNodes = ti.types.argpack(**{f"node_{name}": TreeNodes.members[f"node_{name}"] for name in WALK_NODE_ARRAYS})
 """The node arrays the gravity walk reads (TreeNodes less the child counts and keys: a
 kernel's arguments hold at most 64 elements on the CPU, and the walk's are near that)."""
@@ -291,8 +304,24 @@ def link_next(
 class Octree:
     """Node arrays of one backend, rebuilt from the sorted keys every step."""
 
-    NODE_ARRAYS = ("start", "count", "parent_count", "depth", "child_count", "first_child", "next", "mass", "com",
-                   "quadrupole", "trace", "lower", "upper", "offset", "key", "least_acceleration")  # fmt: skip
+    NODE_ARRAYS = (
+        "start",
+        "count",
+        "parent_count",
+        "depth",
+        "child_count",
+        "first_child",
+        "next",
+        "mass",
+        "com",
+        "quadrupole",
+        "trace",
+        "lower",
+        "upper",
+        "offset",
+        "key",
+        "least_acceleration",
+    )
 
     def __init__(self, n_particles: int, real):
         self._real = real
@@ -356,8 +385,9 @@ class Octree:
     def scratch_slot_bytes(self) -> int:
         """Bytes of one set of scratch lists at the current capacities (8 per entry: f64)."""
         c = self.scratch_capacity
-        return 8 * (MULTIPOLE_COMPONENTS * c["multipoles"] + (MULTIPOLE_COMPONENTS + 1) * c["leaves"]
-                    + 5 * c["particles"])  # fmt: skip
+        return 8 * (
+            MULTIPOLE_COMPONENTS * c["multipoles"] + (MULTIPOLE_COMPONENTS + 1) * c["leaves"] + 5 * c["particles"]
+        )
 
     def scratch_slots(self) -> int:
         """Groups evaluated at once on a GPU: all of them, or as many as SCRATCH_BYTES holds."""
@@ -423,8 +453,16 @@ class Octree:
     def node_count(self) -> int:
         return self.levels[-1][1] if self.levels else 0
 
-    def load(self, nodes: dict[str, np.ndarray], levels: list[tuple[int, int]], groups: np.ndarray, position, mass,
-             grid_meta, offset_guard: bool) -> None:  # fmt: skip
+    def load(
+        self,
+        nodes: dict[str, np.ndarray],
+        levels: list[tuple[int, int]],
+        groups: np.ndarray,
+        position,
+        mass,
+        grid_meta,
+        offset_guard: bool,
+    ) -> None:
         """A tree given node by node (an MPI domain's locally essential tree: see
         kernels/mpi/let.py): nodes holds start, count, parent_count, depth, child_count,
         first_child and key of each node, numbered level by level (levels: the ranges),

@@ -334,7 +334,9 @@ class WarpBackend(Backend):
             self._incoming_count.zero_()
             counting = density_kernels.kernels(self._wp_real, kernel.id, hydro.adaptive).count_incoming
             sources = self._sph_sources(hydro)
-            self._launch(counting, self.n, bundle(pass_structs(self._wp_real).GradientContext, sources), self._grid_tables())
+            self._launch(
+                counting, self.n, bundle(pass_structs(self._wp_real).GradientContext, sources), self._grid_tables()
+            )
             self._partners_counted = True
         self._launch(force_kernels.exclusive_scan, 1, self._incoming_count, self._incoming_offset, self._small["total"])
         total = int(self._small["total"].numpy()[0])
@@ -344,7 +346,9 @@ class WarpBackend(Backend):
         self._small["dropped"].zero_()
         sources = self._sph_sources(hydro)
         tables = self._grid_tables()
-        self._launch(passes.collect_incoming, self.n, bundle(pass_structs(self._wp_real).PartnerContext, sources), tables)
+        self._launch(
+            passes.collect_incoming, self.n, bundle(pass_structs(self._wp_real).PartnerContext, sources), tables
+        )
         self._launch(
             force_kernels.sort_partner_lists,
             self.n,

@@ -117,9 +117,10 @@ def kernel(real):
         P_e = a * rho * u + (b * rho * u * w_inv + A * mu * exp_beta) * exp_alpha
         two = real(2.0)
         c2_c = (
-            P_c / rho * (one + a + b * w_inv) + b * (one - w_inv) * w_inv * (two * u - P_c / rho)
+            P_c / rho * (one + a + b * w_inv)
+            + b * (one - w_inv) * w_inv * (two * u - P_c / rho)
             + (A_minus_B + B * eta_sq) / rho
-        )  # fmt: skip
+        )
         c2_e = P_e / rho * (one + a + b * w_inv * exp_alpha)
         if exp_alpha > zero:
             c2_e = (

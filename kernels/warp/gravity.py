@@ -87,14 +87,28 @@ def kernels(real, use_quadrupole: bool) -> GravityKernels:
                 factor = m * h_inv3 * (real(10.666666666667) + u * u * (real(32.0) * u - real(38.4)))
                 phi = m * h_inv * (real(-2.8) + u * u * (real(5.333333333333) + u * u * (real(6.4) * u - real(9.6))))
             else:
-                factor = m * h_inv3 * (
-                    real(21.333333333333) - real(48.0) * u + real(38.4) * u * u - real(10.666666666667) * u * u * u
-                    - real(0.066666666667) / (u * u * u)
-                )  # fmt: skip
-                phi = m * h_inv * (
-                    real(-3.2) + real(0.066666666667) / u
-                    + u * u * (real(10.666666666667) + u * (real(-16.0) + u * (real(9.6) - real(2.133333333333) * u)))
-                )  # fmt: skip
+                factor = (
+                    m
+                    * h_inv3
+                    * (
+                        real(21.333333333333)
+                        - real(48.0) * u
+                        + real(38.4) * u * u
+                        - real(10.666666666667) * u * u * u
+                        - real(0.066666666667) / (u * u * u)
+                    )
+                )
+                phi = (
+                    m
+                    * h_inv
+                    * (
+                        real(-3.2)
+                        + real(0.066666666667) / u
+                        + u
+                        * u
+                        * (real(10.666666666667) + u * (real(-16.0) + u * (real(9.6) - real(2.133333333333) * u)))
+                    )
+                )
         elif r2 > real(0.0):
             factor = m / (r2 * r)
             phi = -m / r
@@ -137,9 +151,13 @@ def kernels(real, use_quadrupole: bool) -> GravityKernels:
         lower = t.node_lower[node]
         upper = t.node_upper[node]
         apart = (
-            lower[0] > group_upper[0] or lower[1] > group_upper[1] or lower[2] > group_upper[2]
-            or upper[0] < group_lower[0] or upper[1] < group_lower[1] or upper[2] < group_lower[2]
-        )  # fmt: skip
+            lower[0] > group_upper[0]
+            or lower[1] > group_upper[1]
+            or lower[2] > group_upper[2]
+            or upper[0] < group_lower[0]
+            or upper[1] < group_lower[1]
+            or upper[2] < group_lower[2]
+        )
         kind = OPEN
         if apart and side < w.theta * (nearest - t.node_offset[node]):
             kind = wp.where(nearest >= softening_support, NEWTONIAN, SOFTENED)

@@ -167,9 +167,17 @@ def pass_structs(real) -> "PassStructs":
         density_rate: real  # REMIX's d rho/dt
 
     return PassStructs(
-        DensityContext, DensitySums, GradientContext, GradientSums, InterfaceContext, InterfaceSums,
-        PartnerContext, PartnerSums, ForceContext, ForceSums,
-    )  # fmt: skip
+        DensityContext,
+        DensitySums,
+        GradientContext,
+        GradientSums,
+        InterfaceContext,
+        InterfaceSums,
+        PartnerContext,
+        PartnerSums,
+        ForceContext,
+        ForceSums,
+    )
 
 
 PassStructs = collections.namedtuple(

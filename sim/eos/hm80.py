@@ -58,9 +58,13 @@ def load(path: Path) -> HM80Table:
     except (OSError, ValueError) as error:
         raise SceneError(f"HM80 table '{path}' cannot be read: {error}") from None
     return HM80Table(
-        log_rho_min, (log_rho_max - log_rho_min) / (num_rho - 1), log_u_min, (log_u_max - log_u_min) / (num_u - 1),
-        np.log(np.where(pressure > 0, pressure, ZERO_PRESSURE)), np.log(np.where(temperature > 0, temperature, ZERO_PRESSURE)),
-    )  # fmt: skip
+        log_rho_min,
+        (log_rho_max - log_rho_min) / (num_rho - 1),
+        log_u_min,
+        (log_u_max - log_u_min) / (num_u - 1),
+        np.log(np.where(pressure > 0, pressure, ZERO_PRESSURE)),
+        np.log(np.where(temperature > 0, temperature, ZERO_PRESSURE)),
+    )
 
 
 @dataclass(frozen=True)
@@ -81,11 +85,16 @@ class HM80:
         bulk, p_c_min = SOUND_SPEED[self.material_id]
         slots = np.zeros(layout.PARAMETERS)
         slots[[layout.HM80_LOG_RHO_MIN, layout.HM80_LOG_RHO_STEP, layout.HM80_LOG_U_MIN, layout.HM80_LOG_U_STEP]] = (
-            t.log_rho_min - log_density, t.log_rho_step, t.log_u_min - log_energy, t.log_u_step
-        )  # fmt: skip
+            t.log_rho_min - log_density,
+            t.log_rho_step,
+            t.log_u_min - log_energy,
+            t.log_u_step,
+        )
         slots[[layout.HM80_BULK_MODULUS, layout.HM80_P_C_MIN, layout.HM80_GAMMA]] = (
-            bulk / pressure_unit, p_c_min / pressure_unit, GAMMA
-        )  # fmt: skip
+            bulk / pressure_unit,
+            p_c_min / pressure_unit,
+            GAMMA,
+        )
         sizes = np.zeros(layout.LAYOUT, np.int64)
         sizes[[layout.HM80_NUM_RHO, layout.HM80_NUM_U, layout.HM80_LOG_P]] = (*t.log_P.shape, 0)
         return layout.HM80, slots, sizes, (t.log_P - log_pressure).ravel()

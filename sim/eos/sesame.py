@@ -114,11 +114,19 @@ class Sesame:
         sizes = np.zeros(layout.LAYOUT, np.int64)
         sizes[[layout.SESAME_NUM_RHO, layout.SESAME_NUM_T]] = n_rho, n_T
         sizes[[layout.SESAME_LOG_RHO, layout.SESAME_LOG_U, layout.SESAME_LOG_P, layout.SESAME_LOG_C]] = (
-            0, n_rho, n_rho + n_rho * n_T, n_rho + 2 * n_rho * n_T
-        )  # fmt: skip
-        values = np.concatenate([
-            t.log_rho - shift[0], (t.log_u - shift[1]).ravel(), (t.log_P - shift[2]).ravel(), (t.log_c - shift[3]).ravel()
-        ])  # fmt: skip
+            0,
+            n_rho,
+            n_rho + n_rho * n_T,
+            n_rho + 2 * n_rho * n_T,
+        )
+        values = np.concatenate(
+            [
+                t.log_rho - shift[0],
+                (t.log_u - shift[1]).ravel(),
+                (t.log_P - shift[2]).ravel(),
+                (t.log_c - shift[3]).ravel(),
+            ]
+        )
         return layout.SESAME, np.zeros(layout.PARAMETERS), sizes, values
 
     def pressure_sound_speed(self, density, internal_energy):

@@ -55,14 +55,26 @@ def row(p: TillotsonParameters, units: Units | None = None) -> np.ndarray:
         density, pressure, energy = units.density_si, units.pressure_si, units.specific_energy_si
     slots = np.zeros(layout.PARAMETERS)
     slots[[layout.TIL_RHO_0, layout.TIL_A, layout.TIL_B, layout.TIL_BULK_A, layout.TIL_BULK_B]] = (
-        p.rho_0 / density, p.a, p.b, p.A / pressure, p.B / pressure
-    )  # fmt: skip
+        p.rho_0 / density,
+        p.a,
+        p.b,
+        p.A / pressure,
+        p.B / pressure,
+    )
     slots[[layout.TIL_U_0, layout.TIL_U_IV, layout.TIL_U_CV, layout.TIL_ALPHA, layout.TIL_BETA]] = (
-        p.u_0 / energy, p.u_iv / energy, p.u_cv / energy, p.alpha, p.beta
-    )  # fmt: skip
+        p.u_0 / energy,
+        p.u_iv / energy,
+        p.u_cv / energy,
+        p.alpha,
+        p.beta,
+    )
     slots[[layout.TIL_ETA_MIN, layout.TIL_ETA_ZERO, layout.TIL_P_MIN, layout.TIL_C2_MIN, layout.TIL_A_MINUS_B]] = (
-        p.eta_min, p.eta_zero, p.P_min / pressure, p.A / p.rho_0 / energy, (p.A - p.B) / pressure
-    )  # fmt: skip
+        p.eta_min,
+        p.eta_zero,
+        p.P_min / pressure,
+        p.A / p.rho_0 / energy,
+        (p.A - p.B) / pressure,
+    )
     slots.setflags(write=False)
     return slots
 

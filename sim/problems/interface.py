@@ -183,9 +183,19 @@ def slabs(scene) -> Slabs:
     ]
     box = (ic.slab_length + cells_right * spacing_right, ic.width, ic.width)
     return Slabs(
-        spacing_left, spacing_right, cells_right, density_left, density_right, lattice, factor, u[0], u[1],
-        ic.pressure_Pa / units.pressure_si, ic.slab_length, box,
-    )  # fmt: skip
+        spacing_left,
+        spacing_right,
+        cells_right,
+        density_left,
+        density_right,
+        lattice,
+        factor,
+        u[0],
+        u[1],
+        ic.pressure_Pa / units.pressure_si,
+        ic.slab_length,
+        box,
+    )
 
 
 def check(values) -> None:
@@ -229,12 +239,16 @@ def build(scene, ic, eos, G, rng) -> InitialConditions:
         )
     ]
     return InitialConditions(
-        position, np.zeros_like(position), mass,
+        position,
+        np.zeros_like(position),
+        mass,
         np.where(is_left, s.internal_energy_left, s.internal_energy_right),
         scene.hydro.eta * (mass / density) ** (1.0 / 3.0),
         material_id=np.where(is_left, ic.material_left, ic.material_right).astype(np.int32),
-        info=info, periodic_box=s.box, density=s.eos_factor * density,
-    )  # fmt: skip
+        info=info,
+        periodic_box=s.box,
+        density=s.eos_factor * density,
+    )
 
 
 # -- the exact answer and the measurement -------------------------------------------------
@@ -338,9 +352,15 @@ def report(run: VerificationRun) -> None:
     x = np.mod(p["position"][:, 0], s.box[0])
     xs = np.linspace(0.0, s.box[0], 1000, endpoint=False)
     run.density_figure(
-        "interface_density", x, p["density"], "SPH particles", xs, exact_density(s, xs),
-        "initial step (the lattices' SPH density)", "x [length]",
-    )  # fmt: skip
+        "interface_density",
+        x,
+        p["density"],
+        "SPH particles",
+        xs,
+        exact_density(s, xs),
+        "initial step (the lattices' SPH density)",
+        "x [length]",
+    )
     is_left = p["material_id"] == ic.material_left
 
     def pressure(ax):

@@ -226,11 +226,16 @@ def build(scene, ic, eos, G, rng) -> InitialConditions:
         )
     ]
     return InitialConditions(
-        position, velocity, mass, np.where(is_inner, b.internal_energy_inner, b.internal_energy_outer),
+        position,
+        velocity,
+        mass,
+        np.where(is_inner, b.internal_energy_inner, b.internal_energy_outer),
         scene.hydro.eta * (mass / density) ** (1.0 / 3.0),
         material_id=np.where(is_inner, ic.material_inner, ic.material_outer).astype(np.int32),
-        info=info, periodic_box=b.box, density=lattice_density_factor(scene.hydro) * density,
-    )  # fmt: skip
+        info=info,
+        periodic_box=b.box,
+        density=lattice_density_factor(scene.hydro) * density,
+    )
 
 
 # -- the measurement ----------------------------------------------------------------------
@@ -321,8 +326,10 @@ def report(run: VerificationRun) -> None:
             )
             setting = f"Kelvin-Helmholtz, planetary (SWIFT's Earth-like), {scheme}, resolution {resolution}"
             run.row(setting, result.deviation, seconds, simulation, measure, scheme=scheme)
-            run.log(f"verify: planetary Kelvin-Helmholtz, {scheme}, resolution {resolution}: rate {result.rate:.3f} "
-                    f"sigma ({simulation.n} particles, {seconds:.1f} s)")  # fmt: skip
+            run.log(
+                f"verify: planetary Kelvin-Helmholtz, {scheme}, resolution {resolution}: rate {result.rate:.3f} "
+                f"sigma ({simulation.n} particles, {seconds:.1f} s)"
+            )
             curves.append((f"{scheme}, resolution {resolution} ({simulation.n} particles)", result))
     fine = np.linspace(0.0, 0.8, 81)
 

@@ -121,9 +121,14 @@ def build_bodies(scene, ic, rng) -> tuple[dict, list[str]]:
         if spec["file"]:
             data = read_particles(spec["file"], units, centre=True)
             body = InitialConditions(
-                data["position"], np.zeros_like(data["position"]), data["mass"], data["internal_energy"],
-                data["smoothing_length"], data.get("material_id"), density=data.get("density"),
-            )  # fmt: skip
+                data["position"],
+                np.zeros_like(data["position"]),
+                data["mass"],
+                data["internal_energy"],
+                data["smoothing_length"],
+                data.get("material_id"),
+                density=data.get("density"),
+            )
             radius = float(np.max(np.linalg.norm(body.position, axis=1)))
             info.append(f"{role}: {body.n} particles from {spec['file']}, M = {body.mass.sum():.6g}, R = {radius:.6g}")
         else:
@@ -135,10 +140,14 @@ def build_bodies(scene, ic, rng) -> tuple[dict, list[str]]:
             mass = placed["mass"] / units.mass_kg
             density = placed["density"] / units.density_si
             body = InitialConditions(
-                placed["position"] / units.length_m, np.zeros_like(placed["position"]), mass,
-                placed["internal_energy"] / units.specific_energy_si, scene.hydro.eta * (mass / density) ** (1.0 / 3.0),
-                placed["material_id"], density=density,
-            )  # fmt: skip
+                placed["position"] / units.length_m,
+                np.zeros_like(placed["position"]),
+                mass,
+                placed["internal_energy"] / units.specific_energy_si,
+                scene.hydro.eta * (mass / density) ** (1.0 / 3.0),
+                placed["material_id"],
+                density=density,
+            )
             body.position = body.position - body.mass @ body.position / body.mass.sum()  # its centre of mass at 0
             radius = profile.R / units.length_m
             layers = ", ".join(
@@ -180,9 +189,17 @@ def build(scene, ic, eos, G, rng) -> InitialConditions:
         b = math.sin(math.radians(ic.impact_angle_deg)) if ic.impact_parameter == AUTO else ic.impact_parameter
         time_to_contact = None if ic.time_to_contact == AUTO else ic.time_to_contact
         relative_x, relative_v, t_contact, v_esc = impact_orbit(
-            m_t, r_t, m_i, r_i, speed, b, ic.separation, G, time_to_contact,
+            m_t,
+            r_t,
+            m_i,
+            r_i,
+            speed,
+            b,
+            ic.separation,
+            G,
+            time_to_contact,
             key="separation" if time_to_contact is None else "time_to_contact",
-        )  # fmt: skip
+        )
         total = m_t + m_i
         target.position = target.position - m_i / total * relative_x
         target.velocity = target.velocity - m_i / total * relative_v
@@ -196,12 +213,16 @@ def build(scene, ic, eos, G, rng) -> InitialConditions:
     parts = [bodies[role][0] for role in roles]
     known = all(b.density is not None for b in parts)  # (an evolved density starts from it)
     return InitialConditions(
-        np.concatenate([b.position for b in parts]), np.concatenate([b.velocity for b in parts]),
-        np.concatenate([b.mass for b in parts]), np.concatenate([b.internal_energy for b in parts]),
-        np.concatenate([b.smoothing_length for b in parts]), np.concatenate([b.material_id for b in parts]).astype(np.int32),
-        info=info, body_id=np.concatenate([b.body_id for b in parts]),
+        np.concatenate([b.position for b in parts]),
+        np.concatenate([b.velocity for b in parts]),
+        np.concatenate([b.mass for b in parts]),
+        np.concatenate([b.internal_energy for b in parts]),
+        np.concatenate([b.smoothing_length for b in parts]),
+        np.concatenate([b.material_id for b in parts]).astype(np.int32),
+        info=info,
+        body_id=np.concatenate([b.body_id for b in parts]),
         density=np.concatenate([b.density for b in parts]) if known else None,
-    )  # fmt: skip
+    )
 
 
 def check(values) -> None:

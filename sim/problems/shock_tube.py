@@ -76,10 +76,15 @@ def build(scene, ic, eos, G, rng) -> InitialConditions:
     info = [f"shock tube: {len(left)} + {len(right)} particles, periodic box {box[0]:g} x {box[1]:g} x {box[2]:g}"]
     # equal mass per particle; u from each state's density and pressure
     return InitialConditions(
-        position, velocity, mass, eos.internal_energy_of(density, pressure),
-        scene.hydro.eta * (mass / density) ** (1.0 / 3.0), info=info, periodic_box=box,
+        position,
+        velocity,
+        mass,
+        eos.internal_energy_of(density, pressure),
+        scene.hydro.eta * (mass / density) ** (1.0 / 3.0),
+        info=info,
+        periodic_box=box,
         density=density,  # where an evolved density starts (REMIX): the two states, not their kernel sum
-    )  # fmt: skip
+    )
 
 
 # -- the exact solution -------------------------------------------------------------------

@@ -19,10 +19,16 @@ def build(scene, ic, eos, G, rng) -> InitialConditions:
 
     data = read_snapshot(ic.file, Units.from_scene(scene.units))
     return InitialConditions(
-        data["position"], data["velocity"], data["mass"], data["internal_energy"], data["smoothing_length"],
-        data.get("material_id"), info=[f"snapshot: {ic.file}, t = {data['time']:g} [time]; {data['frame']}"],
-        periodic_box=data["periodic_box"], body_id=data["body_id"],
-    )  # fmt: skip
+        data["position"],
+        data["velocity"],
+        data["mass"],
+        data["internal_energy"],
+        data["smoothing_length"],
+        data.get("material_id"),
+        info=[f"snapshot: {ic.file}, t = {data['time']:g} [time]; {data['frame']}"],
+        periodic_box=data["periodic_box"],
+        body_id=data["body_id"],
+    )
 
 
 PROBLEM = Problem("snapshot", SCHEMA, build)

@@ -120,10 +120,15 @@ def build(scene, ic, eos, G, rng) -> InitialConditions:
         )
     ]
     return InitialConditions(
-        position, np.zeros_like(position), mass, eos.internal_energy_of(density, np.full(n, ic.pressure)),
-        scene.hydro.eta * (mass / density) ** (1.0 / 3.0), info=info, periodic_box=(ic.box_size,) * 3,
+        position,
+        np.zeros_like(position),
+        mass,
+        eos.internal_energy_of(density, np.full(n, ic.pressure)),
+        scene.hydro.eta * (mass / density) ** (1.0 / 3.0),
+        info=info,
+        periodic_box=(ic.box_size,) * 3,
         density=density,  # where an evolved density starts (REMIX): the step itself, as SWIFT's ICs give it
-    )  # fmt: skip
+    )
 
 
 # -- the exact answer and the measurement -------------------------------------------------

@@ -30,9 +30,13 @@ def toy_star_linear_force(mass: float, radius: float, constant: float, index: fl
     """lambda of the toy star (Monaghan & Price 2004) in equilibrium with P = K rho^(1+1/n)."""
     n = index
     return (
-        2.0 * constant * (1.0 + n) * math.pi ** (-1.5 / n)
-        * (mass * math.gamma(2.5 + n) / (radius**3 * math.gamma(1.0 + n))) ** (1.0 / n) / radius**2
-    )  # fmt: skip
+        2.0
+        * constant
+        * (1.0 + n)
+        * math.pi ** (-1.5 / n)
+        * (mass * math.gamma(2.5 + n) / (radius**3 * math.gamma(1.0 + n))) ** (1.0 / n)
+        / radius**2
+    )
 
 
 def toy_star_density(r: np.ndarray, mass: float, radius: float, constant: float, index: float) -> np.ndarray:
@@ -54,9 +58,15 @@ def build(scene, ic, eos, G, rng) -> InitialConditions:
     )
     h = scene.hydro.eta * (mass / density) ** (1.0 / 3.0)
     return InitialConditions(
-        position, np.zeros_like(position), mass, eos.internal_energy(density), h,
-        info=[f"toy star: lambda = {toy_star_linear_force(ic.mass, ic.radius, scene.eos.polytrope_constant, scene.eos.polytropic_index):.6g} [1/time^2]"],
-    )  # fmt: skip
+        position,
+        np.zeros_like(position),
+        mass,
+        eos.internal_energy(density),
+        h,
+        info=[
+            f"toy star: lambda = {toy_star_linear_force(ic.mass, ic.radius, scene.eos.polytrope_constant, scene.eos.polytropic_index):.6g} [1/time^2]"
+        ],
+    )
 
 
 # -- the measurement ----------------------------------------------------------------------

@@ -31,13 +31,19 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--out", default="report", help="output folder (default report/)")
     parser.add_argument("--backend", default="taichi", help="compute backend of every run (default taichi)")
     parser.add_argument(
-        "--only", nargs="+", choices=SECTIONS, metavar="SECTION",
+        "--only",
+        nargs="+",
+        choices=SECTIONS,
+        metavar="SECTION",
         help=f"only these sections ({', '.join(SECTIONS)}; default: all)",
-    )  # fmt: skip
+    )
     parser.add_argument(
-        "--problems", nargs="+", choices=tuple(CONVERGENCE), metavar="PROBLEM",
+        "--problems",
+        nargs="+",
+        choices=tuple(CONVERGENCE),
+        metavar="PROBLEM",
         help=f"the convergence section's problems ({', '.join(CONVERGENCE)}; default: all)",
-    )  # fmt: skip
+    )
     args = parser.parse_args(argv)
     from kernels import BACKENDS, backend_class
 
@@ -81,13 +87,28 @@ def main(argv: list[str] | None = None) -> int:
     convergence_plots = convergence_figures(plt, points, plots, ladders) if points else []
 
     for rows_, *plot in (
-        (gravity, plots / "gravity.png", "wall time of tree build + walk [s]", "RMS relative force error",
-         lambda r: r.setting.split(" theta")[0] + (" quadrupole" if "quadrupole" in r.setting else " monopole")),
-        (sph, plots / "sph.png", "wall time of grid + density + forces [s]", "L1 density error (r < 0.8 R)",
-         lambda r: r.setting.split(" ")[0]),
-        (integration, plots / "integration.png", "wall time of the run [s]", "max |dE/E|",
-         lambda r: r.setting.split(" ")[1]),
-    ):  # fmt: skip
+        (
+            gravity,
+            plots / "gravity.png",
+            "wall time of tree build + walk [s]",
+            "RMS relative force error",
+            lambda r: r.setting.split(" theta")[0] + (" quadrupole" if "quadrupole" in r.setting else " monopole"),
+        ),
+        (
+            sph,
+            plots / "sph.png",
+            "wall time of grid + density + forces [s]",
+            "L1 density error (r < 0.8 R)",
+            lambda r: r.setting.split(" ")[0],
+        ),
+        (
+            integration,
+            plots / "integration.png",
+            "wall time of the run [s]",
+            "max |dE/E|",
+            lambda r: r.setting.split(" ")[1],
+        ),
+    ):
         if rows_:
             path, xlabel, ylabel, split = plot
             error_time_plot(plt, rows_, path, xlabel, ylabel, split=split)
@@ -96,8 +117,11 @@ def main(argv: list[str] | None = None) -> int:
     parts = {
         "gravity": [
             f"## Gravity: Plummer sphere, {n_gravity} particles, softening 1e-3\n\nError against direct summation (RMS, 99th percentile and maximum relative force error); time of one tree build and walk (best of 3). pytreegrav runs on the same positions with numba threads, its JIT compilation excluded.\n",
-            table(gravity, "RMS relative error",
-                  [("p99", "99th percentile"), ("max", "maximum"), ("interactions", "interactions per particle")]),
+            table(
+                gravity,
+                "RMS relative error",
+                [("p99", "99th percentile"), ("max", "maximum"), ("interactions", "interactions per particle")],
+            ),
             "\n![gravity](plots/gravity.png)",
         ],
         "sph": [
@@ -122,7 +146,7 @@ def main(argv: list[str] | None = None) -> int:
             slope_table(points, ladders),
             "\n".join(f"![{name}](plots/{name}.png)" for name in convergence_plots),
         ],
-    }  # fmt: skip
+    }
     command = (
         "planetsim report" + (" --quick" if quick else "") + (" --only " + " ".join(args.only) if args.only else "")
     )
@@ -138,10 +162,16 @@ def main(argv: list[str] | None = None) -> int:
         "## Pareto front over all sweeps\n\n"
         + "\n".join(
             f"- {r.group}: {r.setting} (error {r.error:.2e}, {r.seconds:.3f} s)"
-            for r in pareto(gravity) + pareto(sph) + pareto(integration)
-            + [front for problem in ladders for front in pareto([r for r in convergence if r.group == f"convergence {problem}"])]
+            for r in pareto(gravity)
+            + pareto(sph)
+            + pareto(integration)
+            + [
+                front
+                for problem in ladders
+                for front in pareto([r for r in convergence if r.group == f"convergence {problem}"])
+            ]
         ),
-    ]  # fmt: skip
+    ]
     (out / "index.md").write_text("\n\n".join(sections) + "\n")
     sweeps = {"gravity": (gravity, n_gravity), "sph": (sph, n_sph), "integration": (integration, n_integration)}
     write_results(out / "results.json", records(sweeps, precision, verify.rows, points, ladders))

@@ -22,7 +22,10 @@ SCHEMES: dict[str, dict[str, Any]] = {
 }
 """The hydro schemes compared: the scene keys each sets (the plain scheme: the defaults)."""
 
-INTERFACE_SCHEME = ("switch + conduction + interface density", {**SCHEMES["switch + conduction"], "hydro.interface_density": True})  # fmt: skip
+INTERFACE_SCHEME = (
+    "switch + conduction + interface density",
+    {**SCHEMES["switch + conduction"], "hydro.interface_density": True},
+)
 """Added for the problems with more than one material."""
 
 
@@ -75,23 +78,33 @@ def convergence_study(ladders: dict[str, Ladder], quick: bool, backend: str, log
                 secondary = ladder.secondary[1](simulation) if ladder.secondary else float("nan")
                 point = Point(problem, scheme, simulation.n, seconds, ladder.error(simulation), energy, secondary)
                 points.append(point)
-                log(f"convergence: {problem}, {scheme}, {point.particles} particles: error {point.error:.4g} "
-                    f"in {seconds:.1f} s")  # fmt: skip
+                log(
+                    f"convergence: {problem}, {scheme}, {point.particles} particles: error {point.error:.4g} "
+                    f"in {seconds:.1f} s"
+                )
     return points
 
 
 def rows(points: list[Point]) -> list[Row]:
     """The points as report rows (one group per problem, for its Pareto front)."""
     return [
-        Row(f"convergence {p.problem}", f"{p.scheme}, N = {p.particles}", p.error, p.seconds, {"energy": f"{p.energy:.1e}"})
+        Row(
+            f"convergence {p.problem}",
+            f"{p.scheme}, N = {p.particles}",
+            p.error,
+            p.seconds,
+            {"energy": f"{p.energy:.1e}"},
+        )
         for p in points
-    ]  # fmt: skip
+    ]
 
 
 def slope_table(points: list[Point], ladders: dict[str, Ladder]) -> str:
     """Per problem and scheme: the error at each resolution and the fitted slope."""
-    lines = ["| problem | measure | scheme | particles | error | wall [s] | max \\|dE/E\\| | slope d log e / d log N | order in dx | also |",
-             "|---|---|---|---|---|---|---|---|---|---|"]  # fmt: skip
+    lines = [
+        "| problem | measure | scheme | particles | error | wall [s] | max \\|dE/E\\| | slope d log e / d log N | order in dx | also |",
+        "|---|---|---|---|---|---|---|---|---|---|",
+    ]
     for problem, ladder in ladders.items():
         for scheme in dict.fromkeys(p.scheme for p in points if p.problem == problem):
             mine = [p for p in points if p.problem == problem and p.scheme == scheme]

@@ -11,8 +11,14 @@ def integration_sweep(n: int, backend: str, precision: str, log) -> list[Row]:
     rows = []
     for cfl in (0.05, 0.1, 0.2, 0.4):
         for factor in (0.1, 0.25, 0.5):
-            overrides = {"initial_conditions.particles": n, "run.t_end": 1.5, "run.backend": backend, "run.precision": precision,
-                         "timestep.cfl": cfl, "timestep.acceleration_factor": factor}  # fmt: skip
+            overrides = {
+                "initial_conditions.particles": n,
+                "run.t_end": 1.5,
+                "run.backend": backend,
+                "run.precision": precision,
+                "timestep.cfl": cfl,
+                "timestep.acceleration_factor": factor,
+            }
             simulation, seconds, energy, _ = run_scene(SCENES / "verify/evrard.toml", overrides)
             name = f"cfl={cfl} acceleration_factor={factor}"
             rows.append(Row("integration", name, energy, seconds, {"steps": simulation.step_count}))

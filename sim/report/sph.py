@@ -27,8 +27,16 @@ def sph_sweep(n: int, backend: str, precision: str, log) -> list[Row]:
             eos = IdealGas(2.0)
             position, mass, u, h, _ = polytrope_body(n, profile, eos, eta, "lattice", rng)
             b = create_backend(backend, n, precision=precision)
-            b.set_arrays(position=position, velocity=np.zeros((n, 3)), velocity_predicted=np.zeros((n, 3)), mass=mass,
-                         internal_energy=u, internal_energy_predicted=u, smoothing_length=h, id=np.arange(n))  # fmt: skip
+            b.set_arrays(
+                position=position,
+                velocity=np.zeros((n, 3)),
+                velocity_predicted=np.zeros((n, 3)),
+                mass=mass,
+                internal_energy=u,
+                internal_energy_predicted=u,
+                smoothing_length=h,
+                id=np.arange(n),
+            )
             hydro = hydro_params(kernel=kernel, eta=eta, h_max=1.0)
 
             def evaluate():
