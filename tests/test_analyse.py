@@ -332,7 +332,7 @@ def test_snapshot_without_potentials(tiny_run, tmp_path, monkeypatch, capsys):
     with the same answer; above the direct sum's limit: one line, exit code 2."""
     import h5py
 
-    import sim.analyse
+    import sim.analyse.snapshots
 
     path = tmp_path / "snapshot_0003.hdf5"
     shutil.copy(tiny_run / "snapshot_0003.hdf5", path)
@@ -344,7 +344,7 @@ def test_snapshot_without_potentials(tiny_run, tmp_path, monkeypatch, capsys):
     assert main(["analyse", str(tiny_run)]) == 0
     with_potentials = capsys.readouterr().out
     assert without.splitlines()[2:] == with_potentials.splitlines()[2:]  # all but the two header lines
-    monkeypatch.setattr(sim.analyse, "MAX_DIRECT_POTENTIAL", 100)
+    monkeypatch.setattr(sim.analyse.snapshots, "MAX_DIRECT_POTENTIAL", 100)  # where analyse_snapshot_file reads it
     assert main(["analyse", str(tmp_path)]) == 2
     error = capsys.readouterr().err.strip().splitlines()
     assert len(error) == 1 and "no Potentials and 600 particles" in error[0]
