@@ -67,7 +67,7 @@ def analyse_run(
     classes = {label: (CLASS_NAMES[label], CLASS_RGB[label]) for label in CLASS_NAMES}
     legend = "\n".join(f"- {CLASS_DESCRIPTIONS[label]}" for label in CLASS_NAMES) + (
         "\n\nr_eq = L_z^2 / (G M): the radius of the circular orbit with the particle's angular momentum "
-        "(Canup 2004). Definitions: sim/analyse.py."
+        "(Canup 2004). Definitions: sim/analyse/__init__.py."
     )
     for _, path in files:  # a broken file stops the command before any work or progress line
         check_snapshot(path)
