@@ -276,7 +276,7 @@ def test_a_density_halo_too_small_is_exchanged_again(one_process, tmp_path):
     the exchange and the pass are repeated, and the run is still one process's."""
     arguments = ["run", SCENE, "--out", str(tmp_path / "out"), "--steps", "10", *SETTINGS, *DOMAINS]
     exchanges = watched_run(tmp_path / "small_halo.py", "density", "self.density_exchanges", arguments,
-                            prelude="decomposed.HALO_MARGIN = 0.5")  # fmt: skip
+                            prelude="from kernels.mpi import halo; halo.HALO_MARGIN = 0.5")  # fmt: skip
     assert min(exchanges) >= 2
     assert_same_particles_and_statistics_to_rounding(tmp_path / "out", one_process / "global", 10)
 
