@@ -24,7 +24,7 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 import sim
-from kernels.interface import ALL_ARRAYS
+from kernels.arrays import ALL_ARRAYS
 
 CASES = {
     "impact-f32": ("scenes/impact.toml", {"initial_conditions.particles": 2000, "run.precision": "f32"}, 5),

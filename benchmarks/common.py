@@ -118,7 +118,8 @@ def impact_initial_conditions(n: int, overrides: list[str] = ()):
     """The impact scene's initial conditions at n particles (no backend, no forces), G and
     the softening the simulator would use."""
     from sim import eos, initial_conditions, load_scene
-    from sim.simulation import gravitational_constant, softening_length
+    from sim.pipeline import softening_length
+    from sim.units import gravitational_constant
 
     scene = load_scene(IMPACT_SCENE, [f"initial_conditions.particles={n}", *overrides])
     G = gravitational_constant(scene)

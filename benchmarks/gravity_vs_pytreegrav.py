@@ -34,7 +34,7 @@ from common import ROOT, commit, impact_initial_conditions, log, machine, print_
 sys.path.insert(0, str(ROOT))
 
 from kernels import create_backend  # noqa: E402
-from kernels.interface import SOFTENING_SUPPORT  # noqa: E402
+from kernels.params import SOFTENING_SUPPORT  # noqa: E402
 from kernels.reference import softened_kernel  # noqa: E402
 from sim.params import gravity_params  # noqa: E402
 from sim.problems.plummer import plummer_positions  # noqa: E402

@@ -23,7 +23,7 @@ from common import commit, impact_initial_conditions, log, machine, print_table
 
 from kernels import create_backend
 from kernels.groups import MULTIPOLE_COMPONENTS
-from kernels.interface import SOFTENING_SUPPORT, GravityParams
+from kernels.params import SOFTENING_SUPPORT, GravityParams
 from kernels.taichi import gravity as gravity_kernels
 from kernels.taichi import runtime
 from kernels.taichi.types import Ints, Reals, Vectors

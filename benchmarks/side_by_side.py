@@ -37,7 +37,7 @@ from common import ROOT, commit, machine, print_table
 
 import kernels.taichi.runtime  # noqa: E402
 import sim  # noqa: E402
-from kernels.interface import ALL_ARRAYS  # noqa: E402
+from kernels.arrays import ALL_ARRAYS  # noqa: E402
 from kernels.switches import initial_switches  # noqa: E402
 from sim.params import hydro_params, hydro_record  # noqa: E402
 from sim.scene import parse_override  # noqa: E402

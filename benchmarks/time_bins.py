@@ -4,7 +4,7 @@
     python benchmarks/time_bins.py --n 1000000 --times 0 1 2
 
 Runs the scene with global steps and, at each of --times, bins every particle's own step
-(kernels.interface.particle_timesteps) by powers of two from the shortest.  The update
+(kernels.host_steps.particle_timesteps) by powers of two from the shortest.  The update
 ratio N x 2^(deepest bin) / sum 2^(bin) is how many fewer particle updates individual steps
 need than global ones at that moment, before the limiter (which only shortens steps) and
 before any fixed cost per sub-step: an upper bound on their gain.
@@ -19,7 +19,8 @@ import numpy as np
 from common import IMPACT_SCENE, commit, machine, markdown_table  # (common puts the simulator on sys.path)
 
 import sim
-from kernels.interface import TIMESTEP_ARRAYS, particle_timesteps
+from kernels.arrays import TIMESTEP_ARRAYS
+from kernels.host_steps import particle_timesteps
 
 
 def own_steps(simulation) -> np.ndarray:

@@ -33,36 +33,9 @@ Conventions (the same in every backend, the snapshot and the README):
 * Every reduction over neighbours is a gather in a fixed order (no float atomics), so the
   same inputs give the same numbers on every run.
 
-Particle arrays (name: shape, meaning):
-
-    position (n,3), velocity (n,3)        x, v at the last synchronised time
-    velocity_predicted (n,3)              v predicted to the force-evaluation time
-    internal_energy, internal_energy_predicted (n,)   u per unit mass
-    mass, smoothing_length (n,)           m, h
-    id (n,) int                           permanent particle id
-    material_id (n,) int                  material, in SWIFT/WoMa numbering (sim/eos/materials.py)
-    body_id (n,) int                      the body a particle started in (0 target, 1 impactor, ...)
-    density, pressure, sound_speed (n,)   rho, P, c (pressure and sound_speed are written
-                                          by equation_of_state() after density())
-    grad_h_term (n,)                      Omega = 1 + h/(3 rho) d rho/dh (1 where h is fixed)
-    velocity_divergence, velocity_curl (n,)   div v and |curl v| (for the Balsara switch)
-    acceleration_hydro, acceleration_gravity, acceleration_external (n,3)
-    internal_energy_rate (n,)             du/dt
-    density_rate (n,)                     d rho/dt of an evolved density (hydro.scheme = "remix"; zero otherwise)
-    signal_speed (n,)                     max_j v_sig,ij
-    potential (n,)                        gravitational potential per unit mass
-    neighbour_count (n,) int              neighbours inside the support radius
-    active (n,) int                       1 for the particles whose individual time step ends now
-                                          (sim/timebins.py sets it after each sort); read only by
-                                          the stages a backend runs for the active particles alone
-
-The state of the switches (hydro.viscosity_switch, hydro.conduction; zero when off):
-
-    alpha_viscosity (n,)                  the particle's viscosity alpha (Cullen & Dehnen 2010, as in SPHENIX)
-    velocity_divergence_previous (n,)     div v at the previous force evaluation, for d(div v)/dt
-    alpha_conduction (n,)                 the particle's conduction alpha (Price 2008, switched as in SPHENIX)
-    internal_energy_laplacian (n,)        del^2 u from the previous force pass
-    alpha_viscosity_neighbour_max (n,)    the largest alpha_viscosity over the neighbours in that pass
+The particle arrays are named and described in :mod:`kernels.arrays`; the summary a step
+ends with in :mod:`kernels.summary`; the host definitions the device kernels reproduce
+(time steps, the individual steps' kick and drift) in :mod:`kernels.host_steps`.
 """
 
 from __future__ import annotations
@@ -72,117 +45,14 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from . import host_steps
+from .arrays import ALL_ARRAYS, SWITCH_ARRAYS
 from .equation_of_state import MaterialTable
 from .keys import KeyBox
-from .params import ExternalParams, GravityParams, HydroParams  # the stages' settings, re-exported
+from .params import ExternalParams, GravityParams, HydroParams
+from .summary import SUMMARY_ARRAYS, StateSummary, summarise_arrays
 from .switches import INPUT_ARRAYS as SWITCH_INPUT_ARRAYS
 from .switches import advance_switches
-
-VECTOR_ARRAYS = (
-    "position",
-    "velocity",
-    "velocity_predicted",
-    "acceleration_hydro",
-    "acceleration_gravity",
-    "acceleration_external",
-)
-SCALAR_ARRAYS = (
-    "internal_energy",
-    "internal_energy_predicted",
-    "mass",
-    "smoothing_length",
-    "density",
-    "pressure",
-    "sound_speed",
-    "grad_h_term",
-    "velocity_divergence",
-    "velocity_curl",
-    "internal_energy_rate",
-    "density_rate",
-    "signal_speed",
-    "potential",
-    "alpha_viscosity",
-    "velocity_divergence_previous",
-    "alpha_conduction",
-    "internal_energy_laplacian",
-    "alpha_viscosity_neighbour_max",
-)
-INTEGER_ARRAYS = ("id", "material_id", "body_id", "neighbour_count", "active")
-ALL_ARRAYS = VECTOR_ARRAYS + SCALAR_ARRAYS + INTEGER_ARRAYS
-
-ACTIVE_STAGE_OUTPUTS = {
-    "density": (
-        "smoothing_length",
-        "density",
-        "grad_h_term",
-        "velocity_divergence",
-        "velocity_curl",
-        "neighbour_count",
-    ),
-    "sph_forces": ("acceleration_hydro", "internal_energy_rate", "signal_speed"),
-    "gravity": ("acceleration_gravity", "potential"),
-    "external": ("acceleration_external",),
-}
-"""What each stage writes per particle, which a particle that is not active keeps from its
-last evaluation (its density and smoothing length as drifted since: sim/timebins.py)."""
-
-SWITCH_ARRAYS = (
-    "alpha_viscosity",
-    "velocity_divergence_previous",
-    "alpha_conduction",
-    "internal_energy_laplacian",
-    "alpha_viscosity_neighbour_max",
-)
-"""The state of the viscosity and conduction switches (update_switches), carried from one
-force evaluation to the next."""
-
-# The arrays that carry state from one step to the next, which sort() reorders: the
-# particles' state, the switches' and the stage outputs (with individual time steps a
-# particle that is not active keeps them across sub-steps, and so across sorts).  Pressure
-# and sound speed are recomputed for every particle at every evaluation.
-PERSISTENT_ARRAYS = (
-    "position",
-    "velocity",
-    "velocity_predicted",
-    "internal_energy",
-    "internal_energy_predicted",
-    "mass",
-    "smoothing_length",
-    "id",
-    "material_id",
-    "body_id",
-    *SWITCH_ARRAYS,
-    *(name for outputs in ACTIVE_STAGE_OUTPUTS.values() for name in outputs if name != "smoothing_length"),
-)
-
-
-KICK_ARRAYS = (
-    "velocity",
-    "velocity_predicted",
-    "internal_energy",
-    "internal_energy_predicted",
-    "internal_energy_rate",
-    "acceleration_hydro",
-    "acceleration_gravity",
-    "acceleration_external",
-)
-DRIFT_ARRAYS = KICK_ARRAYS + ("position", "smoothing_length", "density", "velocity_divergence")
-"""What Backend.kick_particles and drift_particles read."""
-
-SOFTENING_SUPPORT = 2.8  # spline support / Plummer-equivalent softening (GADGET-2)
-LIMITED_ENERGY_LOSS = 0.5  # a kick takes at most this fraction of a particle's u (every backend)
-
-
-def limited_change(u, change):
-    """A kick's change of u, limited to take at most half of it, as SWIFT's planetary and
-    minimal schemes limit theirs: a cold, compressed particle that expands (du/dt =
-    -(P / rho) div v with P > 0 down to u = 0 in the Tillotson and ANEOS forms) approaches
-    u = 0 instead of overshooting below it in one step, which the guards would stop as a
-    failed step.  The limit never acts where u changes by less than half in a kick, so
-    runs that never meet it are unchanged, bit for bit; where it acts it adds back a little
-    energy, which the energy error shows."""
-    return np.maximum(change, -LIMITED_ENERGY_LOSS * u)
-
 
 # Outcome of the smoothing-length solve, per particle (every backend uses these codes).
 CONVERGED, AT_H_MIN, AT_H_MAX, NOT_CONVERGED = 0, 1, 2, 3
@@ -213,121 +83,6 @@ def density_stats(
             "h_not_converged": int(np.count_nonzero(status == NOT_CONVERGED)),
         }
     )
-
-
-# summarise(): the arrays it reads, and the layout of the per-block rows the kernels write
-SUMMARY_ARRAYS = ("position", "velocity", "mass", "internal_energy", "potential", "density", "smoothing_length")
-SUMMARY_SUMS = 16  # m v (3), m x_a v_b (9, row-major), m |v|^2, m u, m phi, m |x|^2
-SUMMARY_COUNTS = ("non_finite", "bad_density", "smoothing_length_outside", "negative_internal_energy")
-SUMMARY_CHUNK = 1 << 15  # particles converted to float64 at a time on the host: they stay in the cache
-
-
-@dataclass(frozen=True)
-class StateSummary:
-    """The simulator's view of the particles after a step, from one pass over them:
-    float64 sums for the conservation diagnostics, and the number of particles that fail
-    each step check (sim/guards.py), so that a step reads no particle array back unless a
-    check fails.
-
-    momentum = sum m v; moments[a, b] = sum m x_a v_b; twice_kinetic = sum m |v|^2;
-    internal = sum m u; twice_potential = sum m phi; mass_radius2 = sum m |x|^2.
-    counts: non_finite (x, v, u or phi not finite), bad_density (not finite and > 0),
-    smoothing_length_outside (h outside [h_lo, h_hi], or not a number),
-    negative_internal_energy (u < 0)."""
-
-    momentum: np.ndarray
-    moments: np.ndarray
-    twice_kinetic: float
-    internal: float
-    twice_potential: float
-    mass_radius2: float
-    counts: dict[str, int]
-
-    @classmethod
-    def from_rows(cls, sums: np.ndarray, counts: np.ndarray) -> StateSummary:
-        """From rows of partial sums (rows x SUMMARY_SUMS) and counts (rows x SUMMARY_COUNTS),
-        added in row order, so that the result does not depend on thread scheduling."""
-        total = np.asarray(sums, dtype=np.float64).sum(axis=0)
-        count = np.asarray(counts, dtype=np.int64).sum(axis=0)
-        return cls(
-            total[0:3].copy(),
-            total[3:12].reshape(3, 3).copy(),
-            *(float(value) for value in total[12:16]),
-            dict(zip(SUMMARY_COUNTS, (int(c) for c in count))),
-        )
-
-
-def finite_range(lo: float, hi: float) -> tuple[float, float]:
-    """[lo, hi] with infinite ends replaced by the largest float64s, for kernels: compiled
-    with fast-math flags, they may assume that no operand is infinite."""
-    largest = float(np.finfo(np.float64).max)
-    return max(lo, -largest), min(hi, largest)
-
-
-def summarise_arrays(arrays: dict[str, np.ndarray], h_lo: float, h_hi: float) -> StateSummary:
-    """StateSummary of host arrays (SUMMARY_ARRAYS): the definition that the device kernels
-    of the backends reproduce.  BLAS products over chunks converted to float64."""
-    h_lo, h_hi = finite_range(h_lo, h_hi)  # as the kernels see them: an infinite h is outside
-    n = len(arrays["mass"])
-    sums = np.zeros(((n + SUMMARY_CHUNK - 1) // SUMMARY_CHUNK, SUMMARY_SUMS))
-    counts = np.zeros((len(sums), len(SUMMARY_COUNTS)), dtype=np.int64)
-    with np.errstate(invalid="ignore", over="ignore"):  # a non-finite value is counted, not warned of
-        for row, first in enumerate(range(0, n, SUMMARY_CHUNK)):
-            chunk = {name: arrays[name][first : first + SUMMARY_CHUNK].astype(np.float64) for name in SUMMARY_ARRAYS}
-            x, v, m, u, phi = (chunk[k] for k in ("position", "velocity", "mass", "internal_energy", "potential"))
-            momentum = v * m[:, None]
-            sums[row, 0:3] = m @ v
-            sums[row, 3:12] = (x.T @ momentum).ravel()
-            sums[row, 12:16] = np.vdot(momentum, v), m @ u, m @ phi, np.vdot(x * m[:, None], x)
-            finite = np.isfinite(x).all(axis=1) & np.isfinite(v).all(axis=1) & np.isfinite(u) & np.isfinite(phi)
-            rho, h = chunk["density"], chunk["smoothing_length"]
-            counts[row] = (
-                np.count_nonzero(~finite),
-                np.count_nonzero(~(np.isfinite(rho) & (rho > 0))),
-                np.count_nonzero(~((h >= h_lo) & (h <= h_hi))),
-                np.count_nonzero(u < 0),
-            )
-    return StateSummary.from_rows(sums, counts)
-
-
-TIMESTEP_ARRAYS = (
-    "acceleration_hydro",
-    "acceleration_gravity",
-    "acceleration_external",
-    "smoothing_length",
-    "signal_speed",
-)
-
-
-def particle_timesteps(
-    arrays: dict[str, np.ndarray],
-    *,
-    cfl: float,
-    acceleration_factor: float,
-    hydro: bool,
-    softening: float,
-    kernel_gamma: float = 1.0,
-) -> np.ndarray:
-    """Each particle's own time step from host arrays (TIMESTEP_ARRAYS): the smaller of the
-    CFL step 2 cfl H / v_sig (with hydro; H = kernel_gamma h) and acceleration_factor
-    sqrt(length / |a|), length = min(h, softening) (h without gravity or with zero softening,
-    softening without hydro); inf where neither applies.  Backend.max_timestep is its
-    minimum, which the device kernels reproduce."""
-    acceleration = arrays["acceleration_hydro"] + arrays["acceleration_gravity"] + arrays["acceleration_external"]
-    magnitude = np.linalg.norm(acceleration.astype(np.float64), axis=1)
-    h = arrays["smoothing_length"].astype(np.float64)
-    length = h if hydro else np.full(len(h), softening)
-    if hydro and softening > 0:
-        length = np.minimum(length, softening)
-    dt = np.full(len(h), np.inf)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        if hydro:
-            speed = arrays["signal_speed"].astype(np.float64)
-            fast = speed > 0
-            dt[fast] = 2.0 * cfl * kernel_gamma * h[fast] / speed[fast]
-        usable = (magnitude > 0) & (length > 0)
-        dt[usable] = np.minimum(dt[usable], acceleration_factor * np.sqrt(length[usable] / magnitude[usable]))
-    return dt
 
 
 class Backend(abc.ABC):
@@ -538,22 +293,9 @@ class Backend(abc.ABC):
         support radius kernel_gamma h_i (i itself included), with the current positions and
         smoothing lengths; values are integers in the backend's order.  A particle whose own
         value is at most only_above is not searched: it gets its own value.  This default
-        compares every pair on the host, in chunks (for small runs and cross-checks); a
-        backend may do it on its device."""
-        arrays = self.get_arrays("position", "smoothing_length")
-        x = arrays["position"].astype(np.float64)
-        support = kernel_gamma * arrays["smoothing_length"].astype(np.float64)
-        values = np.asarray(values)
-        least = np.empty_like(values)
-        rows = max(1, (1 << 22) // self.n)
-        for first in range(0, self.n, rows):
-            dx = x[first : first + rows, None, :] - x[None, :, :]
-            for d in np.flatnonzero(self.periodic_box > 0):
-                dx[..., d] -= self.periodic_box[d] * np.round(dx[..., d] / self.periodic_box[d])
-            inside = np.einsum("ijk,ijk->ij", dx, dx) < support[first : first + rows, None] ** 2
-            inside[np.arange(len(inside)), np.arange(first, first + len(inside))] = True
-            least[first : first + rows] = np.where(inside, values[None, :], np.iinfo(values.dtype).max).min(axis=1)
-        return np.where(values <= only_above, values, least)
+        compares every pair on the host (kernels.host_steps); a backend may do it on its
+        device."""
+        return host_steps.neighbour_min(self, values, kernel_gamma, only_above)
 
     def kick_particles(
         self, kicked: np.ndarray, duration: np.ndarray, closing: bool, evolve_internal_energy: bool
@@ -561,30 +303,9 @@ class Backend(abc.ABC):
         """Individual time steps' kick of some particles: v += a duration and u += du/dt
         duration where kicked is non-zero (backend order; duration per particle, in time
         units, may be negative); closing: their predicted v and u are set to the kicked
-        values.  This default works on the host in float64; a backend may do it on its
-        device."""
-        a = self.get_arrays(*KICK_ARRAYS)
-        which = np.asarray(kicked) != 0
-        duration = np.asarray(duration, dtype=np.float64)[which]
-        acceleration = (a["acceleration_hydro"] + a["acceleration_gravity"] + a["acceleration_external"])[which]
-        velocity = a["velocity"].astype(np.float64)
-        velocity[which] += duration[:, None] * acceleration
-        changed = {"velocity": velocity}
-        if closing:
-            predicted = a["velocity_predicted"].astype(np.float64)
-            predicted[which] = velocity[which]
-            changed["velocity_predicted"] = predicted
-        if evolve_internal_energy:
-            u = a["internal_energy"].astype(np.float64)
-            change = duration * a["internal_energy_rate"][which]
-            # a negative duration takes back part of a kick, as it was
-            u[which] += np.where(duration > 0, limited_change(u[which], change), change)
-            changed["internal_energy"] = u
-            if closing:
-                u_predicted = a["internal_energy_predicted"].astype(np.float64)
-                u_predicted[which] = u[which]
-                changed["internal_energy_predicted"] = u_predicted
-        self.set_arrays(**changed)
+        values.  This default works on the host in float64 (kernels.host_steps); a backend
+        may do it on its device."""
+        host_steps.kick_particles(self, kicked, duration, closing, evolve_internal_energy)
 
     def drift_particles(
         self, dt: float, offset: np.ndarray, evolve_internal_energy: bool, hydro: bool, predict_smoothing_length: bool
@@ -593,24 +314,9 @@ class Backend(abc.ABC):
         periodic box), and the predictions v + a offset and u + du/dt offset (offset per
         particle: the time since the middle of its step, backend order); with hydro, rho
         follows div v (rho exp(-div v dt)), and h too (h exp(div v dt / 3)) when
-        predict_smoothing_length.  This default works on the host in float64; a backend
-        may do it on its device."""
-        a = self.get_arrays(*DRIFT_ARRAYS)
-        offset = np.asarray(offset, dtype=np.float64)
-        x = a["position"].astype(np.float64) + dt * a["velocity"].astype(np.float64)
-        for d in np.flatnonzero(self.periodic_box > 0):
-            x[:, d] -= self.periodic_box[d] * np.floor(x[:, d] / self.periodic_box[d])
-        acceleration = a["acceleration_hydro"] + a["acceleration_gravity"] + a["acceleration_external"]
-        changed = {"position": x, "velocity_predicted": a["velocity"] + offset[:, None] * acceleration}
-        if evolve_internal_energy:
-            u = a["internal_energy"]
-            changed["internal_energy_predicted"] = u + limited_change(u, offset * a["internal_energy_rate"])
-        if hydro:
-            divergence = a["velocity_divergence"].astype(np.float64)
-            if predict_smoothing_length:
-                changed["smoothing_length"] = a["smoothing_length"] * np.exp(divergence * dt / 3.0)
-            changed["density"] = a["density"] * np.exp(-divergence * dt)
-        self.set_arrays(**changed)
+        predict_smoothing_length.  This default works on the host in float64
+        (kernels.host_steps); a backend may do it on its device."""
+        host_steps.drift_particles(self, dt, offset, evolve_internal_energy, hydro, predict_smoothing_length)
 
     @abc.abstractmethod
     def kick(self, dt: float, evolve_internal_energy: bool, density_floor: float = 0.0) -> None:

@@ -1,6 +1,6 @@
 """The settings of the stages (HydroParams, GravityParams, ExternalParams): plain frozen
 dataclasses, built from a scene by sim.params and passed to the stages of a backend
-(kernels/interface.py, which re-exports them) and to the switches (kernels/switches.py).
+(kernels/interface.py) and to the switches (kernels/switches.py).
 They are in a module of their own so that both may import them."""
 
 from __future__ import annotations
@@ -8,6 +8,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 from .smoothing_kernels import SmoothingKernel
+
+SOFTENING_SUPPORT = 2.8  # spline support / Plummer-equivalent softening (GADGET-2)
 
 
 @dataclass(frozen=True)
@@ -44,7 +46,7 @@ class HydroParams:
 class GravityParams:
     """Self-gravity settings (the scene's gravity section; defaults there).  softening is the
     Plummer-equivalent length epsilon; the spline-softened force is Newtonian beyond
-    SOFTENING_SUPPORT epsilon (kernels/interface.py; GADGET-2)."""
+    SOFTENING_SUPPORT epsilon (GADGET-2)."""
 
     constant: float  # G in code units
     theta: float  # opening angle: a node is used when s/(d - delta) < theta

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from kernels.interface import StateSummary
+from kernels.summary import StateSummary
 
 STATISTICS_COLUMNS = (
     "step",

@@ -11,7 +11,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from kernels.interface import StateSummary, finite_range
+from kernels.summary import StateSummary, finite_range
 
 GUARDED_ARRAYS = ("id", "position", "velocity", "internal_energy", "density", "smoothing_length", "potential")
 SHOWN = 3  # particles named in a failure message

@@ -11,7 +11,7 @@ program) pauses, steps, resumes and changes between steps, watched live in Rerun
     run.resume(); run.wait()              # on to run.t_end
 
 What can change between steps (``set``): the keys of
-``sim.simulation.RUNTIME_PARAMETERS``: the artificial viscosity alpha and beta, the
+``sim.runtime_parameters.RUNTIME_PARAMETERS``: the artificial viscosity alpha and beta, the
 opening angle theta, the external damping, the time-step controls (cfl,
 acceleration_factor, dt_max) and where the run stops (run.t_end, run.max_steps).  Every
 backend takes these as plain arguments of its kernels on every call, so a new value needs
@@ -53,8 +53,9 @@ import numpy as np
 
 from .eos.materials import material_name
 from .runner import log_frame
+from .runtime_parameters import RUNTIME_PARAMETERS
 from .scene import Scene, apply_overrides, load_scene, validate
-from .simulation import RUNTIME_PARAMETERS, Simulation, StepReport
+from .simulation import Simulation, StepReport
 
 NOTEBOOK_ASSET_VARIABLE = "RERUN_NOTEBOOK_ASSET"
 LOCAL_ASSETS = "serve-local"

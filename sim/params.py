@@ -17,7 +17,7 @@ from dataclasses import asdict, fields
 from types import SimpleNamespace
 from typing import Any
 
-from kernels.interface import ExternalParams, GravityParams, HydroParams
+from kernels.params import ExternalParams, GravityParams, HydroParams
 from kernels.smoothing_kernels import get_kernel
 
 from .scene import GENERAL, _validate_section

@@ -21,7 +21,7 @@ import h5py
 import numpy as np
 from tqdm import tqdm
 
-from kernels.interface import ExternalParams
+from kernels.params import ExternalParams
 
 from .files import StorageError, atomic_path
 

@@ -20,14 +20,14 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from kernels import backend_class, create_backend
-from kernels.interface import ALL_ARRAYS, ExternalParams, GravityParams, HydroParams, StageStats
+from kernels.arrays import ALL_ARRAYS
+from kernels.interface import StageStats
+from kernels.params import ExternalParams, GravityParams, HydroParams
 from kernels.switches import initial_switches
 
 from . import eos as eos_module
-from . import initial_conditions, parallel
+from . import initial_conditions, parallel, pipeline
 from .diagnostics import conserved_quantities
-from .eos.materials import material_name
 from .guards import (  # SimulationError: also sim.simulation's, as it was
     GUARDED_ARRAYS,
     Failure,
@@ -36,9 +36,9 @@ from .guards import (  # SimulationError: also sim.simulation's, as it was
     failing_particles,
     smoothing_length_range,
 )
-from .params import external_params, from_record, gravity_params, hydro_params, hydro_record, resolved_theta
-from .problems.toy_star import toy_star_linear_force
-from .scene import Scene, validate, validate_change
+from .params import from_record, hydro_record, resolved_theta
+from .runtime_parameters import RUNTIME_PARAMETERS, check_runtime_parameter
+from .scene import Scene, validate
 from .timebins import BigStep, BlockSteps, big_step_span, keep_inactive
 from .units import Units, gravitational_constant  # (also sim.simulation's, as it was)
 from .vocabulary import AUTO, SceneError
@@ -57,43 +57,6 @@ EOS_EVENTS = {
     "pressure_floor": "at the Tillotson pressure floor P_min",
     "sound_speed_floor": "at their material's sound-speed floor",
 }
-
-
-# Scene keys that may change between two steps of a running simulation (set_parameter), and
-# where each one takes effect.  Every backend takes these as plain kernel arguments on every
-# call, so a new value needs no recompilation and leaves the particles as they are.
-RUNTIME_PARAMETERS = {
-    "hydro.viscosity_alpha": "the Monaghan viscosity of the next force evaluation",
-    "hydro.viscosity_beta": "the Monaghan viscosity of the next force evaluation",
-    "gravity.theta": "the tree walk (or the fmm's) of the next force evaluation",
-    "external.damping": "the external force of the next force evaluation",
-    "timestep.cfl": "the time step, recomputed at once",
-    "timestep.acceleration_factor": "the time step, recomputed at once",
-    "timestep.dt_max": "the time step, recomputed at once",
-    "run.t_end": "where a driver of the run (sim.interactive.LiveRun) stops",
-    "run.max_steps": "where a driver of the run (sim.interactive.LiveRun) stops",
-}
-# Why the other keys are refused: the first matching prefix names the reason.
-FIXED_PARAMETER_REASONS = (
-    ("initial_conditions.", "it builds the initial conditions"),
-    ("units.", "the code units are fixed when the run starts"),
-    ("run.backend", "the backend holds the particles"),
-    ("run.device", "the backend holds the particles"),
-    ("run.precision", "the particle arrays and the compiled kernels have this precision"),
-    ("run.threads", "the backend's runtime is started with it"),
-    ("hydro.kernel", "the kernel is compiled into the backend's kernels"),
-    ("hydro.gaussian_cutoff", "the kernel is compiled into the backend's kernels"),
-    ("hydro.balsara", "the switch is compiled into the backend's kernels"),
-    ("hydro.viscosity_switch", "the switch is compiled into the backend's kernels and its state starts with the run"),
-    ("hydro.conduction", "conduction is compiled into the backend's kernels and its switch starts with the run"),
-    ("gravity.quadrupole", "the multipole order is compiled into the tree walk"),
-    ("eos.", "the material table is packed when the run starts"),
-    ("hydro.enabled", "the stages of the pipeline are chosen when the run starts"),
-    ("gravity.enabled", "the stages of the pipeline are chosen when the run starts"),
-    ("gravity.method", "the stages of the pipeline are chosen when the run starts"),
-    ("gravity.softening", "the softening is fixed from the initial smoothing lengths"),
-    ("gravity.constant", "the code units are fixed when the run starts"),
-)
 
 
 class StepFailed(SimulationError):
@@ -150,15 +113,15 @@ class Simulation:
             ic = initial_conditions.build(scene, self.eos, G)
         else:
             ic = initial_conditions.with_defaults(self._initial, self.eos)
-        _check_initial_state(ic, scene.initial_conditions.type, scene.run.precision)
+        pipeline.check_initial_state(ic, scene.initial_conditions.type, scene.run.precision)
         parallel.check_same_on_every_rank(
             "the initial conditions", ic.position, ic.velocity, ic.mass, ic.internal_energy, ic.material_id
         )
         self.initial_conditions = ic  # as built, before the first force evaluation
         self.n = ic.n
-        self.hydro = self._hydro_params(ic) if scene.hydro.enabled else None
-        self.gravity = self._gravity_params(ic, G) if scene.gravity.enabled else None
-        self.external = self._external_params()
+        self.hydro = pipeline.scene_hydro_params(scene, ic) if scene.hydro.enabled else None
+        self.gravity = pipeline.scene_gravity_params(scene, ic, G) if scene.gravity.enabled else None
+        self.external = pipeline.scene_external_params(scene)
         self._make_backend(ic.periodic_box)
         self._set_materials(ic.material_id)
         if self.hydro and self.hydro.interface_density and len(self.materials.ids) < 2:
@@ -219,74 +182,14 @@ class Simulation:
             self.log(line)
 
     def _make_backend(self, periodic_box) -> None:
-        run = self.scene.run
         ts = self.scene.timestep
         self._block_steps = BlockSteps(self, ts.limiter) if ts.individual else None
         self._last_big_step: BigStep | None = None
         self.kernel_gamma = self.hydro.kernel.gamma if self.hydro else 1.0
         self.periodic_box = periodic_box
-        methods = backend_class(run.backend).gravity_methods
-        if self.gravity and self.gravity.method not in methods:
-            raise SceneError(
-                f"gravity.method = {self.gravity.method!r}: the {run.backend} backend has {', '.join(sorted(methods))}"
-            )
-        if self.gravity and self.gravity.tolerance > 0 and not backend_class(run.backend).adaptive_opening:
-            raise SceneError(
-                f"gravity.tolerance = {self.gravity.tolerance:g}: the {run.backend} backend has no adaptive opening "
-                "criterion (the taichi backend has); set it to 0"
-            )
-        schemes = backend_class(run.backend).hydro_schemes
-        if self.hydro and self.hydro.scheme not in schemes:
-            raise SceneError(
-                f"hydro.scheme = {self.hydro.scheme!r}: the {run.backend} backend has {', '.join(sorted(schemes))}"
-            )
-        self.world = parallel.world()
-        threads = self.world.threads(run.threads)
-
-        def local(n: int):
-            return create_backend(
-                run.backend, n, precision=run.precision, device=run.device, threads=threads, periodic_box=periodic_box
-            )
-
-        self.decomposition = self._decomposition() if self.world.size > 1 else None
-        if self.decomposition is not None and self.hydro and self.hydro.scheme == "remix":
-            raise SceneError(
-                f'hydro.scheme = "remix": not yet under MPI ({self.world.size} ranks; its gradient passes have no halo '
-                "exchange); run it in one process"
-            )
-        if self.decomposition == "domains" and self.gravity and self.gravity.tolerance > 0:
-            raise SceneError(
-                f"gravity.tolerance = {self.gravity.tolerance:g}: not yet under MPI domains (the locally essential "
-                'tree is cut by theta alone); set run.decomposition = "replicated" or the tolerance to 0'
-            )
-        if self.decomposition == "domains":
-            from kernels.mpi import DomainDecomposition
-
-            try:
-                tree = self.gravity is not None and self.gravity.method != "direct"
-                self.backend = DomainDecomposition(
-                    local,
-                    self.world.comm,
-                    self.n,
-                    precision=run.precision,
-                    device=run.device,
-                    threads=threads,
-                    unit_size=max(self.gravity.group_size, self.gravity.leaf_size) if tree else 0,
-                    periodic_box=periodic_box,
-                )
-            except ValueError as error:
-                raise SceneError(str(error)) from None
-        elif self.decomposition == "replicated":
-            from kernels.mpi import ReplicatedData
-
-            self.backend = ReplicatedData(local(self.n), self.world.comm)
-        else:
-            self.backend = local(self.n)
-
-    def _decomposition(self) -> str:
-        """The MPI scheme run.decomposition asks for (auto: domains)."""
-        asked = self.scene.run.decomposition
-        return "domains" if asked == "auto" else asked
+        self.world, self.decomposition, self.backend = pipeline.build_backend(
+            self.scene, self.n, self.hydro, self.gravity, periodic_box
+        )
 
     def _set_materials(self, material_id: np.ndarray) -> None:
         """The packed table of the run's materials, on the backend (SceneError for an id
@@ -323,17 +226,9 @@ class Simulation:
 
     # -- parameters that change between steps --------------------------------------------
     def check_parameter(self, key: str, value):
-        """The value that set_parameter(key, value) would set (converted as a scene file's
-        would be), or SceneError naming the key: unknown, refused by the schema, or one that
-        cannot change during a run (with the reason and the keys that can)."""
-        value = validate_change(self.scene, key, value)  # an unknown key or a bad value is named first
-        if key not in RUNTIME_PARAMETERS:
-            reason = next((why for prefix, why in FIXED_PARAMETER_REASONS if key.startswith(prefix)), None)
-            raise SceneError(
-                f"{key}: cannot change during a run ({reason or 'it is read only when the run starts'}); "
-                f"start a new run with it, or change one of: {', '.join(RUNTIME_PARAMETERS)}"
-            )
-        return value
+        """The value that set_parameter(key, value) would set, or SceneError naming the key
+        (sim.runtime_parameters.check_runtime_parameter)."""
+        return check_runtime_parameter(self.scene, key, value)
 
     def set_parameter(self, key: str, value) -> None:
         """Change one scene parameter between two steps ("hydro.viscosity_alpha", 0.5).
@@ -365,111 +260,13 @@ class Simulation:
         shown = value if isinstance(value, str) else f"{value:g}"
         self.log(f"step {self.step_count}: {key} = {shown} (takes effect in {RUNTIME_PARAMETERS[key]})")
 
-    # -- set-up ------------------------------------------------------------------------
-    def _hydro_params(self, ic) -> HydroParams:
-        s = self.scene.hydro
-        hydro = hydro_params(s)
-        if s.h_max == AUTO:
-            h_max = 10.0 * float(ic.smoothing_length.max())
-            if ic.periodic_box is not None:  # supports must stay below half the box
-                h_max = min(h_max, 0.45 * min(ic.periodic_box) / hydro.kernel.gamma)
-            hydro = replace(hydro, h_max=h_max)
-        return hydro
-
-    def _gravity_params(self, ic, G: float) -> GravityParams:
-        return gravity_params(
-            self.scene.gravity, constant=G, softening=softening_length(self.scene, ic.smoothing_length)
-        )
-
-    def _external_params(self) -> ExternalParams | None:
-        s = self.scene.external
-        linear = s.linear_force
-        if linear == AUTO:
-            ic, e = self.scene.initial_conditions, self.scene.eos
-            linear = toy_star_linear_force(ic.mass, ic.radius, e.polytrope_constant, e.polytropic_index)
-        if linear == 0.0 and s.damping == 0.0:
-            return None
-        return external_params(s, linear_force=linear)
-
     @property
     def stages(self) -> list[str]:
         """The stages this scene runs, in order."""
-        stages = []
-        uses_tree = self.gravity and self.gravity.method != "direct"
-        if self.hydro or uses_tree:
-            stages.append("sort")
-        if self.hydro:
-            stages += ["grid", "density", "eos"]
-            if self.hydro.viscosity_switch or self.hydro.conduction:
-                stages.append("switches")
-            stages.append("sph_forces")
-        if self.gravity:
-            stages += ["tree", "gravity"] if uses_tree else ["gravity"]
-        if self.external:
-            stages.append("external")
-        return stages + ["integration"]
+        return pipeline.stages(self.hydro, self.gravity, self.external)
 
     def describe(self) -> list[str]:
-        run = self.scene.run
-        lines = [
-            f"backend {run.backend} on {run.device}, {run.precision}, {self.n} particles",
-            "stages: " + ", ".join(self.stages),
-        ]
-        if self.world.size > 1:
-            threads = self.world.threads(run.threads)
-            gravity = (
-                "the locally essential tree"
-                if self.gravity and self.gravity.method == "tree"
-                else ("every particle's position and mass, gathered")
-            )
-            scheme = {
-                "replicated": "every rank holds every particle and evaluates the densities, forces and gravity of its "
-                "share",
-                "domains": f"each rank owns a Morton domain and imports SPH halos by cell; gravity from {gravity}",
-            }[self.decomposition]
-            lines.append(
-                f"MPI: {self.world.size} ranks ({self.world.ranks_on_node} on this node, {threads} threads each), "
-                f"decomposition {self.decomposition}: {scheme}"
-            )
-        if self.hydro:
-            h = self.hydro
-            viscosity = (
-                "REMIX (evolved density, reproducing kernels, its own viscosity and diffusion)"
-                if h.scheme == "remix"
-                else f"viscosity alpha = {h.viscosity_alpha:g} beta = {h.viscosity_beta:g}, "
-                f"Balsara {'on' if h.balsara else 'off'}"
-            )
-            lines.append(
-                f"hydro: {h.kernel.name} kernel, eta = {h.eta:g}, h {'adaptive' if h.adaptive else 'fixed'} in [{h.h_min:g}, {h.h_max:g}], "
-                f"{viscosity}"
-            )
-            lines.append("materials: " + ", ".join(f"{i} {material_name(i)}" for i in self.materials.ids))
-        if self.gravity:
-            g = self.gravity
-            method = {
-                "tree": f"tree (theta = {g.theta:g}"
-                + (f" and adaptive opening at tolerance {g.tolerance:g}" if g.tolerance > 0 else "")
-                + f", {'quadrupole' if g.quadrupole else 'monopole'}, leaf size "
-                f"{g.leaf_size}, walk groups of {g.group_size}, subgroups of {g.subgroup_size})",
-                "fmm": f"fast multipole (cell pairs used when (r_A + r_B)/d < theta = {g.theta:g}, expansion order "
-                f"{3 if g.quadrupole else 2}, leaf size {g.leaf_size})",
-                "direct": "direct sum",
-            }[g.method]
-            lines.append(f"gravity: {method}, G = {g.constant:.6g}, softening = {g.softening:.4g}")
-        if self.external:
-            lines.append(
-                f"external: linear force lambda = {self.external.linear_force:.6g}, damping nu = {self.external.damping:g}"
-            )
-        ts = self.scene.timestep
-        if ts.individual:
-            limiter = f"limiter {ts.limiter}x" if ts.limiter and self.hydro else "no limiter"
-            lines.append(
-                f"time steps: individual, power-of-two bins (up to {ts.bins} at a big step's start), {limiter}"
-            )
-        lines.append(
-            f"units: length {self.units.length_m:g} m, mass {self.units.mass_kg:g} kg, time {self.units.time_s:.6g} s"
-        )
-        return lines
+        return pipeline.describe(self)
 
     # -- the step ----------------------------------------------------------------------
     def _timed(self, stage: str, call, *args):
@@ -657,7 +454,7 @@ class Simulation:
 
     # -- reading the state -------------------------------------------------------------
     def particles(self, *names: str) -> dict[str, np.ndarray]:
-        """Particle arrays in id order (names from kernels.interface).  Under MPI every rank
+        """Particle arrays in id order (names from kernels.arrays).  Under MPI every rank
         calls it and gets every particle's (an output should use gathered_particles)."""
         return in_id_order(self.backend.get_arrays("id", *names), names)
 
@@ -692,34 +489,3 @@ def in_id_order(arrays: dict[str, np.ndarray], names) -> dict[str, np.ndarray]:
         ordered[name] = np.empty_like(arrays[name])
         ordered[name][ids] = arrays[name]
     return ordered
-
-
-def softening_length(scene: Scene, smoothing_length: np.ndarray) -> float:
-    """gravity.softening, or when auto the mean initial h (0 without hydro)."""
-    if scene.gravity.softening != AUTO:
-        return scene.gravity.softening
-    return float(np.mean(smoothing_length)) if scene.hydro.enabled else 0.0
-
-
-def _check_initial_state(ic, ic_type: str, precision: str) -> None:
-    """Finite values, also once cast to the run's precision, and positive masses."""
-    real = np.float32 if precision == "f32" else np.float64
-    for name in ("position", "velocity", "mass", "internal_energy", "smoothing_length"):
-        values = np.asarray(getattr(ic, name), dtype=np.float64)
-        with np.errstate(over="ignore"):
-            bad = ~np.isfinite(values.astype(real))
-        if bad.ndim == 2:
-            bad = bad.any(axis=1)
-        if bad.any():
-            i = int(np.flatnonzero(bad)[0])
-            raise SceneError(
-                f"initial_conditions ({ic_type}): {name} of particle {i} = {values[i].tolist()} is not finite in {precision}"
-            )
-    if np.any(ic.mass <= 0):
-        i = int(np.flatnonzero(ic.mass <= 0)[0])
-        raise SceneError(f"initial_conditions ({ic_type}): mass of particle {i} = {ic.mass[i]}: must be > 0")
-    if np.any(ic.material_id < 0):
-        i = int(np.flatnonzero(ic.material_id < 0)[0])
-        raise SceneError(
-            f"initial_conditions ({ic_type}): material id of particle {i} = {ic.material_id[i]}: must be >= 0"
-        )

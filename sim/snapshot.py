@@ -47,7 +47,7 @@ from .vocabulary import SceneError
 
 @dataclass(frozen=True)
 class Field:
-    array: str  # particle array (kernels.interface)
+    array: str  # particle array (kernels.arrays)
     columns: int
     exponents: tuple[int, int, int]  # powers of the mass, length and time units
     description: str
@@ -142,7 +142,7 @@ def write_snapshot(
     periodic_box: tuple[float, float, float] | None = None,
     open_box: float = 0.0,
 ) -> Path:
-    """Write one snapshot (arrays in id order, names as in kernels.interface, in the code
+    """Write one snapshot (arrays in id order, names as in kernels.arrays, in the code
     units ``units``).  periodic_box: the box [0, L) of a periodic problem; None: open, in
     a cube of side at least open_box (box_and_shift)."""
     path = Path(path)

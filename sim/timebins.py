@@ -16,7 +16,7 @@ kick-drift-kick leapfrog of its own:
   its neighbours at their drifted and predicted values, then the closing kick
   v += a_new L/2, u += du/dt_new L/2;
 * then its next step: the largest power of two ticks within its own criterion
-  (kernels.interface.particle_timesteps), at most twice its last, on which the current tick
+  (kernels.host_steps.particle_timesteps), at most twice its last, on which the current tick
   is aligned.
 
 The time-step limiter (Saitoh & Makino 2009; Durier & Dalla Vecchia 2012): no particle's step
@@ -36,7 +36,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from kernels.interface import ACTIVE_STAGE_OUTPUTS, TIMESTEP_ARRAYS, particle_timesteps
+from kernels.arrays import ACTIVE_STAGE_OUTPUTS, TIMESTEP_ARRAYS
+from kernels.host_steps import particle_timesteps
 
 from .guards import SimulationError
 

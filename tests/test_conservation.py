@@ -67,7 +67,7 @@ def random_state(n: int, precision: str, seed: int = 5) -> dict[str, np.ndarray]
 @pytest.mark.parametrize("n", [1, 70001])
 def test_summary_against_elementwise_sums(name, n):
     """Each backend's summarise() (float64 sums over blocks on its device; the reference
-    backend: the host definition in kernels/interface.py) against the conserved quantities
+    backend: the host definition in kernels/summary.py) against the conserved quantities
     written out elementwise in float64 (np.cross for L), for counts that leave partial blocks."""
     arrays = random_state(n, "f32")
     backend = create_backend(name, n, precision="f32")

@@ -45,7 +45,7 @@ def test_a_resized_backend_computes_what_a_new_one_does():
     buffers that only grow (pair and neighbour lists, grid table, tree nodes); after it,
     growing and shrinking, every stage gives what a new backend of that size gives, bit
     for bit."""
-    from kernels.interface import PERSISTENT_ARRAYS
+    from kernels.arrays import PERSISTENT_ARRAYS
 
     scene = sim.load_scene("scenes/impact.toml", {"initial_conditions.particles": 2000, "run.precision": "f64"})
     simulation = sim.Simulation(scene)

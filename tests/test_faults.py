@@ -335,6 +335,31 @@ def test_a_closed_pipe_ends_quietly():
         assert keys.wait(timeout=60) in (0, 141) and stderr == b"", stderr
 
 
+def test_a_lock_left_by_a_killed_run_does_not_break_the_next(tmp_path):
+    """A run killed while Taichi held its offline cache's lock leaves the lock file; the next
+    run removes it (it is older than any lock held now) and prints nothing of it."""
+    from kernels.taichi.runtime import remove_stale_cache_lock
+
+    cache = tmp_path / "cache"
+    cache.mkdir()
+    lock = cache / "ticache.lock"
+    lock.touch()
+    assert not remove_stale_cache_lock(cache) and lock.exists()  # a lock held now is kept
+    old = time.time() - 3600
+    os.utime(lock, (old, old))
+    environment = {**ENV, "TI_OFFLINE_CACHE_FILE_PATH": str(cache)}
+    run = subprocess.run(
+        command("run", "scenes/verify/sod.toml", "--out", str(tmp_path / "run"), "--set", "run.max_steps=2", "--quiet"),
+        cwd=ROOT,
+        env=environment,
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
+    assert run.returncode == 0 and "lock" not in run.stderr.lower(), run.stderr
+    assert not lock.exists()
+
+
 @pytest.mark.parametrize(
     "arguments, detail",
     [

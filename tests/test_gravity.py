@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 
 from kernels import create_backend
-from kernels.interface import SOFTENING_SUPPORT
+from kernels.params import SOFTENING_SUPPORT
 from sim.params import gravity_params
 from sim.problems.plummer import plummer_positions
 

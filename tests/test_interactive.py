@@ -17,8 +17,8 @@ import pytest
 
 import sim
 from sim.interactive import LiveRun
+from sim.runtime_parameters import RUNTIME_PARAMETERS
 from sim.scene import SceneError
-from sim.simulation import RUNTIME_PARAMETERS
 
 TOY_STAR = ("scenes/toy_star.toml", {"initial_conditions.particles": 300, "run.t_end": 100.0})
 ROOT = Path(__file__).resolve().parents[1]

@@ -7,9 +7,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from kernels.interface import GravityParams
 from kernels.keys import BITS_PER_AXIS, choose_key_box, morton_keys
 from kernels.mpi import let
+from kernels.params import GravityParams
 from kernels.taichi import TaichiBackend
 
 STRUCTURE = ("start", "count", "parent_count", "depth", "child_count", "first_child")

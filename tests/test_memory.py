@@ -15,9 +15,8 @@ import pytest
 from sim import eos, initial_conditions, memory
 from sim.problems import PROBLEMS
 from sim.scene import SceneError, load_scene
-from sim.simulation import gravitational_constant
 from sim.snapshot import write_snapshot
-from sim.units import Units
+from sim.units import Units, gravitational_constant
 
 ROOT = Path(__file__).resolve().parents[1]
 GIB = 1 << 30

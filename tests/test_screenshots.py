@@ -11,6 +11,10 @@ reason, except under CI, where they fail.
 from __future__ import annotations
 
 import os
+import signal
+import subprocess
+import sys
+import time
 from pathlib import Path
 
 import numpy as np
@@ -111,6 +115,36 @@ def test_web_viewer_shows_the_layout_and_the_bodies_at_each_step(recording: Path
         section = window[int(0.3 * height) : int(0.75 * height), : int(0.36 * width)]
         bodies_at[step] = _bodies_along_x(section)
     assert len(bodies_at[0]) == 2 and len(bodies_at[LAST_STEP]) == 1, bodies_at
+
+
+def _processes_naming(*words: str) -> list[int]:
+    """The processes whose command line holds every one of words."""
+    found = []
+    for entry in Path("/proc").iterdir():
+        try:
+            arguments = (entry / "cmdline").read_bytes().split(b"\0")
+        except OSError:
+            continue
+        if entry.name.isdigit() and all(any(w.encode() in a for a in arguments) for w in words):
+            found.append(int(entry.name))
+    return found
+
+
+def test_a_terminated_screenshot_command_stops_its_viewers(recording: Path, tmp_path: Path) -> None:
+    """SIGTERM to ``python -m viewer.screenshots --web`` while its web-viewer server runs: the
+    command ends with 143 and one line, and the server (in a session of its own) is gone."""
+    command = [sys.executable, "-m", "viewer.screenshots", str(recording), "--web", "--out", str(tmp_path)]
+    process = subprocess.Popen(command, cwd=Path(__file__).parents[1], stderr=subprocess.PIPE, text=True)
+    deadline = time.monotonic() + 120
+    while not _processes_naming("--serve-web", str(recording.resolve())):
+        if process.poll() is not None:
+            _unavailable(ViewerUnavailable(f"the command ended first: {process.stderr.read().strip()}"))
+        assert time.monotonic() < deadline, "no web-viewer server started"
+        time.sleep(0.1)
+    process.send_signal(signal.SIGTERM)
+    assert process.wait(timeout=60) == 128 + signal.SIGTERM
+    assert process.stderr.read().strip().splitlines() == ["screenshots: terminated; the viewers are stopped"]
+    assert _processes_naming("--serve-web", str(recording.resolve())) == []
 
 
 def test_the_time_request_is_the_viewers_protobuf_message() -> None:

@@ -131,7 +131,7 @@ def test_switch_settings_are_checked(changes, named):
 def test_backend_switch_update_is_the_host_definition(backend, dt):
     """Each backend's update_switches against kernels/switches.py's advance_switches (the
     default, on the host) on random arrays, both switches on; f64, to 1e-12."""
-    from kernels.interface import SWITCH_ARRAYS
+    from kernels.arrays import SWITCH_ARRAYS
     from kernels.switches import INPUT_ARRAYS, advance_switches
 
     rng = np.random.default_rng(5)

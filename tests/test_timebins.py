@@ -182,7 +182,7 @@ def test_active_stages_leave_the_inactive_particles_as_they_were(method, chosen)
     simulator gives nothing back.  Active particles scattered, or one slab of them (an MPI
     domain's, or a shock front's): the force pass then skips the inactive particles whose
     support misses the active ones' box, and must keep those just outside it."""
-    from kernels.interface import ACTIVE_STAGE_OUTPUTS
+    from kernels.arrays import ACTIVE_STAGE_OUTPUTS
 
     scene = sim.load_scene(
         "scenes/impact.toml",

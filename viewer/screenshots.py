@@ -25,6 +25,7 @@ import socket
 import subprocess
 import sys
 import tempfile
+import threading
 import time
 from collections.abc import Iterator, Sequence
 from contextlib import contextmanager
@@ -434,7 +435,30 @@ def unrecorded_steps(recording: Path, steps: Sequence[int]) -> str | None:
     return None
 
 
+class Terminated(Exception):
+    """SIGTERM arrived: raised in the main thread so that the viewers' ``finally`` stops them
+    (Python's default action ends the process at once, and the viewers, each in a session of
+    its own, would outlive it)."""
+
+
+def _raise_terminated(signum, frame) -> None:
+    raise Terminated
+
+
 def main(argv: list[str] | None = None) -> int:
+    if threading.current_thread() is not threading.main_thread():  # signals reach the main thread alone
+        return _main(argv)
+    previous = signal.signal(signal.SIGTERM, _raise_terminated)
+    try:
+        return _main(argv)
+    except Terminated:
+        print("screenshots: terminated; the viewers are stopped", file=sys.stderr)
+        return 128 + signal.SIGTERM
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+
+
+def _main(argv: list[str] | None) -> int:
     parser = argparse.ArgumentParser(prog="python -m viewer.screenshots", description=__doc__.splitlines()[0])
     parser.add_argument("recording", type=Path, help=".rrd file, or a run folder (its run.json names the recording)")
     parser.add_argument(

@@ -64,14 +64,9 @@ from dataclasses import replace
 
 import numpy as np
 
-from ..interface import (
-    ACTIVE_STAGE_OUTPUTS,
-    SUMMARY_COUNTS,
-    SWITCH_ARRAYS,
-    Backend,
-    StageStats,
-    StateSummary,
-)
+from ..arrays import ACTIVE_STAGE_OUTPUTS, SWITCH_ARRAYS
+from ..interface import Backend, StageStats
+from ..summary import SUMMARY_COUNTS, StateSummary
 from .distributed_gravity import DistributedGravity
 from .halo import Halo
 from .ownership import CELLS_PER_RANK, Ownership, Rows, nonempty_bounds

@@ -15,7 +15,8 @@ import time
 
 import numpy as np
 
-from ..interface import ACTIVE_STAGE_OUTPUTS, StageStats
+from ..arrays import ACTIVE_STAGE_OUTPUTS
+from ..interface import StageStats
 from .let import (
     FRONTIER,
     LEAF,

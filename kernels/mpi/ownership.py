@@ -15,7 +15,7 @@ import time
 
 import numpy as np
 
-from ..interface import PERSISTENT_ARRAYS
+from ..arrays import PERSISTENT_ARRAYS
 from ..keys import BITS_PER_AXIS, SAMPLE_SIZE, KeyBox, morton_keys, needs_sample, periodic_key_box
 from .domains import top_level_for
 from .let import units_of

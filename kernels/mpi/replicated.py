@@ -35,7 +35,8 @@ import time
 
 import numpy as np
 
-from ..interface import ACTIVE_STAGE_OUTPUTS, Backend, StageStats
+from ..arrays import ACTIVE_STAGE_OUTPUTS
+from ..interface import Backend, StageStats
 
 
 def share_bounds(weights: np.ndarray, ranks: int) -> np.ndarray:

@@ -10,22 +10,13 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..arrays import ALL_ARRAYS, INTEGER_ARRAYS, VECTOR_ARRAYS
 from ..equation_of_state import COUNTS as EOS_COUNTS
 from ..equation_of_state import MaterialTable
-from ..interface import (
-    ALL_ARRAYS,
-    INTEGER_ARRAYS,
-    SOFTENING_SUPPORT,
-    VECTOR_ARRAYS,
-    Backend,
-    ExternalParams,
-    GravityParams,
-    HydroParams,
-    StageStats,
-    limited_change,
-    particle_timesteps,
-)
+from ..host_steps import limited_change, particle_timesteps
+from ..interface import Backend, StageStats
 from ..interface_density import interface_densities
+from ..params import SOFTENING_SUPPORT, ExternalParams, GravityParams, HydroParams
 from . import eos, remix
 
 CHUNK_ELEMENTS = 1_000_000  # pairs held in memory at once

@@ -36,7 +36,7 @@ import collections
 
 import taichi as ti
 
-from ..interface import SOFTENING_SUPPORT
+from ..params import SOFTENING_SUPPORT
 from .tree import MULTIPOLE_NAMES, WalkLists, WalkNodes
 from .types import Ints, Reals, Vectors
 

@@ -33,7 +33,7 @@ density is not evolved)."""
 def limited_change(u, change):
     """A change of u that takes at most half of it (SWIFT's planetary and minimal schemes
     do the same): a cold, compressed particle that expands keeps u > 0 instead of
-    overshooting below zero in one step (kernels/interface.py, LIMITED_ENERGY_LOSS)."""
+    overshooting below zero in one step (kernels/host_steps.py, LIMITED_ENERGY_LOSS)."""
     return ti.max(change, -0.5 * u)  # LIMITED_ENERGY_LOSS
 
 
@@ -246,7 +246,7 @@ def summarise(
     sums: ti.types.ndarray(dtype=ti.f64, ndim=2),
     counts: ti.types.ndarray(dtype=ti.i32, ndim=2),
 ):
-    """Row b of sums and counts: the StateSummary terms (kernels/interface.py) of block b of
+    """Row b of sums and counts: the StateSummary terms (kernels/summary.py) of block b of
     the particles (blocks.py), summed in float64 in particle order."""
     n = particles.mass.shape[0]
     for block in range(block_count(n)):

@@ -12,9 +12,12 @@ from __future__ import annotations
 
 import gc
 import os
+import time
 import weakref
+from pathlib import Path
 
 import taichi as ti
+from taichi.lang import impl
 
 _config: tuple[str, str, int] | None = None
 _generation = 0
@@ -27,6 +30,31 @@ def register(owner) -> None:
 
 
 ARCHS = {"cpu": "cpu", "cuda": "cuda"}
+
+# Taichi holds its offline cache's lock file for the moment of reading or writing the cache's
+# index (a fraction of a second) and waits only a fraction of a second for it.  A process
+# killed while holding it (SIGKILL, a lost node) leaves the file behind, and every later run
+# then compiles without the cache and prints Taichi's "Lock ... failed" warnings on stderr,
+# around our one-line error messages.  A lock older than this is such a leftover.
+STALE_LOCK_SECONDS = 120.0
+
+
+def offline_cache_path() -> Path:
+    """The folder of Taichi's offline cache (TI_OFFLINE_CACHE_FILE_PATH, or Taichi's default)."""
+    return Path(os.environ.get("TI_OFFLINE_CACHE_FILE_PATH") or impl.default_cfg().offline_cache_file_path)
+
+
+def remove_stale_cache_lock(folder: Path, max_age_s: float = STALE_LOCK_SECONDS) -> bool:
+    """Remove the cache's lock file when it is older than max_age_s (see STALE_LOCK_SECONDS);
+    returns whether one was removed.  A lock another process holds now is younger, and kept."""
+    lock = folder / "ticache.lock"
+    try:
+        if time.time() - lock.stat().st_mtime <= max_age_s:
+            return False
+        lock.unlink()
+    except OSError:  # no lock, or another process removed it first
+        return False
+    return True
 
 
 def available_devices() -> list[str]:
@@ -66,6 +94,7 @@ def init(device: str, precision: str, threads: int) -> int:
     )  # the log level is TI_LOG_LEVEL's (kernels/taichi/__init__.py: warn unless the user sets it)
     if device == "cpu":
         options["cpu_max_num_threads"] = _thread_count(threads)
+    remove_stale_cache_lock(offline_cache_path())
     ti.init(**options)
     _config = config
     _generation += 1

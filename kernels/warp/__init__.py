@@ -10,26 +10,14 @@ from __future__ import annotations
 import numpy as np
 import warp as wp
 
+from ..arrays import ALL_ARRAYS, INTEGER_ARRAYS, PERSISTENT_ARRAYS, VECTOR_ARRAYS
 from ..equation_of_state import COUNTS as EOS_COUNTS
 from ..equation_of_state import MaterialTable
 from ..groups import MULTIPOLE_COMPONENTS, group_nodes
-from ..interface import (
-    ALL_ARRAYS,
-    INTEGER_ARRAYS,
-    PERSISTENT_ARRAYS,
-    SUMMARY_COUNTS,
-    SUMMARY_SUMS,
-    VECTOR_ARRAYS,
-    Backend,
-    ExternalParams,
-    GravityParams,
-    HydroParams,
-    StageStats,
-    StateSummary,
-    density_stats,
-    finite_range,
-)
+from ..interface import Backend, StageStats, density_stats
 from ..keys import SAMPLE_SIZE, needs_sample, periodic_key_box
+from ..params import ExternalParams, GravityParams, HydroParams
+from ..summary import SUMMARY_COUNTS, SUMMARY_SUMS, StateSummary, finite_range
 from . import density as density_kernels
 from . import eos as eos_kernels
 from . import forces as force_kernels

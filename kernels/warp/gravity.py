@@ -10,7 +10,7 @@ import functools
 import numpy as np
 import warp as wp
 
-from ..interface import SOFTENING_SUPPORT
+from ..params import SOFTENING_SUPPORT
 from .tree import octree_struct
 
 OPEN, NEWTONIAN, SOFTENED = 0, 1, 2  # what the walk does with a node (accepts)

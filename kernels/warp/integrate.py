@@ -86,7 +86,7 @@ def kick_drift_kernel(real, evolve_u: bool, predict_h: bool, evolve_rho: bool = 
         if wp.static(evolve_u):
             change = real(0.5) * dt * p.internal_energy_rate[i]
             u = p.internal_energy[i]
-            u_half = u + wp.max(change, real(-0.5) * u)  # at most half of u lost (kernels/interface.py)
+            u_half = u + wp.max(change, real(-0.5) * u)  # at most half of u lost (kernels/host_steps.py)
             p.internal_energy[i] = u_half
             p.internal_energy_predicted[i] = u_half + wp.max(change, real(-0.5) * u_half)
         rho_half = real(0.0)
@@ -179,7 +179,7 @@ def summary_kernel(real):
         sums: wp.array2d(dtype=wp.float64),
         counts: wp.array2d(dtype=int),
     ):
-        """Row b: the StateSummary terms (kernels/interface.py) of particles
+        """Row b: the StateSummary terms (kernels/summary.py) of particles
         [b SUMMARY_BLOCK, (b + 1) SUMMARY_BLOCK), summed in float64 in particle order."""
         block = wp.tid()
         momentum = wp.vec3d()

@@ -13,7 +13,7 @@ from ..vocabulary import AUTO, Key, positive
 from .problem import Problem
 
 if TYPE_CHECKING:
-    from .problem import VerificationRun
+    from .problem import ReportContext
 
 SCHEMA = {
     "particles": Key("int", 10000, "particle count", positive),
@@ -46,7 +46,7 @@ def build(scene, ic, eos, G, rng) -> InitialConditions:
     )
 
 
-def report(run: VerificationRun) -> None:
+def report(run: ReportContext) -> None:
     """The largest energy error through the collapse and bounce, and its course."""
     simulation, seconds, energy, series = run.run(
         "verify/evrard.toml",

@@ -23,7 +23,7 @@ from ..vocabulary import Key, SceneError, positive
 from .problem import Ladder, Problem
 
 if TYPE_CHECKING:
-    from .problem import VerificationRun
+    from .problem import ReportContext
 
 SCHEMA = {
     "resolution": Key("int", 64, "lattice particles per side of the unit box in x and y", positive),
@@ -157,7 +157,7 @@ def velocity_profile(simulation, bins: int = 50, radius: float = MEASURE_RADIUS)
     return VelocityProfile(r, v_phi, centre, mean, profile_error, float(np.mean(np.abs(residual))), scatter)
 
 
-def report(run: VerificationRun) -> None:
+def report(run: ReportContext) -> None:
     """The vortex to t = 1 (0.5 in the quick report) with the Balsara switch (the default)
     and with constant viscosity; the figure shows v_phi(r) of both against the exact profile."""
     resolution, t_end = (32, 0.5) if run.quick else (64, 1.0)

@@ -26,7 +26,7 @@ from ..vocabulary import AUTO, Key, SceneError, positive
 from .problem import Ladder, Problem
 
 if TYPE_CHECKING:
-    from .problem import VerificationRun
+    from .problem import ReportContext
 
 
 def _tillotson(value):
@@ -327,7 +327,7 @@ def measures(simulation) -> InterfaceMeasures:
     )
 
 
-def report(run: VerificationRun) -> None:
+def report(run: ReportContext) -> None:
     """Iron against granite at 10 GPa after about one sound crossing of the granite slab."""
     resolution = 10 if run.quick else 20
     simulation, seconds, energy, _ = run.run(

@@ -47,7 +47,7 @@ from .gresho import thin_box_check
 from .problem import Ladder, Problem
 
 if TYPE_CHECKING:
-    from .problem import VerificationRun
+    from .problem import ReportContext
 
 SCHEMA = {
     "resolution": Key(
@@ -272,7 +272,7 @@ def growth(times, amplitudes, window=FIT_WINDOW) -> Growth:
     return Growth(times, amplitudes, reference, rate, reference_rate)
 
 
-def report(run: VerificationRun) -> None:
+def report(run: ReportContext) -> None:
     """McNally's set-up at resolutions 32 and 64 to t = 1.5 (32 to t = 1 in the quick
     report); the figure shows M(t) against the Pencil Code reference, log y."""
     runs = ((32, 1.0),) if run.quick else ((32, 1.5), (64, 1.5))

@@ -45,7 +45,7 @@ from .interface import internal_energy_at, lattice_density_factor
 from .problem import Problem
 
 if TYPE_CHECKING:
-    from .problem import VerificationRun
+    from .problem import ReportContext
 
 PLANETARY_FAMILIES = ("tillotson", "hm80", "sesame", "aneos")
 
@@ -301,7 +301,7 @@ REPORT_SCHEMES = {"plain": {}, "remix": {"hydro.scheme": "remix"}}
 """The hydro schemes the report compares here: the scene keys each sets."""
 
 
-def report(run: VerificationRun) -> None:
+def report(run: ReportContext) -> None:
     """SWIFT's Earth-like set-up at resolutions 32 and 64 (32 in the quick report) to 0.8
     tau_KH, under the standard scheme and REMIX; the figure shows M / M(0) against linear
     theory, log y."""

@@ -9,10 +9,10 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 if TYPE_CHECKING:
-    from .problem import VerificationRun
+    from .problem import ReportContext
 
 
-def report(run: VerificationRun) -> None:
+def report(run: ReportContext) -> None:
     """The largest energy error within ten orbits, and its course."""
     simulation, seconds, energy, series = run.run("verify/kepler.toml", {}, "kepler")
     run.row("Kepler orbit, 10 orbits", energy, seconds, simulation, "max |dE/E| within the orbits", particles=2)

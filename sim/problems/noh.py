@@ -13,7 +13,7 @@ from ..vocabulary import Key, positive
 from .problem import Ladder, Problem
 
 if TYPE_CHECKING:
-    from .problem import VerificationRun
+    from .problem import ReportContext
 
 SCHEMA = {
     "radius": Key("float", 1.0, "radius of the gas sphere (open boundary) [length]", positive),
@@ -119,7 +119,7 @@ def shocked_density_error(simulation) -> tuple[float, float]:
     return abs(shocked / post_shock_density(simulation.scene) - 1.0), shocked
 
 
-def report(run: VerificationRun) -> None:
+def report(run: ReportContext) -> None:
     """The shocked region's density against the exact post-shock density, at t = 0.6."""
     spacing = 0.0625 if run.quick else 0.04
     simulation, seconds, energy, _ = run.run(

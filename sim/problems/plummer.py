@@ -13,7 +13,7 @@ from ..vocabulary import Key, positive
 from .problem import Problem
 
 if TYPE_CHECKING:
-    from .problem import VerificationRun
+    from .problem import ReportContext
 
 SCHEMA = {
     "particles": Key("int", 10000, "particle count", positive),
@@ -70,7 +70,7 @@ def virial_ratio(diagnostics: dict) -> float:
     return 2.0 * diagnostics["E_kin"] / abs(diagnostics["E_pot"])
 
 
-def report(run: VerificationRun) -> None:
+def report(run: ReportContext) -> None:
     """A Plummer sphere under gravity alone: energy conservation and the virial ratio."""
     simulation, seconds, energy, _ = run.run(
         "verify/plummer.toml",

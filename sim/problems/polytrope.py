@@ -13,7 +13,7 @@ from ..vocabulary import Key, non_negative, positive
 from .problem import Problem
 
 if TYPE_CHECKING:
-    from .problem import VerificationRun
+    from .problem import ReportContext
 
 SCHEMA = {
     "particles": Key("int", 10000, "particle count", positive),
@@ -77,7 +77,7 @@ def rms_speed(simulation) -> float:
     return float(np.sqrt(np.mean(np.sum(velocity**2, axis=1))))
 
 
-def report(run: VerificationRun) -> None:
+def report(run: ReportContext) -> None:
     """An n = 1 polytrope held by pressure against tree gravity: its density profile."""
     n = 5000 if run.quick else 20000
     simulation, seconds, _, _ = run.run(

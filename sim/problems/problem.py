@@ -45,7 +45,7 @@ class Ladder:
     """A second figure of each finished run, shown beside the error: (what it measures, its function)."""
 
 
-class VerificationRun(Protocol):
+class ReportContext(Protocol):
     """What a verification problem's report piece (its ``report(run)``) is given: the report's
     size, its log, a way to read and to run a scene under scenes/ with the report's settings,
     and the rows and figures it adds to.  sim.report.verification.VerificationRun is the one

@@ -15,7 +15,7 @@ from ..vocabulary import AUTO, Key, SceneError, positive
 from .problem import Ladder, Problem
 
 if TYPE_CHECKING:
-    from .problem import VerificationRun
+    from .problem import ReportContext
 
 SCHEMA = {
     "box_size": Key("float", 1.0, "side of the periodic cube [length]", positive),
@@ -169,7 +169,7 @@ def refined_peak(centres: np.ndarray, profile: np.ndarray) -> float:
     return float(centres[k] + offset * (centres[1] - centres[0]))
 
 
-def report(run: VerificationRun) -> None:
+def report(run: ReportContext) -> None:
     """The blast's density peak against the shock radius r_s."""
     simulation, seconds, energy, _ = run.run(
         "verify/sedov.toml", {"initial_conditions.resolution": 24 if run.quick else 40}, "sedov"

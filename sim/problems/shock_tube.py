@@ -14,7 +14,7 @@ from ..vocabulary import Key, SceneError, positive
 from .problem import Ladder, Problem
 
 if TYPE_CHECKING:
-    from .problem import VerificationRun
+    from .problem import ReportContext
 
 SCHEMA = {
     "left_density": Key("float", 1.0, "density for 0 <= x < half_length [mass/length^3]", positive),
@@ -196,7 +196,7 @@ def density_error(simulation):
     return x[inside], density, exact, float(np.mean(np.abs(density - exact)))
 
 
-def report(run: VerificationRun) -> None:
+def report(run: ReportContext) -> None:
     """Sod's tube at two resolutions (three in the full report): the L1 density error falls
     as the lattice is refined; the figure shows the finest run."""
     resolutions = ((0.025, 0.3), (0.0125, 0.15)) if run.quick else ((0.025, 0.3), (0.0125, 0.15), (0.00625, 0.075))

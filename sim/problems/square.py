@@ -20,7 +20,7 @@ from ..vocabulary import Key, SceneError, positive
 from .problem import Ladder, Problem
 
 if TYPE_CHECKING:
-    from .problem import VerificationRun
+    from .problem import ReportContext
 
 SCHEMA = {
     "box_size": Key("float", 1.0, "side of the periodic box [length]", positive),
@@ -189,7 +189,7 @@ def crossing_time(scene) -> float:
     return ic.cube_size / np.sqrt(gamma * ic.pressure / geometry(ic).inner_density)
 
 
-def report(run: VerificationRun) -> None:
+def report(run: ReportContext) -> None:
     """The square after a few sound-crossing times of the cube: the pressure scatter, the
     pressure blips at the faces and how far the cube has rounded."""
     resolution = 20 if run.quick else 40  # 40: 32^3 in the cube, the same 4.096 (SWIFT's size)

@@ -14,7 +14,7 @@ from ..vocabulary import Key, SceneError, positive
 from .problem import Problem
 
 if TYPE_CHECKING:
-    from .problem import VerificationRun
+    from .problem import ReportContext
 
 SCHEMA = {
     "particles": Key("int", 1000, "particle count", positive),
@@ -80,7 +80,7 @@ def density_error(simulation) -> float:
     return float(np.sum(np.abs(p["density"] - exact)) / np.sum(exact))
 
 
-def report(run: VerificationRun) -> None:
+def report(run: ReportContext) -> None:
     """The toy star relaxed to its analytic profile."""
     simulation, seconds, _, _ = run.run(
         "toy_star.toml", {"initial_conditions.particles": 1000 if run.quick else 2000}, "toy_star"

@@ -7,7 +7,7 @@ from __future__ import annotations
 import numpy as np
 
 from kernels import backend_class, create_backend
-from kernels.interface import SOFTENING_SUPPORT
+from kernels.params import SOFTENING_SUPPORT
 
 from ..params import gravity_params
 from ..problems.plummer import plummer_positions

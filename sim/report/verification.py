@@ -19,7 +19,7 @@ from .tables import Row
 class VerificationRun:
     """What a problem's report piece is given: the report's size, a way to run a scene with
     the report's backend and precision, and the rows and figures it adds to (the protocol
-    sim.problems.problem.VerificationRun)."""
+    sim.problems.problem.ReportContext)."""
 
     quick: bool
     backend: str
