@@ -18,7 +18,8 @@ Particle arrays (name: shape, meaning):
     internal_energy_rate (n,)             du/dt
     density_rate (n,)                     d rho/dt of an evolved density (hydro.scheme = "remix"; zero otherwise)
     signal_speed (n,)                     max_j v_sig,ij
-    potential (n,)                        gravitational potential per unit mass
+    potential (n,)                        gravitational potential per unit mass (self-gravity's, or the
+                                          external slab gravity's: kernels/params.py ExternalParams)
     neighbour_count (n,) int              neighbours inside the support radius
     active (n,) int                       1 for the particles whose individual time step ends now
                                           (sim/timebins.py sets it after each sort); read only by
@@ -76,7 +77,7 @@ ACTIVE_STAGE_OUTPUTS = {
     ),
     "sph_forces": ("acceleration_hydro", "internal_energy_rate", "signal_speed"),
     "gravity": ("acceleration_gravity", "potential"),
-    "external": ("acceleration_external",),
+    "external": ("acceleration_external", "potential"),  # the slab gravity's potential (none else writes it then)
 }
 """What each stage writes per particle, which a particle that is not active keeps from its
 last evaluation (its density and smoothing length as drifted since: sim/timebins.py)."""
@@ -107,7 +108,9 @@ PERSISTENT_ARRAYS = (
     "material_id",
     "body_id",
     *SWITCH_ARRAYS,
-    *(name for outputs in ACTIVE_STAGE_OUTPUTS.values() for name in outputs if name != "smoothing_length"),
+    *dict.fromkeys(  # each once: a sort must reorder an array once
+        name for outputs in ACTIVE_STAGE_OUTPUTS.values() for name in outputs if name != "smoothing_length"
+    ),
 )
 
 

@@ -22,6 +22,17 @@ def limited_change(u, change):
     return np.maximum(change, -LIMITED_ENERGY_LOSS * u)
 
 
+def slab_field(y, gravity: float, plane: float, period: float) -> tuple[np.ndarray, np.ndarray]:
+    """The slab gravity's (acceleration a_y, potential per unit mass) at heights y: a pull of
+    magnitude gravity towards the plane y = plane, a_y = -gravity sign(y - plane), potential
+    gravity |y - plane|, both of the nearest image of the plane when the y axis is periodic
+    with this period (0: open).  The definition that the device kernels reproduce."""
+    offset = np.asarray(y, dtype=np.float64) - plane
+    if period > 0:
+        offset = offset - period * np.floor(offset / period + 0.5)
+    return -gravity * np.sign(offset), gravity * np.abs(offset)
+
+
 def particle_timesteps(
     arrays: dict[str, np.ndarray],
     *,

@@ -65,8 +65,13 @@ class GravityParams:
 
 @dataclass(frozen=True)
 class ExternalParams:
-    """Toy-star linear force a = -linear_force * x and damping a = -damping * v (the scene's
-    external section; defaults there)."""
+    """Toy-star linear force a = -linear_force * x, damping a = -damping * v and slab gravity
+    a_y = -slab_gravity sign(y - slab_plane), of potential slab_gravity |y - slab_plane| per
+    unit mass about the nearest image of the plane on a periodic y axis (the scene's external
+    section; defaults there).  With slab gravity the external stage writes that potential to
+    the potential array, which holds self-gravity's otherwise (the two are not combined)."""
 
     linear_force: float  # lambda, 1/time^2
     damping: float  # nu, 1/time
+    slab_gravity: float = 0.0  # g, length/time^2
+    slab_plane: float = 0.0  # y of the plane, length

@@ -25,7 +25,8 @@ QUANTITIES = (
     ("internal_energy_rate", "du/dt", "hydro"),
     ("density_rate", "d rho/dt", "remix"),
     ("acceleration_gravity", "gravity acceleration", "gravity"),
-    ("potential", "potential", "gravity"),
+    ("potential", "potential", "potential"),  # self-gravity's, or the external slab gravity's
+    ("acceleration_external", "external acceleration", "external"),
 )
 TOLERANCE = {"f64": 1e-10, "f32": 1e-4}  # max relative difference of the force evaluation
 
@@ -65,7 +66,14 @@ def crosscheck(scene: Scene, backends: list[str], steps: int) -> tuple[list[Diff
         Simulation(_scene_for(scene, name), initial=first.initial_conditions) for name in backends[1:]
     ]
     remix = first.hydro is not None and first.hydro.scheme == "remix"
-    active = {"hydro": first.hydro is not None, "remix": remix, "gravity": first.gravity is not None}
+    slab = first.external is not None and first.external.slab_gravity != 0.0
+    active = {
+        "hydro": first.hydro is not None,
+        "remix": remix,
+        "gravity": first.gravity is not None,
+        "potential": first.gravity is not None or slab,
+        "external": first.external is not None,
+    }
     names = [q for q, _, stage in QUANTITIES if active[stage]]
     labels = {q: label for q, label, _ in QUANTITIES}
     reference = first.particles(*names)

@@ -24,12 +24,19 @@ STATISTICS_COLUMNS = (
 )
 
 
-def conserved_quantities(summary: StateSummary, *, gravity: bool, linear_force: float) -> dict[str, float]:
-    """Kinetic, internal, potential (self-gravity plus the linear external force) and total
-    energy, linear momentum p = sum m v and angular momentum L = sum m x cross v, from the
-    float64 sums of a backend's summarise() (computed on its device after every step)."""
+def conserved_quantities(
+    summary: StateSummary, *, gravity: bool, linear_force: float, slab_gravity: float = 0.0
+) -> dict[str, float]:
+    """Kinetic, internal, potential (self-gravity, or the slab gravity's, plus the linear
+    external force's) and total energy, linear momentum p = sum m v and angular momentum
+    L = sum m x cross v, from the float64 sums of a backend's summarise() (computed on its
+    device after every step).  With slab gravity the potential array holds the external
+    field's potential (kernels/params.py ExternalParams), whose energy sum m phi is not
+    halved as a pair potential's is."""
     e_kin = 0.5 * summary.twice_kinetic
     e_pot = 0.5 * summary.twice_potential if gravity else 0.0
+    if slab_gravity:
+        e_pot += summary.twice_potential
     if linear_force:
         e_pot += 0.5 * linear_force * summary.mass_radius2
     moments, p = summary.moments, summary.momentum  # moments[a, b] = sum m x_a v_b

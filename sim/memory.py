@@ -287,6 +287,10 @@ def particle_count(scene: Scene) -> tuple[int, str, str]:
 
         count = kelvin_helmholtz_planetary.lattices(ic).particles
         return count, "initial_conditions.resolution", _shown(ic.resolution)
+    if kind == "rayleigh_taylor":
+        from .problems import rayleigh_taylor
+
+        return rayleigh_taylor.lattices(ic).particles, "initial_conditions.resolution", _shown(ic.resolution)
     raise NotImplementedError(f"sim.memory.particle_count has no rule for initial_conditions.type = {kind!r}")
 
 

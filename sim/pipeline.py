@@ -66,7 +66,7 @@ def scene_external_params(scene: Scene) -> ExternalParams | None:
     if linear == AUTO:
         ic, e = scene.initial_conditions, scene.eos
         linear = toy_star_linear_force(ic.mass, ic.radius, e.polytrope_constant, e.polytropic_index)
-    if linear == 0.0 and s.damping == 0.0:
+    if linear == 0.0 and s.damping == 0.0 and s.slab_gravity == 0.0:
         return None
     return external_params(s, linear_force=linear)
 
@@ -232,9 +232,9 @@ def describe(simulation) -> list[str]:
         }[g.method]
         lines.append(f"gravity: {method}, G = {g.constant:.6g}, softening = {g.softening:.4g}")
     if s.external:
-        lines.append(
-            f"external: linear force lambda = {s.external.linear_force:.6g}, damping nu = {s.external.damping:g}"
-        )
+        e = s.external
+        slab = f", slab gravity g = {e.slab_gravity:g} towards y = {e.slab_plane:g}" if e.slab_gravity else ""
+        lines.append(f"external: linear force lambda = {e.linear_force:.6g}, damping nu = {e.damping:g}{slab}")
     ts = s.scene.timestep
     if ts.individual:
         limiter = f"limiter {ts.limiter}x" if ts.limiter and s.hydro else "no limiter"

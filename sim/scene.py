@@ -240,6 +240,15 @@ GENERAL = {
             auto=True,
         ),
         "damping": Key("float", 0.0, "velocity damping a = -nu v [1/time]", non_negative),
+        "slab_gravity": Key(
+            "float",
+            0.0,
+            "g of a uniform pull towards the plane y = slab_plane, a_y = -g sign(y - slab_plane), potential "
+            "g abs(y - slab_plane) per unit mass (about the plane's nearest image in a periodic box); not with "
+            "self-gravity [length/time^2]",
+            non_negative,
+        ),
+        "slab_plane": Key("float", 0.0, "y of the plane slab_gravity pulls towards [length]"),
     },
     "timestep": {
         "cfl": Key("float", 0.1, "CFL factor: dt <= 2 cfl H / v_sig (SWIFT convention) [1]", positive),
@@ -464,6 +473,12 @@ def _check_consistency(values: dict[str, dict[str, Any]]) -> None:
         raise SceneError(
             f"hydro.conduction_alpha_min = {hydro['conduction_alpha_min']}: "
             f"must be <= hydro.conduction_alpha_max = {hydro['conduction_alpha_max']}"
+        )
+    if external["slab_gravity"] and gravity["enabled"]:
+        # the external stage keeps the slab's potential where self-gravity keeps its own
+        raise SceneError(
+            f"external.slab_gravity = {external['slab_gravity']:g}: not with gravity.enabled = true; "
+            "set one of them off"
         )
     if external["linear_force"] == AUTO and ic["type"] != "toy_star":
         raise SceneError('external.linear_force = "auto": only defined for initial_conditions.type = "toy_star"')

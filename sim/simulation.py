@@ -474,8 +474,12 @@ class Simulation:
         return values
 
     def _conserved(self, summary) -> dict[str, float]:
+        external = self.external
         return conserved_quantities(
-            summary, gravity=self.gravity is not None, linear_force=self.external.linear_force if self.external else 0.0
+            summary,
+            gravity=self.gravity is not None,
+            linear_force=external.linear_force if external else 0.0,
+            slab_gravity=external.slab_gravity if external else 0.0,
         )
 
 

@@ -211,6 +211,7 @@ COUNT_CASES = {  # type -> (scene, overrides): each built here to compare its co
         "scenes/verify/kelvin_helmholtz_planetary.toml",
         ["initial_conditions.resolution=20"],
     ),
+    "rayleigh_taylor": ("scenes/verify/rayleigh_taylor.toml", ["initial_conditions.resolution=10"]),
     "evrard": ("scenes/verify/evrard.toml", ["initial_conditions.particles=999"]),
     "particles": ("scenes/stress/planar.toml", []),
     "planets": (

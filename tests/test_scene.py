@@ -63,6 +63,14 @@ def test_defaults_are_filled_and_types_kept():
             'external.linear_force = "auto": only defined',
         ),
         ({"initial_conditions": {"type": "plummer"}, "hydro": 3}, "hydro = 3: must be a table"),
+        (
+            {"initial_conditions": {"type": "plummer"}, "external": {"slab_gravity": 1.5}},
+            "external.slab_gravity = 1.5: not with gravity.enabled = true",
+        ),
+        (
+            {"initial_conditions": {"type": "plummer"}, "external": {"slab_gravity": -1.0}},
+            "external.slab_gravity = -1.0: must be >= 0",
+        ),
     ],
 )
 def test_errors_name_key_and_value(raw, message):

@@ -13,7 +13,7 @@ import numpy as np
 from ..arrays import ALL_ARRAYS, INTEGER_ARRAYS, VECTOR_ARRAYS
 from ..equation_of_state import COUNTS as EOS_COUNTS
 from ..equation_of_state import MaterialTable
-from ..host_steps import limited_change, particle_timesteps
+from ..host_steps import limited_change, particle_timesteps, slab_field
 from ..interface import Backend, StageStats
 from ..interface_density import interface_densities
 from ..params import SOFTENING_SUPPORT, ExternalParams, GravityParams, HydroParams
@@ -357,6 +357,12 @@ class ReferenceBackend(Backend):
         a["acceleration_external"][...] = (
             -external.linear_force * a["position"] - external.damping * a["velocity_predicted"]
         )
+        if external.slab_gravity != 0.0:
+            pull, potential = slab_field(
+                a["position"][:, 1], external.slab_gravity, external.slab_plane, float(self.periodic_box[1])
+            )
+            a["acceleration_external"][:, 1] += pull
+            a["potential"][...] = potential
 
     def max_timestep(self, *, cfl, acceleration_factor, hydro, softening, kernel_gamma=1.0) -> float:
         steps = particle_timesteps(

@@ -221,7 +221,15 @@ class TaichiBackend(HydroStages, GravityStages, Backend):
         runtime.check_generation(self._generation)
         a = self._arrays
         integrate.external_forces(
-            a["position"], a["velocity_predicted"], a["acceleration_external"], external.linear_force, external.damping
+            a["position"],
+            a["velocity_predicted"],
+            a["acceleration_external"],
+            a["potential"],
+            external.linear_force,
+            external.damping,
+            external.slab_gravity,
+            external.slab_plane,
+            float(self.periodic_box[1]),
         )
 
     def max_timestep(

@@ -185,11 +185,24 @@ def external_forces(
     position: Vectors,
     velocity_predicted: Vectors,
     acceleration: Vectors,
+    potential: Reals,
     linear_force: float,
     damping: float,
+    slab_gravity: float,
+    slab_plane: float,
+    period_y: float,
 ):
+    """The external acceleration (kernels/params.py ExternalParams); with slab gravity also
+    its potential per unit mass, written to potential (kernels/host_steps.py slab_field)."""
     for i in position:
-        acceleration[i] = -linear_force * position[i] - damping * velocity_predicted[i]
+        a = -linear_force * position[i] - damping * velocity_predicted[i]
+        if slab_gravity != 0.0:
+            offset = position[i][1] - slab_plane
+            if period_y > 0.0:  # the nearest image of the plane
+                offset -= period_y * ti.floor(offset / period_y + 0.5)
+            a[1] -= slab_gravity * ti.math.sign(offset)
+            potential[i] = slab_gravity * ti.abs(offset)
+        acceleration[i] = a
 
 
 @ti.kernel

@@ -443,8 +443,12 @@ class WarpBackend(Backend):
             a["position"],
             a["velocity_predicted"],
             a["acceleration_external"],
+            a["potential"],
             real(external.linear_force),
             real(external.damping),
+            real(external.slab_gravity),
+            real(external.slab_plane),
+            real(self.periodic_box[1]),
         )
 
     def _particles(self):

@@ -132,11 +132,27 @@ def external_kernel(real):
         position: wp.array(dtype=vec),
         velocity_predicted: wp.array(dtype=vec),
         acceleration: wp.array(dtype=vec),
+        potential: wp.array(dtype=real),
         linear_force: real,
         damping: real,
+        slab_gravity: real,
+        slab_plane: real,
+        period_y: real,
     ):
         i = wp.tid()
-        acceleration[i] = -linear_force * position[i] - damping * velocity_predicted[i]
+        a = -linear_force * position[i] - damping * velocity_predicted[i]
+        if slab_gravity != real(0.0):
+            offset = position[i][1] - slab_plane
+            if period_y > real(0.0):  # the nearest image of the plane
+                offset = offset - period_y * wp.floor(offset / period_y + real(0.5))
+            pull = real(0.0)  # the field's sign, 0 on the plane (wp.sign(0) is 1)
+            if offset > real(0.0):
+                pull = slab_gravity
+            elif offset < real(0.0):
+                pull = -slab_gravity
+            a = a - vec(real(0.0), pull, real(0.0))
+            potential[i] = slab_gravity * wp.abs(offset)
+        acceleration[i] = a
 
     return external_forces
 
