@@ -140,3 +140,10 @@ def test_remix_growth_rate_near_linear_theory():
     result = rayleigh_taylor.growth(s, series.times, series.amplitudes, series.displacements)
     assert abs(result.deviation) < 0.2, result.rate
     assert result.largest_slope < 0.3  # still linear
+
+
+def test_fitted_rate_recovers_a_sinh_and_refuses_a_turning_curve():
+    t = np.linspace(0.5, 2.5, 21)
+    wobble = 1.0 + 0.02 * np.sin(15.0 * t)  # the acoustic ringing's size on the displacement
+    assert rayleigh_taylor.fitted_rate(t, 3.0 * np.sinh(1.1 * t) * wobble) == pytest.approx(1.1, abs=0.01)
+    assert rayleigh_taylor.fitted_rate(t, np.sin(t)) == 0.0

@@ -75,7 +75,9 @@ SCHEMA = {
         "(must exceed 2.4 kernel supports)",
         positive,
     ),
-    "density_light": Key("float", 1.0, "density of the light fluid, within 1 of external.slab_plane in y [mass/length^3]", positive),
+    "density_light": Key(
+        "float", 1.0, "density of the light fluid, within 1 of external.slab_plane in y [mass/length^3]", positive
+    ),
     "density_heavy": Key(
         "float",
         2.0,
@@ -359,7 +361,9 @@ def fitted_rate(t, displacement) -> float:
     """r of the best fit displacement = a sinh(r t) (t in units of 1 / sigma), each point
     weighted by 1 / sinh(r t), so that each counts by its relative misfit: for each r the
     best a is the mean of displacement / sinh(r t), and r minimises the spread about it
-    (golden-section search over r in [0.05, 4]; a growing mode has one minimum there)."""
+    (golden-section search over r in [0.05, 4]; a growing mode has one minimum there).  0 where
+    the best fit is at the search's lower end: a displacement that stops growing and turns
+    back within the window (the standard scheme's held interface) has no growth rate."""
 
     def misfit(r: float) -> float:
         ratio = displacement / np.sinh(r * t)
@@ -378,7 +382,8 @@ def fitted_rate(t, displacement) -> float:
             lo, a, fa = a, b, fb
             b = lo + golden * (hi - lo)
             fb = misfit(b)
-    return 0.5 * (lo + hi)
+    rate = 0.5 * (lo + hi)
+    return 0.0 if rate < 0.05 + 1e-3 else rate
 
 
 def growth(s: Setup, times, amplitudes, displacements, window=FIT_WINDOW) -> Growth:
