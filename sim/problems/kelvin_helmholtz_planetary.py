@@ -187,9 +187,9 @@ def check(values) -> None:
     thin_box_check("layers", ic["layers"], ic["layers"], values)
 
 
-def _lattice(nx: int, ny: int, nz: int, row_spacing: float, depth: float, y0: float) -> np.ndarray:
+def row_lattice(nx: int, ny: int, nz: int, row_spacing: float, depth: float, y0: float) -> np.ndarray:
     """Points of a lattice nx x ny x nz filling [0, 1) in x and [0, depth) in z, its rows
-    row_spacing apart in y from y0 + row_spacing / 2 up."""
+    row_spacing apart in y from y0 + row_spacing / 2 up (also the Rayleigh-Taylor problem's)."""
     x = (np.arange(nx) + 0.5) * (1.0 / nx)
     y = y0 + (np.arange(ny) + 0.5) * row_spacing
     z = (np.arange(nz) + 0.5) * (depth / nz)
@@ -203,9 +203,9 @@ def build(scene, ic, eos, G, rng) -> InitialConditions:
     lower_y, upper_y = g.interfaces
     outer_x, inner_x = round(1.0 / g.outer_spacing), round(1.0 / g.inner_spacing)
     outer_z = round(g.depth / g.outer_spacing)
-    lower = _lattice(outer_x, g.outer_rows, outer_z, g.outer_spacing, g.depth, 0.0)
-    inner = _lattice(inner_x, g.inner_rows, g.inner_layers, g.inner_row_spacing, g.depth, lower_y)
-    upper = _lattice(outer_x, g.outer_rows, outer_z, g.outer_spacing, g.depth, upper_y)
+    lower = row_lattice(outer_x, g.outer_rows, outer_z, g.outer_spacing, g.depth, 0.0)
+    inner = row_lattice(inner_x, g.inner_rows, g.inner_layers, g.inner_row_spacing, g.depth, lower_y)
+    upper = row_lattice(outer_x, g.outer_rows, outer_z, g.outer_spacing, g.depth, upper_y)
     position = np.concatenate([lower, inner, upper])
     n = len(position)
     is_inner = np.zeros(n, dtype=bool)

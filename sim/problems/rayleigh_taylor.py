@@ -56,6 +56,7 @@ from ..initial_conditions import InitialConditions
 from ..vocabulary import Key, SceneError, at_least, positive
 from .gresho import thin_box_check
 from .interface import lattice_density_factor
+from .kelvin_helmholtz_planetary import row_lattice
 from .problem import Problem
 
 if TYPE_CHECKING:
@@ -251,23 +252,12 @@ def check(values) -> None:
     thin_box_check("layers", ic["layers"], ic["layers"], values)
 
 
-def _lattice(counts: tuple[int, int, int], row_spacing: float, depth: float, y0: float) -> np.ndarray:
-    """Points of a lattice of these (x, y, z) counts filling [0, 1) in x and [0, depth) in
-    z, its rows row_spacing apart in y from y0 + row_spacing / 2 up."""
-    nx, ny, nz = counts
-    x = (np.arange(nx) + 0.5) * (WAVELENGTH / nx)
-    y = y0 + (np.arange(ny) + 0.5) * row_spacing
-    z = (np.arange(nz) + 0.5) * (depth / nz)
-    xx, yy, zz = np.meshgrid(x, y, z, indexing="ij")
-    return np.stack([xx.ravel(), yy.ravel(), zz.ravel()], axis=1)
-
-
 def build(scene, ic, eos, G, rng) -> InitialConditions:
     s = setup(scene)
     g = s.lattices
     # the light lattice from y_p - 1 up, the heavy one from y_p + 1 up, wrapping through y = L_y
-    light = _lattice(g.light_counts, g.light_spacing, g.depth, s.plane - LAYER_DEPTH)
-    heavy = _lattice(g.heavy_counts, g.heavy_row_spacing, g.depth, s.plane + LAYER_DEPTH)
+    light = row_lattice(*g.light_counts, g.light_spacing, g.depth, s.plane - LAYER_DEPTH)
+    heavy = row_lattice(*g.heavy_counts, g.heavy_row_spacing, g.depth, s.plane + LAYER_DEPTH)
     position = np.concatenate([light, heavy])
     position[:, 1] = np.mod(position[:, 1], BOX_Y)
     n = len(position)
