@@ -115,26 +115,50 @@ def write_planetsim_scene(case: str, snapshot: Path, path: Path, overrides: list
     return path
 
 
-def swift_parameters(snapshot: Path, t_end: float, softening: float, h_max: float, options: dict[str, str]) -> str:
-    """SWIFT's parameter file for a run from the snapshot to t_end, in the snapshot's units."""
+def internal_units(snapshot: Path) -> dict[str, float]:
+    """SWIFT's InternalUnitSystem section: the snapshot's own units (its Units group, cgs)."""
     with h5py.File(snapshot) as f:
         units = {key: float(f["Units"].attrs[key][0]) for key in f["Units"].attrs}
-        materials = sorted(int(m) for m in np.unique(f["PartType0/MaterialIDs"][()]))
-    unknown = [m for m in materials if m not in SWIFT_MATERIALS]
-    if unknown:
-        raise SystemExit(
-            f"material ids {unknown}: vs_swift.py gives SWIFT closed-form materials only ({sorted(SWIFT_MATERIALS)})"
-        )
     length, mass, seconds = (
         units["Unit length in cgs (U_L)"],
         units["Unit mass in cgs (U_M)"],
         units["Unit time in cgs (U_t)"],
     )
+    return {
+        "UnitMass_in_cgs": mass, "UnitLength_in_cgs": length, "UnitVelocity_in_cgs": length / seconds,
+        "UnitCurrent_in_cgs": 1, "UnitTemp_in_cgs": 1,
+    }  # fmt: skip
+
+
+def swift_eos(snapshot: Path) -> dict[str, int]:
+    """SWIFT's EoS section: the flag of each material in the snapshot (closed forms only)."""
+    with h5py.File(snapshot) as f:
+        materials = sorted(int(m) for m in np.unique(f["PartType0/MaterialIDs"][()]))
+    unknown = [m for m in materials if m not in SWIFT_MATERIALS]
+    if unknown:
+        raise SystemExit(
+            f"material ids {unknown}: the SWIFT comparisons give SWIFT closed-form materials only "
+            f"({sorted(SWIFT_MATERIALS)})"
+        )
+    return {SWIFT_MATERIALS[m]: 1 for m in materials}
+
+
+def parameter_text(sections: dict[str, dict], options: dict[str, str]) -> str:
+    """A SWIFT parameter file from its sections, with options ({"SECTION:KEY": value}) over them."""
+    sections = {section: dict(table) for section, table in sections.items()}
+    for key, value in options.items():
+        section, name = key.split(":", 1)
+        sections.setdefault(section, {})[name] = value
+    return "".join(
+        f"{section}:\n" + "".join(f"    {name}: {value}\n" for name, value in table.items()) + "\n"
+        for section, table in sections.items()
+    )
+
+
+def swift_parameters(snapshot: Path, t_end: float, softening: float, h_max: float, options: dict[str, str]) -> str:
+    """SWIFT's parameter file for a run from the snapshot to t_end, in the snapshot's units."""
     sections = {
-        "InternalUnitSystem": {
-            "UnitMass_in_cgs": mass, "UnitLength_in_cgs": length, "UnitVelocity_in_cgs": length / seconds,
-            "UnitCurrent_in_cgs": 1, "UnitTemp_in_cgs": 1,
-        },
+        "InternalUnitSystem": internal_units(snapshot),
         "InitialConditions": {"file_name": str(snapshot.resolve()), "periodic": 0},
         "TimeIntegration": {"time_begin": 0, "time_end": t_end, "dt_min": 1e-10, "dt_max": t_end / 16},
         "Snapshots": {"basename": "snapshot", "time_first": t_end, "delta_time": t_end},
@@ -146,15 +170,9 @@ def swift_parameters(snapshot: Path, t_end: float, softening: float, h_max: floa
             "max_physical_baryon_softening": softening,
         },
         "Scheduler": {"max_top_level_cells": 16},
-        "EoS": {SWIFT_MATERIALS[m]: 1 for m in materials},
+        "EoS": swift_eos(snapshot),
     }  # fmt: skip
-    for key, value in options.items():
-        section, name = key.split(":", 1)
-        sections.setdefault(section, {})[name] = value
-    return "".join(
-        f"{section}:\n" + "".join(f"    {name}: {value}\n" for name, value in table.items()) + "\n"
-        for section, table in sections.items()
-    )
+    return parameter_text(sections, options)
 
 
 # -- running and reading ------------------------------------------------------------------------
