@@ -271,6 +271,8 @@ def arguments() -> argparse.Namespace:
     parser.add_argument("--swift-set", action="append", default=[], metavar="SECTION:KEY=VALUE",
                         help="a SWIFT parameter over the script's, e.g. SPH:CFL_condition=0.1")  # fmt: skip
     parser.add_argument("--skip-planetsim", action="store_true", help="run SWIFT only")
+    parser.add_argument("--reuse-swift", action="store_true",
+                        help="measure the SWIFT run already in OUT (same parameters) instead of running it again")  # fmt: skip
     parser.add_argument("--out", type=Path, help="working folder (default out/remix_vs_swift/PROBLEM_R_eta)")
     parser.add_argument("--json", type=Path, help="also write the results here")
     args = parser.parse_args()
@@ -294,22 +296,29 @@ def main() -> None:
     scene = load_scene(SCENES / scene_file, overrides)
     out = (args.out or ROOT / "out/remix_vs_swift" / f"{args.problem}_{args.resolution}_{args.eta:g}").resolve()
     swift_folder = out / "swift"
-    if swift_folder.exists():
-        shutil.rmtree(swift_folder)
-    swift_folder.mkdir(parents=True)
+    reuse = args.reuse_swift and any(swift_folder.glob("snapshot_*.hdf5"))
+    if not reuse:
+        if swift_folder.exists():
+            shutil.rmtree(swift_folder)
+        swift_folder.mkdir(parents=True)
 
     ic_path = swift_folder / "ic.hdf5"
     state = write_swift_ic(scene, ic_path)
     configuration = check_build(args.swift, scene, state["material_id"])
     options = dict(option.split("=", 1) for option in args.swift_set)
-    (swift_folder / "swift.yml").write_text(
-        swift_parameter_file(scene, ic_path, state["swift_box"], state["h_max"], options)
-    )
+    parameters = swift_parameter_file(scene, ic_path, state["swift_box"], state["h_max"], options)
     copies = int(np.prod(state["copies"]))
     print(f"  SWIFT: {state['n'] * copies} particles ({state['copies']} copies of the box)", file=sys.stderr)
-    binary = str(Path(shutil.which(args.swift)).resolve())
-    swift_wall = timed([binary, "--hydro", f"--threads={args.threads}", "swift.yml"], swift_folder,
-                       swift_folder / "swift.log")  # fmt: skip
+    if reuse:
+        if (swift_folder / "swift.yml").read_text() != parameters:
+            raise SystemExit(f"--reuse-swift: {swift_folder / 'swift.yml'} is not this run's parameter file")
+        done = re.findall(r"^\[(\d+\.\d+)\] main: done", (swift_folder / "swift.log").read_text(), re.M)
+        swift_wall = float(done[-1]) if done else float("nan")  # SWIFT's own clock, from its start
+    else:
+        (swift_folder / "swift.yml").write_text(parameters)
+        binary = str(Path(shutil.which(args.swift)).resolve())
+        swift_wall = timed([binary, "--hydro", f"--threads={args.threads}", "swift.yml"], swift_folder,
+                           swift_folder / "swift.log")  # fmt: skip
     swift = SwiftRun(last_snapshot(swift_folder, "snapshot_*.hdf5"), scene, state["n"], state["box"])
     result = {
         "problem": args.problem, "resolution": args.resolution, "particles": state["n"], "eta": args.eta,
