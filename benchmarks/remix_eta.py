@@ -14,26 +14,14 @@ the steps and the wall time.  ``--json`` writes the rows too.
 
 import argparse
 import json
-import time
 
 from common import commit, log, machine, print_table
 
 from sim.problems import CONVERGENCE
 from sim.report.convergence import INTERFACE_SCHEME, SCHEMES
-from sim.scene import load_scene
-from sim.simulation import Simulation
+from sim.report.runs import SCENES, run_scene
 
 ALL_SCHEMES = {**SCHEMES, INTERFACE_SCHEME[0]: INTERFACE_SCHEME[1]}
-
-
-def run_to_end(scene) -> tuple[Simulation, float]:
-    """The scene run to run.t_end (the last step shortened to land on it), and its wall seconds."""
-    start = time.perf_counter()
-    simulation = Simulation(scene)
-    t_end = scene.run.t_end
-    while simulation.time < t_end * (1 - 1e-12):
-        simulation.step(min(simulation.dt, t_end - simulation.time))
-    return simulation, time.perf_counter() - start
 
 
 def main() -> None:
@@ -55,7 +43,7 @@ def main() -> None:
             for eta in args.etas:
                 for level in chosen:
                     overrides = {**level, **ALL_SCHEMES[scheme], "hydro.eta": eta, "run.threads": args.threads}
-                    simulation, seconds = run_to_end(load_scene(f"scenes/{ladder.scene}", overrides))
+                    simulation, seconds, _, _ = run_scene(SCENES / ladder.scene, overrides)
                     error = float(ladder.error(simulation))
                     neighbours = float(simulation.particles("neighbour_count")["neighbour_count"].mean())
                     record = dict(
