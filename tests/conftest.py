@@ -18,6 +18,14 @@ def backend(request) -> str:
     return request.param
 
 
+@pytest.fixture(params=FAST_BACKENDS[:1])
+def primary_backend(request) -> str:
+    """The backend of the longest physics runs: the first fast one (Taichi).  The others
+    are held to it stage by stage, to rounding, on the same scenes (tests/test_crosscheck.py),
+    so the same run on them would check the same numbers again at minutes each."""
+    return request.param
+
+
 def relative_difference(a: np.ndarray, b: np.ndarray) -> float:
     """max |a - b| / max |b| (row norms for vectors): differences at rounding level are
     ~1e-15 in f64, ~1e-7 in f32."""

@@ -19,6 +19,7 @@ from .conftest import FAST_BACKENDS
 pytestmark = pytest.mark.skipif(len(FAST_BACKENDS) < 2, reason="needs two fast backends (taichi and warp)")
 IMPACT = {"initial_conditions.particles": 2000}
 ROCKY = {"initial_conditions.particles": 2000}  # Tillotson iron and granite, settled by the first backend
+SOD = {"initial_conditions.spacing": 0.025, "initial_conditions.width": 0.15}
 
 
 @pytest.mark.parametrize(
@@ -28,8 +29,14 @@ ROCKY = {"initial_conditions.particles": 2000}  # Tillotson iron and granite, se
         ("scenes/impact.toml", {**IMPACT, "run.precision": "f32", "hydro.h_tolerance": 1e-6}, 10, 1e-5, 1e-4),
         ("scenes/toy_star.toml", {"initial_conditions.particles": 1000}, 20, 1e-10, 1e-8),
         ("scenes/rocky_impact.toml", {**ROCKY, "run.precision": "f64"}, 10, 1e-10, 1e-8),
+        # the scenes of the long verification runs, which run on the first backend alone
+        # (tests/conftest.py, primary_backend): periodic boxes, shocks, a vortex, a shear layer
+        ("scenes/verify/sod.toml", SOD, 20, 1e-10, 1e-8),
+        ("scenes/verify/noh.toml", {"initial_conditions.spacing": 0.125}, 20, 1e-10, 1e-8),
+        ("scenes/verify/gresho.toml", {"initial_conditions.resolution": 16}, 20, 1e-10, 1e-8),
+        ("scenes/verify/kelvin_helmholtz.toml", {"initial_conditions.resolution": 16}, 20, 1e-10, 1e-8),
     ],
-    ids=["impact-f64", "impact-f32", "toy_star-f64", "rocky-f64"],
+    ids=["impact-f64", "impact-f32", "toy_star-f64", "rocky-f64", "sod-f64", "noh-f64", "gresho-f64", "kh-f64"],
 )
 def test_backends_agree_stage_by_stage(scene_file, overrides, steps, bound, step_bound):
     scene = sim.load_scene(scene_file, overrides)

@@ -1,6 +1,8 @@
 """Small, fast versions of the verification problems (scenes/verify/), each against its
 analytic or exact answer.  Every bound is the figure measured with the Taichi backend at
-this size, widened by the stated margin; the full-size runs belong to the report."""
+this size, widened by the stated margin; the full-size runs belong to the report.  The
+longest runs take ``primary_backend`` (Taichi alone): tests/test_crosscheck.py holds Warp to
+Taichi, stage by stage and to rounding, on their scenes."""
 
 from __future__ import annotations
 
@@ -32,11 +34,11 @@ def sod_l1(backend, spacing, width):
     return shock_tube.density_error(simulation)[3]
 
 
-def test_sod_shock_tube_converges_to_the_exact_riemann_solution(backend):
+def test_sod_shock_tube_converges_to_the_exact_riemann_solution(primary_backend):
     """L1 density error in 0.5 < x < 1.5 at t = 0.2: measured 0.0261 (spacing 0.025) and
     0.0169 (spacing 0.0125); asserted <= 0.03 and falling with resolution."""
-    coarse = sod_l1(backend, 0.025, 0.3)
-    fine = sod_l1(backend, 0.0125, 0.15)
+    coarse = sod_l1(primary_backend, 0.025, 0.3)
+    fine = sod_l1(primary_backend, 0.0125, 0.15)
     assert coarse <= 0.03
     assert fine < 0.8 * coarse
 
@@ -74,7 +76,7 @@ def test_sedov_blast_radius(backend):
     assert energy < 5e-3
 
 
-def test_noh_implosion(backend):
+def test_noh_implosion(primary_backend):
     """17 000 particles at t = 0.4: mean density 19.6 in the shocked shell 0.1 < r < 0.15
     against 64, falling to 8.7 at the centre (wall heating).  At this resolution SPH
     compresses the gas three times too little, so the shock runs ahead (shock_front: 0.2125,
@@ -82,7 +84,7 @@ def test_noh_implosion(backend):
     the shell, the infall ahead of the shock (0.3 < r < 0.5) within 10% of rho0 (1 + t/r)^2,
     |dE/E| < 1e-3 (measured 6e-5)."""
     simulation, _, _, energy = run(
-        "scenes/verify/noh.toml", backend, {"initial_conditions.spacing": 0.0625, "run.t_end": 0.4}
+        "scenes/verify/noh.toml", primary_backend, {"initial_conditions.spacing": 0.0625, "run.t_end": 0.4}
     )
     shell = noh.shell_density(simulation, 0.1, 0.15)
     centre = noh.central_density(simulation, 0.05)
@@ -205,14 +207,14 @@ def gresho_profile(backend, balsara: bool):
     return gresho.velocity_profile(simulation), energy
 
 
-def test_gresho_vortex_is_kept_better_with_the_balsara_switch(backend):
+def test_gresho_vortex_is_kept_better_with_the_balsara_switch(primary_backend):
     """32^2 x 6 lattice (6144 particles) to t = 0.5: the L1 error of the binned v_phi(r)
     (r < 0.5) measured 0.102 with the Balsara switch and 0.134 with constant viscosity
     (alpha = 1), whose ring loses more of its peak (largest bin mean at 0.1 < r < 0.3: 0.70
     against 0.54; exact 1).  Asserted: <= 0.13 with the switch, below 0.85 times the
     constant-viscosity error, the switch's peak above 0.6, |dE/E| < 1e-3 (measured 3e-5)."""
-    switched, energy = gresho_profile(backend, True)
-    constant, _ = gresho_profile(backend, False)
+    switched, energy = gresho_profile(primary_backend, True)
+    constant, _ = gresho_profile(primary_backend, False)
     ring = (switched.centre > 0.1) & (switched.centre < 0.3)
     assert switched.profile_error <= 0.13
     assert switched.profile_error < 0.85 * constant.profile_error
@@ -233,23 +235,23 @@ def kelvin_helmholtz_amplitude(backend, t_end: float, **initial_conditions):
     return kelvin_helmholtz.mode_amplitude(simulation)
 
 
-def test_kelvin_helmholtz_mode_grows(backend):
+def test_kelvin_helmholtz_mode_grows(primary_backend):
     """McNally et al.'s set-up, 9226 particles (32 per unit length in the rho = 1 bands), to
     t = 1: the seeded mode's amplitude M (their eqs. 6-9) grows from 0.01 to 0.0385, against
     0.0475 in their Pencil Code 4096^2 reference (19% below it: SPH grows more slowly after
     t = 0.8).  Asserted: M(1) > 0.025 (grown 2.5-fold) and within 50% of the reference."""
-    grown = kelvin_helmholtz_amplitude(backend, 1.0)
+    grown = kelvin_helmholtz_amplitude(primary_backend, 1.0)
     reference = float(kelvin_helmholtz.reference_amplitude(1.0))
     assert grown > 0.025
     assert abs(grown / reference - 1.0) < 0.5
 
 
-def test_kelvin_helmholtz_mode_needs_the_seed_and_the_shear(backend):
+def test_kelvin_helmholtz_mode_needs_the_seed_and_the_shear(primary_backend):
     """The same without the seed (amplitude 0), to t = 0.5: the layered lattice is uniform
     in x, so nothing excites the mode (M measured 2e-12).  And seeded without the shear
     (U1 = U2 = 0), to t = 1, where the exact M stays 0.01: measured 0.0145, after a rise to
     0.017 at t = 0.8 (the SPH density step's spurious surface tension makes the displaced
     interface oscillate), against 0.0385 with the shear.  Asserted: M < 1e-6 unseeded, and
     below 0.02 unsheared."""
-    assert kelvin_helmholtz_amplitude(backend, 0.5, amplitude=0.0) < 1e-6
-    assert kelvin_helmholtz_amplitude(backend, 1.0, outer_velocity=0.0, inner_velocity=0.0) < 0.02
+    assert kelvin_helmholtz_amplitude(primary_backend, 0.5, amplitude=0.0) < 1e-6
+    assert kelvin_helmholtz_amplitude(primary_backend, 1.0, outer_velocity=0.0, inner_velocity=0.0) < 0.02
