@@ -120,3 +120,9 @@ def check_writable(out: Path) -> None:
         raise StorageError(existing if existing == out else out, error) from None
     finally:
         discard(probe)
+
+
+def cache_root() -> Path:
+    """The folder of what planetsim computes once and keeps: $PLANETSIM_CACHE, or
+    ~/.cache/planetsim (settled bodies in settled/, planet profiles in profiles/)."""
+    return Path(os.environ.get("PLANETSIM_CACHE", Path.home() / ".cache" / "planetsim"))

@@ -19,14 +19,20 @@ solves the same equations; benchmarks/planet_profiles.py compares the two.  SI t
 
 from __future__ import annotations
 
+import hashlib
+import json
 import math
 from dataclasses import dataclass, field
 from functools import lru_cache
+from pathlib import Path
 
 import numpy as np
 
+from . import eos as eos_package
 from .eos import IdealGas, for_material
 from .eos.materials import MATERIALS
+from .eos.woma_data import table_path
+from .files import StorageError, atomic_path, cache_root
 from .units import G_SI
 from .vocabulary import SceneError
 
@@ -284,6 +290,50 @@ def solve_profile(layers: list[LayerSpec], P_s: float, T_s: float, G: float = G_
             f"profile (planetsim): R = {lo:.6g} m, central rho = {rho[0]:.5g} kg/m^3, P = {P[0]:.4g} Pa, mass left at the centre {remaining:.1e} M"
         ],
     )
+
+
+PROFILE_ARRAYS = ("radius", "enclosed_mass", "density", "pressure", "internal_energy", "temperature", "material_id")
+
+
+def profile_key(layers: list[LayerSpec], P_s: float, T_s: float, G: float) -> str:
+    """Hash of what decides a profile: its inputs, this module's and the equations of
+    state's code, and the table files of its tabulated materials (path, size, time)."""
+    h = hashlib.sha256(json.dumps([list(map(repr, layers)), P_s, T_s, G]).encode())
+    for source in sorted([Path(__file__), *Path(eos_package.__file__).parent.glob("*.py")]):
+        h.update(source.read_bytes())
+    for layer in layers:
+        material = MATERIALS[layer.material_id]
+        if material.table_file:
+            table = table_path(material)
+            stat = table.stat()
+            h.update(f"{table}:{stat.st_size}:{stat.st_mtime_ns}".encode())
+    return h.hexdigest()[:24]
+
+
+def cached_profile(layers: list[LayerSpec], P_s: float, T_s: float, G: float = G_SI) -> Profile:
+    """solve_profile's profile, read from the cache (cache_root()/profiles/) when it is there,
+    else solved and kept: the bisection takes seconds for a layered body, and every run of
+    a scene solves the same ones.  The same arrays either way, to the bit."""
+    path = cache_root() / "profiles" / f"{profile_key(layers, P_s, T_s, G)}.npz"
+    if path.is_file():
+        try:
+            with np.load(path, allow_pickle=False) as stored:
+                meta = json.loads(str(stored["meta"]))
+                arrays = [stored[name] for name in PROFILE_ARRAYS]
+            info = [*meta.pop("info"), f"profile from the cache {path}"]
+            return Profile(*arrays, **meta, info=info)
+        except (OSError, KeyError, ValueError):  # damaged: solved again and rewritten
+            pass
+    profile = solve_profile(layers, P_s, T_s, G)
+    meta = {"layer_radii": profile.layer_radii, "layer_masses": profile.layer_masses, "solver": profile.solver}
+    try:  # the cache only saves time
+        path.parent.mkdir(parents=True, exist_ok=True)
+        with atomic_path(path) as temporary, open(temporary, "wb") as file:
+            arrays = {name: getattr(profile, name) for name in PROFILE_ARRAYS}
+            np.savez(file, **arrays, meta=json.dumps({**meta, "info": profile.info}))
+    except (OSError, StorageError):
+        pass
+    return profile
 
 
 # -- particles -----------------------------------------------------------------------------

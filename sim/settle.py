@@ -5,14 +5,13 @@ density) and the velocities damped, a = -v / t_cross, for some sound-crossing ti
 t_cross = R / <c>.  The result is cached under the hash of everything that determines it,
 so a second run of the scene does not repeat it.
 
-Cache: $PLANETSIM_CACHE, or ~/.cache/planetsim, folder settled/ (one HDF5 file per body).
+Cache: $PLANETSIM_CACHE, or ~/.cache/planetsim (sim.files.cache_root), folder settled/ (one HDF5 file per body).
 """
 
 from __future__ import annotations
 
 import hashlib
 import json
-import os
 import sys
 import time
 from pathlib import Path
@@ -23,7 +22,7 @@ from tqdm import tqdm
 
 from kernels.params import ExternalParams
 
-from .files import StorageError, atomic_path
+from .files import StorageError, atomic_path, cache_root
 
 CACHE_VERSION = 1  # part of the hash: changing how settling works invalidates the cache
 DAMPING = 2.5  # the damping rate in units of 1 / t_cross
@@ -38,7 +37,7 @@ def kept_arrays(scene) -> tuple[str, ...]:
 
 
 def cache_folder() -> Path:
-    return Path(os.environ.get("PLANETSIM_CACHE", Path.home() / ".cache" / "planetsim")) / "settled"
+    return cache_root() / "settled"
 
 
 def cache_key(scene, role: str, body, crossings: float) -> str:

@@ -43,8 +43,15 @@ def quiet_taichi():
 
 @pytest.fixture(scope="session", autouse=True)
 def settling_cache(tmp_path_factory):
-    """Settled bodies go to a cache of the test session's own, not the user's."""
-    os.environ["PLANETSIM_CACHE"] = str(tmp_path_factory.mktemp("planetsim-cache"))
+    """Settled bodies and planet profiles go to a cache of the test session's own, not the
+    user's: one for all of its xdist workers (the files are published atomically), so that
+    a body two test files build is settled once."""
+    root = tmp_path_factory.getbasetemp()
+    if os.environ.get("PYTEST_XDIST_WORKER"):
+        root = root.parent  # the session's folder, above each worker's own
+    cache = root / "planetsim-cache"
+    cache.mkdir(exist_ok=True)
+    os.environ["PLANETSIM_CACHE"] = str(cache)
 
 
 def pytest_sessionfinish(session, exitstatus):

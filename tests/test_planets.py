@@ -310,3 +310,29 @@ def test_a_body_key_can_be_set_from_the_command_line():
         SceneError, match=r"--set initial_conditions\.particles\.x: initial_conditions\.particles is not a table"
     ):
         sim.load_scene("scenes/rocky_impact.toml", ["initial_conditions.particles.x=1"])
+
+
+def test_a_cached_profile_is_the_solved_one_to_the_bit(rocky_earth, tmp_path, monkeypatch):
+    """cached_profile solves once and keeps the profile in the cache; the next call reads
+    the same arrays back, a damaged file is solved again, and another input is another file."""
+    from sim.planets import PROFILE_ARRAYS, cached_profile
+
+    monkeypatch.setenv("PLANETSIM_CACHE", str(tmp_path))
+    layers = [LayerSpec(100, 0.3 * M_EARTH, "isothermal"), LayerSpec(101, 0.7 * M_EARTH, "isothermal")]
+
+    def same(profile):
+        for name in PROFILE_ARRAYS:
+            mine, solved = getattr(profile, name), getattr(rocky_earth, name)
+            assert mine.dtype == solved.dtype and np.array_equal(mine, solved), name
+        assert (profile.layer_radii, profile.layer_masses) == (rocky_earth.layer_radii, rocky_earth.layer_masses)
+
+    same(cached_profile(layers, 1e5, 300.0))
+    (stored,) = (tmp_path / "profiles").glob("*.npz")
+    again = cached_profile(layers, 1e5, 300.0)
+    same(again)
+    assert again.info[-1] == f"profile from the cache {stored}"
+    stored.write_bytes(b"not a profile")
+    same(cached_profile(layers, 1e5, 300.0))
+    assert "from the cache" in cached_profile(layers, 1e5, 300.0).info[-1]  # rewritten
+    cached_profile(layers, 2e5, 300.0)
+    assert len(list((tmp_path / "profiles").glob("*.npz"))) == 2

@@ -133,7 +133,7 @@ def build_bodies(scene, ic, rng) -> tuple[dict, list[str]]:
             info.append(f"{role}: {body.n} particles from {spec['file']}, M = {body.mass.sum():.6g}, R = {radius:.6g}")
         else:
             n = max(1, int(round(ic.particles * spec["mass"] / built_mass)))
-            profile = planets.solve_profile(
+            profile = planets.cached_profile(
                 planets.layer_specs(spec, units), spec["surface_pressure_Pa"], spec["surface_temperature_K"]
             )
             placed = planets.place_particles(profile, n, ic.placement, rng)
