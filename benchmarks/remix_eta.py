@@ -3,6 +3,7 @@
     python benchmarks/remix_eta.py                                     # square and interface, REMIX, eta 1.2348 and 1.487
     python benchmarks/remix_eta.py --problems Sod Noh --schemes plain remix --quick
     python benchmarks/remix_eta.py --problems square --etas 1.487 --levels 1   # the second resolution alone
+    python benchmarks/remix_eta.py --problems Gresho --etas 1.487 --quick --set initial_conditions.layers=8
 
 eta sets the smoothing length, h = eta (m/rho)^(1/3), and with it the neighbour number: about
 57 at planetsim's default 1.2348 and 100 at SWIFT's REMIX examples' 1.487 (Wendland C2). Each
@@ -20,6 +21,7 @@ from common import commit, log, machine, print_table
 from sim.problems import CONVERGENCE
 from sim.report.convergence import INTERFACE_SCHEME, SCHEMES
 from sim.report.runs import SCENES, run_scene
+from sim.scene import parse_override
 
 ALL_SCHEMES = {**SCHEMES, INTERFACE_SCHEME[0]: INTERFACE_SCHEME[1]}
 
@@ -33,6 +35,8 @@ def main() -> None:
     parser.add_argument("--levels", nargs="+", type=int, help="only these of the ladder's levels (0: coarsest)")
     parser.add_argument("--threads", type=int, default=0, help="run.threads (0: all cores)")
     parser.add_argument("--json", type=str, help="also write the rows here")
+    parser.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                        help="a scene key for every run, e.g. initial_conditions.layers=8 (thin boxes at eta 1.487)")  # fmt: skip
     args = parser.parse_args()
     records = []
     for problem in args.problems:
@@ -43,6 +47,7 @@ def main() -> None:
             for eta in args.etas:
                 for level in chosen:
                     overrides = {**level, **ALL_SCHEMES[scheme], "hydro.eta": eta, "run.threads": args.threads}
+                    overrides.update(parse_override(text) for text in args.set)
                     simulation, seconds, _, _ = run_scene(SCENES / ladder.scene, overrides)
                     error = float(ladder.error(simulation))
                     neighbours = float(simulation.particles("neighbour_count")["neighbour_count"].mean())
