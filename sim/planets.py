@@ -69,6 +69,19 @@ class Profile:
     def M(self) -> float:
         return float(self.enclosed_mass[-1])
 
+    def path_internal_energy(self, density: np.ndarray, material_id: np.ndarray) -> np.ndarray:
+        """u [J/kg] on the temperature-density path of each particle's layer (by material
+        id) at its density [kg/m^3]: the profile's own (rho, u) in that layer, held at the
+        layer's end values beyond them."""
+        u = np.empty(len(density))
+        for material in np.unique(material_id):
+            rows, mine = self.material_id == material, material_id == material
+            if not rows.any():
+                raise ValueError(f"material {int(material)} is in no layer of this profile")
+            order = np.argsort(self.density[rows])
+            u[mine] = np.interp(density[mine], self.density[rows][order], self.internal_energy[rows][order])
+        return u
+
 
 @dataclass(frozen=True)
 class LayerSpec:

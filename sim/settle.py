@@ -40,7 +40,7 @@ def cache_folder() -> Path:
     return cache_root() / "settled"
 
 
-def cache_key(scene, role: str, body, crossings: float) -> str:
+def cache_key(scene, role: str, body, crossings: float, layer_path: bool = False) -> str:
     """Hash of the scene sections and the body's particles that decide the settled state."""
     h = hashlib.sha256()
     recipe = {
@@ -48,6 +48,7 @@ def cache_key(scene, role: str, body, crossings: float) -> str:
         "role": role,
         "crossings": crossings,
         "damping": DAMPING,
+        **({"energy": "layer_path"} if layer_path else {}),  # absent for kept u: the caches of before stay valid
         **{section: scene.values[section] for section in ("units", "hydro", "gravity", "timestep", "eos")},
         "run": {k: scene.run.__dict__[k] for k in ("backend", "precision", "device")},
     }
@@ -57,13 +58,15 @@ def cache_key(scene, role: str, body, crossings: float) -> str:
     return h.hexdigest()[:24]
 
 
-def settle_body(scene, role: str, body, radius: float, crossings: float):
+def settle_body(scene, role: str, body, radius: float, crossings: float, path_energy=None):
     """The body settled (from the cache when it is there), at rest in its centre-of-mass
-    frame, and lines for the run log."""
+    frame, and lines for the run log.  path_energy(density, material_id) -> u, in code
+    units, if given: after every step each particle takes that u (settle_energy =
+    "layer_path"); else each keeps its own."""
     from .initial_conditions import InitialConditions
     from .simulation import Simulation
 
-    path = cache_folder() / f"{role}_{cache_key(scene, role, body, crossings)}.hdf5"
+    path = cache_folder() / f"{role}_{cache_key(scene, role, body, crossings, path_energy is not None)}.hdf5"
     names = kept_arrays(scene)
     unreadable = []
     if path.is_file():
@@ -92,6 +95,10 @@ def settle_body(scene, role: str, body, radius: float, crossings: float):
     ) as bar:
         while simulation.time < end:
             report = simulation.step(min(simulation.dt, end - simulation.time))
+            if path_energy is not None:
+                state = simulation.backend.get_arrays("density", "material_id")
+                u = path_energy(state["density"], state["material_id"])
+                simulation.backend.set_arrays(internal_energy=u, internal_energy_predicted=u)
             bar.update(report.dt)
     p = simulation.particles(*names)
     weights = p["mass"] / p["mass"].sum()

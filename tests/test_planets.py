@@ -336,3 +336,36 @@ def test_a_cached_profile_is_the_solved_one_to_the_bit(rocky_earth, tmp_path, mo
     assert "from the cache" in cached_profile(layers, 1e5, 300.0).info[-1]  # rewritten
     cached_profile(layers, 2e5, 300.0)
     assert len(list((tmp_path / "profiles").glob("*.npz"))) == 2
+
+
+def test_settling_on_the_layer_paths(adiabatic_earth, tmp_path, monkeypatch):
+    """settle_energy = "layer_path": the path's u is the profile's own at the profile's
+    densities; a settled body's every particle has the u of its layer's path at its density
+    (kept u: not so, the particles moved), in a cache file of its own; a body from a file
+    has no layers, which the scene check says in one line."""
+    p = adiabatic_earth
+    assert np.array_equal(p.path_internal_energy(p.density, p.material_id), p.internal_energy)
+    monkeypatch.setenv("PLANETSIM_CACHE", str(tmp_path))
+    spread = {}
+    for mode in ("kept", "layer_path"):  # under REMIX, whose run starts from the settled density itself
+        changes = {
+            "initial_conditions.impactor": None, "initial_conditions.particles": 1000,
+            "initial_conditions.settle_crossings": 0.25, "initial_conditions.settle_energy": mode,
+            "run.precision": "f64", "hydro.scheme": "remix",
+        }  # fmt: skip
+        simulation = sim.Simulation(validate(rocky_scene(**changes)), log=lambda line: None)
+        units = simulation.units
+        target = simulation.scene.initial_conditions.target
+        profile = solve_profile(
+            layer_specs(target, units), target["surface_pressure_Pa"], target["surface_temperature_K"]
+        )
+        s = simulation.initial_conditions
+        on_path = profile.path_internal_energy(s.density * units.density_si, s.material_id) / units.specific_energy_si
+        spread[mode] = float(np.max(np.abs(s.internal_energy / on_path - 1.0)))
+    assert spread["layer_path"] < 1e-12 < 1e-3 < spread["kept"], spread
+    assert len(list((tmp_path / "settled").glob("target_*.hdf5"))) == 2
+    with pytest.raises(SceneError, match='settle_energy = "layer_path": initial_conditions.target comes from a file'):
+        validate(rocky_scene(**{
+            "initial_conditions.target": {"file": "body.hdf5"}, "initial_conditions.impactor": None,
+            "initial_conditions.settle_energy": "layer_path",
+        }))  # fmt: skip

@@ -86,6 +86,14 @@ SCHEMA = {
         "settle each built body alone before the impact for this many sound-crossing times (R / mean sound speed), u fixed and velocities damped; cached by the scene's hash; 0: no settling [1]",
         non_negative,
     ),
+    "settle_energy": Key(
+        "str",
+        "kept",
+        "u while settling: kept (each particle keeps the u it was built with) or layer_path (after every step each "
+        "particle takes the u of its layer's temperature-density path at its density: the layer's adiabat or "
+        "isotherm, so a particle that moved does not leave a hot or cold spot; built bodies only)",
+        choices=("kept", "layer_path"),
+    ),
 }
 
 
@@ -94,7 +102,8 @@ _settle = None  # how a body is settled: plugged in by use_settling
 
 def use_settling(settle) -> None:
     """Plug in how a built body is settled alone: ``settle(scene, role, body, radius,
-    crossings) -> (body, lines for the run log)``.  That runs a Simulation, a layer above the
+    crossings, path_energy) -> (body, lines for the run log)``, path_energy None or u(density,
+    material id) for settle_energy = "layer_path" (layer_path_energy).  That runs a Simulation, a layer above the
     problems (which it builds from), so it is handed down: sim/__init__.py, the package's
     composition root, plugs in sim.settle.settle_body before any scene is built."""
     global _settle
@@ -161,7 +170,8 @@ def build_bodies(scene, ic, rng) -> tuple[dict, list[str]]:
             if ic.settle_crossings > 0:
                 if _settle is None:
                     raise RuntimeError("initial_conditions.settle_crossings: no settling plugged in (use_settling)")
-                body, lines = _settle(scene, role, body, radius, ic.settle_crossings)
+                path = layer_path_energy(profile, units) if ic.settle_energy == "layer_path" else None
+                body, lines = _settle(scene, role, body, radius, ic.settle_crossings, path)
                 info += lines
         if spec["spin_period"] > 0:
             omega = 2.0 * math.pi / spec["spin_period"]
@@ -171,6 +181,16 @@ def build_bodies(scene, ic, rng) -> tuple[dict, list[str]]:
         body.body_id = np.full(body.n, index, np.int32)
         bodies[role] = (body, radius)
     return bodies, info
+
+
+def layer_path_energy(profile, units):
+    """u(density, material id) in code units on the profile's layer paths (settle_energy =
+    "layer_path")."""
+
+    def energy(density, material_id):
+        return profile.path_internal_energy(density * units.density_si, material_id) / units.specific_energy_si
+
+    return energy
 
 
 def build(scene, ic, eos, G, rng) -> InitialConditions:
@@ -240,6 +260,11 @@ def check(values) -> None:
         if not body["file"] and (body["layers"] == AUTO or body["mass"] == AUTO):
             missing = "layers" if body["layers"] == AUTO else "mass"
             raise SceneError(f"{path}.{missing}: required key is missing (or give {path}.file)")
+        if body["file"] and ic["settle_energy"] == "layer_path" and ic["settle_crossings"] > 0:
+            raise SceneError(
+                f'initial_conditions.settle_energy = "layer_path": {path} comes from a file, whose layers\' '
+                'temperature-density paths are not known; use "kept"'
+            )
 
 
 PROBLEM = Problem(
