@@ -29,6 +29,14 @@ Problems (planetsim's verification scenes, with hydro.scheme = "remix" and --eta
 - ``interface``: scenes/verify/interface.toml (Tillotson iron 100 and granite 101),
   --resolution = initial_conditions.resolution; error: r.m.s. P / P0 - 1 near the
   interfaces at t = 1 (sim/problems/interface.py, ``measures().rms``).
+- ``kh_planetary``: scenes/verify/kelvin_helmholtz_planetary.toml (SWIFT's Earth-like
+  Kelvin-Helmholtz, ANEOS Fe85Si15 400 between forsterite 402, SWIFT's tables being woma's
+  files), --resolution = initial_conditions.resolution (32: 9152 particles with the scene's 6
+  layers); to 0.8 tau_KH; error: the mode's growth rate d ln M / dt over 0.2-0.7 tau_KH in
+  units of linear theory's sigma (sim/problems/kelvin_helmholtz_planetary.py, ``growth``),
+  M taken every 0.05 tau_KH: planetsim's after every step (its ``AmplitudeSeries``),
+  SWIFT's from a snapshot every 0.05 tau_KH.  At eta 1.487 (SWIFT's own example) the scene
+  needs ``--set initial_conditions.layers=8`` (its thin-box check).
 
 What it does, in OUT (default out/remix_vs_swift/PROBLEM_R_eta):
 1. Builds planetsim's initial conditions of the scene and writes them as SWIFT's
@@ -43,11 +51,12 @@ What it does, in OUT (default out/remix_vs_swift/PROBLEM_R_eta):
 3. Runs SWIFT (``--hydro --threads=T``) and then planetsim on the same scene (taichi, the
    scene's f64, ``run.threads = T``), and computes both codes' error with planetsim's measure:
    SWIFT's through a small adapter (``SwiftRun``) that reads its last snapshot in planetsim's
-   id order.
+   id order (for kh_planetary, each of its snapshots in turn).
 
 Printed: a markdown table (problem, resolution, particles, eta, both errors, both wall
 times: SWIFT's as a process from start-up, planetsim's from building the simulation, Taichi's
-compilation included); ``--json`` writes the same as JSON.  SWIFT steps particles on
+compilation included), and for kh_planetary both codes' M / M(0) series; ``--json`` writes the
+same as JSON.  SWIFT steps particles on
 individual time steps in float32, planetsim's REMIX on global ones in float64.
 """
 
@@ -61,7 +70,9 @@ import shlex
 import shutil
 import subprocess
 import sys
+from collections.abc import Callable
 from pathlib import Path
+from typing import NamedTuple
 
 import h5py
 import numpy as np
@@ -72,6 +83,7 @@ from sim import eos as eos_module
 from sim import initial_conditions, pipeline
 from sim.eos.ideal_gas import IdealGas
 from sim.problems import interface, shock_tube, square
+from sim.problems import kelvin_helmholtz_planetary as kh
 from sim.report.runs import run_scene
 from sim.scene import load_scene
 from sim.snapshot import write_snapshot
@@ -92,19 +104,50 @@ def sod_levels(resolution: int) -> dict:
     return {"initial_conditions.spacing": spacing, "initial_conditions.width": 12 * spacing}
 
 
-PROBLEMS = {  # scene, its overrides at a resolution, the error of a finished run, what it measures
+class History(NamedTuple):
+    """A problem measured on its history rather than its end state: observer(scene) is called
+    on the initial state, after every step of planetsim's run and on every SWIFT snapshot
+    (its ``every``: the snapshots' spacing); t_end(scene) is the run's end; the problem's
+    error reads the observer."""
+
+    observer: Callable
+    t_end: Callable[..., float]
+
+
+KH_END = 0.8  # kh_planetary's end, in tau_KH
+
+
+def kh_tau(scene) -> float:
+    return 2.0 * math.pi / kh.bands(scene).growth_rate
+
+
+def kh_rate(series: kh.AmplitudeSeries) -> float:
+    return kh.growth(series.bands, series.times, series.amplitudes).rate
+
+
+PROBLEMS = {  # scene, its overrides at a resolution, the error of a finished run (or of a History's observer),
+    # what it measures, and the History where the error is of one
     "square": (
         "square.toml",
         lambda r: {"initial_conditions.resolution": r},
         lambda s: square.measures(s).pressure_scatter,
         "std(P / P0), t = 1",
+        None,
     ),
-    "sod": ("sod.toml", sod_levels, shock_tube.LADDER.error, "L1 density, 0.5 < x < 1.5, t = 0.2"),
+    "sod": ("sod.toml", sod_levels, shock_tube.LADDER.error, "L1 density, 0.5 < x < 1.5, t = 0.2", None),
     "interface": (
         "interface.toml",
         lambda r: {"initial_conditions.resolution": r},
         lambda s: interface.measures(s).rms,
         "r.m.s. P / P0 - 1 near the interfaces, t = 1",
+        None,
+    ),
+    "kh_planetary": (
+        "kelvin_helmholtz_planetary.toml",
+        lambda r: {"initial_conditions.resolution": r},
+        kh_rate,
+        f"growth rate of M over {kh.FIT_WINDOW[0]:g}-{kh.FIT_WINDOW[1]:g} tau_KH [sigma], to {KH_END:g} tau_KH",
+        History(lambda scene: kh.AmplitudeSeries(kh.bands(scene)), lambda scene: KH_END * kh_tau(scene)),
     ),
 }
 
@@ -179,17 +222,21 @@ def write_swift_ic(scene, path: Path) -> dict:
     }
 
 
-def swift_parameter_file(scene, ic_path: Path, box: np.ndarray, h_max: float, options: dict[str, str]) -> str:
+def swift_parameter_file(
+    scene, ic_path: Path, box: np.ndarray, h_max: float, options: dict[str, str], every: float | None = None
+) -> str:
     """SWIFT's parameter file for the scene from ic_path, in SWIFT's (tiled) box; SWIFT wants at least
-    3 x its aspect ratio top-level cells along the longest side."""
+    3 x its aspect ratio top-level cells along the longest side.  A snapshot at the end, or with
+    every, one every that from t = 0 on."""
     t_end = scene.run.t_end
+    snapshots = {"time_first": t_end, "delta_time": t_end} if every is None else {"time_first": 0, "delta_time": every}
     if scene.hydro.h_min > 0:
         print(f"  note: hydro.h_min = {scene.hydro.h_min:g} is not given to SWIFT", file=sys.stderr)
     sections = {
         "InternalUnitSystem": internal_units(ic_path),
         "InitialConditions": {"file_name": str(ic_path.resolve()), "periodic": 1},
         "TimeIntegration": {"time_begin": 0, "time_end": t_end, "dt_min": 1e-9 * t_end, "dt_max": t_end / 16},
-        "Snapshots": {"basename": "snapshot", "time_first": t_end, "delta_time": t_end},
+        "Snapshots": {"basename": "snapshot", **snapshots},
         "Statistics": {"time_first": 0, "delta_time": t_end / 4},
         "Restarts": {"enable": 0},
         "SPH": {
@@ -259,6 +306,12 @@ class SwiftRun:
         return out
 
 
+def history_of(series: kh.AmplitudeSeries) -> dict[str, list[float]]:
+    """t / tau_KH and M / M(0) of an amplitude series (for the JSON and the log)."""
+    g = kh.growth(series.bands, series.times, series.amplitudes)
+    return {"t_tau": [round(float(t), 4) for t in g.time], "M_over_M0": [round(float(m), 4) for m in g.amplitude]}
+
+
 # -- the comparison -----------------------------------------------------------------------------
 def arguments() -> argparse.Namespace:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
@@ -285,7 +338,7 @@ def arguments() -> argparse.Namespace:
 
 def main() -> None:
     args = arguments()
-    scene_file, levels, error, measure = PROBLEMS[args.problem]
+    scene_file, levels, error, measure, history = PROBLEMS[args.problem]
     overrides = {
         **levels(args.resolution),
         "hydro.scheme": "remix",
@@ -294,6 +347,10 @@ def main() -> None:
     }
     overrides = [f"{key}={json.dumps(value)}" for key, value in overrides.items()] + args.set
     scene = load_scene(SCENES / scene_file, overrides)
+    if history is not None:
+        overrides.append(f"run.t_end={json.dumps(history.t_end(scene))}")
+        scene = load_scene(SCENES / scene_file, overrides)
+    every = history.observer(scene).every if history is not None else None
     out = (args.out or ROOT / "out/remix_vs_swift" / f"{args.problem}_{args.resolution}_{args.eta:g}").resolve()
     swift_folder = out / "swift"
     reuse = args.reuse_swift and any(swift_folder.glob("snapshot_*.hdf5"))
@@ -306,7 +363,7 @@ def main() -> None:
     state = write_swift_ic(scene, ic_path)
     configuration = check_build(args.swift, scene, state["material_id"])
     options = dict(option.split("=", 1) for option in args.swift_set)
-    parameters = swift_parameter_file(scene, ic_path, state["swift_box"], state["h_max"], options)
+    parameters = swift_parameter_file(scene, ic_path, state["swift_box"], state["h_max"], options, every)
     copies = int(np.prod(state["copies"]))
     print(f"  SWIFT: {state['n'] * copies} particles ({state['copies']} copies of the box)", file=sys.stderr)
     if reuse:
@@ -320,22 +377,32 @@ def main() -> None:
         swift_wall = timed([binary, "--hydro", f"--threads={args.threads}", "swift.yml"], swift_folder,
                            swift_folder / "swift.log")  # fmt: skip
     swift = SwiftRun(last_snapshot(swift_folder, "snapshot_*.hdf5"), scene, state["n"], state["box"])
+    measured = swift
+    if history is not None:  # every snapshot in turn
+        measured = history.observer(scene)
+        for snapshot in sorted(swift_folder.glob("snapshot_*.hdf5")):
+            measured(SwiftRun(snapshot, scene, state["n"], state["box"]))
     result = {
         "problem": args.problem, "resolution": args.resolution, "particles": state["n"], "eta": args.eta,
-        "measure": measure, "swift_error": float(error(swift)), "swift_wall_s": swift_wall,
+        "measure": measure, "swift_error": float(error(measured)), "swift_wall_s": swift_wall,
         "swift_time": swift.time, "swift_copies": state["copies"], "swift_particles": state["n"] * copies,
         "threads": args.threads,
     }  # fmt: skip
+    if history is not None:
+        result["swift_history"] = history_of(measured)
     if not args.skip_planetsim:
         print("  planetsim", file=sys.stderr)
-        simulation, seconds, _, _ = run_scene(SCENES / scene_file, overrides)
+        observer = history.observer(scene) if history is not None else None
+        simulation, seconds, _, _ = run_scene(SCENES / scene_file, overrides, observe=observer)
         start = simulation.initial_conditions
         if simulation.n != state["n"] or not np.array_equal(start.position, state["position"]):
             raise SystemExit("planetsim's initial state is not the one given to SWIFT (its first copy)")
         result.update(
-            planetsim_error=float(error(simulation)), planetsim_wall_s=seconds, planetsim_time=simulation.time,
-            planetsim_steps=simulation.step_count,
+            planetsim_error=float(error(simulation if observer is None else observer)), planetsim_wall_s=seconds,
+            planetsim_time=simulation.time, planetsim_steps=simulation.step_count,
         )  # fmt: skip
+        if observer is not None:
+            result["planetsim_history"] = history_of(observer)
 
     print(f"{measure}; {args.threads} thread(s) each; {machine()}, commit {commit()}\n")
     columns = ["problem", "resolution", "particles", "eta", "planetsim REMIX", "SWIFT REMIX", "planetsim wall [s]",
@@ -348,6 +415,11 @@ def main() -> None:
     row = [args.problem, str(args.resolution), particles, f"{args.eta:g}", shown("planetsim_error", ".4f"),
            shown("swift_error", ".4f"), shown("planetsim_wall_s", ".1f"), shown("swift_wall_s", ".1f")]  # fmt: skip
     print(markdown_table(columns, [row]))
+    for code in ("planetsim", "swift"):
+        if f"{code}_history" in result:
+            shown_history = result[f"{code}_history"]
+            pairs = ", ".join(f"{t:.2f}: {m:.3f}" for t, m in zip(shown_history["t_tau"], shown_history["M_over_M0"]))
+            print(f"\n{code} M / M(0) at t / tau_KH = {pairs}")
     if args.json:
         settings = {"planetsim_settings": overrides, "swift_settings": options, "swift_configuration": configuration,
                     "machine": machine(), "commit": commit()}  # fmt: skip

@@ -53,6 +53,8 @@ from common import ROOT, commit, machine, markdown_table  # (common puts the sim
 
 from sim.analyse import analyse_snapshot_file
 from sim.campaign.tasks import toml_value
+from sim.eos.materials import MATERIALS
+from sim.eos.woma_data import table_path
 from sim.scene import load_scene, read_toml
 
 ROCKY = ROOT / "scenes/rocky_impact.toml"
@@ -78,6 +80,8 @@ SWIFT_MATERIALS = {  # material id -> SWIFT's EoS flag (the closed forms: no tab
     103: "planetary_use_Til_basalt",
     104: "planetary_use_Til_ice",
 }
+SWIFT_TABLES = {400: "ANEOS_forsterite", 401: "ANEOS_iron", 402: "ANEOS_Fe85Si15"}
+"""material id -> SWIFT's name of a tabulated material; its table file is woma's (the same file)."""
 CHECKED_EVERY = 100  # --enable-gravity-force-checks=100: the particles whose ID is a multiple of this
 
 
@@ -130,17 +134,26 @@ def internal_units(snapshot: Path) -> dict[str, float]:
     }  # fmt: skip
 
 
-def swift_eos(snapshot: Path) -> dict[str, int]:
-    """SWIFT's EoS section: the flag of each material in the snapshot (closed forms only)."""
+def swift_eos(snapshot: Path) -> dict[str, int | str]:
+    """SWIFT's EoS section: the flag of each material in the snapshot (the closed forms, and
+    the ANEOS tables, pointed at woma's files)."""
     with h5py.File(snapshot) as f:
         materials = sorted(int(m) for m in np.unique(f["PartType0/MaterialIDs"][()]))
-    unknown = [m for m in materials if m not in SWIFT_MATERIALS]
+    unknown = [m for m in materials if m not in SWIFT_MATERIALS and m not in SWIFT_TABLES]
     if unknown:
         raise SystemExit(
-            f"material ids {unknown}: the SWIFT comparisons give SWIFT closed-form materials only "
-            f"({sorted(SWIFT_MATERIALS)})"
+            f"material ids {unknown}: the SWIFT comparisons give SWIFT closed-form materials and ANEOS only "
+            f"({sorted(SWIFT_MATERIALS)}, {sorted(SWIFT_TABLES)})"
         )
-    return {SWIFT_MATERIALS[m]: 1 for m in materials}
+    section: dict[str, int | str] = {}
+    for m in materials:
+        if m in SWIFT_TABLES:
+            name = SWIFT_TABLES[m]
+            section[f"planetary_use_{name}"] = 1
+            section[f"planetary_{name}_table_file"] = str(table_path(MATERIALS[m]))
+        else:
+            section[SWIFT_MATERIALS[m]] = 1
+    return section
 
 
 def parameter_text(sections: dict[str, dict], options: dict[str, str]) -> str:
