@@ -81,6 +81,18 @@ def test_growth_rate_in_units_of_linear_theory(state):
     assert np.isnan(growth(b, t[:3], np.ones(3)).rate)
 
 
+def test_growth_takes_a_sample_a_step_late_as_its_time(state):
+    """A run's samples come at the first step after each 0.05 tau_KH (0.701 for 0.7): they fit
+    over the same samples as a snapshot series at the exact times (0.7 included)."""
+    _, b, _ = state
+    tau = 2.0 * np.pi / b.growth_rate
+    t = np.linspace(0.0, 0.8, 17) * tau
+    m = 0.02 * np.exp(b.growth_rate * t) * (1.0 + 0.3 * np.sin(7.0 * t / tau))  # not a pure exponential
+    late = t + np.where(t > 0, 0.001 * tau, 0.0)
+    assert growth(b, late, m).rate == pytest.approx(growth(b, t, m).rate, rel=1e-2)
+    assert growth(b, t, m).rate != pytest.approx(growth(b, t[:-3], m[:-3]).rate, rel=1e-2)  # 0.7 matters here
+
+
 @pytest.mark.parametrize(
     ("override", "message"),
     [

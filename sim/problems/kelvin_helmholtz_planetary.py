@@ -272,11 +272,14 @@ class Growth(NamedTuple):
 
 def growth(b: Bands, times, amplitudes, window=FIT_WINDOW) -> Growth:
     """M / M(0) against t / tau_KH and the fitted rate over window in units of sigma (NaN
-    where the run holds fewer than two times in it)."""
+    where the run holds fewer than two times in it).  A sample counts as in the window when
+    it is within a quarter of the samples' spacing of it: AmplitudeSeries takes each at the
+    first step at or after its time, so a run's 0.7 tau_KH is 0.701 and a snapshot's 0.7."""
     tau = 2.0 * np.pi / b.growth_rate
     t = np.asarray(times, dtype=np.float64) / tau
     m = np.asarray(amplitudes, dtype=np.float64) / amplitudes[0]
-    inside = (t >= window[0] - 1e-9) & (t <= window[1] + 1e-9)
+    slack = 0.25 * float(np.median(np.diff(t))) if len(t) > 1 else 0.0
+    inside = (t >= window[0] - slack) & (t <= window[1] + slack)
     rate = float(np.polyfit(t[inside], np.log(m[inside]), 1)[0]) / (2.0 * np.pi) if inside.sum() >= 2 else np.nan
     return Growth(t, m, rate)
 
