@@ -55,8 +55,9 @@ What it does, in OUT (default out/remix_vs_swift/PROBLEM_R_eta):
 
 Printed: a markdown table (problem, resolution, particles, eta, both errors, both wall
 times: SWIFT's as a process from start-up, planetsim's from building the simulation, Taichi's
-compilation included), and for kh_planetary both codes' M / M(0) series; ``--json`` writes the
-same as JSON.  SWIFT steps particles on
+compilation included), and for kh_planetary both codes' M / M(0) series and SWIFT's rate in
+each copy of its tiled box (identical at the start: their spread is how far rounding alone
+moves the measure); ``--json`` writes the same as JSON.  SWIFT steps particles on
 individual time steps in float32, planetsim's REMIX on global ones in float64.
 """
 
@@ -253,7 +254,8 @@ def swift_parameter_file(
 class SwiftRun:
     """What the problems' measures read of a finished simulation (``scene``, ``n``, ``time``,
     ``particles(*names)`` in planetsim's id order), from SWIFT's last snapshot: the first copy's
-    particles (SWIFT IDs 1 ... n), positions wrapped into planetsim's box."""
+    particles (SWIFT IDs 1 ... n; copy k's: k n + 1 ... (k + 1) n), positions wrapped into
+    planetsim's box."""
 
     DATASETS = {
         "position": "Coordinates", "velocity": "Velocities", "density": "Densities", "pressure": "Pressures",
@@ -261,15 +263,15 @@ class SwiftRun:
         "smoothing_length": "SmoothingLengths",
     }  # fmt: skip
 
-    def __init__(self, snapshot: Path, scene, n: int, box: np.ndarray):
+    def __init__(self, snapshot: Path, scene, n: int, box: np.ndarray, copy: int = 0):
         self.scene, self.n, self.box = scene, n, box
         self.units = Units.from_scene(scene.units)
         with h5py.File(snapshot) as f:
             self.time = float(np.atleast_1d(f["Header"].attrs["Time"])[0])
-            ids = f["PartType0/ParticleIDs"][()].astype(np.int64).ravel()
-            mine = np.flatnonzero(ids <= n)
+            ids = f["PartType0/ParticleIDs"][()].astype(np.int64).ravel() - copy * n
+            mine = np.flatnonzero((ids >= 1) & (ids <= n))
             if len(mine) != n or not np.array_equal(np.sort(ids[mine]), np.arange(1, n + 1)):
-                raise SystemExit(f"{snapshot}: IDs 1 ... {n} are not all there (SWIFT lost particles?)")
+                raise SystemExit(f"{snapshot}: copy {copy}'s IDs are not all there (SWIFT lost particles?)")
             order = mine[np.argsort(ids[mine])]
             self._data = {name: np.asarray(f["PartType0/" + key][()])[order] for name, key in self.DATASETS.items()}
         self._data["position"] = np.mod(self._data["position"].astype(np.float64), box)
@@ -377,11 +379,14 @@ def main() -> None:
         swift_wall = timed([binary, "--hydro", f"--threads={args.threads}", "swift.yml"], swift_folder,
                            swift_folder / "swift.log")  # fmt: skip
     swift = SwiftRun(last_snapshot(swift_folder, "snapshot_*.hdf5"), scene, state["n"], state["box"])
-    measured = swift
-    if history is not None:  # every snapshot in turn
-        measured = history.observer(scene)
-        for snapshot in sorted(swift_folder.glob("snapshot_*.hdf5")):
-            measured(SwiftRun(snapshot, scene, state["n"], state["box"]))
+    measured, copy_errors = swift, []
+    if history is not None:  # every snapshot in turn, of each copy (the copies' spread: how chaotic the measure is)
+        for copy in range(copies):
+            observer = history.observer(scene)
+            for snapshot in sorted(swift_folder.glob("snapshot_*.hdf5")):
+                observer(SwiftRun(snapshot, scene, state["n"], state["box"], copy))
+            measured = observer if copy == 0 else measured
+            copy_errors.append(float(error(observer)))
     result = {
         "problem": args.problem, "resolution": args.resolution, "particles": state["n"], "eta": args.eta,
         "measure": measure, "swift_error": float(error(measured)), "swift_wall_s": swift_wall,
@@ -390,6 +395,7 @@ def main() -> None:
     }  # fmt: skip
     if history is not None:
         result["swift_history"] = history_of(measured)
+        result["swift_copy_errors"] = copy_errors
     if not args.skip_planetsim:
         print("  planetsim", file=sys.stderr)
         observer = history.observer(scene) if history is not None else None
@@ -420,6 +426,8 @@ def main() -> None:
             shown_history = result[f"{code}_history"]
             pairs = ", ".join(f"{t:.2f}: {m:.3f}" for t, m in zip(shown_history["t_tau"], shown_history["M_over_M0"]))
             print(f"\n{code} M / M(0) at t / tau_KH = {pairs}")
+    if len(result.get("swift_copy_errors", [])) > 1:
+        print(f"\nSWIFT's error in each copy of the box: {', '.join(f'{e:.4f}' for e in result['swift_copy_errors'])}")
     if args.json:
         settings = {"planetsim_settings": overrides, "swift_settings": options, "swift_configuration": configuration,
                     "machine": machine(), "commit": commit()}  # fmt: skip
