@@ -17,7 +17,7 @@ import json
 import numpy as np
 from common import ROOT, commit, log, machine, print_table
 
-from sim.planets import layer_specs, solve_profile
+from sim.planets import layer_specs, radius_offsets, solve_profile
 from sim.scene import apply_overrides, read_toml, validate
 from sim.simulation import Simulation
 
@@ -25,14 +25,8 @@ FRACTIONS = np.array([0.9, 0.99, 0.999])
 
 
 def offsets(simulation, profile) -> np.ndarray:
-    """The radii enclosing FRACTIONS of the mass about the centre of mass, less the
-    profile's, in units of its radius."""
     p = simulation.particles("position", "mass")
-    weights = p["mass"] / p["mass"].sum()
-    r = np.linalg.norm(p["position"] - weights @ p["position"], axis=1) * simulation.units.length_m
-    order = np.argsort(r)
-    measured = r[order][np.searchsorted(np.cumsum(weights[order]), FRACTIONS)]
-    return (measured - np.interp(FRACTIONS, profile.enclosed_mass / profile.M, profile.radius)) / profile.R
+    return radius_offsets(profile, p["position"] * simulation.units.length_m, p["mass"], FRACTIONS)
 
 
 def main() -> None:

@@ -305,6 +305,18 @@ def solve_profile(layers: list[LayerSpec], P_s: float, T_s: float, G: float = G_
     )
 
 
+def radius_offsets(profile: Profile, position: np.ndarray, mass: np.ndarray, fractions) -> np.ndarray:
+    """The radii enclosing the given fractions of a body's mass about its centre of mass
+    (positions in m, masses in any unit), less the profile's, in units of its radius: how
+    far a built or settled body's surface sits from its hydrostatic profile's."""
+    weights = mass / mass.sum()
+    r = np.linalg.norm(position - weights @ position, axis=1)
+    order = np.argsort(r)
+    fractions = np.asarray(fractions, dtype=np.float64)
+    measured = r[order][np.searchsorted(np.cumsum(weights[order]), fractions)]
+    return (measured - np.interp(fractions, profile.enclosed_mass / profile.M, profile.radius)) / profile.R
+
+
 PROFILE_ARRAYS = ("radius", "enclosed_mass", "density", "pressure", "internal_energy", "temperature", "material_id")
 
 

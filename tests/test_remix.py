@@ -162,15 +162,10 @@ def test_interface_at_rest_keeps_its_pressure():
 def surface_radii(simulation, profile) -> np.ndarray:
     """The radii enclosing 99% and 99.9% of the body's mass, less the hydrostatic
     profile's, in units of its radius."""
+    from sim.planets import radius_offsets
+
     p = simulation.particles("position", "mass")
-    weights = p["mass"] / p["mass"].sum()
-    r = np.linalg.norm(p["position"] - weights @ p["position"], axis=1) * simulation.units.length_m
-    order = np.argsort(r)
-    enclosed = np.cumsum(weights[order])
-    fractions = np.array([0.99, 0.999])
-    measured = r[order][np.searchsorted(enclosed, fractions)]
-    expected = np.interp(fractions, profile.enclosed_mass / profile.M, profile.radius)
-    return (measured - expected) / profile.R
+    return radius_offsets(profile, p["position"] * simulation.units.length_m, p["mass"], [0.99, 0.999])
 
 
 def test_a_settled_planet_keeps_its_surface_closer_to_its_profile(tmp_path, monkeypatch):
