@@ -20,9 +20,9 @@ def backend(request) -> str:
 
 @pytest.fixture(params=FAST_BACKENDS[:1])
 def primary_backend(request) -> str:
-    """The backend of the longest physics runs: the first fast one (Taichi).  The others
-    are held to it stage by stage, to rounding, on the same scenes (tests/test_crosscheck.py),
-    so the same run on them would check the same numbers again at minutes each."""
+    """The backend of the verification runs against an answer: the first fast one (Taichi).
+    The others are held to it stage by stage, to rounding, on the same scenes
+    (tests/test_crosscheck.py), so the same run on them would check the same numbers again."""
     return request.param
 
 

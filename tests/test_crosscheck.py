@@ -29,19 +29,45 @@ SOD = {"initial_conditions.spacing": 0.025, "initial_conditions.width": 0.15}
         ("scenes/impact.toml", {**IMPACT, "run.precision": "f32", "hydro.h_tolerance": 1e-6}, 10, 1e-5, 1e-4),
         ("scenes/toy_star.toml", {"initial_conditions.particles": 1000}, 20, 1e-10, 1e-8),
         ("scenes/rocky_impact.toml", {**ROCKY, "run.precision": "f64"}, 10, 1e-10, 1e-8),
-        # the scenes of the long verification runs, which run on the first backend alone
-        # (tests/conftest.py, primary_backend): periodic boxes, shocks, a vortex, a shear layer
+        # the scenes of the verification runs, which run on the first backend alone
+        # (tests/conftest.py, primary_backend): periodic boxes, shocks, a vortex, a shear
+        # layer, two materials, self-gravity
         ("scenes/verify/sod.toml", SOD, 20, 1e-10, 1e-8),
         ("scenes/verify/noh.toml", {"initial_conditions.spacing": 0.125}, 20, 1e-10, 1e-8),
         ("scenes/verify/gresho.toml", {"initial_conditions.resolution": 16}, 20, 1e-10, 1e-8),
         ("scenes/verify/kelvin_helmholtz.toml", {"initial_conditions.resolution": 16}, 20, 1e-10, 1e-8),
+        ("scenes/verify/sedov.toml", {"initial_conditions.resolution": 10}, 20, 1e-10, 1e-8),
+        ("scenes/verify/square.toml", {"initial_conditions.resolution": 12}, 20, 1e-10, 1e-8),
+        ("scenes/verify/interface.toml", {"initial_conditions.resolution": 6}, 20, 1e-10, 1e-8),
+        ("scenes/verify/polytrope.toml", {"initial_conditions.particles": 1000}, 20, 1e-10, 1e-8),
+        ("scenes/verify/plummer.toml", {"initial_conditions.particles": 1000}, 20, 1e-10, 1e-8),
+        ("scenes/verify/kepler.toml", {}, 100, 1e-10, 1e-8),
     ],
-    ids=["impact-f64", "impact-f32", "toy_star-f64", "rocky-f64", "sod-f64", "noh-f64", "gresho-f64", "kh-f64"],
+    ids=[
+        "impact-f64",
+        "impact-f32",
+        "toy_star-f64",
+        "rocky-f64",
+        "sod-f64",
+        "noh-f64",
+        "gresho-f64",
+        "kh-f64",
+        "sedov-f64",
+        "square-f64",
+        "interface-f64",
+        "polytrope-f64",
+        "plummer-f64",
+        "kepler-f64",
+    ],
 )
 def test_backends_agree_stage_by_stage(scene_file, overrides, steps, bound, step_bound):
     scene = sim.load_scene(scene_file, overrides)
     initial, final = crosscheck(scene, FAST_BACKENDS[:2], steps)
-    assert {d.quantity for d in initial} >= {"density", "SPH acceleration", "du/dt"}
+    compared = {d.quantity for d in initial}
+    if scene.hydro.enabled:
+        assert compared >= {"density", "SPH acceleration", "du/dt"}
+    if scene.gravity.enabled:
+        assert "gravity acceleration" in compared
     for d in initial:
         assert d.max_relative <= bound, d
     for d in final:

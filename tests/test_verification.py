@@ -1,8 +1,10 @@
 """Small, fast versions of the verification problems (scenes/verify/), each against its
 analytic or exact answer.  Every bound is the figure measured with the Taichi backend at
 this size, widened by the stated margin; the full-size runs belong to the report.  The
-longest runs take ``primary_backend`` (Taichi alone): tests/test_crosscheck.py holds Warp to
-Taichi, stage by stage and to rounding, on their scenes."""
+runs against an answer take ``primary_backend`` (Taichi alone): tests/test_crosscheck.py
+holds Warp to Taichi, stage by stage and to rounding, on their scenes.  What a backend's own
+kernels could break, energy conservation (Evrard's collapse here, tests/test_conservation.py),
+runs on every backend."""
 
 from __future__ import annotations
 
@@ -67,11 +69,11 @@ def test_sedov_refined_peak():
     assert sedov.refined_peak(centres, centres) == centres[-1]
 
 
-def test_sedov_blast_radius(backend):
+def test_sedov_blast_radius(primary_backend):
     """Peak of the radial density profile at t = 0.05, 8000 particles: measured 0.33 against
     r_s = 0.347 (5% inside, the shock is two smoothing lengths wide); asserted within 10%.
     Energy: measured |dE/E| 1.2e-3, asserted 5e-3."""
-    simulation, _, _, energy = run("scenes/verify/sedov.toml", backend, {"initial_conditions.resolution": 20})
+    simulation, _, _, energy = run("scenes/verify/sedov.toml", primary_backend, {"initial_conditions.resolution": 20})
     assert sedov.blast_profile(simulation, 25).error < 0.10
     assert energy < 5e-3
 
@@ -97,7 +99,7 @@ def test_noh_implosion(primary_backend):
     assert energy < 1e-3
 
 
-def test_square_stays_near_pressure_equilibrium(backend):
+def test_square_stays_near_pressure_equilibrium(primary_backend):
     """Square test, 11 096 particles (resolution 20: a cube of 16^3 at density 4.096 in a
     unit box of 20^3 - 10^3 at density 1, P0 = 2.5) to t = 0.5, one sound crossing of the
     cube.  Measured: std(P/P0) 0.141 at t = 0 and 0.131 at t = 0.5; within two spacings of
@@ -107,7 +109,7 @@ def test_square_stays_near_pressure_equilibrium(backend):
     v/c 0.5 (a static problem), escaped 0.3 and corner loss 0.95 (the cube not torn up),
     |dE/E| 1e-4 and momentum to rounding."""
     simulation, _, end, energy = run(
-        "scenes/verify/square.toml", backend, {"initial_conditions.resolution": 20, "run.t_end": 0.5}
+        "scenes/verify/square.toml", primary_backend, {"initial_conditions.resolution": 20, "run.t_end": 0.5}
     )
     m = square.measures(simulation)
     assert m.pressure_scatter < 0.2
@@ -118,7 +120,7 @@ def test_square_stays_near_pressure_equilibrium(backend):
     assert max(abs(end[k]) for k in ("p_x", "p_y", "p_z")) < 1e-10
 
 
-def test_interface_between_materials_in_pressure_equilibrium(backend):
+def test_interface_between_materials_in_pressure_equilibrium(primary_backend):
     """Tillotson iron (10 particles across) against granite (7 across, 2675 kg/m^3) at
     10 GPa, 2686 particles, to t = 1 (1.3 sound crossings of the granite slab).  Measured:
     within two h of the interfaces P/P0 - 1 r.m.s. 0.61 at t = 0 (iron's first plane at the
@@ -129,7 +131,7 @@ def test_interface_between_materials_in_pressure_equilibrium(backend):
     v/c 0.2, the gap within half a spacing, under 1% crossed (by under a spacing), width 2,
     |dE/E| 1e-4 and momentum to rounding."""
     simulation, _, end, energy = run(
-        "scenes/verify/interface.toml", backend, {"initial_conditions.resolution": 10, "run.t_end": 1.0}
+        "scenes/verify/interface.toml", primary_backend, {"initial_conditions.resolution": 10, "run.t_end": 1.0}
     )
     m = interface.measures(simulation)
     assert m.rms < 0.45 and m.max < 0.9
@@ -152,21 +154,21 @@ def test_evrard_collapse_conserves_energy(backend):
     assert energy < 5e-3
 
 
-def test_polytrope_holds_hydrostatic_equilibrium(backend):
+def test_polytrope_holds_hydrostatic_equilibrium(primary_backend):
     """n = 1 polytrope, 2000 particles, t = 3 (three sound-crossing times): L1 density error
     inside 0.8 R measured 0.07 and r.m.s. speed 0.03 c_centre; asserted 0.1 and 0.06."""
     simulation, *_ = run(
-        "scenes/verify/polytrope.toml", backend, {"initial_conditions.particles": 2000, "run.t_end": 3.0}
+        "scenes/verify/polytrope.toml", primary_backend, {"initial_conditions.particles": 2000, "run.t_end": 3.0}
     )
     assert polytrope.density_error(simulation) < 0.1
     assert polytrope.rms_speed(simulation) < 0.06
 
 
-def test_plummer_sphere_stays_virialised(backend):
+def test_plummer_sphere_stays_virialised(primary_backend):
     """2000 particles, gravity only, to t = 3: virial ratio 2 E_kin/|E_pot| stays within 0.05
     of its start (measured 0.994 -> 0.989 at 5000 particles, t = 5), |dE/E| < 1e-3."""
     simulation, start, end, energy = run(
-        "scenes/verify/plummer.toml", backend, {"initial_conditions.particles": 2000, "run.t_end": 3.0}
+        "scenes/verify/plummer.toml", primary_backend, {"initial_conditions.particles": 2000, "run.t_end": 3.0}
     )
     assert "grid" not in simulation.stages and "tree" in simulation.stages
     ratio = [plummer.virial_ratio(d) for d in (start, end)]
@@ -174,13 +176,13 @@ def test_plummer_sphere_stays_virialised(backend):
     assert energy < 1e-3
 
 
-def test_kepler_orbit_drift_per_orbit(backend):
+def test_kepler_orbit_drift_per_orbit(primary_backend):
     """Two bodies, e = 0.5, 628 steps per orbit (dt_max = 0.01), four orbits.  Leapfrog keeps
     a shadow energy: the error oscillates within an orbit (measured at most 2.7e-4, at
     pericentre) but its orbit average drifts by 1e-11 per orbit.  Asserted: 5e-4, 1e-9
     per orbit, and angular momentum to rounding (1e-12; measured 4e-15)."""
     period = 2.0 * math.pi / math.sqrt(1.001)  # a = 1, G (M + m) = 1.001
-    scene = sim.load_scene("scenes/verify/kepler.toml", {"run.backend": backend})
+    scene = sim.load_scene("scenes/verify/kepler.toml", {"run.primary_backend": primary_backend})
     simulation = sim.Simulation(scene)
     start = simulation.diagnostics()
     energy, time, spin = [], [], []
