@@ -42,6 +42,13 @@ SOD = {"initial_conditions.spacing": 0.025, "initial_conditions.width": 0.15}
         ("scenes/verify/polytrope.toml", {"initial_conditions.particles": 1000}, 20, 1e-10, 1e-8),
         ("scenes/verify/plummer.toml", {"initial_conditions.particles": 1000}, 20, 1e-10, 1e-8),
         ("scenes/verify/kepler.toml", {}, 100, 1e-10, 1e-8),
+        (
+            "scenes/stress/mach_1000.toml",
+            {"initial_conditions.spacing": 0.05, "initial_conditions.width": 0.6},
+            20,
+            1e-10,
+            1e-8,
+        ),
     ],
     ids=[
         "impact-f64",
@@ -58,6 +65,7 @@ SOD = {"initial_conditions.spacing": 0.025, "initial_conditions.width": 0.15}
         "polytrope-f64",
         "plummer-f64",
         "kepler-f64",
+        "mach_1000-f64",
     ],
 )
 def test_backends_agree_stage_by_stage(scene_file, overrides, steps, bound, step_bound):

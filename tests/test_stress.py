@@ -39,13 +39,15 @@ def test_stress_case(backend, case):
     assert result["interactions"] < 1300.0
 
 
-def test_strong_shock_jump_conditions(backend):
+def test_strong_shock_jump_conditions(primary_backend):
     """Streams at +-1 into each other, Mach 800, at full size (spacing 0.025; at 0.05 the
-    shocked layer is only four particles thick): behind the two shocks, which stand 0.1
-    either side of x = 1 at t = 0.3, the gas is at rest with u = v^2 / 2 = 0.5 and density
-    (gamma + 1)/(gamma - 1) = 4.  Measured with Taichi: 4.12, 0.486 and a residual mean
-    speed of 0.08 (post-shock ringing, 8% of the inflow speed)."""
-    simulation = run_case("mach_1000", backend)["simulation"]
+        shocked layer is only four particles thick): behind the two shocks, which stand 0.1
+        either side of x = 1 at t = 0.3, the gas is at rest with u = v^2 / 2 = 0.5 and density
+        (gamma + 1)/(gamma - 1) = 4.  Measured with Taichi: 4.12, 0.486 and a residual mean
+        speed of 0.08 (post-shock ringing, 8% of the inflow speed).  On Taichi alone: the case's
+    stability runs on every backend above, and tests/test_crosscheck.py holds Warp to Taichi on
+    this scene."""
+    simulation = run_case("mach_1000", primary_backend)["simulation"]
     p = simulation.particles("position", "density", "internal_energy", "velocity")
     shocked = np.abs(p["position"][:, 0] - 1.0) < 0.05
     assert np.mean(p["density"][shocked]) == pytest.approx(4.0, rel=0.05)
