@@ -182,7 +182,7 @@ def test_kepler_orbit_drift_per_orbit(primary_backend):
     pericentre) but its orbit average drifts by 1e-11 per orbit.  Asserted: 5e-4, 1e-9
     per orbit, and angular momentum to rounding (1e-12; measured 4e-15)."""
     period = 2.0 * math.pi / math.sqrt(1.001)  # a = 1, G (M + m) = 1.001
-    scene = sim.load_scene("scenes/verify/kepler.toml", {"run.primary_backend": primary_backend})
+    scene = sim.load_scene("scenes/verify/kepler.toml", {"run.backend": primary_backend})
     simulation = sim.Simulation(scene)
     start = simulation.diagnostics()
     energy, time, spin = [], [], []
