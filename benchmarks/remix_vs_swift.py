@@ -118,6 +118,11 @@ class History(NamedTuple):
 KH_END = 0.8  # kh_planetary's end, in tau_KH
 
 
+def by_resolution(resolution: int) -> dict:
+    """The overrides of a problem whose --resolution is initial_conditions.resolution."""
+    return {"initial_conditions.resolution": resolution}
+
+
 def kh_tau(scene) -> float:
     return 2.0 * math.pi / kh.bands(scene).growth_rate
 
@@ -130,7 +135,7 @@ PROBLEMS = {  # scene, its overrides at a resolution, the error of a finished ru
     # what it measures, and the History where the error is of one
     "square": (
         "square.toml",
-        lambda r: {"initial_conditions.resolution": r},
+        by_resolution,
         lambda s: square.measures(s).pressure_scatter,
         "std(P / P0), t = 1",
         None,
@@ -138,14 +143,14 @@ PROBLEMS = {  # scene, its overrides at a resolution, the error of a finished ru
     "sod": ("sod.toml", sod_levels, shock_tube.LADDER.error, "L1 density, 0.5 < x < 1.5, t = 0.2", None),
     "interface": (
         "interface.toml",
-        lambda r: {"initial_conditions.resolution": r},
+        by_resolution,
         lambda s: interface.measures(s).rms,
         "r.m.s. P / P0 - 1 near the interfaces, t = 1",
         None,
     ),
     "kh_planetary": (
         "kelvin_helmholtz_planetary.toml",
-        lambda r: {"initial_conditions.resolution": r},
+        by_resolution,
         kh_rate,
         f"growth rate of M over {kh.FIT_WINDOW[0]:g}-{kh.FIT_WINDOW[1]:g} tau_KH [sigma], to {KH_END:g} tau_KH",
         History(lambda scene: kh.AmplitudeSeries(kh.bands(scene)), lambda scene: KH_END * kh_tau(scene)),
