@@ -3,6 +3,7 @@
     python benchmarks/step.py                      # 1e5 and 1e6 particles, f32, 3 steps each
     python benchmarks/step.py --n 1000000 --json   # one JSON object per size
     python benchmarks/step.py --scene scenes/rocky_impact.toml --n 100000
+    python benchmarks/step.py --scene scenes/verify/interface.toml --n 0 --set initial_conditions.resolution=20
 
 Stages follow the paper's categories: grid initialisation (sort + grid), density, the
 equation of state, tree build, gravity, SPH forces, integration, plus logging (diagnostics,
@@ -62,7 +63,7 @@ def benchmark(
 ) -> dict:  # fmt: skip
     """record=False leaves out the Rerun frame of each step (for machines without rerun-sdk)."""
     scene = sim.load_scene(scene_path, [
-        f"initial_conditions.particles={n}", f"run.precision={precision}", f"run.backend={backend}", f"run.threads={threads}", *overrides,
+        *([f"initial_conditions.particles={n}"] if n else []), f"run.precision={precision}", f"run.backend={backend}", f"run.threads={threads}", *overrides,
     ])  # fmt: skip
     started = time.perf_counter()
     simulation = sim.Simulation(scene)
@@ -71,6 +72,7 @@ def benchmark(
     simulation.step()  # warm-up: kernels compiled, tables sized
     first_step = time.perf_counter() - start
     to_first_step = process_age_s()
+    warm_time = simulation.time
     totals = defaultdict(float)
     logging_s = 0.0
     with tempfile.TemporaryDirectory() as tmp, recording_or_none(Path(tmp) / "bench.rrd", record) as recording:
@@ -96,6 +98,7 @@ def benchmark(
     stats = simulation.stage_stats
     return {
         "particles": simulation.n,
+        "time_step": (simulation.time - warm_time) / steps,  # the mean dt of the timed steps [time]
         "backend": backend,
         "precision": precision,
         "threads": threads or os.cpu_count(),
@@ -155,7 +158,13 @@ def main() -> None:
     parser.add_argument(
         "--scene", type=Path, default=ROOT / "scenes/impact.toml", help="scene file (default: the gaseous impact)"
     )
-    parser.add_argument("--n", type=int, nargs="+", default=[100_000, 1_000_000], help="particle counts")
+    parser.add_argument(
+        "--n",
+        type=int,
+        nargs="+",
+        default=[100_000, 1_000_000],
+        help="particle counts (0: the scene's own size, for scenes sized by another key set with --set)",
+    )
     parser.add_argument("--steps", type=int, default=3, help="timed steps per size (after one warm-up step)")
     parser.add_argument("--precision", default="f32", choices=["f32", "f64"])
     parser.add_argument("--backend", default="taichi")
