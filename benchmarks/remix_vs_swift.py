@@ -4,6 +4,7 @@
     python benchmarks/remix_vs_swift.py --swift ~/swift-remix/swift --problem square --resolution 40 --eta 1.487
     python benchmarks/remix_vs_swift.py --swift ~/swift-remix-7-5/swift --problem sod --resolution 40
     python benchmarks/remix_vs_swift.py --swift ~/swift-remix/swift --problem interface --resolution 10 --json out.json
+    python benchmarks/remix_vs_swift.py --swift ~/swift-remix/swift --problem kh_mcnally --resolution 64
 
 SWIFT is the user's own build of its REMIX scheme (docs/performance.md, "Comparing with
 SWIFT", for the packages and the checkout):
@@ -29,6 +30,10 @@ Problems (planetsim's verification scenes, with hydro.scheme = "remix" and --eta
 - ``interface``: scenes/verify/interface.toml (Tillotson iron 100 and granite 101),
   --resolution = initial_conditions.resolution; error: r.m.s. P / P0 - 1 near the
   interfaces at t = 1 (sim/problems/interface.py, ``measures().rms``).
+- ``kh_mcnally``: scenes/verify/kelvin_helmholtz.toml (McNally et al.'s density ratio 2,
+  ideal gas 5/3), --resolution = initial_conditions.resolution (the report's ladder: 16, 32,
+  64 are 2326, 9226, 37 420 particles); error: abs(M / M_ref - 1) at t = 1 against their
+  reference (sim/problems/kelvin_helmholtz.py, ``LADDER.error``).
 - ``kh_planetary``: scenes/verify/kelvin_helmholtz_planetary.toml (SWIFT's Earth-like
   Kelvin-Helmholtz, ANEOS Fe85Si15 400 between forsterite 402, SWIFT's tables being woma's
   files), --resolution = initial_conditions.resolution (32: 9152 particles with the scene's 6
@@ -83,7 +88,7 @@ from vs_swift import internal_units, last_snapshot, parameter_text, swift_eos, t
 from sim import eos as eos_module
 from sim import initial_conditions, pipeline
 from sim.eos.ideal_gas import IdealGas
-from sim.problems import interface, shock_tube, square
+from sim.problems import interface, kelvin_helmholtz, shock_tube, square
 from sim.problems import kelvin_helmholtz_planetary as kh
 from sim.report.runs import run_scene
 from sim.scene import load_scene
@@ -146,6 +151,13 @@ PROBLEMS = {  # scene, its overrides at a resolution, the error of a finished ru
         by_resolution,
         lambda s: interface.measures(s).rms,
         "r.m.s. P / P0 - 1 near the interfaces, t = 1",
+        None,
+    ),
+    "kh_mcnally": (
+        "kelvin_helmholtz.toml",
+        lambda resolution: {"initial_conditions.resolution": resolution, "run.t_end": 1.0},
+        kelvin_helmholtz.LADDER.error,
+        kelvin_helmholtz.LADDER.measure,
         None,
     ),
     "kh_planetary": (
