@@ -2,6 +2,7 @@
 
     python benchmarks/mixing.py                                   # 1e4, 2e4, 4e4, 8e4; every scheme; t = 12
     python benchmarks/mixing.py --n 10000 20000 --schemes plain switch --t-end 30
+    python benchmarks/mixing.py --n 10000 20000 --schemes remix --set hydro.eta=1.487
 
 For each particle count and scheme, ``scenes/rocky_impact.toml`` runs to ``--t-end`` in a
 fresh process (``planetsim run``; the settled bodies come from the cache after the first
@@ -31,6 +32,7 @@ from common import ROOT, commit, log, machine, print_table
 
 from sim.analyse import DISK, LARGEST, analyse_snapshot_file
 from sim.report.convergence import INTERFACE_SCHEME, SCHEMES
+from sim.scene import parse_override
 
 SCENE = ROOT / "scenes/rocky_impact.toml"
 ALL_SCHEMES = {**SCHEMES, INTERFACE_SCHEME[0]: INTERFACE_SCHEME[1]}
@@ -84,7 +86,10 @@ def main() -> None:
     parser.add_argument("--t-end", type=float, default=12.0, help="end time [code time, 805 s]")
     parser.add_argument("--threads", type=int, default=2)
     parser.add_argument("--json", type=Path, help="also write the rows here")
+    parser.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                        help="a scene key for every run, over the scheme's (e.g. hydro.eta=1.487)")  # fmt: skip
     args = parser.parse_args()
+    extra = dict(parse_override(text) for text in args.set)
     if any(n < 1000 for n in args.n):
         raise SystemExit(f"--n {args.n}: at least 1000 particles each")
 
@@ -94,7 +99,7 @@ def main() -> None:
             previous = None
             for n in sorted(args.n):
                 seconds, snapshot = run(
-                    n, ALL_SCHEMES[scheme], args.t_end, args.threads, Path(scratch) / f"{scheme}_{n}"
+                    n, {**ALL_SCHEMES[scheme], **extra}, args.t_end, args.threads, Path(scratch) / f"{scheme}_{n}"
                 )
                 values = mixing(snapshot)
                 log(f"{scheme}, {n}: {seconds:.0f} s, " + ", ".join(f"{k} {v:.4g}" for k, v in values.items()))
