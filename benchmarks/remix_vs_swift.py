@@ -155,7 +155,7 @@ PROBLEMS = {  # scene, its overrides at a resolution, the error of a finished ru
     ),
     "kh_mcnally": (
         "kelvin_helmholtz.toml",
-        lambda resolution: {"initial_conditions.resolution": resolution, "run.t_end": 1.0},
+        lambda resolution: {**by_resolution(resolution), "run.t_end": kelvin_helmholtz.LADDER.levels[0]["run.t_end"]},
         kelvin_helmholtz.LADDER.error,
         kelvin_helmholtz.LADDER.measure,
         None,
